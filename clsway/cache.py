@@ -1,0 +1,166 @@
+"""The frame cache: a folder that ``clsway simulate`` writes and the renderer reads.
+
+Layout::
+
+    DIR/manifest.json         format, version, scene hash, counts, frames written
+    DIR/topology.npz          static topology, written once
+    DIR/frames/frame.0001.npz leaf_positions, branch_positions[, voxel_positions], stats
+
+Every file is written atomically (a temporary file in the same folder, fsync, rename), so a
+killed run leaves either the old file or the new one, never half of one.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .topology import Frame, Topology
+
+FORMAT = "clsway-cache"
+FORMAT_VERSION = 1
+
+
+class CacheError(RuntimeError):
+    """A cache folder that cannot be read or written; the message names the file."""
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _npz_bytes(arrays: dict) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def frame_name(index: int) -> str:
+    return f"frame.{index:04d}.npz"
+
+
+class CacheWriter:
+    """Writes one simulation's frames into ``directory``; refuses a folder holding another scene's cache."""
+
+    def __init__(self, directory, scene_hash: str, scene_name: str, info: dict):
+        self.dir = Path(directory)
+        self.manifest_path = self.dir / "manifest.json"
+        self.scene_hash = scene_hash
+        if self.manifest_path.exists():
+            old = _read_manifest(self.dir)
+            if old.get("scene_hash") != scene_hash:
+                raise CacheError(f"{self.manifest_path}: this cache was written for scene hash {old.get('scene_hash')} "
+                                 f"({old.get('scene_name')!r}), not {scene_hash} ({scene_name!r}); write to a new folder")
+            self.manifest = old
+        else:
+            self.manifest = {"format": FORMAT, "version": FORMAT_VERSION, "clsway": __version__,
+                             "scene_hash": scene_hash, "scene_name": scene_name, "frames": [], **info}
+        try:
+            (self.dir / "frames").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CacheError(f"{self.dir}: cannot create the cache folder: {exc}") from None
+
+    def write_topology(self, topology: Topology) -> None:
+        path = self.dir / "topology.npz"
+        if path.exists() and self.manifest.get("topology_written"):
+            return
+        self._write(path, _npz_bytes(topology.arrays()))
+        self.manifest["topology_written"] = True
+        self._write_manifest()
+
+    def write_frame(self, frame: Frame) -> None:
+        arrays = {"leaf_positions": frame.leaf_positions, "branch_positions": frame.branch_positions,
+                  "stats": np.frombuffer(json.dumps(frame.stats).encode(), np.uint8)}
+        if frame.voxel_positions is not None:
+            arrays["voxel_positions"] = frame.voxel_positions
+        self._write(self.dir / "frames" / frame_name(frame.index), _npz_bytes(arrays))
+        frames = set(self.manifest["frames"])
+        frames.add(int(frame.index))
+        self.manifest["frames"] = sorted(frames)
+        self._write_manifest()
+
+    def _write_manifest(self) -> None:
+        self._write(self.manifest_path, (json.dumps(self.manifest, indent=1) + "\n").encode())
+
+    @staticmethod
+    def _write(path: Path, data: bytes) -> None:
+        try:
+            atomic_write_bytes(path, data)
+        except OSError as exc:
+            raise CacheError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def _read_manifest(directory: Path) -> dict:
+    path = Path(directory) / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CacheError(f"{path}: not a clsway cache (no manifest.json)") from None
+    except (OSError, ValueError) as exc:
+        raise CacheError(f"{path}: unreadable manifest: {exc}") from None
+    if manifest.get("format") != FORMAT:
+        raise CacheError(f"{path}: not a clsway cache (format {manifest.get('format')!r})")
+    if manifest.get("version") != FORMAT_VERSION:
+        raise CacheError(f"{path}: cache format version {manifest.get('version')}, this clsway reads {FORMAT_VERSION}")
+    return manifest
+
+
+class Cache:
+    """A cache opened for reading: ``.topology``, ``.frames`` and ``.frame(i)``."""
+
+    def __init__(self, directory):
+        self.dir = Path(directory)
+        self.manifest = _read_manifest(self.dir)
+        path = self.dir / "topology.npz"
+        try:
+            with np.load(path) as z:
+                self.topology = Topology(**{k: z[k] for k in z.files})
+        except (OSError, ValueError, TypeError) as exc:
+            raise CacheError(f"{path}: unreadable topology: {exc}") from None
+
+    @property
+    def frames(self) -> list[int]:
+        return list(self.manifest["frames"])
+
+    @property
+    def scene_hash(self) -> str:
+        return self.manifest["scene_hash"]
+
+    def frame(self, index: int) -> Frame:
+        path = self.dir / "frames" / frame_name(int(index))
+        try:
+            with np.load(path) as z:
+                return Frame(int(index), z["leaf_positions"], z["branch_positions"],
+                             json.loads(z["stats"].tobytes().decode()),
+                             z["voxel_positions"] if "voxel_positions" in z.files else None)
+        except FileNotFoundError:
+            raise CacheError(f"{path}: frame {index} is not in this cache (frames: {_short(self.frames)})") from None
+        except (OSError, ValueError, KeyError) as exc:
+            raise CacheError(f"{path}: unreadable frame: {exc}") from None
+
+
+def _short(frames: list[int]) -> str:
+    return f"{frames[0]}-{frames[-1]} ({len(frames)})" if frames else "none"
+
+
+def open_cache(directory) -> Cache:
+    return Cache(directory)

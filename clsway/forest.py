@@ -1,0 +1,127 @@
+"""Forests: tree templates per species, and trees placed by seeded Poisson-disk sampling.
+
+A tree is a template (shared topology) plus a transform: a turn about Y, a uniform scale and a
+position on the ground. Trees never tilt, so each tree's box stays upright (Y is up).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .scene import Scene, SceneError
+from .trees import TreeTemplate, generate
+
+
+@dataclass
+class Forest:
+    templates: list[TreeTemplate]
+    template_species: np.ndarray   # (K,) int32 species index of each template
+    tree_template: np.ndarray      # (T,) int32 template of each tree
+    tree_position: np.ndarray      # (T,3) float32 m, trunk base in the world
+    tree_yaw: np.ndarray           # (T,) float32 rad, turn about +Y
+    tree_scale: np.ndarray         # (T,) float32 uniform scale
+    tree_transform: np.ndarray     # (T,12) float32 row-major 3x4: template frame -> world
+
+    @property
+    def tree_count(self) -> int:
+        return len(self.tree_template)
+
+
+def _seed(*parts: int) -> int:
+    return int(np.random.SeedSequence([p & 0xFFFFFFFF for p in parts]).generate_state(1)[0])
+
+
+@functools.lru_cache(maxsize=32)
+def _template_cached(preset, seed, height, leaf_length, leaf_grid, name, obj, leaf_names) -> TreeTemplate:
+    if obj:
+        from .trees.obj import load_obj
+        return load_obj(Path(obj), leaf_names=leaf_names, name=name)
+    return generate(preset, seed, height=height, leaf_length=leaf_length, leaf_grid=leaf_grid, name=name)
+
+
+def build_templates(scene: Scene) -> tuple[list[TreeTemplate], list[int]]:
+    templates, species = [], []
+    for s, spec in enumerate(scene.trees):
+        for v in range(spec.variants if not spec.obj else 1):
+            name = spec.name or (Path(spec.obj).stem if spec.obj else spec.preset)
+            obj = str(scene.resolve(spec.obj)) if spec.obj else ""
+            templates.append(_template_cached(spec.preset, _seed(scene.scene.seed, spec.seed + v, s), spec.height,
+                                              spec.leaf_length, tuple(spec.leaf_grid), f"{name}.{v}", obj,
+                                              tuple(spec.leaf_names)))
+            species.append(s)
+    return templates, species
+
+
+def poisson_disk(width: float, depth: float, radius: float, rng: np.random.Generator, k: int = 30) -> np.ndarray:
+    """Bridson's Poisson-disk sampling of a width x depth rectangle centred on the origin:
+    (N,2) points no two closer than ``radius``, as many as fit."""
+    if width <= 0 or depth <= 0:
+        return np.zeros((1, 2))
+    cell = radius / math.sqrt(2)
+    gw, gd = int(math.ceil(width / cell)), int(math.ceil(depth / cell))
+    grid = -np.ones((gw, gd), np.int64)
+    points = [rng.uniform((0, 0), (width, depth))]
+    grid[int(points[0][0] / cell), int(points[0][1] / cell)] = 0
+    active = [0]
+    while active:
+        a = active[int(rng.integers(len(active)))]
+        base = points[a]
+        placed = False
+        for _ in range(k):
+            r = radius * math.sqrt(rng.uniform(1, 4))
+            t = rng.uniform(0, 2 * math.pi)
+            q = base + r * np.array([math.cos(t), math.sin(t)])
+            if not (0 <= q[0] < width and 0 <= q[1] < depth):
+                continue
+            gx, gz = int(q[0] / cell), int(q[1] / cell)
+            near = grid[max(gx - 2, 0):gx + 3, max(gz - 2, 0):gz + 3]
+            near = near[near >= 0]
+            if len(near) and np.min(np.sum((np.asarray(points)[near] - q) ** 2, axis=1)) < radius * radius:
+                continue
+            grid[gx, gz] = len(points)
+            active.append(len(points))
+            points.append(q)
+            placed = True
+            break
+        if not placed:
+            active.remove(a)
+    return np.asarray(points) - np.array([width, depth]) / 2
+
+
+def transforms(position: np.ndarray, yaw: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(T,12) row-major 3x4 matrices: scale, then turn about +Y, then move."""
+    c, s = np.cos(yaw) * scale, np.sin(yaw) * scale
+    z, one = np.zeros_like(c), scale
+    m = np.stack([c, z, s, position[:, 0],
+                  z, one, z, position[:, 1],
+                  -s, z, c, position[:, 2]], axis=1)
+    return m.astype(np.float32)
+
+
+def build_forest(scene: Scene) -> Forest:
+    templates, species = build_templates(scene)
+    spec = scene.forest
+    origin = str(scene.source) if scene.source else "<python scene>"
+    rng = np.random.default_rng(_seed(scene.scene.seed, 0xF0E57))
+    width, depth = spec.area
+    if spec.count > 1 and (width <= 0 or depth <= 0):
+        raise SceneError(f"{origin}: forest.area: {spec.count} trees need an area with both sides > 0, got {list(spec.area)}")
+    candidates = poisson_disk(width, depth, spec.min_spacing, rng)
+    if len(candidates) < spec.count:
+        raise SceneError(f"{origin}: forest.count: only {len(candidates)} trees fit in area {list(spec.area)} m "
+                         f"at min_spacing {spec.min_spacing} m, got count {spec.count}: enlarge forest.area or lower forest.min_spacing")
+    xz = candidates[rng.permutation(len(candidates))[: spec.count]]
+    weights = np.array([scene.trees[s].weight for s in species], float)
+    # A species' weight is shared among its variants.
+    counts = np.bincount(species, minlength=len(scene.trees))
+    weights = weights / counts[species]
+    tree_template = rng.choice(len(templates), size=spec.count, p=weights / weights.sum()).astype(np.int32)
+    yaw = rng.uniform(0, 2 * math.pi, spec.count) if spec.random_yaw else np.zeros(spec.count)
+    scale = 1.0 + rng.uniform(-spec.scale_variation, spec.scale_variation, spec.count)
+    position = np.column_stack([xz[:, 0], np.zeros(spec.count), xz[:, 1]])
+    return Forest(templates, np.array(species, np.int32), tree_template, position.astype(np.float32),
+                  yaw.astype(np.float32), scale.astype(np.float32), transforms(position, yaw, scale))

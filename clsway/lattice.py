@@ -1,0 +1,110 @@
+"""Voxel lattices (SPEC §3): a box around each tree template, cut into leaf-sized voxels, with a
+voxel particle at every corner of the voxels that hold geometry plus a shell around them.
+
+A lattice is built once per template, in the template's frame, and shared by every tree of that
+template: a tree scaled by s has voxels of edge s*h, and its R distances scale by s.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .trees import TreeTemplate
+
+# The 26 neighbours: 6 face, 12 edge, 8 body-diagonal, in this fixed order.
+NEIGHBOR_OFFSETS = np.array(sorted((o for o in itertools.product((-1, 0, 1), repeat=3) if any(o)),
+                                   key=lambda o: (sum(map(abs, o)), o)), np.int32)
+NEIGHBOR_REST = np.sqrt((NEIGHBOR_OFFSETS ** 2).sum(1)).astype(np.float32)  # in units of h
+
+
+@dataclass
+class Lattice:
+    h: float                         # voxel edge (m, template frame)
+    origin: np.ndarray               # (3,) float32 m, position of corner (0,0,0)
+    dims: tuple[int, int, int]       # voxels of the box along x, y, z
+    voxel_count: int                 # occupied voxels plus shell
+    particle_ijk: np.ndarray         # (P,3) int32 corner index in the box
+    particle_rest: np.ndarray        # (P,3) float32 m, rest position
+    particle_neighbors: np.ndarray   # (P,26) int32 particle index per NEIGHBOR_OFFSETS, -1 where absent
+    particle_pinned: np.ndarray      # (P,) uint8 1 for the bottom layer (the trunk base)
+    leaf_vertex_particle: np.ndarray  # (Vl,) int32 nearest voxel particle of the containing voxel
+    leaf_vertex_voxel: np.ndarray     # (Vl,3) int32 containing voxel
+    leaf_vertex_R: np.ndarray         # (Vl,) float32 m, rest distance to that particle
+    bone_tip_particle: np.ndarray     # (B,) int32
+    bone_tip_voxel: np.ndarray        # (B,3) int32
+    bone_tip_R: np.ndarray            # (B,) float32 m
+
+    @property
+    def particle_count(self) -> int:
+        return len(self.particle_ijk)
+
+    def stats(self) -> dict:
+        nx, ny, nz = self.dims
+        return {"h": self.h, "dims": list(self.dims), "dense_voxels": nx * ny * nz, "voxels": self.voxel_count,
+                "particles": self.particle_count, "dense_particles": (nx + 1) * (ny + 1) * (nz + 1)}
+
+
+def _bone_samples(template: TreeTemplate, h: float) -> np.ndarray:
+    """Points along every bone, at most h/2 apart, so that the lattice follows each branch."""
+    head = template.bone_head.astype(np.float64)
+    tail = template.bone_tail.astype(np.float64)
+    n = np.maximum(np.ceil(np.linalg.norm(tail - head, axis=1) / (0.5 * h)).astype(int), 1)
+    bone = np.repeat(np.arange(len(n)), n + 1)
+    t = np.concatenate([np.linspace(0, 1, k + 1) for k in n])
+    return head[bone] + (tail - head)[bone] * t[:, None]
+
+
+def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1) -> Lattice:
+    h = float(voxel_size or template.leaf_length_median)
+    if not h > 0:
+        raise ValueError(f"tree template {template.name!r}: voxel size must be > 0, got {h}")
+    registered = np.concatenate([template.leaf_vertex_rest, template.bone_tail]).astype(np.float64)
+    occupying = np.concatenate([registered, _bone_samples(template, h)])
+    lo = occupying.min(0)
+    hi = occupying.max(0)
+    # The box stands on the trunk base (no shell below it: that layer is pinned).
+    origin = np.array([lo[0] - shell * h, lo[1], lo[2] - shell * h])
+    dims = np.floor((hi - origin) / h).astype(np.int64) + 1 + np.array([shell, shell, shell])
+    voxels = np.clip(np.floor((occupying - origin) / h).astype(np.int64), 0, dims - 1)
+    occupied = np.zeros(dims, bool)
+    occupied[tuple(voxels.T)] = True
+    for _ in range(shell):
+        grown = occupied.copy()
+        for o in NEIGHBOR_OFFSETS:
+            src = tuple(slice(max(-d, 0), n - max(d, 0)) for d, n in zip(o, dims))
+            dst = tuple(slice(max(d, 0), n - max(-d, 0)) for d, n in zip(o, dims))
+            grown[dst] |= occupied[src]
+        occupied = grown
+    corner = np.zeros(dims + 1, bool)
+    for o in itertools.product((0, 1), repeat=3):
+        corner[o[0]:o[0] + dims[0], o[1]:o[1] + dims[1], o[2]:o[2] + dims[2]] |= occupied
+    particle_ijk = np.argwhere(corner).astype(np.int32)  # C order: deterministic
+    index = -np.ones(dims + 1, np.int32)
+    index[tuple(particle_ijk.T)] = np.arange(len(particle_ijk), dtype=np.int32)
+
+    n_ijk = particle_ijk[:, None, :] + NEIGHBOR_OFFSETS[None, :, :]
+    inside = np.all((n_ijk >= 0) & (n_ijk <= dims), axis=2)
+    clipped = np.clip(n_ijk, 0, dims)
+    neighbors = np.where(inside, index[clipped[..., 0], clipped[..., 1], clipped[..., 2]], -1).astype(np.int32)
+
+    def register(points):
+        local = (points - origin) / h
+        voxel = np.clip(np.floor(local).astype(np.int64), 0, dims - 1)
+        nearest = np.clip(np.rint(local).astype(np.int64), voxel, voxel + 1)
+        particle = index[tuple(nearest.T)]
+        if np.any(particle < 0):
+            raise AssertionError("a registered point's voxel has no particle")  # construction guarantees it
+        R = np.linalg.norm(points - (origin + nearest * h), axis=1)
+        return particle.astype(np.int32), voxel.astype(np.int32), R.astype(np.float32)
+
+    leaf_p, leaf_v, leaf_R = register(template.leaf_vertex_rest.astype(np.float64))
+    tip_p, tip_v, tip_R = register(template.bone_tail.astype(np.float64))
+    return Lattice(
+        h=h, origin=origin.astype(np.float32), dims=tuple(int(d) for d in dims), voxel_count=int(occupied.sum()),
+        particle_ijk=particle_ijk, particle_rest=(origin + particle_ijk * h).astype(np.float32),
+        particle_neighbors=neighbors, particle_pinned=(particle_ijk[:, 1] == 0).astype(np.uint8),
+        leaf_vertex_particle=leaf_p, leaf_vertex_voxel=leaf_v, leaf_vertex_R=leaf_R,
+        bone_tip_particle=tip_p, bone_tip_voxel=tip_v, bone_tip_R=tip_R,
+    )

@@ -1,0 +1,14 @@
+"""Host wrappers: exactly one per kernel, named like it, inputs before outputs.
+
+Each takes a :class:`clsway.runtime.Runtime` and device buffers and enqueues the kernel; they
+never copy to the host. Shapes and units are documented in the kernel's ``.cl`` header.
+"""
+from __future__ import annotations
+
+from .runtime import Runtime
+
+
+def forest_place(rt: Runtime, count, vertex_tree, tree_vertex_start, tree_template_start,
+                 tree_transform, template_pos, world_pos) -> None:
+    rt.launch(rt.kernel("forest", "forest_place"), count, vertex_tree, tree_vertex_start,
+              tree_template_start, tree_transform, template_pos, world_pos)

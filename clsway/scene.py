@@ -1,0 +1,341 @@
+"""Scenes: a TOML file or the same structure built in Python, validated into dataclasses.
+
+Every key is declared once, here, with its type, default, unit and meaning; the loader, the
+validator and the README's key reference (``reference_markdown``) all read that declaration.
+Errors name the file, the key path and the problem, e.g.
+``scenes/a.toml: trees.height: must be > 0, got -1``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import json
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import frames as _frames
+
+
+class SceneError(ValueError):
+    """A scene that cannot be used; the message names the file, the key and the problem."""
+
+
+def key(default, unit: str, doc: str, check=None, choices=None):
+    """Declare a scene key: default, unit ('' if none), one-line meaning and an optional
+    check(value) -> problem-or-None."""
+    meta = {"unit": unit, "doc": doc, "check": check, "choices": choices}
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def positive(v):
+    return None if v > 0 else f"must be > 0, got {v!r}"
+
+
+def non_negative(v):
+    return None if v >= 0 else f"must be >= 0, got {v!r}"
+
+
+def at_least(n):
+    def check(v):
+        values = v if isinstance(v, tuple) else (v,)
+        return None if all(x >= n for x in values) else f"must be >= {n}, got {_show(v)}"
+    return check
+
+
+def in_range(lo, hi):
+    def check(v):
+        return None if lo <= v <= hi else f"must be in [{lo}, {hi}], got {v!r}"
+    return check
+
+
+def all_non_negative(v):
+    return None if all(x >= 0 for x in v) else f"must be >= 0, got {_show(v)}"
+
+
+def frame_range(v):
+    try:
+        _frames.parse_frames(v)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _show(v):
+    return json.dumps(list(v)) if isinstance(v, tuple) else repr(v)
+
+
+@dataclass
+class SceneInfo:
+    name: str = key("untitled", "", "Name written into caches and EXR headers.")
+    seed: int = key(0, "", "Master seed; every random stream (trees, placement, noise, wind) derives from it.")
+    fidelity: str = key("improved", "", "`improved` applies every [beyond] fix of SPEC.md; `paper` reproduces the paper as written.",
+                        choices=("improved", "paper"))
+
+
+@dataclass
+class TimeSpec:
+    fps: float = key(24.0, "1/s", "Frames per second of the output.", positive)
+    substeps: int = key(4, "", "Simulation steps per frame.", at_least(1))
+    frames: str = key("1-48", "frame range", "Default frames to simulate (`A`, `A-B`, `A-BxS`, comma lists).", frame_range)
+
+
+@dataclass
+class TreeSpec:
+    name: str = key("", "", "Species name (default: the preset's name or the OBJ's file name).")
+    preset: str = key("broadleaf", "", "Procedural species (Weber & Penn 1995): `broadleaf` or `conifer`. Ignored when `obj` is set.",
+                      choices=("broadleaf", "conifer"))
+    obj: str = key("", "path", "A user mesh (OBJ) instead of a preset; relative to the scene file. Leaves and branches are told apart by material or group name.")
+    leaf_names: tuple[str, ...] = key(["leaf", "leaves", "foliage", "needle"], "",
+                                      "OBJ: a face is a leaf when its material or group name contains one of these (case-insensitive).")
+    seed: int = key(0, "", "Species seed, mixed with `scene.seed`; each variant adds 1.")
+    variants: int = key(1, "", "Distinct generated templates of this species that the forest draws from.", at_least(1))
+    weight: float = key(1.0, "", "Relative share of this species in the forest.", positive)
+    height: float | None = key(None, "m", "Tree height (default: the preset's, 12 m broadleaf, 14 m conifer).", positive)
+    leaf_length: float | None = key(None, "m", "Leaf length (default: the preset's, 0.12 m broadleaf, 0.14 m conifer).", positive)
+    leaf_grid: tuple[int, int] = key([3, 4], "vertices", "Leaf mass-spring grid `[nu, nv]`: across, and along from the petiole row.", at_least(2))
+
+
+@dataclass
+class ForestSpec:
+    count: int = key(1, "trees", "Number of trees.", at_least(1))
+    area: tuple[float, float] = key([0.0, 0.0], "m", "Placement area `[x, z]`, centred on the origin.", all_non_negative)
+    min_spacing: float = key(6.0, "m", "Smallest distance between two trunks (Poisson-disk radius).", positive)
+    scale_variation: float = key(0.15, "", "Each tree's scale is drawn from 1 ± this.", in_range(0.0, 0.9))
+    random_yaw: bool = key(True, "", "Turn each tree by a random angle about Y.")
+
+
+@dataclass
+class LatticeSpec:
+    voxel_size: float | None = key(None, "m", "Voxel edge h (default: the median leaf length of the tree).", positive)
+    shell: int = key(1, "voxels", "Empty voxels kept around the occupied ones.", at_least(0))
+
+
+@dataclass
+class LeafSpec:
+    k_petiole: float = key(1.0, "1/s^2", "Leaf spring stiffness at the petiole row (paper: 0.01-1).", positive)
+    k_tip: float = key(0.01, "1/s^2", "Leaf spring stiffness at the tip row; falls linearly from the petiole.", positive)
+    d_petiole: float = key(1.0, "1/s", "Leaf damper coefficient at the petiole row (paper: 0.01-1).", positive)
+    d_tip: float = key(0.01, "1/s", "Leaf damper coefficient at the tip row.", positive)
+
+
+SECTIONS: dict[str, type] = {
+    "scene": SceneInfo,
+    "time": TimeSpec,
+    "trees": TreeSpec,
+    "forest": ForestSpec,
+    "lattice": LatticeSpec,
+    "leaves": LeafSpec,
+}
+LIST_SECTIONS = {"trees"}
+
+
+@dataclass
+class Scene:
+    """A whole scene. Build it from a file with :func:`load_scene` or in code:
+    ``Scene(trees=[TreeSpec(preset="conifer")], forest=ForestSpec(count=20, area=(60, 60)))``."""
+
+    scene: SceneInfo = field(default_factory=SceneInfo)
+    time: TimeSpec = field(default_factory=TimeSpec)
+    trees: list[TreeSpec] = field(default_factory=lambda: [TreeSpec()])
+    forest: ForestSpec = field(default_factory=ForestSpec)
+    lattice: LatticeSpec = field(default_factory=LatticeSpec)
+    leaves: LeafSpec = field(default_factory=LeafSpec)
+    source: Path | None = field(default=None, compare=False, repr=False)
+
+    def validate(self) -> "Scene":
+        origin = str(self.source) if self.source else "<python scene>"
+        if not self.trees:
+            raise SceneError(f"{origin}: trees: needs at least one species, got none")
+        for name, cls in SECTIONS.items():
+            value = getattr(self, name)
+            items = value if name in LIST_SECTIONS else [value]
+            for i, item in enumerate(items):
+                path = f"{name}[{i}]" if name in LIST_SECTIONS and len(items) > 1 else name
+                if not isinstance(item, cls):
+                    raise SceneError(f"{origin}: {path}: must be a {cls.__name__}, got {type(item).__name__}")
+                _validate_section(item, origin, path)
+        for i, tree in enumerate(self.trees):
+            if tree.obj:
+                path = self.resolve(tree.obj)
+                if not path.is_file():
+                    where = f"trees[{i}]" if len(self.trees) > 1 else "trees"
+                    raise SceneError(f"{origin}: {where}.obj: file not found: {path}")
+        return self
+
+    def resolve(self, relative: str) -> Path:
+        p = Path(relative)
+        if not p.is_absolute() and self.source is not None:
+            p = self.source.parent / p
+        return p
+
+    def to_dict(self) -> dict:
+        out = {}
+        for name in SECTIONS:
+            value = getattr(self, name)
+            if name in LIST_SECTIONS:
+                out[name] = [_section_dict(v) for v in value]
+            else:
+                out[name] = _section_dict(value)
+        return out
+
+    def hash(self) -> str:
+        """Content hash of every key (not of the file's formatting): names caches and EXRs."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def frame_list(self) -> list[int]:
+        return _frames.parse_frames(self.time.frames)
+
+    @property
+    def dt(self) -> float:
+        """Simulation step (s)."""
+        return 1.0 / (self.time.fps * self.time.substeps)
+
+
+def _section_dict(obj) -> dict:
+    return {f.name: (list(v) if isinstance(v := getattr(obj, f.name), tuple) else v)
+            for f in dataclasses.fields(obj) if getattr(obj, f.name) is not None}
+
+
+def _hints(cls) -> dict:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(value, hint, where: str):
+    """Check one TOML value against a field's type; return it normalised (tuples for arrays)."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in typing.get_args(hint) if a is not type(None)]
+        return _coerce(value, inner[0], where)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)):
+            raise SceneError(f"{where}: must be an array, got {_type_name(value)}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise SceneError(f"{where}: must be an array of {len(args)} values, got {len(value)}")
+        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        raise SceneError(f"{where}: must be true or false, got {_type_name(value)} {value!r}")
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer() and math.isfinite(value):
+            return int(value)
+        raise SceneError(f"{where}: must be an integer, got {_type_name(value)} {value!r}")
+    if hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):
+                raise SceneError(f"{where}: must be a finite number, got {value!r}")
+            return float(value)
+        raise SceneError(f"{where}: must be a number, got {_type_name(value)} {value!r}")
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        raise SceneError(f"{where}: must be a string, got {_type_name(value)} {value!r}")
+    raise TypeError(f"unsupported scene type {hint!r} at {where}")
+
+
+def _type_name(value) -> str:
+    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
+            dict: "table"}.get(type(value), type(value).__name__)
+
+
+def _validate_section(obj, origin: str, path: str) -> None:
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        where = f"{origin}: {path}.{f.name}"
+        if value is None:
+            if type(None) in typing.get_args(hints[f.name]):
+                continue
+            raise SceneError(f"{where}: must be set")
+        value = _coerce(list(value) if isinstance(value, tuple) else value, hints[f.name], where)
+        setattr(obj, f.name, value)
+        choices = f.metadata.get("choices")
+        if choices and value not in choices:
+            raise SceneError(f"{where}: must be one of {', '.join(map(repr, choices))}, got {value!r}{_did_you_mean(value, choices)}")
+        check = f.metadata.get("check")
+        if check and (problem := check(value)):
+            raise SceneError(f"{where}: {problem}")
+
+
+def _did_you_mean(word, options) -> str:
+    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _section_from_dict(cls, data, origin: str, path: str):
+    if not isinstance(data, dict):
+        raise SceneError(f"{origin}: {path}: must be a table, got {_type_name(data)}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    for k in data:
+        if k not in names:
+            raise SceneError(f"{origin}: {path}.{k}: unknown key{_did_you_mean(k, names)}")
+    obj = cls(**data)
+    _validate_section(obj, origin, path)
+    return obj
+
+
+def scene_from_dict(data: dict, source: Path | None = None) -> Scene:
+    origin = str(source) if source else "<python scene>"
+    if not isinstance(data, dict):
+        raise SceneError(f"{origin}: must be a table of sections")
+    for k in data:
+        if k not in SECTIONS:
+            raise SceneError(f"{origin}: {k}: unknown section{_did_you_mean(k, SECTIONS)}")
+    parts = {}
+    for name, cls in SECTIONS.items():
+        raw = data.get(name, {} if name not in LIST_SECTIONS else [{}])
+        if name in LIST_SECTIONS:
+            if isinstance(raw, dict):
+                parts[name] = [_section_from_dict(cls, raw, origin, name)]
+            elif isinstance(raw, list):
+                if not raw:
+                    raise SceneError(f"{origin}: {name}: needs at least one species, got none")
+                parts[name] = [_section_from_dict(cls, item, origin, f"{name}[{i}]") for i, item in enumerate(raw)]
+            else:
+                raise SceneError(f"{origin}: {name}: must be a table or an array of tables, got {_type_name(raw)}")
+        else:
+            parts[name] = _section_from_dict(cls, raw, origin, name)
+    return Scene(**parts, source=source).validate()
+
+
+def load_scene(path) -> Scene:
+    """Read and validate a scene file; raises :class:`SceneError` naming file, key and problem."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise SceneError(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: invalid TOML: {exc}") from None
+    return scene_from_dict(data, source=path)
+
+
+def reference_markdown() -> str:
+    """The README's table of every scene key (generated, so that it cannot drift)."""
+    lines = ["| key | unit | default | meaning |", "| --- | --- | --- | --- |"]
+    for name, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            shown = "(see meaning)" if default is None else json.dumps(list(default) if isinstance(default, tuple) else default)
+            choices = f.metadata.get("choices")
+            doc = f.metadata["doc"] + (f" One of: {', '.join(f'`{c}`' for c in choices)}." if choices else "")
+            lines.append(f"| `{name}.{f.name}` | {f.metadata['unit']} | `{shown}` | {doc} |")
+    return "\n".join(lines)

@@ -1,0 +1,36 @@
+"""What a run hands out: the static topology of the forest, and one Frame per frame."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+
+@dataclass
+class Topology:
+    """Everything that never changes during a run, in world space (m)."""
+    leaf_triangles: np.ndarray         # (Tl,3) int32 into the leaf vertices
+    branch_triangles: np.ndarray       # (Tb,3) int32 into the branch vertices
+    leaf_rest_positions: np.ndarray    # (Nl,3) float32 m
+    branch_rest_positions: np.ndarray  # (Nb,3) float32 m
+    leaf_vertex_tree: np.ndarray       # (Nl,) int32 tree index
+    branch_vertex_tree: np.ndarray     # (Nb,) int32 tree index
+    leaf_vertex_leaf: np.ndarray       # (Nl,) int32 leaf index (forest-wide)
+    tree_template: np.ndarray          # (T,) int32 template of each tree
+    tree_transform: np.ndarray         # (T,12) float32 row-major 3x4 template frame -> world
+
+    @property
+    def tree_count(self) -> int:
+        return len(self.tree_template)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass
+class Frame:
+    index: int
+    leaf_positions: np.ndarray         # (Nl,3) float32 m, same order as Topology.leaf_rest_positions
+    branch_positions: np.ndarray       # (Nb,3) float32 m
+    stats: dict = field(default_factory=dict)
+    voxel_positions: np.ndarray | None = None  # (P,3) float32 m, on request

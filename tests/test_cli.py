@@ -1,0 +1,64 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def clsway(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "clsway", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd or ROOT, timeout=300)
+
+
+TINY = '[scene]\nname = "tiny"\n[time]\nframes = "1-2"\nsubsteps = 1\n[trees]\npreset = "conifer"\n'
+
+
+def test_devices_lists_the_default():
+    r = clsway("devices")
+    assert r.returncode == 0, r.stderr
+    assert "*" in r.stdout and "Portable Computing Language" in r.stdout or "NVIDIA" in r.stdout
+
+
+def test_simulate_writes_a_cache_with_plain_progress(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    r = clsway("simulate", scene, "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert "Progress: 50%" in r.stderr and "Progress: 100%" in r.stderr
+    assert (tmp_path / "out" / "frames" / "frame.0002.npz").is_file()
+
+
+@pytest.mark.parametrize("text, frames, message", [
+    ('[trees]\nheight = -1\n', None, "trees.height: must be > 0, got -1"),
+    ('[treez]\n', None, "treez: unknown section (did you mean 'trees'?)"),
+    (TINY, "3-1", "--frames: frame range '3-1'"),
+])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, text, frames, message):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(text)
+    out = tmp_path / "out"
+    args = ["simulate", scene, "-o", out] + (["--frames", frames] if frames else [])
+    r = clsway(*args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_missing_scene_file_exits_2(tmp_path):
+    r = clsway("simulate", tmp_path / "none.toml", "-o", tmp_path / "out")
+    assert r.returncode == 2 and "file not found" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_device_exits_1_with_the_list(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    r = clsway("simulate", scene, "-o", tmp_path / "out", "--device", "nonexistent-gpu")
+    assert r.returncode == 1 and "available" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_keys_prints_the_reference():
+    r = clsway("keys")
+    assert r.returncode == 0 and "`trees.height`" in r.stdout

@@ -1,0 +1,77 @@
+import math
+
+import numpy as np
+import pytest
+
+from clsway.lattice import NEIGHBOR_OFFSETS, NEIGHBOR_REST, build_lattice
+
+
+@pytest.fixture(scope="module")
+def lattice(broadleaf):
+    return build_lattice(broadleaf)
+
+
+def test_neighbor_offsets():
+    assert len(NEIGHBOR_OFFSETS) == 26
+    assert [int((np.abs(o)).sum()) for o in NEIGHBOR_OFFSETS].count(1) == 6
+    assert np.allclose(sorted(set(NEIGHBOR_REST.round(5))), [1, math.sqrt(2), math.sqrt(3)], atol=1e-5)
+
+
+def test_voxel_edge_is_one_leaf(lattice, broadleaf):
+    assert lattice.h == pytest.approx(broadleaf.leaf_length_median)
+    assert 60 <= max(lattice.dims) <= 160  # the paper's 100 voxels per tree, give or take
+
+
+@pytest.mark.parametrize("kind", ["leaf_vertex", "bone_tip"])
+def test_every_point_registered_to_a_corner_of_its_voxel(lattice, broadleaf, kind):
+    points = broadleaf.leaf_vertex_rest if kind == "leaf_vertex" else broadleaf.bone_tail
+    particle = getattr(lattice, f"{kind}_particle")
+    voxel = getattr(lattice, f"{kind}_voxel")
+    R = getattr(lattice, f"{kind}_R")
+    assert len(particle) == len(points) and particle.min() >= 0
+    h = lattice.h
+    assert R.min() >= 0 and R.max() <= h * math.sqrt(3)
+    assert R.max() <= h * math.sqrt(3) / 2 + 1e-5  # the nearest corner is at most half a diagonal away
+    # The point is inside its voxel, the particle is one of that voxel's corners, R is their distance.
+    local = (points - lattice.origin) / h
+    assert np.all(local >= voxel - 1e-4) and np.all(local <= voxel + 1 + 1e-4)
+    corner = lattice.particle_ijk[particle]
+    assert np.all((corner - voxel >= 0) & (corner - voxel <= 1))
+    np.testing.assert_allclose(np.linalg.norm(points - lattice.particle_rest[particle], axis=1), R, atol=1e-5)
+    # ... and the nearest of the eight.
+    for o in np.array(np.meshgrid([0, 1], [0, 1], [0, 1])).reshape(3, -1).T:
+        other = lattice.origin + (voxel + o) * h
+        assert np.all(np.linalg.norm(points - other, axis=1) >= R - 1e-5)
+
+
+def test_neighbor_table_is_symmetric_and_at_rest_distance(lattice):
+    nb = lattice.particle_neighbors
+    P = lattice.particle_count
+    for k, o in enumerate(NEIGHBOR_OFFSETS):
+        back = int(np.flatnonzero((NEIGHBOR_OFFSETS == -o).all(1))[0])
+        has = np.flatnonzero(nb[:, k] >= 0)
+        assert np.all(nb[nb[has, k], back] == has)
+        d = np.linalg.norm(lattice.particle_rest[nb[has, k]] - lattice.particle_rest[has], axis=1)
+        np.testing.assert_allclose(d, NEIGHBOR_REST[k] * lattice.h, rtol=1e-4)
+    assert nb.max() < P
+
+
+def test_sparse_lattice_holds_geometry_plus_shell(broadleaf):
+    thin, thick = build_lattice(broadleaf, shell=0), build_lattice(broadleaf, shell=2)
+    assert thin.particle_count < thick.particle_count
+    dense = np.prod(np.array(thick.dims) + 1)
+    assert thick.particle_count < 0.5 * dense  # sparse: the box is mostly air
+    # With a shell of 1, every particle a leaf vertex registers to has all 26 neighbours.
+    one = build_lattice(broadleaf, shell=1)
+    assert np.all(one.particle_neighbors[one.leaf_vertex_particle] >= 0)
+
+
+def test_bottom_layer_pinned(lattice):
+    assert lattice.particle_pinned.sum() > 0
+    np.testing.assert_array_equal(lattice.particle_pinned == 1, lattice.particle_ijk[:, 1] == 0)
+
+
+def test_voxel_size_override(broadleaf):
+    coarse = build_lattice(broadleaf, voxel_size=0.5)
+    assert coarse.h == 0.5 and coarse.particle_count < 20000
+    assert coarse.leaf_vertex_R.max() <= 0.5 * math.sqrt(3) / 2 + 1e-5

@@ -1,0 +1,80 @@
+import numpy as np
+import pyopencl as cl
+import pytest
+
+from clsway import ops, runtime
+from clsway.reference import forest as ref_forest
+
+
+def test_devices_found_and_default_is_listed():
+    infos = runtime.list_devices()
+    assert infos, "no OpenCL device"
+    chosen = runtime.select_device()
+    assert any(i.name == chosen.name.strip() for i in infos)
+
+
+def test_device_spec_by_index_and_name(monkeypatch):
+    first = runtime.list_devices()[0]
+    by_index = runtime.select_device(first.spec)
+    assert by_index.name.strip() == first.name
+    by_name = runtime.select_device(first.platform.split()[0].lower())
+    assert by_name.platform.name.strip() == first.platform
+    monkeypatch.setenv("CLSWAY_DEVICE", first.spec)
+    assert runtime.select_device().name.strip() == first.name
+
+
+@pytest.mark.parametrize("spec", ["99", "no-such-platform", "0:no-such-device"])
+def test_bad_device_spec_says_what_exists(spec):
+    with pytest.raises(runtime.DeviceError) as info:
+        runtime.select_device(spec)
+    message = str(info.value)
+    assert spec in message and ("available" in message or "out of range" in message)
+
+
+def test_bad_env_spec_names_the_variable(monkeypatch):
+    monkeypatch.setenv("CLSWAY_DEVICE", "nonexistent")
+    with pytest.raises(runtime.DeviceError, match="CLSWAY_DEVICE"):
+        runtime.select_device()
+
+
+def test_one_runtime_per_device_and_kernels_cached(rt):
+    assert runtime.get_runtime(rt.device) is rt
+    k1 = rt.kernel("forest", "forest_place")
+    k2 = rt.kernel("forest", "forest_place")
+    assert k1 is k2
+    assert "-cl-std=CL1.2" in runtime.BUILD_OPTIONS
+
+
+def test_kernel_build_error_names_the_file(rt, tmp_path, monkeypatch):
+    (tmp_path / "common.h").write_text("")
+    (tmp_path / "broken.cl").write_text("__kernel void broken_run(__global float *x) { x[0] = undefined_name; }")
+    monkeypatch.setattr(runtime, "kernel_dir", lambda: tmp_path)
+    with pytest.raises(runtime.DeviceError, match="broken.cl"):
+        rt.program("broken")
+
+
+def test_forest_place_matches_reference(rt):
+    """Kernel vs NumPy on seeded random input: bit-identical (FP_CONTRACT OFF, same op order)."""
+    rng = np.random.default_rng(42)
+    T, V = 7, 300
+    sizes = rng.integers(1, 80, T)
+    template_start = rng.integers(0, V - 80, T).astype(np.int32)
+    tree_start = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32)
+    vertex_tree = np.repeat(np.arange(T, dtype=np.int32), sizes)
+    transform = rng.normal(size=(T, 12)).astype(np.float32)
+    template_pos = rng.normal(scale=5.0, size=(V, 3)).astype(np.float32)
+    n = len(vertex_tree)
+    out = rt.empty(n * 12)
+    ops.forest_place(rt, n, rt.to_device(vertex_tree), rt.to_device(tree_start), rt.to_device(template_start),
+                     rt.to_device(transform), rt.to_device(template_pos), out)
+    got = rt.to_host(out, (n, 3), np.float32)
+    want = ref_forest.forest_place(vertex_tree, tree_start, template_start, transform, template_pos)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_no_platform_message(monkeypatch):
+    def boom():
+        raise cl.LogicError("clGetPlatformIDs", cl.status_code.PLATFORM_NOT_FOUND_KHR if hasattr(cl.status_code, "PLATFORM_NOT_FOUND_KHR") else -1001, "no platform")
+    monkeypatch.setattr(cl, "get_platforms", boom)
+    with pytest.raises(runtime.DeviceError, match="no OpenCL platform found.*pocl-binary-distribution"):
+        runtime.list_devices()

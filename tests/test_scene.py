@@ -1,0 +1,83 @@
+import re
+from pathlib import Path
+
+import pytest
+
+import clsway
+from clsway.scene import reference_markdown, scene_from_dict
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("name", ["single_tree.toml", "forest.toml"])
+def test_shipped_scenes_load(name):
+    scene = clsway.load_scene(ROOT / "scenes" / name)
+    assert scene.trees and scene.forest.count >= 1
+
+
+def test_defaults_and_python_api_build_the_same_scene(tmp_path):
+    p = write(tmp_path, '[scene]\nseed = 3\n[forest]\ncount = 4\narea = [30, 30]\n[[trees]]\npreset = "conifer"\n')
+    from_file = clsway.load_scene(p)
+    in_code = clsway.Scene(scene=clsway.SceneInfo(seed=3), forest=clsway.ForestSpec(count=4, area=(30, 30)),
+                           trees=[clsway.TreeSpec(preset="conifer")]).validate()
+    assert from_file == in_code
+    assert from_file.hash() == in_code.hash()
+    assert in_code.forest.area == (30.0, 30.0) and isinstance(in_code.forest.area[0], float)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[trees]\nheight = -1\n", "s.toml: trees.height: must be > 0, got -1"),
+    ("[[trees]]\n[[trees]]\nheight = -1\n", "s.toml: trees[1].height: must be > 0, got -1"),
+    ("[trees]\nhieght = 3\n", "s.toml: trees.hieght: unknown key (did you mean 'height'?)"),
+    ("[forrest]\ncount = 3\n", "s.toml: forrest: unknown section (did you mean 'forest'?)"),
+    ("[forest]\ncount = \"many\"\n", "s.toml: forest.count: must be an integer, got string 'many'"),
+    ("[forest]\ncount = 0\n", "s.toml: forest.count: must be >= 1, got 0"),
+    ("[forest]\narea = [1, 2, 3]\n", "s.toml: forest.area: must be an array of 2 values, got 3"),
+    ("[forest]\narea = [10, -2]\n", "s.toml: forest.area: must be >= 0, got [10.0, -2.0]"),
+    ("[forest]\nrandom_yaw = 1\n", "s.toml: forest.random_yaw: must be true or false, got integer 1"),
+    ("[scene]\nfidelity = \"papr\"\n", "s.toml: scene.fidelity: must be one of 'improved', 'paper', got 'papr' (did you mean 'paper'?)"),
+    ("[time]\nfps = nan\n", "s.toml: time.fps: must be a finite number, got nan"),
+    ("[time]\nframes = \"9-1\"\n", "s.toml: time.frames: frame range '9-1': '9-1' ends before it starts"),
+    ("[trees]\nleaf_grid = [1, 4]\n", "s.toml: trees.leaf_grid: must be >= 2, got [1, 4]"),
+    ("[trees]\nobj = \"missing.obj\"\n", "s.toml: trees.obj: file not found"),
+    ("trees = []\n", "s.toml: trees: needs at least one species, got none"),
+    ("trees = 3\n", "s.toml: trees: must be a table or an array of tables, got integer"),
+    ("forest = 3\n", "s.toml: forest: must be a table, got integer"),
+    ("[forest\ncount = 3\n", "s.toml: invalid TOML"),
+])
+def test_validation_names_file_key_and_problem(tmp_path, text, message):
+    p = write(tmp_path, text)
+    with pytest.raises(clsway.SceneError) as info:
+        clsway.load_scene(p)
+    assert message in str(info.value)
+    assert str(info.value).startswith(str(p))
+
+
+def test_missing_file_and_python_errors(tmp_path):
+    with pytest.raises(clsway.SceneError, match="file not found"):
+        clsway.load_scene(tmp_path / "nope.toml")
+    with pytest.raises(clsway.SceneError, match=r"<python scene>: forest.min_spacing: must be > 0, got -2"):
+        clsway.Scene(forest=clsway.ForestSpec(min_spacing=-2)).validate()
+    with pytest.raises(clsway.SceneError, match="trees: needs at least one species"):
+        scene_from_dict({"trees": []})
+
+
+def test_hash_depends_on_values_not_formatting(tmp_path):
+    a = clsway.load_scene(write(tmp_path, "[forest]\ncount = 2\narea = [20, 20]\n", "a.toml"))
+    b = clsway.load_scene(write(tmp_path, "# comment\n[forest]\narea = [20.0, 20.0]\ncount = 2\n", "b.toml"))
+    c = clsway.load_scene(write(tmp_path, "[forest]\ncount = 3\narea = [20, 20]\n", "c.toml"))
+    assert a.hash() == b.hash() != c.hash()
+
+
+def test_readme_documents_every_key():
+    readme = (ROOT / "README.md").read_text()
+    assert reference_markdown() in readme, "README's key table is stale: paste `clsway keys` into it"
+    for row in reference_markdown().splitlines()[2:]:
+        key = re.match(r"\| `([^`]+)`", row)[1]
+        assert f"`{key}`" in readme

@@ -1,0 +1,106 @@
+import json
+import os
+
+import numpy as np
+import pytest
+
+import clsway
+from clsway import cache as cache_mod
+
+
+@pytest.fixture(scope="module")
+def small_scene():
+    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=2, frames="1-3"),
+                        forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8),
+                        trees=[clsway.TreeSpec(preset="conifer")]).validate()
+
+
+@pytest.fixture(scope="module")
+def sim(small_scene):
+    return clsway.Simulation(small_scene)
+
+
+def test_topology_is_world_space_and_consistent(sim):
+    topo, forest = sim.topology, sim.forest
+    assert topo.tree_count == 2
+    assert topo.leaf_triangles.dtype == np.int32 and topo.leaf_triangles.max() < len(topo.leaf_rest_positions)
+    assert topo.branch_triangles.max() < len(topo.branch_rest_positions)
+    assert topo.leaf_rest_positions.dtype == np.float32
+    for tree in range(2):
+        m = forest.tree_transform[tree].reshape(3, 4).astype(np.float64)
+        t = forest.templates[forest.tree_template[tree]]
+        mine = topo.leaf_vertex_tree == tree
+        want = t.leaf_vertex_rest @ m[:, :3].T + m[:, 3]
+        np.testing.assert_allclose(topo.leaf_rest_positions[mine], want, atol=1e-4)
+    assert np.all(np.diff(topo.leaf_vertex_leaf) >= 0) and topo.leaf_vertex_leaf.max() + 1 == sum(
+        forest.templates[k].leaf_count for k in forest.tree_template)
+
+
+def test_stats_report_lattice_sizes(sim):
+    lat = sim.stats["templates"][0]["lattice"]
+    assert lat["particles"] > 1000 and len(lat["dims"]) == 3
+    assert sim.stats["voxel_particles"] == sim.particle_count > 0
+
+
+def test_frames_at_rest_and_voxels_on_request(sim):
+    frames = list(sim.run([1, 2], voxels=True))
+    assert [f.index for f in frames] == [1, 2]
+    for f in frames:
+        np.testing.assert_array_equal(f.leaf_positions, sim.topology.leaf_rest_positions)
+        assert f.voxel_positions.shape == (sim.particle_count, 3)
+        assert f.stats["nan_count"] == 0
+
+
+def test_cache_round_trip(small_scene, tmp_path):
+    out = tmp_path / "cache"
+    cache = clsway.simulate(small_scene, out, frames="1-3", progress=False)
+    assert cache.frames == [1, 2, 3]
+    assert sorted(p.name for p in (out / "frames").iterdir()) == ["frame.0001.npz", "frame.0002.npz", "frame.0003.npz"]
+    reopened = clsway.open_cache(out)
+    sim_topo = clsway.Simulation(small_scene).topology
+    for name, array in sim_topo.arrays().items():
+        np.testing.assert_array_equal(getattr(reopened.topology, name), array, err_msg=name)
+    f = reopened.frame(2)
+    assert f.index == 2 and f.leaf_positions.dtype == np.float32
+    np.testing.assert_array_equal(f.leaf_positions, sim_topo.leaf_rest_positions)
+    assert f.stats["step"] == 4
+    with pytest.raises(clsway.CacheError, match="frame 9 is not in this cache"):
+        reopened.frame(9)
+    # Static topology is written once: a second run over more frames does not rewrite it.
+    stamp = (out / "topology.npz").stat().st_mtime_ns
+    clsway.simulate(small_scene, out, frames="4", progress=False)
+    assert (out / "topology.npz").stat().st_mtime_ns == stamp
+    assert clsway.open_cache(out).frames == [1, 2, 3, 4]
+
+
+def test_cache_of_another_scene_is_refused(small_scene, tmp_path):
+    out = tmp_path / "cache"
+    clsway.simulate(small_scene, out, frames="1", progress=False)
+    other = clsway.Scene(forest=clsway.ForestSpec(count=1)).validate()
+    with pytest.raises(clsway.CacheError, match="written for scene hash"):
+        clsway.simulate(other, out, frames="1", progress=False)
+    with pytest.raises(clsway.CacheError, match="not a clsway cache"):
+        clsway.open_cache(tmp_path)
+
+
+def test_atomic_write_leaves_old_file_intact_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "f.bin"
+    cache_mod.atomic_write_bytes(target, b"old")
+
+    def broken_replace(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError):
+        cache_mod.atomic_write_bytes(target, b"new" * 1000)
+    monkeypatch.undo()
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]  # no temporary left behind
+
+
+def test_manifest_is_valid_json_after_every_frame(small_scene, tmp_path):
+    out = tmp_path / "c"
+    clsway.simulate(small_scene, out, frames="1-2", progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["format"] == "clsway-cache" and manifest["frames"] == [1, 2]
+    assert manifest["scene_hash"] == small_scene.hash()
