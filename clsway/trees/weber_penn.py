@@ -277,8 +277,8 @@ def _branch_mesh(builder: _Builder):
             b_ = base + k * sides + (m + 1) % sides
             c = a + sides
             d = b_ + sides
-            tris.append(np.stack([a, b_, d], 1))
-            tris.append(np.stack([a, d, c], 1))
+            # Interleaved (a,b,d),(a,d,c): each ring quad's two triangles are adjacent.
+            tris.append(np.stack([np.stack([a, b_, d], 1), np.stack([a, d, c], 1)], 1).reshape(-1, 3))
         polygons += (rings - 1) * sides
         base += rings * sides
     return (concat(verts, np.float32, 3), concat(tris, np.int32, 3), polygons,
