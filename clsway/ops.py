@@ -5,6 +5,8 @@ never copy to the host. Shapes and units are documented in the kernel's ``.cl`` 
 """
 from __future__ import annotations
 
+import numpy as np
+
 from .runtime import Runtime
 
 
@@ -12,3 +14,9 @@ def forest_place(rt: Runtime, count, vertex_tree, tree_vertex_start, tree_templa
                  tree_transform, template_pos, world_pos) -> None:
     rt.launch(rt.kernel("forest", "forest_place"), count, vertex_tree, tree_vertex_start,
               tree_template_start, tree_transform, template_pos, world_pos)
+
+
+def noise_advance(rt: Runtime, count, seed, step, sections, gain, section_zero, section_pole,
+                  noise_state, noise_value) -> None:
+    rt.launch(rt.kernel("noise", "noise_advance"), count, np.uint32(seed), np.uint32(step), np.int32(sections),
+              np.float32(gain), section_zero, section_pole, noise_state, noise_value)

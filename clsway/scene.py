@@ -125,6 +125,14 @@ class LeafSpec:
     d_tip: float = key(0.01, "1/s", "Leaf damper coefficient at the tip row.", positive)
 
 
+@dataclass
+class NoiseSpec:
+    beta: float = key(2.5, "", "Exponent of the 1/f^β noise driving every voxel particle (paper: 2.5).", in_range(0.0, 4.0))
+    amplitude: float = key(0.5, "m/s^2", "Standard deviation of the noise force per unit mass, per axis.", non_negative)
+    f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
+    f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the step rate fps x substeps, 19.2 Hz at the defaults; at most the Nyquist frequency).", positive)
+
+
 SECTIONS: dict[str, type] = {
     "scene": SceneInfo,
     "time": TimeSpec,
@@ -132,6 +140,7 @@ SECTIONS: dict[str, type] = {
     "forest": ForestSpec,
     "lattice": LatticeSpec,
     "leaves": LeafSpec,
+    "noise": NoiseSpec,
 }
 LIST_SECTIONS = {"trees"}
 
@@ -147,6 +156,7 @@ class Scene:
     forest: ForestSpec = field(default_factory=ForestSpec)
     lattice: LatticeSpec = field(default_factory=LatticeSpec)
     leaves: LeafSpec = field(default_factory=LeafSpec)
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
     source: Path | None = field(default=None, compare=False, repr=False)
 
     def validate(self) -> "Scene":
@@ -161,6 +171,12 @@ class Scene:
                 if not isinstance(item, cls):
                     raise SceneError(f"{origin}: {path}: must be a {cls.__name__}, got {type(item).__name__}")
                 _validate_section(item, origin, path)
+        if self.noise_f_max <= self.noise.f_min:
+            raise SceneError(f"{origin}: noise.f_max: must be > noise.f_min ({self.noise.f_min}), got {self.noise_f_max}")
+        nyquist = 0.5 / self.dt
+        if self.noise_f_max > nyquist:
+            raise SceneError(f"{origin}: noise.f_max: must be <= the step's Nyquist frequency {nyquist:g} Hz "
+                             f"(time.fps x time.substeps / 2), got {self.noise.f_max}")
         for i, tree in enumerate(self.trees):
             if tree.obj:
                 path = self.resolve(tree.obj)
@@ -193,6 +209,11 @@ class Scene:
     @property
     def frame_list(self) -> list[int]:
         return _frames.parse_frames(self.time.frames)
+
+    @property
+    def noise_f_max(self) -> float:
+        """The noise band's upper edge (Hz), defaulting to 0.2 x the step rate."""
+        return self.noise.f_max if self.noise.f_max is not None else 0.2 / self.dt
 
     @property
     def dt(self) -> float:

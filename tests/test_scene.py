@@ -81,3 +81,11 @@ def test_readme_documents_every_key():
     for row in reference_markdown().splitlines()[2:]:
         key = re.match(r"\| `([^`]+)`", row)[1]
         assert f"`{key}`" in readme
+
+
+def test_noise_band_must_fit_the_step(tmp_path):
+    with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be <= the step's Nyquist frequency 12 Hz"):
+        clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n[noise]\nf_max = 20\n"))
+    assert clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n")).noise_f_max == pytest.approx(4.8)
+    with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be > noise.f_min"):
+        clsway.load_scene(write(tmp_path, "[noise]\nf_min = 5\nf_max = 1\n"))

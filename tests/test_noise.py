@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+
+from clsway import noise
+from clsway.reference import noise as ref_noise
+from clsway.reference.philox import philox4x32
+
+DT = 1 / 96
+
+
+def test_philox_port_matches_random123_known_answer():
+    # Random123's published known-answer test for philox4x32-10.
+    out = philox4x32([[0, 0, 0, 0]], (0, 0))
+    assert out[0].tolist() == [0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8]
+    out = philox4x32([[0xFFFFFFFF] * 4], (0xFFFFFFFF, 0xFFFFFFFF))
+    assert out[0].tolist() == [0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD]
+
+
+def test_kernel_matches_reference(rt):
+    """Seeded random state, 20 steps, kernel vs NumPy. Box-Muller's log/cos differ in the last
+    bits between libm and the device, so: rtol 1e-4 of the signal's unit scale."""
+    f = noise.design(2.5, DT)
+    P = 37
+    rng = np.random.default_rng(3)
+    state = rng.standard_normal((P, 3, f.sections + 1)).astype(np.float32)
+    bank = noise.NoiseBank(rt, P, 2.5, DT, seed=11)
+    bank.d_state = rt.to_device(state)
+    ref_state = state.copy()
+    for step in range(20):
+        bank.advance(step)
+        want = ref_noise.noise_advance(11, step, f.gain, f.zero, f.pole, ref_state)
+    got = rt.to_host(bank.d_value, (P, 3), np.float32)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(rt.to_host(bank.d_state, state.shape, np.float32), ref_state, rtol=0, atol=1e-4)
+
+
+def test_white_normals_are_bit_identical_to_the_reference_words(rt):
+    """The kernel's random words equal the NumPy Philox port: the same seed gives the same signal
+    on any device (to Box-Muller's last-bit rounding)."""
+    f = noise.design(0.0, DT)  # no sections: output = white normals
+    bank = noise.NoiseBank(rt, 64, 0.0, DT, seed=5)
+    bank.advance(9)
+    got = rt.to_host(bank.d_value, (64, 3), np.float32)
+    want = ref_noise.white(64, 5, 9) * np.float32(f.gain)
+    np.testing.assert_allclose(got, want, rtol=2e-6, atol=2e-6)
+
+
+@pytest.mark.parametrize("beta", [0.0, 1.0, 2.0, 2.5, 3.0])
+def test_spectrum_falls_as_f_to_the_minus_beta_over_two_decades(beta):
+    signals = noise.noise_series(beta, 2 ** 14, 24, seed=1, dt=DT)
+    slope, freq, _ = noise.spectrum_slope(signals, DT, 0.05, 5.0)
+    assert freq[-1] / freq[0] > 80  # two decades, log-binned
+    assert slope == pytest.approx(-beta, abs=0.1)
+    assert signals.std() == pytest.approx(1.0, abs=0.15)  # unit variance, stationary from step 0
+    assert np.all(np.isfinite(signals))
+
+
+@pytest.mark.parametrize("beta", [1.0, 2.5])
+def test_signals_of_particles_and_axes_are_uncorrelated(beta):
+    s = noise.noise_series(beta, 2 ** 13, 30, seed=2, dt=DT).astype(np.float64)
+    # Increments: a finite record of red noise holds only a few cycles of its slowest band, so raw
+    # sample correlations scatter widely even for independent signals; increments do not.
+    c = np.corrcoef(np.diff(s, axis=1))
+    off = c[~np.eye(len(c), dtype=bool)]
+    assert np.abs(off).max() < 0.05
+    # Raw signals: across the 435 pairs the correlations average out to zero.
+    raw = np.corrcoef(s)[~np.eye(len(s), dtype=bool)]
+    assert abs(raw.mean()) < 0.05
+
+
+def test_same_seed_same_bits_whatever_the_work_group_size(rt, monkeypatch):
+    a = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
+    b = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
+    np.testing.assert_array_equal(a, b)
+    launch = type(rt).launch
+    monkeypatch.setattr(type(rt), "launch", lambda self, k, n, *args, local_size=64: launch(self, k, n, *args, local_size=8))
+    c = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
+    np.testing.assert_array_equal(a, c)
+    assert not np.array_equal(a, noise.noise_series(2.5, 64, 30, seed=8, device=rt))
+
+
+def test_design_rejects_bad_parameters():
+    with pytest.raises(ValueError, match="beta"):
+        noise.design(5.0, DT)
+    with pytest.raises(ValueError, match="f_min"):
+        noise.design(1.0, DT, f_min=2.0, f_max=1.0)
