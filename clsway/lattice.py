@@ -108,3 +108,21 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
         leaf_vertex_particle=leaf_p, leaf_vertex_voxel=leaf_v, leaf_vertex_R=leaf_R,
         bone_tip_particle=tip_p, bone_tip_voxel=tip_v, bone_tip_R=tip_R,
     )
+
+
+def box_lattice(nx: int, ny: int, nz: int, h: float = 1.0) -> Lattice:
+    """A dense box of nx x ny x nz voxels, no geometry registered: for analytic tests and plots."""
+    ijk = np.argwhere(np.ones((nx + 1, ny + 1, nz + 1), bool)).astype(np.int32)
+    index = -np.ones((nx + 1, ny + 1, nz + 1), np.int32)
+    index[tuple(ijk.T)] = np.arange(len(ijk), dtype=np.int32)
+    n_ijk = ijk[:, None, :] + NEIGHBOR_OFFSETS[None]
+    dims = np.array([nx, ny, nz])
+    inside = np.all((n_ijk >= 0) & (n_ijk <= dims), axis=2)
+    c = np.clip(n_ijk, 0, dims)
+    empty_i, empty_v, empty_f = np.zeros(0, np.int32), np.zeros((0, 3), np.int32), np.zeros(0, np.float32)
+    return Lattice(h=float(h), origin=np.zeros(3, np.float32), dims=(nx, ny, nz), voxel_count=nx * ny * nz,
+                   particle_ijk=ijk, particle_rest=(ijk * h).astype(np.float32),
+                   particle_neighbors=np.where(inside, index[c[..., 0], c[..., 1], c[..., 2]], -1).astype(np.int32),
+                   particle_pinned=(ijk[:, 1] == 0).astype(np.uint8),
+                   leaf_vertex_particle=empty_i, leaf_vertex_voxel=empty_v, leaf_vertex_R=empty_f,
+                   bone_tip_particle=empty_i, bone_tip_voxel=empty_v, bone_tip_R=empty_f)

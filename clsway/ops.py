@@ -20,3 +20,13 @@ def noise_advance(rt: Runtime, count, seed, step, sections, gain, section_zero, 
                   noise_state, noise_value) -> None:
     rt.launch(rt.kernel("noise", "noise_advance"), count, np.uint32(seed), np.uint32(step), np.int32(sections),
               np.float32(gain), section_zero, section_pole, noise_state, noise_value)
+
+
+def lattice_integrate(rt: Runtime, count, dt, k_link, k_tether, damping, noise_amplitude, particle_tree,
+                      tree_particle_start, tree_template_particle_start, tree_h, template_neighbors,
+                      template_pinned, particle_rest, noise_value, force_big, pos_in, vel_in,
+                      pos_out, vel_out, accel_out) -> None:
+    rt.launch(rt.kernel("lattice", "lattice_integrate"), count, np.float32(dt), np.float32(k_link),
+              np.float32(k_tether), np.float32(damping), np.float32(noise_amplitude), particle_tree,
+              tree_particle_start, tree_template_particle_start, tree_h, template_neighbors, template_pinned,
+              particle_rest, noise_value, force_big, pos_in, vel_in, pos_out, vel_out, accel_out)
