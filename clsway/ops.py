@@ -30,3 +30,51 @@ def lattice_integrate(rt: Runtime, count, dt, k_link, k_tether, damping, noise_a
               np.float32(k_tether), np.float32(damping), np.float32(noise_amplitude), particle_tree,
               tree_particle_start, tree_template_particle_start, tree_h, template_neighbors, template_pinned,
               particle_rest, noise_value, force_big, pos_in, vel_in, pos_out, vel_out, accel_out)
+
+
+def branches_drive(rt: Runtime, count, dt, r_min, damping, bone_tree, tree_bone_start, tree_template_bone_start,
+                   tree_particle_start, tree_scale, tree_h, template_tip_particle, template_tip_R, particle_accel,
+                   tip_pos, tip_vel, tip_target) -> None:
+    rt.launch(rt.kernel("branches", "branches_drive"), count, np.float32(dt), np.float32(r_min), np.float32(damping),
+              bone_tree, tree_bone_start, tree_template_bone_start, tree_particle_start, tree_scale, tree_h,
+              template_tip_particle, template_tip_R, particle_accel, tip_pos, tip_vel, tip_target)
+
+
+def branches_solve(rt: Runtime, count, dt, return_rate, keep_length, tree_bone_start, tree_template_bone_start,
+                   template_bone_parent, bone_rest_head, bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel,
+                   bone_head, bone_matrix) -> None:
+    rt.launch(rt.kernel("branches", "branches_solve"), count, np.float32(dt), np.float32(return_rate),
+              np.int32(keep_length), tree_bone_start, tree_template_bone_start, template_bone_parent, bone_rest_head,
+              bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head, bone_matrix, local_size=1)
+
+
+def branches_skin(rt: Runtime, count, vertex_tree, tree_vertex_start, tree_template_vertex_start, tree_bone_start,
+                  template_vertex_bones, template_vertex_weights, bone_matrix, vertex_rest, vertex_pos) -> None:
+    rt.launch(rt.kernel("branches", "branches_skin"), count, vertex_tree, tree_vertex_start,
+              tree_template_vertex_start, tree_bone_start, template_vertex_bones, template_vertex_weights,
+              bone_matrix, vertex_rest, vertex_pos)
+
+
+def leaves_drive(rt: Runtime, count, r_min, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                 template_leaf_vertex_start, tree_vertex_start, tree_template_vertex_start, template_vertex_particle,
+                 template_vertex_R, tree_particle_start, tree_scale, tree_h, particle_accel, leaf_driver,
+                 leaf_drive) -> None:
+    rt.launch(rt.kernel("leaves", "leaves_drive"), count, np.float32(r_min), leaf_tree, tree_leaf_start,
+              tree_template_leaf_start, template_leaf_vertex_start, tree_vertex_start, tree_template_vertex_start,
+              template_vertex_particle, template_vertex_R, tree_particle_start, tree_scale, tree_h, particle_accel,
+              leaf_driver, leaf_drive)
+
+
+def leaves_integrate(rt: Runtime, count, dt, alpha, step_dt, k0, k_petiole, k_tip, d0, d_petiole, d_tip, tie,
+                     vertex_tree, tree_vertex_start, tree_template_vertex_start, tree_leaf_start,
+                     tree_template_leaf_start, tree_bone_start, tree_scale, template_vertex_leaf,
+                     template_vertex_petiole, template_leaf_bone, template_spring_start, template_spring_other,
+                     template_spring_rest, template_spring_weight, bone_matrix_prev, bone_matrix, vertex_rest,
+                     leaf_driver, leaf_drive, pos_in, vel_in, pos_out, vel_out) -> None:
+    f32 = np.float32
+    rt.launch(rt.kernel("leaves", "leaves_integrate"), count, f32(dt), f32(alpha), f32(step_dt), f32(k0),
+              f32(k_petiole), f32(k_tip), f32(d0), f32(d_petiole), f32(d_tip), f32(tie), vertex_tree,
+              tree_vertex_start, tree_template_vertex_start, tree_leaf_start, tree_template_leaf_start,
+              tree_bone_start, tree_scale, template_vertex_leaf, template_vertex_petiole, template_leaf_bone,
+              template_spring_start, template_spring_other, template_spring_rest, template_spring_weight,
+              bone_matrix_prev, bone_matrix, vertex_rest, leaf_driver, leaf_drive, pos_in, vel_in, pos_out, vel_out)

@@ -115,20 +115,33 @@ class ForestSpec:
 class LatticeSpec:
     voxel_size: float | None = key(None, "m", "Voxel edge h (default: the median leaf length of the tree).", positive)
     shell: int = key(1, "voxels", "Empty voxels kept around the occupied ones.", at_least(0))
+    k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
+    k_tether: float = key(10.0, "1/s^2", "[beyond] Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Fidelity `paper`: 0.", non_negative)
+    damping: float = key(1.5, "1/s", "Velocity damping of the voxel particles.", non_negative)
 
 
 @dataclass
 class LeafSpec:
-    k_petiole: float = key(1.0, "1/s^2", "Leaf spring stiffness at the petiole row (paper: 0.01-1).", positive)
-    k_tip: float = key(0.01, "1/s^2", "Leaf spring stiffness at the tip row; falls linearly from the petiole.", positive)
-    d_petiole: float = key(1.0, "1/s", "Leaf damper coefficient at the petiole row (paper: 0.01-1).", positive)
-    d_tip: float = key(0.01, "1/s", "Leaf damper coefficient at the tip row.", positive)
+    stiffness: float = key(1000.0, "1/s^2", "Leaf spring stiffness scale k0: a spring's k = k0 (k_tip + (k_petiole - k_tip) w).", positive)
+    damping: float = key(10.0, "1/s", "Leaf damper scale D0: a spring's D = D0 (d_tip + (d_petiole - d_tip) w).", non_negative)
+    k_petiole: float = key(1.0, "", "Relative spring stiffness at the petiole row (paper: 0.01-1).", positive)
+    k_tip: float = key(0.01, "", "Relative spring stiffness at the tip row; falls linearly from the petiole.", positive)
+    d_petiole: float = key(1.0, "", "Relative damper coefficient at the petiole row (paper: 0.01-1).", non_negative)
+    d_tip: float = key(0.01, "", "Relative damper coefficient at the tip row.", non_negative)
+    r_min: float = key(0.25, "voxel edges", "[beyond] F = a_vp / R with R clamped below at r_min (the paper tears leaves at small R). Fidelity `paper`: F = 0 at R = 0.", positive)
+    tie: float = key(2.0, "", "[beyond] Petiole-to-twig tie stiffness, in units of the petiole springs' (the stiffest spring). Fidelity `paper`: no tie.", positive)
+
+
+@dataclass
+class BoneSpec:
+    return_rate: float = key(3.0, "1/s", "[beyond] Angular spring of each bone towards its rest direction in its parent's frame. Fidelity `paper`: 0.", non_negative)
+    damping: float = key(2.0, "1/s", "Velocity damping of the bone tips (end effectors).", non_negative)
 
 
 @dataclass
 class NoiseSpec:
     beta: float = key(2.5, "", "Exponent of the 1/f^β noise driving every voxel particle (paper: 2.5).", in_range(0.0, 4.0))
-    amplitude: float = key(0.5, "m/s^2", "Standard deviation of the noise force per unit mass, per axis.", non_negative)
+    amplitude: float = key(4.0, "m/s^2", "Standard deviation of the noise force per unit mass, per axis (4: leaves move ~1.5 cm RMS).", non_negative)
     f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
     f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the step rate fps x substeps, 19.2 Hz at the defaults; at most the Nyquist frequency).", positive)
 
@@ -140,6 +153,7 @@ SECTIONS: dict[str, type] = {
     "forest": ForestSpec,
     "lattice": LatticeSpec,
     "leaves": LeafSpec,
+    "bones": BoneSpec,
     "noise": NoiseSpec,
 }
 LIST_SECTIONS = {"trees"}
@@ -156,6 +170,7 @@ class Scene:
     forest: ForestSpec = field(default_factory=ForestSpec)
     lattice: LatticeSpec = field(default_factory=LatticeSpec)
     leaves: LeafSpec = field(default_factory=LeafSpec)
+    bones: BoneSpec = field(default_factory=BoneSpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     source: Path | None = field(default=None, compare=False, repr=False)
 
@@ -177,6 +192,13 @@ class Scene:
         if self.noise_f_max > nyquist:
             raise SceneError(f"{origin}: noise.f_max: must be <= the step's Nyquist frequency {nyquist:g} Hz "
                              f"(time.fps x time.substeps / 2), got {self.noise.f_max}")
+        # Explicit integration: the lattice's fastest mode (checkerboard, ~17.3 k_link) must stay
+        # within omega*dt <= 1.5 (stable up to 2).
+        omega = math.sqrt(17.3 * self.lattice.k_link + self.lattice.k_tether)
+        if omega * self.dt > 1.5:
+            limit = (1.5 / self.dt) ** 2 / 17.3
+            raise SceneError(f"{origin}: lattice.k_link: {self.lattice.k_link:g} is unstable at the time step {self.dt:.4g} s "
+                             f"(needs <= {limit:.0f}); lower lattice.k_link or raise time.substeps")
         for i, tree in enumerate(self.trees):
             if tree.obj:
                 path = self.resolve(tree.obj)

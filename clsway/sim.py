@@ -1,7 +1,15 @@
 """The simulation: a Model (what never changes, uploaded once) and a State (what changes every
-step), both on the OpenCL device; ``step`` reads top to bottom like SPEC §7."""
+step), both on the OpenCL device; :meth:`Simulation.step` reads top to bottom like SPEC §7.
+
+Layout: every entity (voxel particle, bone, branch vertex, leaf, leaf vertex) has forest-wide
+arrays, tree after tree. What trees of one template share (neighbour tables, springs, skin
+weights, registrations) is stored once per template (``template_*`` arrays, concatenated over
+templates); a kernel finds an element's template entry through ``tree_*_start`` and
+``tree_template_*_start`` (see ``template_index`` in kernels/common.h).
+"""
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -10,34 +18,75 @@ import numpy as np
 from . import ops
 from .forest import Forest, build_forest
 from .lattice import Lattice, build_lattice
+from .noise import NoiseBank
 from .runtime import Runtime, get_runtime
 from .scene import Scene
 from .topology import Frame, Topology
 
 
-@dataclass
-class ForestLayout:
-    """Where each tree's vertices and particles sit in the forest-wide arrays."""
-    tree_leaf_vertex_start: np.ndarray    # (T+1,) int32
-    tree_branch_vertex_start: np.ndarray  # (T+1,) int32
-    tree_particle_start: np.ndarray       # (T+1,) int32
-    tree_leaf_start: np.ndarray           # (T+1,) int32
+class SimulationError(RuntimeError):
+    """The run went bad (NaN, inf or a runaway speed); names the frame, the stage and the tree."""
 
 
 def _starts(sizes) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
 
 
-class Simulation:
-    """``Simulation(scene, device=None)``; ``for frame in sim.run(frames): ...``.
+@dataclass
+class Entity:
+    """Where one kind of element sits: per tree in the forest arrays, per template in the shared ones."""
+    tree_start: np.ndarray           # (T+1,) int32 first element of each tree in the forest arrays
+    tree_template_start: np.ndarray  # (T,) int32 first element of the tree's template in template arrays
+    element_tree: np.ndarray         # (N,) int32 tree of each element
 
-    The physics stages (small sway, wind) arrive with their issues; until then a step leaves
-    every particle at rest and frames carry the rest pose.
-    """
+    @property
+    def count(self) -> int:
+        return int(self.tree_start[-1])
+
+
+def _entity(forest: Forest, template_sizes: list[int]) -> Entity:
+    template_start = _starts(template_sizes)
+    sizes = [template_sizes[k] for k in forest.tree_template]
+    tree_start = _starts(sizes)
+    return Entity(tree_start, template_start[forest.tree_template].astype(np.int32),
+                  np.repeat(np.arange(forest.tree_count, dtype=np.int32), sizes))
+
+
+def _vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-vertex CSR of a template's leaf springs, each spring seen from both ends (gathers need
+    no atomics): start (Nt+1,), other (E,), rest (E,), weight (E,)."""
+    pairs = template.spring_pair.astype(np.int64)
+    owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    other = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.argsort(owner, kind="stable")
+    rest = np.tile(template.spring_rest, 2)[order]
+    weight = np.tile(template.spring_weight, 2)[order]
+    start = _starts(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))
+    return start, other[order].astype(np.int32), rest.astype(np.float32), weight.astype(np.float32)
+
+
+def leaf_substeps(template, spec, dt: float) -> int:
+    """Leaf substeps that keep every leaf spring, damper and tie stable: omega_max * dt_leaf <= 1
+    (Gershgorin bound on the stiffness: twice a vertex's summed k) and summed D * dt_leaf <= 0.5."""
+    start, _, _, weight = _vertex_springs(template)
+    k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * weight)
+    d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * weight)
+    owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
+    k_sum = np.bincount(owner, k, minlength=len(start) - 1)
+    d_sum = np.bincount(owner, d, minlength=len(start) - 1)
+    k_sum += spec.tie * spec.stiffness * spec.k_petiole * template.leaf_vertex_petiole
+    d_sum += spec.damping * spec.d_petiole * template.leaf_vertex_petiole
+    omega = math.sqrt(2.0 * float(k_sum.max(initial=0.0)))
+    return max(1, math.ceil(omega * dt), math.ceil(2.0 * float(d_sum.max(initial=0.0)) * dt))
+
+
+class Simulation:
+    """``Simulation(scene, device=None)``; ``for frame in sim.run(frames): ...``."""
 
     def __init__(self, scene: Scene, device=None):
         t0 = time.perf_counter()
         self.scene = scene.validate()
+        self.paper = scene.scene.fidelity == "paper"
         self.rt: Runtime = get_runtime(device)
         self.forest: Forest = build_forest(scene)
         t1 = time.perf_counter()
@@ -45,6 +94,7 @@ class Simulation:
                                         for t in self.forest.templates]
         t2 = time.perf_counter()
         self._build_model()
+        self._build_state()
         self.topology = self._build_topology()
         t3 = time.perf_counter()
         self.stats = self._build_stats()
@@ -52,82 +102,156 @@ class Simulation:
                                        "upload": round(t3 - t2, 3), "total": round(t3 - t0, 3)}
         self.step_count = 0
 
-    # Model ------------------------------------------------------------------------------
+    # Model: never changes ---------------------------------------------------------------
     def _build_model(self) -> None:
-        f, rt = self.forest, self.rt
-        tpl = [f.templates[k] for k in f.tree_template]
-        lat = [self.lattices[k] for k in f.tree_template]
-        self.layout = ForestLayout(
-            tree_leaf_vertex_start=_starts([len(t.leaf_vertex_rest) for t in tpl]),
-            tree_branch_vertex_start=_starts([len(t.branch_vertex_rest) for t in tpl]),
-            tree_particle_start=_starts([la.particle_count for la in lat]),
-            tree_leaf_start=_starts([t.leaf_count for t in tpl]),
-        )
-        self.leaf_vertex_count = int(self.layout.tree_leaf_vertex_start[-1])
-        self.branch_vertex_count = int(self.layout.tree_branch_vertex_start[-1])
-        self.particle_count = int(self.layout.tree_particle_start[-1])
-        self._d_transform = rt.to_device(f.tree_transform)
-        self.leaf_vertex_tree = np.repeat(np.arange(f.tree_count, dtype=np.int32), np.diff(self.layout.tree_leaf_vertex_start))
-        self.branch_vertex_tree = np.repeat(np.arange(f.tree_count, dtype=np.int32), np.diff(self.layout.tree_branch_vertex_start))
-        self.particle_tree = np.repeat(np.arange(f.tree_count, dtype=np.int32), np.diff(self.layout.tree_particle_start))
-        self.leaf_pos = self._place([t.leaf_vertex_rest for t in f.templates], self.leaf_vertex_tree,
-                                    self.layout.tree_leaf_vertex_start, self.leaf_vertex_count)
-        self.branch_pos = self._place([t.branch_vertex_rest for t in f.templates], self.branch_vertex_tree,
-                                      self.layout.tree_branch_vertex_start, self.branch_vertex_count)
-        self.particle_pos = self._place([la.particle_rest for la in self.lattices], self.particle_tree,
-                                        self.layout.tree_particle_start, self.particle_count)
+        f, rt, tpl, lat = self.forest, self.rt, self.forest.templates, self.lattices
+        up = rt.to_device
+        self.particles = _entity(f, [la.particle_count for la in lat])
+        self.bones = _entity(f, [t.bone_count for t in tpl])
+        self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
+        self.leaves = _entity(f, [t.leaf_count for t in tpl])
+        self.leaf_vertices = _entity(f, [len(t.leaf_vertex_rest) for t in tpl])
+        self.particle_count = self.particles.count
+        self.leaf_vertex_count = self.leaf_vertices.count
+        self.branch_vertex_count = self.branch_vertices.count
+        self.tree_scale = f.tree_scale.astype(np.float32)
+        self.tree_h = np.array([lat[k].h for k in f.tree_template], np.float32) * self.tree_scale
+        d = {}
+        d["transform"] = up(f.tree_transform)
+        d["tree_scale"], d["tree_h"] = up(self.tree_scale), up(self.tree_h)
+        for name in ("particles", "bones", "branch_vertices", "leaves", "leaf_vertices"):
+            e = getattr(self, name)
+            d[f"{name}.tree"], d[f"{name}.start"] = up(e.element_tree), up(e.tree_start)
+            d[f"{name}.template_start"] = up(e.tree_template_start)
+        cat = lambda arrays, dtype: np.ascontiguousarray(np.concatenate(arrays), dtype=dtype)
+        d["neighbors"] = up(cat([la.particle_neighbors for la in lat], np.int32))
+        d["pinned"] = up(cat([la.particle_pinned for la in lat], np.uint8))
+        d["bone_parent"] = up(cat([t.bone_parent for t in tpl], np.int32))
+        d["tip_particle"] = up(cat([la.bone_tip_particle for la in lat], np.int32))
+        d["tip_R"] = up(cat([la.bone_tip_R for la in lat], np.float32))
+        d["skin_bones"] = up(cat([t.branch_vertex_bones for t in tpl], np.int32))
+        d["skin_weights"] = up(cat([t.branch_vertex_weights for t in tpl], np.float32))
+        vertex_base = _starts([len(t.leaf_vertex_rest) for t in tpl])
+        d["leaf_vertex_start"] = up(np.concatenate([t.leaf_vertex_start[:-1] + vertex_base[k] for k, t in enumerate(tpl)]
+                                                   + [vertex_base[-1:]]).astype(np.int32))
+        d["leaf_bone"] = up(cat([t.leaf_bone for t in tpl], np.int32))
+        d["vertex_particle"] = up(cat([la.leaf_vertex_particle for la in lat], np.int32))
+        d["vertex_R"] = up(cat([la.leaf_vertex_R for la in lat], np.float32))
+        d["vertex_leaf"] = up(cat([np.repeat(np.arange(t.leaf_count), np.diff(t.leaf_vertex_start)) for t in tpl], np.int32))
+        d["vertex_petiole"] = up(cat([t.leaf_vertex_petiole for t in tpl], np.uint8))
+        springs = [_vertex_springs(t) for t in tpl]
+        edge_base = _starts([len(s[1]) for s in springs])
+        d["spring_start"] = up(np.concatenate([s[0][:-1] + edge_base[k] for k, s in enumerate(springs)]
+                                              + [edge_base[-1:]]).astype(np.int32))
+        d["spring_other"] = up(cat([s[1] for s in springs], np.int32))
+        d["spring_rest"] = up(cat([s[2] for s in springs], np.float32))
+        d["spring_weight"] = up(cat([s[3] for s in springs], np.float32))
+        self.dev = d
+        self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
+        # World rest poses, expanded from the templates on the device.
+        self.particle_rest = self._place(self.particles, [la.particle_rest for la in lat])
+        self.branch_rest = self._place(self.branch_vertices, [t.branch_vertex_rest for t in tpl])
+        self.leaf_rest = self._place(self.leaf_vertices, [t.leaf_vertex_rest for t in tpl])
+        self.bone_rest_head = self._place(self.bones, [t.bone_head for t in tpl])
+        self.bone_rest_tail = self._place(self.bones, [t.bone_tail for t in tpl])
 
-    def _place(self, per_template: list[np.ndarray], vertex_tree, tree_start, count) -> object:
-        """World rest positions of one entity, expanded from its templates on the device."""
-        rt, f = self.rt, self.forest
-        template_start = _starts([len(a) for a in per_template])
-        d_out = rt.empty(count * 12)
-        ops.forest_place(rt, count, rt.to_device(vertex_tree), rt.to_device(tree_start[:-1]),
-                         rt.to_device(template_start[f.tree_template]), self._d_transform,
-                         rt.to_device(np.concatenate(per_template).astype(np.float32)), d_out)
-        return d_out
-
-    def _build_topology(self) -> Topology:
-        f, L = self.forest, self.layout
-        leaf_tris, branch_tris, leaf_of_vertex = [], [], []
-        for tree, k in enumerate(f.tree_template):
-            t = f.templates[k]
-            leaf_tris.append(t.leaf_triangles + L.tree_leaf_vertex_start[tree])
-            branch_tris.append(t.branch_triangles + L.tree_branch_vertex_start[tree])
-            leaf_of_vertex.append(np.repeat(np.arange(t.leaf_count, dtype=np.int32), np.diff(t.leaf_vertex_start))
-                                  + L.tree_leaf_start[tree])
+    def _place(self, entity: Entity, per_template: list[np.ndarray]):
         rt = self.rt
-        return Topology(
-            leaf_triangles=np.concatenate(leaf_tris).astype(np.int32),
-            branch_triangles=np.concatenate(branch_tris).astype(np.int32),
-            leaf_rest_positions=rt.to_host(self.leaf_pos, (self.leaf_vertex_count, 3), np.float32),
-            branch_rest_positions=rt.to_host(self.branch_pos, (self.branch_vertex_count, 3), np.float32),
-            leaf_vertex_tree=self.leaf_vertex_tree, branch_vertex_tree=self.branch_vertex_tree,
-            leaf_vertex_leaf=np.concatenate(leaf_of_vertex).astype(np.int32),
-            tree_template=f.tree_template, tree_transform=f.tree_transform,
-        )
+        out = rt.empty(entity.count * 12)
+        template_start = _starts([len(a) for a in per_template])
+        ops.forest_place(rt, entity.count, rt.to_device(entity.element_tree), rt.to_device(entity.tree_start[:-1]),
+                         rt.to_device(template_start[self.forest.tree_template]), self.dev["transform"],
+                         rt.to_device(np.concatenate(per_template).astype(np.float32)), out)
+        return out
 
-    def _build_stats(self) -> dict:
-        f = self.forest
-        return {
-            "device": self.rt.description,
-            "trees": f.tree_count,
-            "templates": [dict(name=t.name, **t.counts(), lattice=la.stats()) for t, la in zip(f.templates, self.lattices)],
-            "leaf_vertices": self.leaf_vertex_count,
-            "branch_vertices": self.branch_vertex_count,
-            "voxel_particles": self.particle_count,
-            "leaf_triangles": int(len(self.topology.leaf_triangles)),
-            "branch_triangles": int(len(self.topology.branch_triangles)),
-        }
+    # State: changes every step ----------------------------------------------------------
+    def _build_state(self) -> None:
+        rt, s = self.rt, self.scene
+        P, B, L = self.particle_count, self.bones.count, self.leaves.count
+        copy = lambda src, n: self._copy(src, n * 12)
+        self.particle_pos = [copy(self.particle_rest, P), rt.empty(P * 12)]
+        self.particle_vel = [self._zeros(P * 12), rt.empty(P * 12)]
+        self.particle_accel = self._zeros(P * 12)
+        self.force_big = self._zeros(P * 12)
+        self.noise = NoiseBank(rt, P, s.noise.beta, s.dt, s.scene.seed, s.noise.f_min, s.noise_f_max)
+        self.tip_pos = copy(self.bone_rest_tail, B)
+        self.tip_vel = self._zeros(B * 12)
+        self.tip_target = rt.empty(B * 12)
+        self.bone_sum = rt.empty(B * 16)
+        self.bone_head = copy(self.bone_rest_head, B)
+        identity = np.tile(np.array([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0], np.float32), (B, 1))
+        self.bone_matrix = [rt.to_device(identity), rt.to_device(identity)]  # [previous step, this step]
+        self.branch_pos = copy(self.branch_rest, self.branch_vertex_count)
+        N = self.leaf_vertex_count
+        self.leaf_pos = [copy(self.leaf_rest, N), rt.empty(N * 12)]
+        self.leaf_vel = [self._zeros(N * 12), rt.empty(N * 12)]
+        self.leaf_driver = rt.to_device(-np.ones(max(L, 1), np.int32))
+        self.leaf_drive = self._zeros(L * 12)
+
+    def _zeros(self, nbytes: int):
+        return self.rt.to_device(np.zeros(max(nbytes // 4, 1), np.float32))
+
+    def _copy(self, src, nbytes: int):
+        import pyopencl as cl
+        out = self.rt.empty(nbytes)
+        if nbytes:
+            cl.enqueue_copy(self.rt.queue, out, src, byte_count=nbytes)
+        return out
 
     # Stepping ---------------------------------------------------------------------------
     def step(self) -> None:
-        """One simulation step (SPEC §7). At rest until the physics stages land."""
+        """One simulation step, SPEC §7 (wind arrives with its issue; F_big stays 0 until then)."""
+        s, d, rt, dt = self.scene, self.dev, self.rt, self.scene.dt
+        paper = self.paper
+        # noise -> F_small (noise + inter-particle + tether), integrate voxel particles, a_vp recorded
+        self.noise.advance(self.step_count)
+        P = self.particles
+        ops.lattice_integrate(rt, P.count, dt, s.lattice.k_link, 0.0 if paper else s.lattice.k_tether,
+                              s.lattice.damping, s.noise.amplitude, d["particles.tree"], d["particles.start"],
+                              d["particles.template_start"], d["tree_h"], d["neighbors"], d["pinned"],
+                              self.particle_rest, self.noise.d_value, self.force_big,
+                              self.particle_pos[0], self.particle_vel[0], self.particle_pos[1], self.particle_vel[1],
+                              self.particle_accel)
+        self.particle_pos.reverse()
+        self.particle_vel.reverse()
+        # effectors: F = a/R, integrate; IK over each tree's bones, then SSD skinning
+        r_min = 0.0 if paper else s.leaves.r_min
+        ops.branches_drive(rt, self.bones.count, dt, r_min, s.bones.damping, d["bones.tree"], d["bones.start"],
+                           d["bones.template_start"], d["particles.start"], d["tree_scale"], d["tree_h"],
+                           d["tip_particle"], d["tip_R"], self.particle_accel, self.tip_pos, self.tip_vel,
+                           self.tip_target)
+        self.bone_matrix.reverse()
+        ops.branches_solve(rt, self.forest.tree_count, dt, 0.0 if paper else s.bones.return_rate, 0 if paper else 1,
+                           d["bones.start"], d["bones.template_start"], d["bone_parent"], self.bone_rest_head,
+                           self.bone_rest_tail, self.tip_target, self.bone_sum, self.tip_pos, self.tip_vel,
+                           self.bone_head, self.bone_matrix[1])
+        ops.branches_skin(rt, self.branch_vertex_count, d["branch_vertices.tree"], d["branch_vertices.start"],
+                          d["branch_vertices.template_start"], d["bones.start"], d["skin_bones"], d["skin_weights"],
+                          self.bone_matrix[1], self.branch_rest, self.branch_pos)
+        # leaves: driver (steps 1-2), springs + drive + petiole tie (step 3), integrate
+        ops.leaves_drive(rt, self.leaves.count, r_min, d["leaves.tree"], d["leaves.start"], d["leaves.template_start"],
+                         d["leaf_vertex_start"], d["leaf_vertices.start"], d["leaf_vertices.template_start"],
+                         d["vertex_particle"], d["vertex_R"], d["particles.start"], d["tree_scale"], d["tree_h"],
+                         self.particle_accel, self.leaf_driver, self.leaf_drive)
+        n = self.leaf_substeps
+        lv = s.leaves
+        for k in range(n):
+            ops.leaves_integrate(rt, self.leaf_vertex_count, dt / n, (k + 1) / n, dt, lv.stiffness, lv.k_petiole,
+                                 lv.k_tip, lv.damping, lv.d_petiole, lv.d_tip, 0.0 if paper else lv.tie,
+                                 d["leaf_vertices.tree"], d["leaf_vertices.start"], d["leaf_vertices.template_start"],
+                                 d["leaves.start"], d["leaves.template_start"], d["bones.start"], d["tree_scale"],
+                                 d["vertex_leaf"], d["vertex_petiole"], d["leaf_bone"], d["spring_start"],
+                                 d["spring_other"], d["spring_rest"], d["spring_weight"], self.bone_matrix[0],
+                                 self.bone_matrix[1], self.leaf_rest, self.leaf_driver, self.leaf_drive,
+                                 self.leaf_pos[0], self.leaf_vel[0], self.leaf_pos[1], self.leaf_vel[1])
+            self.leaf_pos.reverse()
+            self.leaf_vel.reverse()
         self.step_count += 1
 
     def run(self, frames, voxels: bool = False):
         """Yield a :class:`Frame` for each frame number in ``frames`` (ascending), stepping
-        ``substeps`` per frame from the previous one."""
+        ``substeps`` per frame from the previous one. Raises :class:`SimulationError` (after the
+        good frames have been yielded) when a stage produces NaN, inf or a runaway speed."""
         frames = sorted(int(x) for x in frames)
         current = frames[0] - 1 if frames else 0
         for index in frames:
@@ -137,11 +261,72 @@ class Simulation:
             current = index
             yield self._frame(index, voxels, time.perf_counter() - started)
 
+    # Frames and checks --------------------------------------------------------------------
+    SPEED_LIMIT = 100.0  # m/s: nothing in a swaying tree moves this fast
+
     def _frame(self, index: int, voxels: bool, seconds: float) -> Frame:
         rt = self.rt
-        leaf = rt.to_host(self.leaf_pos, (self.leaf_vertex_count, 3), np.float32)
-        branch = rt.to_host(self.branch_pos, (self.branch_vertex_count, 3), np.float32)
-        stats = {"step": self.step_count, "seconds": round(seconds, 4),
-                 "nan_count": int(np.count_nonzero(~np.isfinite(leaf)) + np.count_nonzero(~np.isfinite(branch)))}
-        vox = rt.to_host(self.particle_pos, (self.particle_count, 3), np.float32) if voxels else None
-        return Frame(index, leaf, branch, stats, vox)
+        host = lambda buf, n: rt.to_host(buf, (n, 3), np.float32)
+        particle_pos, particle_vel = host(self.particle_pos[0], self.particle_count), host(self.particle_vel[0], self.particle_count)
+        tips = host(self.tip_pos, self.bones.count)
+        branch = host(self.branch_pos, self.branch_vertex_count)
+        leaf, leaf_vel = host(self.leaf_pos[0], self.leaf_vertex_count), host(self.leaf_vel[0], self.leaf_vertex_count)
+        checks = [("lattice", particle_pos, self.particles), ("lattice", particle_vel, self.particles),
+                  ("branches", tips, self.bones), ("branches", branch, self.branch_vertices),
+                  ("leaves", leaf, self.leaf_vertices), ("leaves", leaf_vel, self.leaf_vertices)]
+        nan_count = 0
+        for stage, array, entity in checks:
+            bad = ~np.isfinite(array).all(axis=1)
+            nan_count += int(bad.sum())
+            if bad.any():
+                tree = int(entity.element_tree[np.argmax(bad)])
+                raise SimulationError(f"frame {index}: stage {stage!r} produced NaN/inf in tree {tree} "
+                                      f"({int(bad.sum())} elements); earlier frames are kept")
+        speeds = {"lattice": (particle_vel, self.particles), "leaves": (leaf_vel, self.leaf_vertices)}
+        stats = {"step": self.step_count, "seconds": round(seconds, 4), "nan_count": nan_count}
+        for stage, (vel, entity) in speeds.items():
+            speed = np.linalg.norm(vel, axis=1) if len(vel) else np.zeros(1)
+            stats[f"max_speed_{stage}"] = float(speed.max())
+            if speed.max() > self.SPEED_LIMIT:
+                tree = int(entity.element_tree[np.argmax(speed)])
+                raise SimulationError(f"frame {index}: stage {stage!r} reached {speed.max():.3g} m/s in tree {tree} "
+                                      f"(limit {self.SPEED_LIMIT:g} m/s); earlier frames are kept")
+        return Frame(index, leaf, branch, stats, particle_pos if voxels else None)
+
+    def _build_topology(self) -> Topology:
+        f = self.forest
+        lv, bv = self.leaf_vertices, self.branch_vertices
+        leaf_tris, branch_tris, leaf_of_vertex = [], [], []
+        for tree, k in enumerate(f.tree_template):
+            t = f.templates[k]
+            leaf_tris.append(t.leaf_triangles + lv.tree_start[tree])
+            branch_tris.append(t.branch_triangles + bv.tree_start[tree])
+            leaf_of_vertex.append(np.repeat(np.arange(t.leaf_count, dtype=np.int32), np.diff(t.leaf_vertex_start))
+                                  + self.leaves.tree_start[tree])
+        rt = self.rt
+        return Topology(
+            leaf_triangles=np.concatenate(leaf_tris).astype(np.int32),
+            branch_triangles=np.concatenate(branch_tris).astype(np.int32),
+            leaf_rest_positions=rt.to_host(self.leaf_rest, (self.leaf_vertex_count, 3), np.float32),
+            branch_rest_positions=rt.to_host(self.branch_rest, (self.branch_vertex_count, 3), np.float32),
+            leaf_vertex_tree=lv.element_tree, branch_vertex_tree=bv.element_tree,
+            leaf_vertex_leaf=np.concatenate(leaf_of_vertex).astype(np.int32),
+            tree_template=f.tree_template, tree_transform=f.tree_transform,
+        )
+
+    def _build_stats(self) -> dict:
+        f = self.forest
+        return {
+            "device": self.rt.description,
+            "fidelity": self.scene.scene.fidelity,
+            "trees": f.tree_count,
+            "templates": [dict(name=t.name, **t.counts(), lattice=la.stats()) for t, la in zip(f.templates, self.lattices)],
+            "leaf_vertices": self.leaf_vertex_count,
+            "branch_vertices": self.branch_vertex_count,
+            "voxel_particles": self.particle_count,
+            "bones": self.bones.count,
+            "leaf_triangles": int(len(self.topology.leaf_triangles)),
+            "branch_triangles": int(len(self.topology.branch_triangles)),
+            "dt": self.scene.dt,
+            "leaf_substeps": self.leaf_substeps,
+        }

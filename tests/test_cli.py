@@ -12,7 +12,7 @@ def clsway(*args, cwd=None):
                           cwd=cwd or ROOT, timeout=300)
 
 
-TINY = '[scene]\nname = "tiny"\n[time]\nframes = "1-2"\nsubsteps = 1\n[trees]\npreset = "conifer"\n'
+TINY = '[scene]\nname = "tiny"\n[time]\nframes = "1-2"\n[trees]\npreset = "conifer"\n'
 
 
 def test_devices_lists_the_default():

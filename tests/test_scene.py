@@ -85,7 +85,12 @@ def test_readme_documents_every_key():
 
 def test_noise_band_must_fit_the_step(tmp_path):
     with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be <= the step's Nyquist frequency 12 Hz"):
-        clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n[noise]\nf_max = 20\n"))
-    assert clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n")).noise_f_max == pytest.approx(4.8)
+        clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n[lattice]\nk_link = 50\n[noise]\nf_max = 20\n"))
+    assert clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n[lattice]\nk_link = 50\n")).noise_f_max == pytest.approx(4.8)
     with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be > noise.f_min"):
         clsway.load_scene(write(tmp_path, "[noise]\nf_min = 5\nf_max = 1\n"))
+
+
+def test_unstable_lattice_step_is_refused(tmp_path):
+    with pytest.raises(clsway.SceneError, match=r"lattice.k_link: 400 is unstable at the time step 0.04167 s \(needs <= 75\); lower lattice.k_link or raise time.substeps"):
+        clsway.load_scene(write(tmp_path, "[time]\nsubsteps = 1\n"))

@@ -10,7 +10,7 @@ from clsway import cache as cache_mod
 
 @pytest.fixture(scope="module")
 def small_scene():
-    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=2, frames="1-3"),
+    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=4, frames="1-3"),
                         forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8),
                         trees=[clsway.TreeSpec(preset="conifer")]).validate()
 
@@ -42,13 +42,26 @@ def test_stats_report_lattice_sizes(sim):
     assert sim.stats["voxel_particles"] == sim.particle_count > 0
 
 
-def test_frames_at_rest_and_voxels_on_request(sim):
+def test_without_noise_the_forest_stays_at_rest(small_scene):
+    import dataclasses
+    calm = dataclasses.replace(small_scene, noise=clsway.NoiseSpec(amplitude=0.0))
+    sim = clsway.Simulation(calm)
     frames = list(sim.run([1, 2], voxels=True))
     assert [f.index for f in frames] == [1, 2]
     for f in frames:
-        np.testing.assert_array_equal(f.leaf_positions, sim.topology.leaf_rest_positions)
+        # World-space float32 (trees up to ~20 m from the origin): round-off leaves ~10 um.
+        np.testing.assert_allclose(f.leaf_positions, sim.topology.leaf_rest_positions, atol=1e-4)
+        np.testing.assert_allclose(f.branch_positions, sim.topology.branch_rest_positions, atol=1e-4)
         assert f.voxel_positions.shape == (sim.particle_count, 3)
         assert f.stats["nan_count"] == 0
+
+
+def test_noise_moves_the_forest_and_voxels_on_request(sim):
+    frame = list(sim.run([1, 2], voxels=True))[-1]
+    moved = np.linalg.norm(frame.leaf_positions - sim.topology.leaf_rest_positions, axis=1)
+    assert 1e-4 < np.sqrt((moved ** 2).mean()) < 0.2
+    assert frame.voxel_positions.shape == (sim.particle_count, 3)
+    assert frame.stats["max_speed_leaves"] < 10
 
 
 def test_cache_round_trip(small_scene, tmp_path):
@@ -62,8 +75,11 @@ def test_cache_round_trip(small_scene, tmp_path):
         np.testing.assert_array_equal(getattr(reopened.topology, name), array, err_msg=name)
     f = reopened.frame(2)
     assert f.index == 2 and f.leaf_positions.dtype == np.float32
-    np.testing.assert_array_equal(f.leaf_positions, sim_topo.leaf_rest_positions)
-    assert f.stats["step"] == 4
+    # Same scene, same device: a fresh run gives the cached frame bit for bit.
+    fresh = list(clsway.Simulation(small_scene).run([1, 2]))[-1]
+    np.testing.assert_array_equal(f.leaf_positions, fresh.leaf_positions)
+    np.testing.assert_array_equal(f.branch_positions, fresh.branch_positions)
+    assert f.stats["step"] == 8
     with pytest.raises(clsway.CacheError, match="frame 9 is not in this cache"):
         reopened.frame(9)
     # Static topology is written once: a second run over more frames does not rewrite it.
