@@ -41,11 +41,12 @@ def branches_drive(rt: Runtime, count, dt, r_min, damping, bone_tree, tree_bone_
 
 
 def branches_solve(rt: Runtime, count, dt, return_rate, keep_length, tree_bone_start, tree_template_bone_start,
-                   template_bone_parent, bone_rest_head, bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel,
-                   bone_head, bone_matrix) -> None:
+                   template_bone_parent, bone_rest_head, bone_rest_tail, tip_target, bone_sum,
+                   tip_pos, tip_vel, bone_head, bone_matrix) -> None:
     rt.launch(rt.kernel("branches", "branches_solve"), count, np.float32(dt), np.float32(return_rate),
               np.int32(keep_length), tree_bone_start, tree_template_bone_start, template_bone_parent, bone_rest_head,
-              bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head, bone_matrix, local_size=1)
+              bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head, bone_matrix,
+              local_size=1)
 
 
 def branches_skin(rt: Runtime, count, vertex_tree, tree_vertex_start, tree_template_vertex_start, tree_bone_start,

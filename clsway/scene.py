@@ -134,7 +134,7 @@ class LeafSpec:
 
 @dataclass
 class BoneSpec:
-    return_rate: float = key(3.0, "1/s", "[beyond] Angular spring of each bone towards its rest direction in its parent's frame. Fidelity `paper`: 0.", non_negative)
+    return_rate: float = key(3.0, "1/s", "[beyond] Return spring of every bone tip (end effector) towards its rest position, so that the tree returns to rest with the lattice. Fidelity `paper`: 0.", non_negative)
     damping: float = key(2.0, "1/s", "Velocity damping of the bone tips (end effectors).", non_negative)
 
 

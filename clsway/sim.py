@@ -105,7 +105,7 @@ class Simulation:
     # Model: never changes ---------------------------------------------------------------
     def _build_model(self) -> None:
         f, rt, tpl, lat = self.forest, self.rt, self.forest.templates, self.lattices
-        up = rt.to_device
+        up = lambda array: array  # collected on the host first, uploaded together below
         self.particles = _entity(f, [la.particle_count for la in lat])
         self.bones = _entity(f, [t.bone_count for t in tpl])
         self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
@@ -146,7 +146,8 @@ class Simulation:
         d["spring_other"] = up(cat([s[1] for s in springs], np.int32))
         d["spring_rest"] = up(cat([s[2] for s in springs], np.float32))
         d["spring_weight"] = up(cat([s[3] for s in springs], np.float32))
-        self.dev = d
+        self.model = d  # host copies: what the references are fed in tests
+        self.dev = {k: rt.to_device(v) for k, v in d.items()}
         self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
         # World rest poses, expanded from the templates on the device.
         self.particle_rest = self._place(self.particles, [la.particle_rest for la in lat])

@@ -22,8 +22,10 @@
  *   bone_head                (B,3)   float32  out: solved heads (m)
  *   bone_matrix              (B,12)  float32  out: row-major 3x4 SSD transform, rest world -> now
  * Scalars: dt (s); r_min (units of h; <= 0: the paper's F = 0 at R = 0); damping (1/s);
- *          return_rate (1/s, angular spring towards the rest direction in the parent's frame;
- *          0 for none); keep_length (1: IK keeps bone lengths; 0: bones stretch, as in the paper).
+ *          return_rate (1/s: each tip target is pulled towards its rest position, so that the tree
+ *          returns to its rest pose when the lattice does; 0 for none. A parent-relative angular
+ *          spring was tried and is unstable here: IK keeps children's tips where they were while
+ *          their heads ride on the returning parents, and the crown's short bones over-rotate); keep_length (1: IK keeps bone lengths; 0: bones stretch, as in the paper).
  */
 #include "common.h"
 
@@ -119,7 +121,13 @@ __kernel void branches_solve(const int count,
     const int first = tree_bone_start[tree], last = tree_bone_start[tree + 1];
     const int tfirst = tree_template_bone_start[tree];
     const float relax = 1.0f - exp(-return_rate * dt);
-    for (int b = first; b < last; ++b) vstore4((float4)(0.0f), b, bone_sum);
+    for (int b = first; b < last; ++b) {
+        vstore4((float4)(0.0f), b, bone_sum);
+        if (relax > 0.0f) {
+            const float3 target = vload3(b, tip_target);
+            vstore3(target + relax * (vload3(b, bone_rest_tail) - target), b, tip_target);
+        }
+    }
     if (keep_length) {
         /* Backward: a bone's tail target is the mean of its own effector's and its children's heads. */
         for (int b = last - 1; b >= first; --b) {
@@ -149,22 +157,10 @@ __kernel void branches_solve(const int count,
         const int pb = first + parent;
         /* A child's head is where its parent now carries the child's rest head. */
         const float3 head = parent < 0 ? head0 : affine_apply(bone_matrix + 12 * pb, head0);
-        float parent_rot[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-        if (parent >= 0)
-            for (int k = 0; k < 3; ++k) {
-                parent_rot[3 * k] = bone_matrix[12 * pb + 4 * k];
-                parent_rot[3 * k + 1] = bone_matrix[12 * pb + 4 * k + 1];
-                parent_rot[3 * k + 2] = bone_matrix[12 * pb + 4 * k + 2];
-            }
         const float3 target = vload3(b, tip_target);
         float3 dir = target - head;
         float len = length(dir);
         dir = len > 0.0f ? dir / len : dir0;
-        if (relax > 0.0f) {
-            const float3 rest_dir = mat3_apply(parent_rot, dir0);
-            const float3 blended = dir + relax * (rest_dir - dir);
-            dir = length(blended) > 0.0f ? normalize(blended) : rest_dir;
-        }
         if (keep_length) len = len0;
         const float3 tail = head + len * dir;
         /* SSD transform: v' = head + R S (v - head0), S stretching along dir0 by len/len0. */

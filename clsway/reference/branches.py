@@ -36,7 +36,8 @@ def rotation_between(a, b):
 
 
 def branches_solve(dt, return_rate, keep_length, tree_bone_start, tree_template_bone_start, template_bone_parent,
-                   bone_rest_head, bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head, bone_matrix):
+                   bone_rest_head, bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head,
+                   bone_matrix):
     relax = 1.0 - np.exp(-return_rate * dt)
     starts = np.asarray(tree_bone_start)
     for tree in range(len(starts) - 1):
@@ -44,6 +45,8 @@ def branches_solve(dt, return_rate, keep_length, tree_bone_start, tree_template_
         tfirst = int(tree_template_bone_start[tree])
         parent_of = lambda b: int(template_bone_parent[tfirst + b - first])
         bone_sum[first:last] = 0
+        if relax > 0:
+            tip_target[first:last] += relax * (bone_rest_tail[first:last] - tip_target[first:last])
         if keep_length:
             for b in range(last - 1, first - 1, -1):
                 target = (tip_target[b] + bone_sum[b, :3]) / (1 + bone_sum[b, 3])
@@ -67,14 +70,9 @@ def branches_solve(dt, return_rate, keep_length, tree_bone_start, tree_template_
             d0 = (t0 - h0) / len0
             pm = None if p < 0 else bone_matrix[first + p].reshape(3, 4).astype(np.float64)
             head = h0 if p < 0 else pm[:, :3] @ h0 + pm[:, 3]
-            parent_rot = np.eye(3) if p < 0 else pm[:, :3]
             d = tip_target[b] - head
             length = np.linalg.norm(d)
             d = d / length if length > 0 else d0
-            if relax > 0:
-                rest_dir = parent_rot @ d0
-                blended = d + relax * (rest_dir - d)
-                d = blended / np.linalg.norm(blended) if np.linalg.norm(blended) > 0 else rest_dir
             if keep_length:
                 length = len0
             tail = head + length * d
