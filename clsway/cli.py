@@ -13,6 +13,7 @@ from .cache import CacheError
 from .frames import parse_frames
 from .runtime import DeviceError
 from .scene import SceneError, reference_markdown
+from .sim import SimulationError
 
 
 def _fail(message: str, code: int):
@@ -67,7 +68,7 @@ def simulate(scene, output, frames, device, voxels, quiet):
         _fail(f"--frames: {exc.message}", 2)
     except SceneError as exc:
         _fail(str(exc), 2)
-    except (DeviceError, CacheError) as exc:
+    except (DeviceError, CacheError, SimulationError) as exc:
         _fail(str(exc), 1)
     if not quiet:
         click.echo(f"wrote {len(cache.frames)} frames to {output}")

@@ -26,6 +26,7 @@ class Lattice:
     dims: tuple[int, int, int]       # voxels of the box along x, y, z
     voxel_count: int                 # occupied voxels plus shell
     particle_ijk: np.ndarray         # (P,3) int32 corner index in the box
+    particle_key: np.ndarray         # (P,) uint32 corner index independent of shell and sparsity (noise key)
     particle_rest: np.ndarray        # (P,3) float32 m, rest position
     particle_neighbors: np.ndarray   # (P,26) int32 particle index per NEIGHBOR_OFFSETS, -1 where absent
     particle_pinned: np.ndarray      # (P,) uint8 1 for the bottom layer (the trunk base)
@@ -56,7 +57,38 @@ def _bone_samples(template: TreeTemplate, h: float) -> np.ndarray:
     return head[bone] + (tail - head)[bone] * t[:, None]
 
 
-def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1) -> Lattice:
+def corner_key(ijk_geo: np.ndarray) -> np.ndarray:
+    """Pack corner indices relative to the geometry's box (x, z in [-1024, 1023], y in [0, 1023])
+    into one uint32: the noise key of a corner, the same however the lattice is thinned."""
+    x, y, z = (ijk_geo[:, k].astype(np.int64) for k in range(3))
+    if len(x) and (x.min() < -1024 or x.max() > 1023 or z.min() < -1024 or z.max() > 1023 or y.min() < 0 or y.max() > 1023):
+        raise ValueError("lattice too large for the noise key: at most 2048 x 1024 x 2048 voxels; raise lattice.voxel_size")
+    return (((x + 1024) << 21) | ((z + 1024) << 10) | y).astype(np.uint32)
+
+
+def _box_dilate(grid: np.ndarray, r: int) -> np.ndarray:
+    """Dilation by a (2r+1)^3 cube, separably: a window count along each axis (cumulative sums)."""
+    out = grid
+    for axis in range(3):
+        c = np.cumsum(out, axis=axis, dtype=np.int32)
+        c = np.concatenate([np.zeros_like(np.take(c, [0], axis=axis)), c], axis=axis)
+        n = out.shape[axis]
+        hi = np.clip(np.arange(n) + r + 1, 0, n)
+        lo = np.clip(np.arange(n) - r, 0, n)
+        out = (np.take(c, hi, axis=axis) - np.take(c, lo, axis=axis)) > 0
+    return out
+
+
+def _close(occupied: np.ndarray, r: int) -> np.ndarray:
+    """Morphological closing by a cube of radius r: the crown as a solid, gaps up to 2r filled.
+    Padded so that the erosion does not eat in from the box's faces."""
+    padded = np.pad(occupied, r)
+    closed = ~_box_dilate(~_box_dilate(padded, r), r)
+    return occupied | closed[r:-r, r:-r, r:-r]
+
+
+def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1, fill: int = 8) -> Lattice:
+    """``fill``: radius (voxels) of the closing that makes the crown solid (0: geometry only)."""
     h = float(voxel_size or template.leaf_length_median)
     if not h > 0:
         raise ValueError(f"tree template {template.name!r}: voxel size must be > 0, got {h}")
@@ -70,6 +102,8 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     voxels = np.clip(np.floor((occupying - origin) / h).astype(np.int64), 0, dims - 1)
     occupied = np.zeros(dims, bool)
     occupied[tuple(voxels.T)] = True
+    if fill:
+        occupied = _close(occupied, int(fill))
     for _ in range(shell):
         grown = occupied.copy()
         for o in NEIGHBOR_OFFSETS:
@@ -103,7 +137,8 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     tip_p, tip_v, tip_R = register(template.bone_tail.astype(np.float64))
     return Lattice(
         h=h, origin=origin.astype(np.float32), dims=tuple(int(d) for d in dims), voxel_count=int(occupied.sum()),
-        particle_ijk=particle_ijk, particle_rest=(origin + particle_ijk * h).astype(np.float32),
+        particle_ijk=particle_ijk, particle_key=corner_key(particle_ijk - np.array([shell, 0, shell])),
+        particle_rest=(origin + particle_ijk * h).astype(np.float32),
         particle_neighbors=neighbors, particle_pinned=(particle_ijk[:, 1] == 0).astype(np.uint8),
         leaf_vertex_particle=leaf_p, leaf_vertex_voxel=leaf_v, leaf_vertex_R=leaf_R,
         bone_tip_particle=tip_p, bone_tip_voxel=tip_v, bone_tip_R=tip_R,
@@ -121,7 +156,7 @@ def box_lattice(nx: int, ny: int, nz: int, h: float = 1.0) -> Lattice:
     c = np.clip(n_ijk, 0, dims)
     empty_i, empty_v, empty_f = np.zeros(0, np.int32), np.zeros((0, 3), np.int32), np.zeros(0, np.float32)
     return Lattice(h=float(h), origin=np.zeros(3, np.float32), dims=(nx, ny, nz), voxel_count=nx * ny * nz,
-                   particle_ijk=ijk, particle_rest=(ijk * h).astype(np.float32),
+                   particle_ijk=ijk, particle_key=corner_key(ijk), particle_rest=(ijk * h).astype(np.float32),
                    particle_neighbors=np.where(inside, index[c[..., 0], c[..., 1], c[..., 2]], -1).astype(np.int32),
                    particle_pinned=(ijk[:, 1] == 0).astype(np.uint8),
                    leaf_vertex_particle=empty_i, leaf_vertex_voxel=empty_v, leaf_vertex_R=empty_f,

@@ -12,8 +12,8 @@ The kernel (kernels/noise.cl) filters white normals through first-order sections
 
 Outside the band the spectrum flattens below f_min (so signals stay bounded: no random walk) and
 falls at the integrator's -2 (or flattens) above f_max. Output has unit standard deviation.
-The filter starts in its stationary distribution (drawn on the host with NumPy from the seed),
-so there is no start-up transient.
+The filter starts in its stationary distribution (drawn by the noise_init kernel from the
+seed), so the signal has no start-up transient.
 """
 from __future__ import annotations
 
@@ -94,32 +94,35 @@ def _stationary_covariance(f: NoiseFilter) -> np.ndarray:
     return 0.5 * (P + P.T)
 
 
-def initial_state(f: NoiseFilter, count: int, seed: int) -> np.ndarray:
-    """(count,3,K+1) float32 drawn from the filter's stationary distribution."""
-    K = f.sections
-    if K == 0:
-        return np.zeros((count, 3, 1), np.float32)
-    P = _stationary_covariance(f)
-    w, V = np.linalg.eigh(P)
-    L = V * np.sqrt(np.clip(w, 0, None))  # P = L Lᵀ, robust where P is nearly singular
-    rng = np.random.default_rng(np.random.SeedSequence([seed & 0xFFFFFFFF, 0x1F0B]))
-    return (rng.standard_normal((count, 3, K + 1)) @ L.T).astype(np.float32)
+def state_factor(f: NoiseFilter) -> np.ndarray:
+    """(K+1,K+1) float32 L with L Lᵀ = the stationary state covariance (robust where it is nearly
+    singular: eigen-decomposition, negative round-off clipped)."""
+    if f.sections == 0:
+        return np.zeros((1, 1), np.float32)
+    w, V = np.linalg.eigh(_stationary_covariance(f))
+    return (V * np.sqrt(np.clip(w, 0, None))).astype(np.float32)
 
 
 class NoiseBank:
-    """The device state of ``count`` particles' noise; ``advance(step)`` fills ``value``."""
+    """The device state of ``count`` particles' noise, keyed by (tree, dense corner index);
+    ``advance(step)`` fills ``d_value``."""
 
-    def __init__(self, rt, count: int, beta: float, dt: float, seed: int, f_min: float = 0.02, f_max: float = 20.0):
-        self.rt, self.count, self.seed = rt, int(count), int(seed) & 0xFFFFFFFF
+    def __init__(self, rt, particle_key: np.ndarray, particle_tree: np.ndarray, beta: float, dt: float, seed: int,
+                 f_min: float = 0.02, f_max: float = 20.0):
+        self.rt, self.count, self.seed = rt, len(particle_key), int(seed) & 0xFFFFFFFF
         self.filter = design(float(beta), float(dt), float(f_min), float(f_max))
+        self.d_key = rt.to_device(np.asarray(particle_key, np.uint32))
+        self.d_tree = rt.to_device(np.asarray(particle_tree, np.int32))
         self.d_zero = rt.to_device(self.filter.zero)
         self.d_pole = rt.to_device(self.filter.pole)
-        self.d_state = rt.to_device(initial_state(self.filter, self.count, self.seed))
+        self.d_state = rt.empty(self.count * 3 * (self.filter.sections + 1) * 4)
+        ops.noise_init(rt, self.count, self.seed, self.filter.sections, self.d_key, self.d_tree,
+                       rt.to_device(state_factor(self.filter)), self.d_state)
         self.d_value = rt.empty(self.count * 12)
 
     def advance(self, step: int) -> None:
         ops.noise_advance(self.rt, self.count, self.seed, step, self.filter.sections, self.filter.gain,
-                          self.d_zero, self.d_pole, self.d_state, self.d_value)
+                          self.d_key, self.d_tree, self.d_zero, self.d_pole, self.d_state, self.d_value)
 
 
 def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None, dt: float = 1 / 96,
@@ -129,7 +132,7 @@ def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None
     axis j%3)."""
     rt = get_runtime(device)
     particles = (int(count) + 2) // 3
-    bank = NoiseBank(rt, particles, beta, dt, seed, f_min, f_max)
+    bank = NoiseBank(rt, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)
     out = np.empty((int(steps), particles * 3), np.float32)
     import pyopencl as cl
     for step in range(int(steps)):

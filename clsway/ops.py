@@ -16,19 +16,24 @@ def forest_place(rt: Runtime, count, vertex_tree, tree_vertex_start, tree_templa
               tree_template_start, tree_transform, template_pos, world_pos)
 
 
-def noise_advance(rt: Runtime, count, seed, step, sections, gain, section_zero, section_pole,
-                  noise_state, noise_value) -> None:
+def noise_init(rt: Runtime, count, seed, sections, particle_key, particle_tree, state_factor, noise_state) -> None:
+    rt.launch(rt.kernel("noise", "noise_init"), count, np.uint32(seed), np.int32(sections), particle_key,
+              particle_tree, state_factor, noise_state)
+
+
+def noise_advance(rt: Runtime, count, seed, step, sections, gain, particle_key, particle_tree, section_zero,
+                  section_pole, noise_state, noise_value) -> None:
     rt.launch(rt.kernel("noise", "noise_advance"), count, np.uint32(seed), np.uint32(step), np.int32(sections),
-              np.float32(gain), section_zero, section_pole, noise_state, noise_value)
+              np.float32(gain), particle_key, particle_tree, section_zero, section_pole, noise_state, noise_value)
 
 
 def lattice_integrate(rt: Runtime, count, dt, k_link, k_tether, damping, noise_amplitude, particle_tree,
-                      tree_particle_start, tree_template_particle_start, tree_h, template_neighbors,
+                      tree_particle_start, tree_template_particle_start, template_neighbors,
                       template_pinned, particle_rest, noise_value, force_big, pos_in, vel_in,
                       pos_out, vel_out, accel_out) -> None:
     rt.launch(rt.kernel("lattice", "lattice_integrate"), count, np.float32(dt), np.float32(k_link),
               np.float32(k_tether), np.float32(damping), np.float32(noise_amplitude), particle_tree,
-              tree_particle_start, tree_template_particle_start, tree_h, template_neighbors, template_pinned,
+              tree_particle_start, tree_template_particle_start, template_neighbors, template_pinned,
               particle_rest, noise_value, force_big, pos_in, vel_in, pos_out, vel_out, accel_out)
 
 
@@ -68,14 +73,14 @@ def leaves_drive(rt: Runtime, count, r_min, leaf_tree, tree_leaf_start, tree_tem
 
 def leaves_integrate(rt: Runtime, count, dt, alpha, step_dt, k0, k_petiole, k_tip, d0, d_petiole, d_tip, tie,
                      vertex_tree, tree_vertex_start, tree_template_vertex_start, tree_leaf_start,
-                     tree_template_leaf_start, tree_bone_start, tree_scale, template_vertex_leaf,
+                     tree_template_leaf_start, tree_bone_start, template_vertex_leaf,
                      template_vertex_petiole, template_leaf_bone, template_spring_start, template_spring_other,
-                     template_spring_rest, template_spring_weight, bone_matrix_prev, bone_matrix, vertex_rest,
+                     template_spring_weight, bone_matrix_prev, bone_matrix, vertex_rest,
                      leaf_driver, leaf_drive, pos_in, vel_in, pos_out, vel_out) -> None:
     f32 = np.float32
     rt.launch(rt.kernel("leaves", "leaves_integrate"), count, f32(dt), f32(alpha), f32(step_dt), f32(k0),
               f32(k_petiole), f32(k_tip), f32(d0), f32(d_petiole), f32(d_tip), f32(tie), vertex_tree,
               tree_vertex_start, tree_template_vertex_start, tree_leaf_start, tree_template_leaf_start,
-              tree_bone_start, tree_scale, template_vertex_leaf, template_vertex_petiole, template_leaf_bone,
-              template_spring_start, template_spring_other, template_spring_rest, template_spring_weight,
+              tree_bone_start, template_vertex_leaf, template_vertex_petiole, template_leaf_bone,
+              template_spring_start, template_spring_other, template_spring_weight,
               bone_matrix_prev, bone_matrix, vertex_rest, leaf_driver, leaf_drive, pos_in, vel_in, pos_out, vel_out)

@@ -84,6 +84,7 @@ class TimeSpec:
     fps: float = key(24.0, "1/s", "Frames per second of the output.", positive)
     substeps: int = key(4, "", "Simulation steps per frame.", at_least(1))
     frames: str = key("1-48", "frame range", "Default frames to simulate (`A`, `A-B`, `A-BxS`, comma lists).", frame_range)
+    preroll: float = key(1.0, "s", "Simulated before the first frame (from frame 0), so that frame 1 is already swaying.", non_negative)
 
 
 @dataclass
@@ -115,6 +116,7 @@ class ForestSpec:
 class LatticeSpec:
     voxel_size: float | None = key(None, "m", "Voxel edge h (default: the median leaf length of the tree).", positive)
     shell: int = key(1, "voxels", "Empty voxels kept around the occupied ones.", at_least(0))
+    fill: int = key(8, "voxels", "Radius of the closing that fills the crown's inside with particles (gaps up to twice this are filled), so that inner particles, and the leaves on them, are calmer than outer ones (paper §3.2); 0: only voxels holding geometry.", at_least(0))
     k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
     k_tether: float = key(10.0, "1/s^2", "[beyond] Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Fidelity `paper`: 0.", non_negative)
     damping: float = key(1.5, "1/s", "Velocity damping of the voxel particles.", non_negative)
@@ -122,8 +124,8 @@ class LatticeSpec:
 
 @dataclass
 class LeafSpec:
-    stiffness: float = key(1000.0, "1/s^2", "Leaf spring stiffness scale k0: a spring's k = k0 (k_tip + (k_petiole - k_tip) w).", positive)
-    damping: float = key(10.0, "1/s", "Leaf damper scale D0: a spring's D = D0 (d_tip + (d_petiole - d_tip) w).", non_negative)
+    stiffness: float = key(4000.0, "1/s^2", "Leaf spring stiffness scale k0: a spring's k = k0 (k_tip + (k_petiole - k_tip) w).", positive)
+    damping: float = key(20.0, "1/s", "Leaf damper scale D0: a spring's D = D0 (d_tip + (d_petiole - d_tip) w).", non_negative)
     k_petiole: float = key(1.0, "", "Relative spring stiffness at the petiole row (paper: 0.01-1).", positive)
     k_tip: float = key(0.01, "", "Relative spring stiffness at the tip row; falls linearly from the petiole.", positive)
     d_petiole: float = key(1.0, "", "Relative damper coefficient at the petiole row (paper: 0.01-1).", non_negative)

@@ -54,7 +54,8 @@ def _entity(forest: Forest, template_sizes: list[int]) -> Entity:
 
 def _vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-vertex CSR of a template's leaf springs, each spring seen from both ends (gathers need
-    no atomics): start (Nt+1,), other (E,), rest (E,), weight (E,)."""
+    no atomics): start (Nt+1,), other (E,), rest (E,) (template frame; the kernel measures rest
+    lengths on the world rest pose instead), weight (E,)."""
     pairs = template.spring_pair.astype(np.int64)
     owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
     other = np.concatenate([pairs[:, 1], pairs[:, 0]])
@@ -90,7 +91,7 @@ class Simulation:
         self.rt: Runtime = get_runtime(device)
         self.forest: Forest = build_forest(scene)
         t1 = time.perf_counter()
-        self.lattices: list[Lattice] = [build_lattice(t, scene.lattice.voxel_size, scene.lattice.shell)
+        self.lattices: list[Lattice] = [build_lattice(t, scene.lattice.voxel_size, scene.lattice.shell, scene.lattice.fill)
                                         for t in self.forest.templates]
         t2 = time.perf_counter()
         self._build_model()
@@ -101,6 +102,7 @@ class Simulation:
         self.stats["build_seconds"] = {"trees": round(t1 - t0, 3), "lattices": round(t2 - t1, 3),
                                        "upload": round(t3 - t2, 3), "total": round(t3 - t0, 3)}
         self.step_count = 0
+        self.frame_time = 0  # the frame number the state is at
 
     # Model: never changes ---------------------------------------------------------------
     def _build_model(self) -> None:
@@ -144,7 +146,6 @@ class Simulation:
         d["spring_start"] = up(np.concatenate([s[0][:-1] + edge_base[k] for k, s in enumerate(springs)]
                                               + [edge_base[-1:]]).astype(np.int32))
         d["spring_other"] = up(cat([s[1] for s in springs], np.int32))
-        d["spring_rest"] = up(cat([s[2] for s in springs], np.float32))
         d["spring_weight"] = up(cat([s[3] for s in springs], np.float32))
         self.model = d  # host copies: what the references are fed in tests
         self.dev = {k: rt.to_device(v) for k, v in d.items()}
@@ -174,7 +175,9 @@ class Simulation:
         self.particle_vel = [self._zeros(P * 12), rt.empty(P * 12)]
         self.particle_accel = self._zeros(P * 12)
         self.force_big = self._zeros(P * 12)
-        self.noise = NoiseBank(rt, P, s.noise.beta, s.dt, s.scene.seed, s.noise.f_min, s.noise_f_max)
+        keys = np.concatenate([self.lattices[k].particle_key for k in self.forest.tree_template])
+        self.noise = NoiseBank(rt, keys, self.particles.element_tree, s.noise.beta, s.dt, s.scene.seed, s.noise.f_min,
+                               s.noise_f_max)
         self.tip_pos = copy(self.bone_rest_tail, B)
         self.tip_vel = self._zeros(B * 12)
         self.tip_target = rt.empty(B * 12)
@@ -209,7 +212,7 @@ class Simulation:
         P = self.particles
         ops.lattice_integrate(rt, P.count, dt, s.lattice.k_link, 0.0 if paper else s.lattice.k_tether,
                               s.lattice.damping, s.noise.amplitude, d["particles.tree"], d["particles.start"],
-                              d["particles.template_start"], d["tree_h"], d["neighbors"], d["pinned"],
+                              d["particles.template_start"], d["neighbors"], d["pinned"],
                               self.particle_rest, self.noise.d_value, self.force_big,
                               self.particle_pos[0], self.particle_vel[0], self.particle_pos[1], self.particle_vel[1],
                               self.particle_accel)
@@ -240,9 +243,9 @@ class Simulation:
             ops.leaves_integrate(rt, self.leaf_vertex_count, dt / n, (k + 1) / n, dt, lv.stiffness, lv.k_petiole,
                                  lv.k_tip, lv.damping, lv.d_petiole, lv.d_tip, 0.0 if paper else lv.tie,
                                  d["leaf_vertices.tree"], d["leaf_vertices.start"], d["leaf_vertices.template_start"],
-                                 d["leaves.start"], d["leaves.template_start"], d["bones.start"], d["tree_scale"],
+                                 d["leaves.start"], d["leaves.template_start"], d["bones.start"],
                                  d["vertex_leaf"], d["vertex_petiole"], d["leaf_bone"], d["spring_start"],
-                                 d["spring_other"], d["spring_rest"], d["spring_weight"], self.bone_matrix[0],
+                                 d["spring_other"], d["spring_weight"], self.bone_matrix[0],
                                  self.bone_matrix[1], self.leaf_rest, self.leaf_driver, self.leaf_drive,
                                  self.leaf_pos[0], self.leaf_vel[0], self.leaf_pos[1], self.leaf_vel[1])
             self.leaf_pos.reverse()
@@ -250,16 +253,22 @@ class Simulation:
         self.step_count += 1
 
     def run(self, frames, voxels: bool = False):
-        """Yield a :class:`Frame` for each frame number in ``frames`` (ascending), stepping
-        ``substeps`` per frame from the previous one. Raises :class:`SimulationError` (after the
-        good frames have been yielded) when a stage produces NaN, inf or a runaway speed."""
+        """Yield a :class:`Frame` for each frame number in ``frames`` (ascending). Frame f is
+        always the state ``time.preroll`` + f / fps seconds after the start, whatever range is
+        asked for, so that ranges split over farm machines give the same frames. Raises
+        :class:`SimulationError` (after the good frames have been yielded) when a stage produces
+        NaN, inf or a runaway speed."""
         frames = sorted(int(x) for x in frames)
-        current = frames[0] - 1 if frames else 0
+        if frames and frames[0] < self.frame_time:
+            raise ValueError(f"frame {frames[0]} is before the simulation's current frame {self.frame_time}")
+        if self.step_count == 0:
+            for _ in range(round(self.scene.time.preroll / self.scene.dt)):
+                self.step()
         for index in frames:
             started = time.perf_counter()
-            for _ in range((index - current) * self.scene.time.substeps):
+            for _ in range((index - self.frame_time) * self.scene.time.substeps):
                 self.step()
-            current = index
+            self.frame_time = index
             yield self._frame(index, voxels, time.perf_counter() - started)
 
     # Frames and checks --------------------------------------------------------------------

@@ -4,6 +4,8 @@
  *
  * Inter-particle force Pf_m on i from neighbour j, d = |x_i - x_j| / L_ij (L_ij its rest length):
  *   f = k_link * L_ij * (1 - d) / d  along (x_i - x_j)/|x_i - x_j|
+ * L_ij is measured on particle_rest in the same float32 arithmetic as |x_i - x_j|, so that rest is
+ * an exact equilibrium (a nominal h * {1, sqrt2, sqrt3} would leave round-off forces).
  * zero at d = 1, repulsive below (unbounded as d -> 0), attractive above (tending to k_link*L_ij);
  * for small strain it is a spring of stiffness k_link. Potential k_link L^2 (d - 1 - ln d) >= 0.
  *
@@ -11,7 +13,6 @@
  *   particle_tree                (P,)     int32    tree of each particle
  *   tree_particle_start          (T,)     int32    first particle of each tree
  *   tree_template_particle_start (T,)     int32    first template particle of the tree's template
- *   tree_h                       (T,)     float32  voxel edge of each tree (m)
  *   template_neighbors           (Pt,26)  int32    template-local neighbour index, -1 if absent
  *   template_pinned              (Pt,)    uint8    1 for the pinned bottom layer
  *   particle_rest                (P,3)    float32  rest positions (m)
@@ -33,7 +34,6 @@ __kernel void lattice_integrate(const int count,
                                 __global const int *particle_tree,
                                 __global const int *tree_particle_start,
                                 __global const int *tree_template_particle_start,
-                                __global const float *tree_h,
                                 __global const int *template_neighbors,
                                 __global const uchar *template_pinned,
                                 __global const float *particle_rest,
@@ -58,7 +58,7 @@ __kernel void lattice_integrate(const int count,
         vstore3((float3)(0.0f), i, accel_out);
         return;
     }
-    const float h = tree_h[tree];
+    const float3 x0 = vload3(i, particle_rest);
     float3 f = noise_amplitude * vload3(i, noise_value) + vload3(i, force_big);
     for (int k = 0; k < 26; ++k) {
         const int j = template_neighbors[t * 26 + k];
@@ -66,11 +66,11 @@ __kernel void lattice_integrate(const int count,
         const float3 r = x - vload3(base + j, pos_in);
         const float dist = length(r);
         if (dist <= 0.0f) continue;
-        const float rest = neighbor_rest(k) * h;
+        const float rest = length(x0 - vload3(base + j, particle_rest));
         const float d = dist / rest;
         f += (k_link * rest * (1.0f - d) / d / dist) * r;
     }
-    f -= k_tether * (x - vload3(i, particle_rest));
+    f -= k_tether * (x - x0);
     f -= damping * v;
     const float3 v_new = v + dt * f;
     vstore3(x + dt * v_new, i, pos_out);

@@ -20,12 +20,13 @@
  *   template_vertex_petiole     (Nt,)    uint8    1 on the petiole row
  *   template_spring_start       (Nt+1,)  int32    springs of each vertex, into the arrays below
  *   template_spring_other       (Et,)    int32    template-local vertex at the other end
- *   template_spring_rest        (Et,)    float32  rest length (m, template frame)
  *   template_spring_weight      (Et,)    float32  weight w: k = k0 (k_tip + (k_petiole - k_tip) w), D likewise
  *   tree_particle_start, tree_bone_start (T,) int32;  tree_scale, tree_h (T,) float32
  *   particle_accel              (P,3)    float32  a_vp this step (m/s^2)
  *   bone_matrix_prev, bone_matrix (B,12) float32  SSD transforms at the start and end of the step
- *   vertex_rest                 (N,3)    float32  world rest positions (m)
+ *   vertex_rest                 (N,3)    float32  world rest positions (m); a spring's rest length is the
+ *                                                 distance of its ends here, in the same float32 arithmetic
+ *                                                 as the current length, so that rest is an exact equilibrium
  *   leaf_driver                 (L,)     int32    out (drive) / in (integrate): forest index of the driver vertex, -1 none
  *   leaf_drive                  (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
  *   pos_in, vel_in / pos_out, vel_out (N,3) float32  leaf vertex state before / after the substep
@@ -93,13 +94,11 @@ __kernel void leaves_integrate(const int count,
                                __global const int *tree_leaf_start,
                                __global const int *tree_template_leaf_start,
                                __global const int *tree_bone_start,
-                               __global const float *tree_scale,
                                __global const int *template_vertex_leaf,
                                __global const uchar *template_vertex_petiole,
                                __global const int *template_leaf_bone,
                                __global const int *template_spring_start,
                                __global const int *template_spring_other,
-                               __global const float *template_spring_rest,
                                __global const float *template_spring_weight,
                                __global const float *bone_matrix_prev,
                                __global const float *bone_matrix,
@@ -116,8 +115,8 @@ __kernel void leaves_integrate(const int count,
     const int tree = vertex_tree[i];
     const int t = template_index(i, tree, tree_vertex_start, tree_template_vertex_start);
     const int vstart = tree_vertex_start[tree];
-    const float scale = tree_scale[tree];
     const float3 x = vload3(i, pos_in);
+    const float3 rest_i = vload3(i, vertex_rest);
     const float3 v = vload3(i, vel_in);
     float3 f = (float3)(0.0f);
     for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
@@ -127,7 +126,8 @@ __kernel void leaves_integrate(const int count,
         const float damp = d0 * (d_tip + (d_petiole - d_tip) * w);
         const float3 r = x - vload3(j, pos_in);
         const float d = length(r);
-        if (d > 0.0f) f -= k * (1.0f - template_spring_rest[e] * scale / d) * r;
+        const float rest = length(rest_i - vload3(j, vertex_rest));
+        if (d > 0.0f) f -= k * (1.0f - rest / d) * r;
         f -= damp * (v - vload3(j, vel_in));
     }
     const int leaf = tree_leaf_start[tree] + template_vertex_leaf[t];
@@ -135,9 +135,8 @@ __kernel void leaves_integrate(const int count,
     if (tie > 0.0f && template_vertex_petiole[t]) {
         const int tleaf = tree_template_leaf_start[tree] + template_vertex_leaf[t];
         const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
-        const float3 rest = vload3(i, vertex_rest);
-        const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest);
-        const float3 after = affine_apply(bone_matrix + 12 * bone, rest);
+        const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest_i);
+        const float3 after = affine_apply(bone_matrix + 12 * bone, rest_i);
         const float3 target = before + alpha * (after - before);
         f -= tie * k0 * k_petiole * (x - target) + d0 * d_petiole * (v - (after - before) / step_dt);
     }

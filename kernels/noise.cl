@@ -4,14 +4,21 @@
  * White Philox/Box-Muller normals go through a cascade of K first-order sections
  * (out = in - zero*in_prev + pole*out_prev): pole-zero pairs spaced geometrically over the band
  * shape the spectrum to f^-beta, and for beta >= 2 one leaky integrator section (zero 0) adds
- * the last f^-2 (clsway/noise.py designs them). Same seed, step and particle -> same numbers.
+ * the last f^-2 (clsway/noise.py designs them). A particle's numbers are keyed by (tree, its
+ * corner's index in the tree's dense box), not by its place in the sparse arrays: the same corner
+ * gets the same signal however sparse the lattice. Same seed -> same numbers on any device (to
+ * the last bit of Box-Muller's log/cos).
  *
  * Buffers (P particles, K sections):
+ *   particle_key  (P,)        uint32   dense-box corner index of each particle
+ *   particle_tree (P,)        int32    tree of each particle
+ *   state_factor  (K+1,K+1)   float32  L with L L^T = the filter's stationary state covariance
  *   section_zero  (K,)        float32  zero of each section (z-plane, dimensionless)
  *   section_pole  (K,)        float32  pole of each section
  *   noise_state   (P,3,K+1)   float32  in/out: [k<K] previous input of section k, [K] previous output
  *   noise_value   (P,3)       float32  out: this step's sample per axis, unit standard deviation
  * Scalars: seed (uint32), step (uint32), sections K, gain (input scale for unit output variance).
+ * noise_init fills noise_state; noise_advance steps it and writes noise_value.
  */
 #include "common.h"
 #include <pyopencl-random123/philox.cl>
@@ -26,11 +33,52 @@ inline float2 normal_pair(uint a, uint b)
     return (float2)(r * cos(t), r * sin(t));
 }
 
+/* The white normals of (particle, step, stream): stream 0 gives axes x, y; stream 1 gives z. */
+inline float3 white3(uint key0, uint tree, uint seed, uint step)
+{
+    philox4x32_key_t k = {{seed, 0x6E6F6973u}};
+    philox4x32_ctr_t c0 = {{key0, step, 0u, tree}};
+    philox4x32_ctr_t c1 = {{key0, step, 1u, tree}};
+    const philox4x32_ctr_t r0 = philox4x32(c0, k);
+    const philox4x32_ctr_t r1 = philox4x32(c1, k);
+    const float2 n01 = normal_pair(r0.v[0], r0.v[1]);
+    const float2 n2 = normal_pair(r1.v[0], r1.v[1]);
+    return (float3)(n01.x, n01.y, n2.x);
+}
+
+/* Draw each particle's filter state from the stationary distribution: s = L n, n standard
+ * normal from the counters (key, 0xFFFFFFFF, 2 + slot, tree), one slot per state element. */
+__kernel void noise_init(const int count,
+                         const uint seed,
+                         const int sections,
+                         __global const uint *particle_key,
+                         __global const int *particle_tree,
+                         __global const float *state_factor,
+                         __global float *noise_state)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int n = sections + 1;
+    philox4x32_key_t k = {{seed, 0x696E6974u}};
+    for (int axis = 0; axis < 3; ++axis) {
+        __global float *s = noise_state + ((size_t)i * 3 + axis) * n;
+        for (int r = 0; r < n; ++r) s[r] = 0.0f;
+        for (int c = 0; c < n; ++c) {
+            philox4x32_ctr_t ctr = {{particle_key[i], 0xFFFFFFFFu, (uint)(2 + axis * n + c), (uint)particle_tree[i]}};
+            const philox4x32_ctr_t w = philox4x32(ctr, k);
+            const float z = normal_pair(w.v[0], w.v[1]).x;
+            for (int r = 0; r < n; ++r) s[r] += state_factor[r * n + c] * z;
+        }
+    }
+}
+
 __kernel void noise_advance(const int count,
                             const uint seed,
                             const uint step,
                             const int sections,
                             const float gain,
+                            __global const uint *particle_key,
+                            __global const int *particle_tree,
                             __global const float *section_zero,
                             __global const float *section_pole,
                             __global float *noise_state,
@@ -38,14 +86,8 @@ __kernel void noise_advance(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    philox4x32_key_t key = {{seed, 0x6E6F6973u}};
-    philox4x32_ctr_t c0 = {{(uint)i, step, 0u, 0u}};
-    philox4x32_ctr_t c1 = {{(uint)i, step, 1u, 0u}};
-    const philox4x32_ctr_t r0 = philox4x32(c0, key);
-    const philox4x32_ctr_t r1 = philox4x32(c1, key);
-    const float2 n01 = normal_pair(r0.v[0], r0.v[1]);
-    const float2 n2 = normal_pair(r1.v[0], r1.v[1]);
-    const float white[3] = {n01.x, n01.y, n2.x};
+    const float3 w = white3(particle_key[i], (uint)particle_tree[i], seed, step);
+    const float white[3] = {w.x, w.y, w.z};
     for (int axis = 0; axis < 3; ++axis) {
         __global float *s = noise_state + ((size_t)i * 3 + axis) * (sections + 1);
         float x = gain * white[axis];

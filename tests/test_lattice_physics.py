@@ -19,7 +19,7 @@ class OneTree:
         self.params = dict(k_link=k_link, k_tether=k_tether, damping=damping, noise_amplitude=amplitude)
         self.host = dict(particle_tree=np.zeros(P, np.int32), tree_particle_start=np.zeros(1, np.int32),
                          tree_template_particle_start=np.zeros(1, np.int32),
-                         tree_h=np.array([lattice.h], np.float32), template_neighbors=lattice.particle_neighbors,
+                         template_neighbors=lattice.particle_neighbors,
                          template_pinned=lattice.particle_pinned, particle_rest=lattice.particle_rest)
         self.dev = {k: rt.to_device(v) for k, v in self.host.items()}
         self.noise = rt.to_device(np.zeros((P, 3), np.float32))
@@ -36,7 +36,7 @@ class OneTree:
         d = self.dev
         ops.lattice_integrate(self.rt, self.P, DT, self.params["k_link"], self.params["k_tether"], self.params["damping"],
                               self.params["noise_amplitude"], d["particle_tree"], d["tree_particle_start"],
-                              d["tree_template_particle_start"], d["tree_h"], d["template_neighbors"],
+                              d["tree_template_particle_start"], d["template_neighbors"],
                               d["template_pinned"], d["particle_rest"], self.noise, self.big,
                               self.pos[0], self.vel[0], self.pos[1], self.vel[1], self.acc)
         self.pos.reverse()
@@ -49,7 +49,7 @@ class OneTree:
     def energy(self, pos, vel):
         h = self.host
         return ref.energy(self.params["k_link"], self.params["k_tether"], h["particle_tree"], h["tree_particle_start"],
-                          h["tree_template_particle_start"], h["tree_h"], h["template_neighbors"], h["template_pinned"],
+                          h["tree_template_particle_start"], h["template_neighbors"], h["template_pinned"],
                           h["particle_rest"], pos, vel, dt=DT)
 
 
@@ -74,7 +74,7 @@ def test_kernel_matches_reference(rt):
     got_acc = rt.to_host(sim.acc, (P, 3), np.float32)
     h = sim.host
     want = ref.lattice_integrate(DT, 400, 4, 1.5, 0.7, h["particle_tree"], h["tree_particle_start"],
-                                 h["tree_template_particle_start"], h["tree_h"], h["template_neighbors"],
+                                 h["tree_template_particle_start"], h["template_neighbors"],
                                  h["template_pinned"], h["particle_rest"], noise, big, pos, vel)
     np.testing.assert_allclose(got_acc, want[2], atol=2e-2)
     np.testing.assert_allclose(got_vel, want[1], atol=2e-4)
@@ -87,9 +87,9 @@ def test_rest_is_an_equilibrium(rt):
     for _ in range(20):
         sim.step()
     pos, vel = sim.state()
-    # float32 rounding of d near 1 leaves forces of order k_link * h * eps32 ~ 5e-6 m/s^2.
-    np.testing.assert_allclose(pos, sim.lat.particle_rest, atol=1e-5)
-    assert np.abs(vel).max() < 1e-4
+    # Rest lengths come from the same float32 rest positions: rest is an exact equilibrium.
+    np.testing.assert_array_equal(pos, sim.lat.particle_rest)
+    assert np.abs(vel).max() == 0
 
 
 def test_compressed_voxel_pushes_back_and_stretched_pulls(rt):

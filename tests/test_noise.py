@@ -16,33 +16,69 @@ def test_philox_port_matches_random123_known_answer():
     assert out[0].tolist() == [0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD]
 
 
+def keys(P, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, 2 ** 32, P, dtype=np.uint64).astype(np.uint32), rng.integers(0, 200, P).astype(np.int32)
+
+
 def test_kernel_matches_reference(rt):
-    """Seeded random state, 20 steps, kernel vs NumPy. Box-Muller's log/cos differ in the last
-    bits between libm and the device, so: rtol 1e-4 of the signal's unit scale."""
+    """Seeded random state and keys, 20 steps, kernel vs NumPy. Box-Muller's log/cos differ in the
+    last bits between libm and the device, so: atol 1e-4 of the signal's unit scale."""
     f = noise.design(2.5, DT)
     P = 37
+    key, tree = keys(P)
     rng = np.random.default_rng(3)
     state = rng.standard_normal((P, 3, f.sections + 1)).astype(np.float32)
-    bank = noise.NoiseBank(rt, P, 2.5, DT, seed=11)
+    bank = noise.NoiseBank(rt, key, tree, 2.5, DT, seed=11)
     bank.d_state = rt.to_device(state)
     ref_state = state.copy()
     for step in range(20):
         bank.advance(step)
-        want = ref_noise.noise_advance(11, step, f.gain, f.zero, f.pole, ref_state)
+        want = ref_noise.noise_advance(11, step, f.gain, key, tree, f.zero, f.pole, ref_state)
     got = rt.to_host(bank.d_value, (P, 3), np.float32)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)
     np.testing.assert_allclose(rt.to_host(bank.d_state, state.shape, np.float32), ref_state, rtol=0, atol=1e-4)
 
 
-def test_white_normals_are_bit_identical_to_the_reference_words(rt):
+def test_init_matches_reference_and_is_stationary(rt):
+    f = noise.design(2.5, DT)
+    key, tree = keys(4000, seed=1)
+    bank = noise.NoiseBank(rt, key, tree, 2.5, DT, seed=3)
+    got = rt.to_host(bank.d_state, (4000, 3, f.sections + 1), np.float32)
+    want = ref_noise.noise_init(3, f.sections, key, tree, noise.state_factor(f))
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    # The output slot's variance is 1 from the start: no transient.
+    assert got[:, :, -1].std() == pytest.approx(1.0, abs=0.05)
+
+
+def test_white_normals_follow_the_reference_words(rt):
     """The kernel's random words equal the NumPy Philox port: the same seed gives the same signal
     on any device (to Box-Muller's last-bit rounding)."""
     f = noise.design(0.0, DT)  # no sections: output = white normals
-    bank = noise.NoiseBank(rt, 64, 0.0, DT, seed=5)
+    key, tree = keys(64, seed=2)
+    bank = noise.NoiseBank(rt, key, tree, 0.0, DT, seed=5)
     bank.advance(9)
     got = rt.to_host(bank.d_value, (64, 3), np.float32)
-    want = ref_noise.white(64, 5, 9) * np.float32(f.gain)
+    want = ref_noise.white(key, tree, 5, 9) * np.float32(f.gain)
     np.testing.assert_allclose(got, want, rtol=2e-6, atol=2e-6)
+
+
+def test_a_corner_has_the_same_signal_however_sparse_the_lattice(rt):
+    from clsway.lattice import build_lattice
+    from clsway.trees import generate
+    t = generate("conifer", seed=2)
+    sparse, dense = build_lattice(t, 0.5, shell=1, fill=0), build_lattice(t, 0.5, shell=3, fill=4)
+    common, i_s, i_d = np.intersect1d(sparse.particle_key, dense.particle_key, return_indices=True)
+    assert len(common) == sparse.particle_count < dense.particle_count
+    np.testing.assert_allclose(sparse.particle_rest[i_s], dense.particle_rest[i_d], atol=1e-5)
+    a = noise.NoiseBank(rt, sparse.particle_key, np.zeros(sparse.particle_count), 2.5, DT, seed=4)
+    b = noise.NoiseBank(rt, dense.particle_key, np.zeros(dense.particle_count), 2.5, DT, seed=4)
+    for step in range(5):
+        a.advance(step)
+        b.advance(step)
+    va = rt.to_host(a.d_value, (sparse.particle_count, 3), np.float32)
+    vb = rt.to_host(b.d_value, (dense.particle_count, 3), np.float32)
+    np.testing.assert_array_equal(va[i_s], vb[i_d])
 
 
 @pytest.mark.parametrize("beta", [0.0, 1.0, 2.0, 2.5, 3.0])

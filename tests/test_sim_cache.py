@@ -49,9 +49,13 @@ def test_without_noise_the_forest_stays_at_rest(small_scene):
     frames = list(sim.run([1, 2], voxels=True))
     assert [f.index for f in frames] == [1, 2]
     for f in frames:
-        # World-space float32 (trees up to ~20 m from the origin): round-off leaves ~10 um.
-        np.testing.assert_allclose(f.leaf_positions, sim.topology.leaf_rest_positions, atol=1e-4)
-        np.testing.assert_allclose(f.branch_positions, sim.topology.branch_rest_positions, atol=1e-4)
+        # Lattice and leaf springs measure rest on the same float32 rest pose (exact equilibrium);
+        # bones rebuild their SSD transforms from float32 directions every step, identity only to
+        # rounding (1e-7 of ~10 m coordinates, bounded by the return spring), and the petiole ties
+        # follow them: tens of micrometres at most.
+        np.testing.assert_allclose(f.leaf_positions, sim.topology.leaf_rest_positions, atol=5e-5)
+        np.testing.assert_allclose(f.branch_positions, sim.topology.branch_rest_positions, atol=2e-5)
+        np.testing.assert_array_equal(f.voxel_positions, sim.rt.to_host(sim.particle_rest, (sim.particle_count, 3), np.float32))
         assert f.voxel_positions.shape == (sim.particle_count, 3)
         assert f.stats["nan_count"] == 0
 
@@ -79,9 +83,12 @@ def test_cache_round_trip(small_scene, tmp_path):
     fresh = list(clsway.Simulation(small_scene).run([1, 2]))[-1]
     np.testing.assert_array_equal(f.leaf_positions, fresh.leaf_positions)
     np.testing.assert_array_equal(f.branch_positions, fresh.branch_positions)
-    assert f.stats["step"] == 8
+    assert f.stats["step"] == round(small_scene.time.preroll / small_scene.dt) + 8
     with pytest.raises(clsway.CacheError, match="frame 9 is not in this cache"):
         reopened.frame(9)
+    # Frame 3 is frame 3 whatever range a farm machine is given.
+    alone = next(clsway.Simulation(small_scene).run([3]))
+    np.testing.assert_array_equal(alone.leaf_positions, reopened.frame(3).leaf_positions)
     # Static topology is written once: a second run over more frames does not rewrite it.
     stamp = (out / "topology.npz").stat().st_mtime_ns
     clsway.simulate(small_scene, out, frames="4", progress=False)

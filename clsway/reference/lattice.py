@@ -3,11 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..lattice import NEIGHBOR_REST
-
 
 def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, particle_tree, tree_particle_start,
-                      tree_template_particle_start, tree_h, template_neighbors, template_pinned, particle_rest,
+                      tree_template_particle_start, template_neighbors, template_pinned, particle_rest,
                       noise_value, force_big, pos_in, vel_in):
     f64 = np.float64
     tree = np.asarray(particle_tree)
@@ -16,7 +14,7 @@ def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, particle_t
     t = np.asarray(tree_template_particle_start)[tree] + np.arange(P) - base
     x, v = np.asarray(pos_in, f64), np.asarray(vel_in, f64)
     f = noise_amplitude * np.asarray(noise_value, f64) + np.asarray(force_big, f64)
-    h = np.asarray(tree_h, f64)[tree]
+    X = np.asarray(particle_rest, np.float32)
     nb = np.asarray(template_neighbors)[t]
     for k in range(26):
         has = nb[:, k] >= 0
@@ -24,7 +22,7 @@ def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, particle_t
         r = x[has] - x[j]
         dist = np.linalg.norm(r, axis=1)
         ok = dist > 0
-        rest = NEIGHBOR_REST[k].astype(f64) * h[has][ok]
+        rest = np.linalg.norm(X[has][ok] - X[j][ok], axis=1).astype(f64)
         d = dist[ok] / rest
         f[np.flatnonzero(has)[ok]] += (k_link * rest * (1 - d) / d / dist[ok])[:, None] * r[ok]
     f -= k_tether * (x - np.asarray(particle_rest, f64))
@@ -38,7 +36,7 @@ def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, particle_t
     return x_new.astype(np.float32), v_new.astype(np.float32), f.astype(np.float32)
 
 
-def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_particle_start, tree_h,
+def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_particle_start,
            template_neighbors, template_pinned, particle_rest, pos, vel, dt: float = 0.0) -> float:
     """Kinetic + link potential k L^2 (d - 1 - ln d) (each link once) + tether potential, per unit
     mass. With dt > 0, semi-implicit Euler's shadow energy H + (dt/2) v.F(x) (v: the velocity
@@ -48,13 +46,13 @@ def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_p
     base = np.asarray(tree_particle_start)[tree]
     t = np.asarray(tree_template_particle_start)[tree] + np.arange(P) - base
     x = np.asarray(pos, np.float64)
-    h = np.asarray(tree_h, np.float64)[tree]
+    X = np.asarray(particle_rest, np.float32)
     nb = np.asarray(template_neighbors)[t]
     U = 0.0
     for k in range(26):
         has = np.flatnonzero(nb[:, k] >= 0)
         j = base[has] + nb[has, k]
-        rest = NEIGHBOR_REST[k] * h[has]
+        rest = np.linalg.norm(X[has] - X[j], axis=1).astype(np.float64)
         d = np.linalg.norm(x[has] - x[j], axis=1) / rest
         U += 0.5 * np.sum(k_link * rest ** 2 * (d - 1 - np.log(d)))  # each link seen from both ends
     U += 0.5 * k_tether * np.sum((x - np.asarray(particle_rest, np.float64)) ** 2)
@@ -63,7 +61,7 @@ def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_p
     if dt:
         zeros = np.zeros_like(x)
         force = lattice_integrate(dt, k_link, k_tether, 0.0, 0.0, particle_tree, tree_particle_start,
-                                  tree_template_particle_start, tree_h, template_neighbors, template_pinned,
+                                  tree_template_particle_start, template_neighbors, template_pinned,
                                   particle_rest, zeros, zeros, x, zeros)[2]
         shadow = 0.5 * dt * float(np.sum(vel * force))
     return float(0.5 * np.sum(vel ** 2) + U + shadow)

@@ -32,8 +32,8 @@ def leaves_drive(r_min, leaf_tree, tree_leaf_start, tree_template_leaf_start, te
 
 def leaves_integrate(dt, alpha, step_dt, k0, k_petiole, k_tip, d0, d_petiole, d_tip, tie, vertex_tree,
                      tree_vertex_start, tree_template_vertex_start, tree_leaf_start, tree_template_leaf_start,
-                     tree_bone_start, tree_scale, template_vertex_leaf, template_vertex_petiole, template_leaf_bone,
-                     template_spring_start, template_spring_other, template_spring_rest, template_spring_weight,
+                     tree_bone_start, template_vertex_leaf, template_vertex_petiole, template_leaf_bone,
+                     template_spring_start, template_spring_other, template_spring_weight,
                      bone_matrix_prev, bone_matrix, vertex_rest, leaf_driver, leaf_drive, pos_in, vel_in):
     """Returns pos_out, vel_out (N,3) float32."""
     tree = np.asarray(vertex_tree)
@@ -41,7 +41,6 @@ def leaves_integrate(dt, alpha, step_dt, k0, k_petiole, k_tip, d0, d_petiole, d_
     vstart = np.asarray(tree_vertex_start)[tree]
     t = np.asarray(tree_template_vertex_start)[tree] + np.arange(N) - vstart
     x, v = np.asarray(pos_in, np.float64), np.asarray(vel_in, np.float64)
-    scale = np.asarray(tree_scale, np.float64)[tree]
     start = np.asarray(template_spring_start)
     count = start[t + 1] - start[t]
     owner = np.repeat(np.arange(N), count)
@@ -52,7 +51,8 @@ def leaves_integrate(dt, alpha, step_dt, k0, k_petiole, k_tip, d0, d_petiole, d_
     damp = d0 * (d_tip + (d_petiole - d_tip) * w)
     r = x[owner] - x[j]
     d = np.linalg.norm(r, axis=1)
-    rest = np.asarray(template_spring_rest, np.float64)[e] * scale[owner]
+    X = np.asarray(vertex_rest, np.float32)
+    rest = np.linalg.norm(X[owner] - X[j], axis=1).astype(np.float64)
     spring = -(k * np.where(d > 0, 1 - rest / np.where(d > 0, d, 1), 0))[:, None] * r - damp[:, None] * (v[owner] - v[j])
     f = np.zeros_like(x)
     np.add.at(f, owner, spring)

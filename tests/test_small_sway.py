@@ -1,0 +1,77 @@
+"""Small sway end to end on the default broadleaf: the invariants of SPEC §4-5."""
+import numpy as np
+import pytest
+
+import clsway
+from clsway.trees.template import SPRING_STRUCTURAL
+
+
+@pytest.fixture(scope="module", params=["improved", "paper"])
+def run(request):
+    scene = clsway.load_scene(clsway.__path__[0] + "/../scenes/single_tree.toml")
+    scene.scene.fidelity = request.param
+    scene.time.preroll = 0.5
+    sim = clsway.Simulation(scene)
+    frames = list(sim.run(range(1, 49), voxels=True))
+    return request.param, sim, frames
+
+
+def test_stable_and_moving(run):
+    fidelity, sim, frames = run
+    rest = sim.topology.leaf_rest_positions
+    # The paper's F = a/R is unbounded as R -> 0 and tears leaves off (its own report): fast, but
+    # within the watchdog's limit; the improved fidelity's clamp keeps leaves slow.
+    limit = 5.0 if fidelity == "improved" else clsway.Simulation.SPEED_LIMIT
+    for f in frames:
+        assert f.stats["nan_count"] == 0 and f.stats["max_speed_leaves"] < limit
+    d = np.linalg.norm(frames[-1].leaf_positions - rest, axis=1)
+    assert np.sqrt((d ** 2).mean()) > 5e-4  # it sways
+
+
+def test_inner_crown_is_calmer_than_outer(run):
+    """Paper §3.2: Pf_m keeps inner particles, and so inner leaves, near rest."""
+    fidelity, sim, frames = run
+    if fidelity == "paper":
+        pytest.skip("paper leaves drift off their twigs; calmness is measured in the improved fidelity")
+    t = sim.forest.templates[sim.forest.tree_template[0]]
+    rest = sim.topology.leaf_rest_positions.astype(np.float64)
+    leaf = sim.topology.leaf_vertex_leaf
+    centroid = np.array([rest[leaf == i].mean(0) for i in range(t.leaf_count)])
+    radial = np.linalg.norm(centroid - centroid.mean(0), axis=1)
+    inner = (radial <= np.median(radial))[leaf]
+    sq = sum(np.sum((f.leaf_positions - rest) ** 2, axis=1) for f in frames[8:])
+    assert np.sqrt(sq[inner].mean()) < 0.97 * np.sqrt(sq[~inner].mean())
+    # The lattice itself: particles with all 26 neighbours move less than those on its surface.
+    prest = sim.rt.to_host(sim.particle_rest, (sim.particle_count, 3), np.float32)
+    lat = sim.lattices[sim.forest.tree_template[0]]
+    full = (lat.particle_neighbors >= 0).all(1) & (lat.particle_pinned == 0)
+    surface = ~(lat.particle_neighbors >= 0).all(1) & (lat.particle_pinned == 0)
+    psq = sum(np.sum((f.voxel_positions - prest) ** 2, axis=1) for f in frames[8:])
+    assert np.sqrt(psq[full].mean()) < 0.8 * np.sqrt(psq[surface].mean())
+
+
+def test_bones_keep_length_in_improved_and_stretch_in_paper(run):
+    fidelity, sim, _ = run
+    B = sim.bones.count
+    tip = sim.rt.to_host(sim.tip_pos, (B, 3), np.float32)
+    head = sim.rt.to_host(sim.bone_head, (B, 3), np.float32)
+    h0 = sim.rt.to_host(sim.bone_rest_head, (B, 3), np.float32)
+    t0 = sim.rt.to_host(sim.bone_rest_tail, (B, 3), np.float32)
+    change = np.abs(np.linalg.norm(tip - head, axis=1) / np.linalg.norm(t0 - h0, axis=1) - 1)
+    if fidelity == "improved":
+        assert change.max() < 1e-4
+    else:
+        assert change.max() > 1e-2
+
+
+def test_leaves_keep_their_shape_in_improved(run):
+    fidelity, sim, frames = run
+    t = sim.forest.templates[sim.forest.tree_template[0]]
+    pairs = t.spring_pair[t.spring_kind == SPRING_STRUCTURAL]
+    rest = sim.topology.leaf_rest_positions.astype(np.float64)
+    L0 = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1)
+    p = frames[-1].leaf_positions.astype(np.float64)
+    strain = np.abs(np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1) / L0 - 1)
+    assert np.percentile(strain, 50) < 0.05
+    if fidelity == "improved":
+        assert np.percentile(strain, 99) < 0.3

@@ -1,0 +1,66 @@
+"""A NaN, an inf or a runaway speed stops the run, names frame, stage and tree, keeps good frames."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clsway
+from clsway.sim import Simulation
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def poison_after(monkeypatch, steps: int, buffer: str, value: float, element: int = 5):
+    original = Simulation.step
+
+    def step(self):
+        original(self)
+        if self.step_count == steps:
+            pos = getattr(self, buffer)
+            target = pos[0] if isinstance(pos, list) else pos
+            n = {"leaf_pos": self.leaf_vertex_count, "particle_vel": self.particle_count}[buffer]
+            array = self.rt.to_host(target, (n, 3), np.float32)
+            array[element] = value
+            import pyopencl as cl
+            cl.enqueue_copy(self.rt.queue, target, array)
+
+    monkeypatch.setattr(Simulation, "step", step)
+
+
+@pytest.fixture
+def scene():
+    return clsway.Scene(scene=clsway.SceneInfo(name="wd"), trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0),
+                        forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8)).validate()
+
+
+def test_nan_names_frame_stage_and_tree_and_keeps_earlier_frames(monkeypatch, scene, tmp_path):
+    poison_after(monkeypatch, 10, "leaf_pos", np.nan, element=-1)  # frame 3 (4 steps a frame), last tree
+    with pytest.raises(clsway.SimulationError, match=r"frame 3: stage 'leaves' produced NaN/inf in tree 1"):
+        clsway.simulate(scene, tmp_path / "c", frames="1-5", progress=False)
+    cache = clsway.open_cache(tmp_path / "c")
+    assert cache.frames == [1, 2]
+    assert cache.frame(2).leaf_positions.shape[1] == 3
+
+
+def test_runaway_speed_is_stopped(monkeypatch, scene, tmp_path):
+    poison_after(monkeypatch, 4, "particle_vel", 1e4, element=3)
+    with pytest.raises(clsway.SimulationError, match=r"frame 1: stage 'lattice' reached 1.73e\+04 m/s in tree 0"):
+        list(Simulation(scene).run([1, 2]))
+
+
+def test_inf_in_the_cli_exits_1_with_the_message(tmp_path):
+    # A real blow-up: a leaf stiffness far past what the leaf substeps were sized for, forced by
+    # patching the substep count down to one in a child process.
+    script = (
+        "import clsway, clsway.sim as s\n"
+        "s.leaf_substeps = lambda *a: 1\n"
+        "from clsway.cli import main\n"
+        "main()\n")
+    scene = tmp_path / "s.toml"
+    scene.write_text('[trees]\npreset = "conifer"\n[leaves]\nstiffness = 200000\n[time]\nframes = "1-6"\n')
+    r = subprocess.run([sys.executable, "-c", script, "simulate", str(scene), "-o", str(tmp_path / "out"), "--quiet"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 1, r.stderr
+    assert "stage 'leaves'" in r.stderr and "earlier frames are kept" in r.stderr and "Traceback" not in r.stderr
