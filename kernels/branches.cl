@@ -29,13 +29,6 @@
  */
 #include "common.h"
 
-/* Gain h/R of F = a_vp / R with R in voxel edges; improved fidelity clamps R below at r_min. */
-inline float drive_gain(float R, float h, float r_min)
-{
-    if (r_min > 0.0f) return h / fmax(R, r_min * h);
-    return R > 0.0f ? h / R : 0.0f;
-}
-
 __kernel void branches_drive(const int count,
                              const float dt,
                              const float r_min,

@@ -31,4 +31,12 @@ inline int template_index(int i, int tree, __global const int *tree_start, __glo
     return tree_template_start[tree] + (i - tree_start[tree]);
 }
 
+/* Gain h/R of F = a_vp / R with R in voxel edges; the improved fidelity
+ * clamps R below at r_min. */
+inline float drive_gain(float R, float h, float r_min)
+{
+    if (r_min > 0.0f) return h / fmax(R, r_min * h);
+    return R > 0.0f ? h / R : 0.0f;
+}
+
 #endif

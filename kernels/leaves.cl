@@ -33,12 +33,6 @@
  */
 #include "common.h"
 
-inline float drive_gain(float R, float h, float r_min)
-{
-    if (r_min > 0.0f) return h / fmax(R, r_min * h);
-    return R > 0.0f ? h / R : 0.0f;
-}
-
 __kernel void leaves_drive(const int count,
                            const float r_min,
                            __global const int *leaf_tree,
