@@ -24,9 +24,10 @@ def host(sim, buf, n, width=3):
     return sim.rt.to_host(buf, (n, width), np.float32)
 
 
-def measure(fidelity: str, frames: int, sample_every: int = 5):
+def measure(fidelity: str, frames: int, sample_every: int = 5, gust: float = 0.0):
     scene = clsway.load_scene(ROOT / "scenes" / "single_tree.toml")
     scene.scene.fidelity = fidelity
+    scene.noise.gust_amplitude = gust
     sim = clsway.Simulation(scene)
     template = sim.forest.templates[sim.forest.tree_template[0]]
     rest = sim.topology.leaf_rest_positions.astype(np.float64)
@@ -69,7 +70,7 @@ def measure(fidelity: str, frames: int, sample_every: int = 5):
     rms_inner = float(np.sqrt(sq[inner_vertex].mean() / samples))
     rms_outer = float(np.sqrt(sq[~inner_vertex].mean() / samples))
     return {
-        "fidelity": fidelity, "frames": frames,
+        "fidelity": fidelity, "frames": frames, "gust_amplitude": gust,
         "leaf_strain_p99": float(np.percentile(np.concatenate(strains), 99)),
         "bone_length_change_max": bone_change,
         "petiole_gap_max_m": gaps,
@@ -85,8 +86,9 @@ def main():
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--plot", default=None)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--gust", type=float, default=0.0, help="noise.gust_amplitude (m/s^2) for both modes")
     args = ap.parse_args()
-    results = [measure(f, args.frames) for f in ("improved", "paper")]
+    results = [measure(f, args.frames, gust=args.gust) for f in ("improved", "paper")]
     slopes = {}
     for beta in (0.0, 1.0, 2.0, 2.5, 3.0):
         s = noise_series(beta, 2 ** 14, 24, seed=1)
@@ -96,7 +98,7 @@ def main():
                           "noise_slopes": slopes}))
     else:
         for r in results:
-            print(f"{r['fidelity']:8s}: leaf strain p99 {r['leaf_strain_p99']:.4f}, bone length change max "
+            print(f"{r['fidelity']:8s} gust {r['gust_amplitude']:g}: leaf strain p99 {r['leaf_strain_p99']:.4f}, bone length change max "
                   f"{r['bone_length_change_max']:.2e}, petiole gap max {r['petiole_gap_max_m'] * 100:.2f} cm, "
                   f"RMS leaf displacement inner {r['rms_inner_m'] * 100:.2f} cm / outer {r['rms_outer_m'] * 100:.2f} cm "
                   f"(ratio {r['inner_over_outer']:.2f}), max speed lattice {r['max_speed_lattice']:.2f} m/s leaves "

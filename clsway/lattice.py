@@ -87,7 +87,7 @@ def _close(occupied: np.ndarray, r: int) -> np.ndarray:
     return occupied | closed[r:-r, r:-r, r:-r]
 
 
-def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1, fill: int = 8) -> Lattice:
+def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1, fill: int = 0) -> Lattice:
     """``fill``: radius (voxels) of the closing that makes the crown solid (0: geometry only)."""
     h = float(voxel_size or template.leaf_length_median)
     if not h > 0:
@@ -161,3 +161,20 @@ def box_lattice(nx: int, ny: int, nz: int, h: float = 1.0) -> Lattice:
                    particle_pinned=(ijk[:, 1] == 0).astype(np.uint8),
                    leaf_vertex_particle=empty_i, leaf_vertex_voxel=empty_v, leaf_vertex_R=empty_f,
                    bone_tip_particle=empty_i, bone_tip_voxel=empty_v, bone_tip_R=empty_f)
+
+
+def gust_grid(lattice: Lattice, spacing: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Trilinear weights of every particle on a coarse grid of gust nodes ``spacing`` apart
+    (template frame) over the lattice's box: node (P,8) int32, weight (P,8) float32, node count."""
+    extent = np.array(lattice.dims, np.float64) * lattice.h
+    g = np.floor(extent / spacing).astype(np.int64) + 2
+    local = (lattice.particle_rest.astype(np.float64) - lattice.origin) / spacing
+    cell = np.clip(np.floor(local).astype(np.int64), 0, g - 2)
+    frac = np.clip(local - cell, 0.0, 1.0)
+    nodes, weights = [], []
+    for dx, dy, dz in itertools.product((0, 1), repeat=3):
+        c = cell + (dx, dy, dz)
+        nodes.append((c[:, 0] * g[1] + c[:, 1]) * g[2] + c[:, 2])
+        w = (frac[:, 0] if dx else 1 - frac[:, 0]) * (frac[:, 1] if dy else 1 - frac[:, 1]) * (frac[:, 2] if dz else 1 - frac[:, 2])
+        weights.append(w)
+    return np.stack(nodes, 1).astype(np.int32), np.stack(weights, 1).astype(np.float32), int(np.prod(g))

@@ -94,13 +94,18 @@ def _stationary_covariance(f: NoiseFilter) -> np.ndarray:
     return 0.5 * (P + P.T)
 
 
+STATE_RANK = 4  # eigenvectors of the stationary covariance drawn at the start: > 99.999% of its variance
+
+
 def state_factor(f: NoiseFilter) -> np.ndarray:
-    """(K+1,K+1) float32 L with L Lᵀ = the stationary state covariance (robust where it is nearly
-    singular: eigen-decomposition, negative round-off clipped)."""
+    """(K+1, R) float32 L with L Lᵀ ~ the stationary state covariance: its top R = min(4, K+1)
+    eigenvectors scaled by sqrt(eigenvalue) (the filter's states are so correlated that four
+    carry > 99.999% of the variance, for every β here; a full draw costs 8x more at start-up)."""
     if f.sections == 0:
         return np.zeros((1, 1), np.float32)
     w, V = np.linalg.eigh(_stationary_covariance(f))
-    return (V * np.sqrt(np.clip(w, 0, None))).astype(np.float32)
+    order = np.argsort(w)[::-1][:STATE_RANK]
+    return (V[:, order] * np.sqrt(np.clip(w[order], 0, None))).astype(np.float32)
 
 
 class NoiseBank:
@@ -108,20 +113,22 @@ class NoiseBank:
     ``advance(step)`` fills ``d_value``."""
 
     def __init__(self, rt, particle_key: np.ndarray, particle_tree: np.ndarray, beta: float, dt: float, seed: int,
-                 f_min: float = 0.02, f_max: float = 20.0):
+                 f_min: float = 0.02, f_max: float = 20.0, stream_base: int = 0):
         self.rt, self.count, self.seed = rt, len(particle_key), int(seed) & 0xFFFFFFFF
+        self.stream_base = int(stream_base)
         self.filter = design(float(beta), float(dt), float(f_min), float(f_max))
         self.d_key = rt.to_device(np.asarray(particle_key, np.uint32))
         self.d_tree = rt.to_device(np.asarray(particle_tree, np.int32))
         self.d_zero = rt.to_device(self.filter.zero)
         self.d_pole = rt.to_device(self.filter.pole)
         self.d_state = rt.empty(self.count * 3 * (self.filter.sections + 1) * 4)
-        ops.noise_init(rt, self.count, self.seed, self.filter.sections, self.d_key, self.d_tree,
-                       rt.to_device(state_factor(self.filter)), self.d_state)
+        factor = state_factor(self.filter)
+        ops.noise_init(rt, self.count, self.seed, self.stream_base, self.filter.sections, factor.shape[1], self.d_key,
+                       self.d_tree, rt.to_device(factor), self.d_state)
         self.d_value = rt.empty(self.count * 12)
 
     def advance(self, step: int) -> None:
-        ops.noise_advance(self.rt, self.count, self.seed, step, self.filter.sections, self.filter.gain,
+        ops.noise_advance(self.rt, self.count, self.seed, self.stream_base, step, self.filter.sections, self.filter.gain,
                           self.d_key, self.d_tree, self.d_zero, self.d_pole, self.d_state, self.d_value)
 
 

@@ -16,41 +16,46 @@ def forest_place(rt: Runtime, count, vertex_tree, tree_vertex_start, tree_templa
               tree_template_start, tree_transform, template_pos, world_pos)
 
 
-def noise_init(rt: Runtime, count, seed, sections, particle_key, particle_tree, state_factor, noise_state) -> None:
-    rt.launch(rt.kernel("noise", "noise_init"), count, np.uint32(seed), np.int32(sections), particle_key,
-              particle_tree, state_factor, noise_state)
+def noise_init(rt: Runtime, count, seed, stream_base, sections, rank, particle_key, particle_tree, state_factor,
+               noise_state) -> None:
+    rt.launch(rt.kernel("noise", "noise_init"), count, np.uint32(seed), np.uint32(stream_base), np.int32(sections),
+              np.int32(rank), particle_key, particle_tree, state_factor, noise_state)
 
 
-def noise_advance(rt: Runtime, count, seed, step, sections, gain, particle_key, particle_tree, section_zero,
-                  section_pole, noise_state, noise_value) -> None:
-    rt.launch(rt.kernel("noise", "noise_advance"), count, np.uint32(seed), np.uint32(step), np.int32(sections),
-              np.float32(gain), particle_key, particle_tree, section_zero, section_pole, noise_state, noise_value)
+def noise_advance(rt: Runtime, count, seed, stream_base, step, sections, gain, particle_key, particle_tree,
+                  section_zero, section_pole, noise_state, noise_value) -> None:
+    rt.launch(rt.kernel("noise", "noise_advance"), count, np.uint32(seed), np.uint32(stream_base), np.uint32(step),
+              np.int32(sections), np.float32(gain), particle_key, particle_tree, section_zero, section_pole,
+              noise_state, noise_value)
 
 
-def lattice_integrate(rt: Runtime, count, dt, k_link, k_tether, damping, noise_amplitude, particle_tree,
-                      tree_particle_start, tree_template_particle_start, template_neighbors,
-                      template_pinned, particle_rest, noise_value, force_big, pos_in, vel_in,
-                      pos_out, vel_out, accel_out) -> None:
+def lattice_integrate(rt: Runtime, count, dt, k_link, k_tether, damping, noise_amplitude, gust_amplitude,
+                      particle_tree, tree_particle_start, tree_template_particle_start, template_neighbors,
+                      template_pinned, particle_rest, noise_value, tree_gust_start, template_gust_node,
+                      template_gust_weight, gust_value, force_big, pos_in, vel_in, pos_out, vel_out,
+                      accel_out) -> None:
     rt.launch(rt.kernel("lattice", "lattice_integrate"), count, np.float32(dt), np.float32(k_link),
-              np.float32(k_tether), np.float32(damping), np.float32(noise_amplitude), particle_tree,
-              tree_particle_start, tree_template_particle_start, template_neighbors, template_pinned,
-              particle_rest, noise_value, force_big, pos_in, vel_in, pos_out, vel_out, accel_out)
+              np.float32(k_tether), np.float32(damping), np.float32(noise_amplitude), np.float32(gust_amplitude),
+              particle_tree, tree_particle_start, tree_template_particle_start, template_neighbors, template_pinned,
+              particle_rest, noise_value, tree_gust_start, template_gust_node, template_gust_weight, gust_value,
+              force_big, pos_in, vel_in, pos_out, vel_out, accel_out)
 
 
 def branches_drive(rt: Runtime, count, dt, r_min, damping, bone_tree, tree_bone_start, tree_template_bone_start,
                    tree_particle_start, tree_scale, tree_h, template_tip_particle, template_tip_R, particle_accel,
-                   tip_pos, tip_vel, tip_target) -> None:
+                   particle_pos, particle_rest, bone_rest_tail, tip_pos, tip_vel, tip_target, tip_home) -> None:
     rt.launch(rt.kernel("branches", "branches_drive"), count, np.float32(dt), np.float32(r_min), np.float32(damping),
               bone_tree, tree_bone_start, tree_template_bone_start, tree_particle_start, tree_scale, tree_h,
-              template_tip_particle, template_tip_R, particle_accel, tip_pos, tip_vel, tip_target)
+              template_tip_particle, template_tip_R, particle_accel, particle_pos, particle_rest, bone_rest_tail,
+              tip_pos, tip_vel, tip_target, tip_home)
 
 
 def branches_solve(rt: Runtime, count, dt, return_rate, keep_length, tree_bone_start, tree_template_bone_start,
-                   template_bone_parent, bone_rest_head, bone_rest_tail, tip_target, bone_sum,
+                   template_bone_parent, bone_rest_head, bone_rest_tail, tip_home, tip_target, bone_sum,
                    tip_pos, tip_vel, bone_head, bone_matrix) -> None:
     rt.launch(rt.kernel("branches", "branches_solve"), count, np.float32(dt), np.float32(return_rate),
               np.int32(keep_length), tree_bone_start, tree_template_bone_start, template_bone_parent, bone_rest_head,
-              bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head, bone_matrix,
+              bone_rest_tail, tip_home, tip_target, bone_sum, tip_pos, tip_vel, bone_head, bone_matrix,
               local_size=1)
 
 

@@ -116,7 +116,7 @@ class ForestSpec:
 class LatticeSpec:
     voxel_size: float | None = key(None, "m", "Voxel edge h (default: the median leaf length of the tree).", positive)
     shell: int = key(1, "voxels", "Empty voxels kept around the occupied ones.", at_least(0))
-    fill: int = key(8, "voxels", "Radius of the closing that fills the crown's inside with particles (gaps up to twice this are filled), so that inner particles, and the leaves on them, are calmer than outer ones (paper §3.2); 0: only voxels holding geometry.", at_least(0))
+    fill: int = key(0, "voxels", "Radius of the closing that fills the crown's inside with particles (gaps up to twice this are filled), so that inner particles, and the leaves on them, are calmer than outer ones (paper §3.2); 0: only voxels holding geometry.", at_least(0))
     k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
     k_tether: float = key(10.0, "1/s^2", "[beyond] Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Fidelity `paper`: 0.", non_negative)
     damping: float = key(1.5, "1/s", "Velocity damping of the voxel particles.", non_negative)
@@ -136,7 +136,7 @@ class LeafSpec:
 
 @dataclass
 class BoneSpec:
-    return_rate: float = key(3.0, "1/s", "[beyond] Return spring of every bone tip (end effector) towards its rest position, so that the tree returns to rest with the lattice. Fidelity `paper`: 0.", non_negative)
+    return_rate: float = key(3.0, "1/s", "[beyond] Spring of every bone tip (end effector) towards its rest position moved by its voxel particle's displacement: the tree deforms with its box (paper Fig. 10) and returns to rest with it. Fidelity `paper`: 0.", non_negative)
     damping: float = key(2.0, "1/s", "Velocity damping of the bone tips (end effectors).", non_negative)
 
 
@@ -144,6 +144,8 @@ class BoneSpec:
 class NoiseSpec:
     beta: float = key(2.5, "", "Exponent of the 1/f^β noise driving every voxel particle (paper: 2.5).", in_range(0.0, 4.0))
     amplitude: float = key(4.0, "m/s^2", "Standard deviation of the noise force per unit mass, per axis (4: leaves move ~1.5 cm RMS).", non_negative)
+    gust_amplitude: float = key(0.0, "m/s^2", "Standard deviation of a second, spatially correlated noise force: 1/f^β signals on a coarse grid per tree, interpolated to the particles, so that whole branches sway together (0: none, the paper's independent noise only).", non_negative)
+    gust_size: float = key(2.0, "m", "Spacing of the gust grid: the distance over which gust noise is correlated.", positive)
     f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
     f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the step rate fps x substeps, 19.2 Hz at the defaults; at most the Nyquist frequency).", positive)
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import ops
 from .forest import Forest, build_forest
-from .lattice import Lattice, build_lattice
+from .lattice import Lattice, build_lattice, gust_grid
 from .noise import NoiseBank
 from .runtime import Runtime, get_runtime
 from .scene import Scene
@@ -127,6 +127,16 @@ class Simulation:
             d[f"{name}.template_start"] = up(e.tree_template_start)
         cat = lambda arrays, dtype: np.ascontiguousarray(np.concatenate(arrays), dtype=dtype)
         d["neighbors"] = up(cat([la.particle_neighbors for la in lat], np.int32))
+        self.gust_on = self.scene.noise.gust_amplitude > 0
+        if self.gust_on:
+            grids = [gust_grid(la, self.scene.noise.gust_size) for la in lat]
+            self.gusts = _entity(f, [g[2] for g in grids])
+            d["gust_node"] = up(cat([g[0] for g in grids], np.int32))
+            d["gust_weight"] = up(cat([g[1] for g in grids], np.float32))
+            d["gusts.start"] = up(self.gusts.tree_start)
+        else:  # the kernel skips these when gust_amplitude is 0
+            d["gust_node"], d["gust_weight"] = np.zeros(1, np.int32), np.zeros(1, np.float32)
+            d["gusts.start"] = np.zeros(1, np.int32)
         d["pinned"] = up(cat([la.particle_pinned for la in lat], np.uint8))
         d["bone_parent"] = up(cat([t.bone_parent for t in tpl], np.int32))
         d["tip_particle"] = up(cat([la.bone_tip_particle for la in lat], np.int32))
@@ -178,9 +188,16 @@ class Simulation:
         keys = np.concatenate([self.lattices[k].particle_key for k in self.forest.tree_template])
         self.noise = NoiseBank(rt, keys, self.particles.element_tree, s.noise.beta, s.dt, s.scene.seed, s.noise.f_min,
                                s.noise_f_max)
+        self.gust = None
+        if self.gust_on:
+            g = self.gusts
+            local = np.arange(g.count, dtype=np.int64) - g.tree_start[g.element_tree]
+            self.gust = NoiseBank(rt, local.astype(np.uint32), g.element_tree, s.noise.beta, s.dt, s.scene.seed,
+                                  s.noise.f_min, s.noise_f_max, stream_base=2)
         self.tip_pos = copy(self.bone_rest_tail, B)
         self.tip_vel = self._zeros(B * 12)
         self.tip_target = rt.empty(B * 12)
+        self.tip_home = copy(self.bone_rest_tail, B)
         self.bone_sum = rt.empty(B * 16)
         self.bone_head = copy(self.bone_rest_head, B)
         identity = np.tile(np.array([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0], np.float32), (B, 1))
@@ -209,11 +226,14 @@ class Simulation:
         paper = self.paper
         # noise -> F_small (noise + inter-particle + tether), integrate voxel particles, a_vp recorded
         self.noise.advance(self.step_count)
+        if self.gust is not None:
+            self.gust.advance(self.step_count)
         P = self.particles
         ops.lattice_integrate(rt, P.count, dt, s.lattice.k_link, 0.0 if paper else s.lattice.k_tether,
-                              s.lattice.damping, s.noise.amplitude, d["particles.tree"], d["particles.start"],
-                              d["particles.template_start"], d["neighbors"], d["pinned"],
-                              self.particle_rest, self.noise.d_value, self.force_big,
+                              s.lattice.damping, s.noise.amplitude, s.noise.gust_amplitude, d["particles.tree"],
+                              d["particles.start"], d["particles.template_start"], d["neighbors"], d["pinned"],
+                              self.particle_rest, self.noise.d_value, d["gusts.start"], d["gust_node"],
+                              d["gust_weight"], self.gust.d_value if self.gust else self.noise.d_value, self.force_big,
                               self.particle_pos[0], self.particle_vel[0], self.particle_pos[1], self.particle_vel[1],
                               self.particle_accel)
         self.particle_pos.reverse()
@@ -222,12 +242,13 @@ class Simulation:
         r_min = 0.0 if paper else s.leaves.r_min
         ops.branches_drive(rt, self.bones.count, dt, r_min, s.bones.damping, d["bones.tree"], d["bones.start"],
                            d["bones.template_start"], d["particles.start"], d["tree_scale"], d["tree_h"],
-                           d["tip_particle"], d["tip_R"], self.particle_accel, self.tip_pos, self.tip_vel,
-                           self.tip_target)
+                           d["tip_particle"], d["tip_R"], self.particle_accel, self.particle_pos[0],
+                           self.particle_rest, self.bone_rest_tail, self.tip_pos, self.tip_vel, self.tip_target,
+                           self.tip_home)
         self.bone_matrix.reverse()
         ops.branches_solve(rt, self.forest.tree_count, dt, 0.0 if paper else s.bones.return_rate, 0 if paper else 1,
                            d["bones.start"], d["bones.template_start"], d["bone_parent"], self.bone_rest_head,
-                           self.bone_rest_tail, self.tip_target, self.bone_sum, self.tip_pos, self.tip_vel,
+                           self.bone_rest_tail, self.tip_home, self.tip_target, self.bone_sum, self.tip_pos, self.tip_vel,
                            self.bone_head, self.bone_matrix[1])
         ops.branches_skin(rt, self.branch_vertex_count, d["branch_vertices.tree"], d["branch_vertices.start"],
                           d["branch_vertices.template_start"], d["bones.start"], d["skin_bones"], d["skin_weights"],

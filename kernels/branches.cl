@@ -16,16 +16,19 @@
  *   template_tip_R           (Bt,)   float32  rest distance to it (m, template frame)
  *   bone_rest_head/tail      (B,3)   float32  world rest pose (m)
  *   particle_accel           (P,3)   float32  a_vp this step (m/s^2)
+ *   particle_pos, particle_rest (P,3) float32 voxel particles now and at rest (m)
+ *   tip_home                 (B,3)   float32  out (drive) / in (solve): rest tip moved by its particle's displacement
  *   tip_pos, tip_vel         (B,3)   float32  in/out: effector state (m, m/s)
  *   tip_target               (B,3)   float32  scratch: predicted tip / IK tail target
  *   bone_sum                 (B,4)   float32  scratch: sum and count of children's heads
  *   bone_head                (B,3)   float32  out: solved heads (m)
  *   bone_matrix              (B,12)  float32  out: row-major 3x4 SSD transform, rest world -> now
  * Scalars: dt (s); r_min (units of h; <= 0: the paper's F = 0 at R = 0); damping (1/s);
- *          return_rate (1/s: each tip target is pulled towards its rest position, so that the tree
- *          returns to its rest pose when the lattice does; 0 for none. A parent-relative angular
- *          spring was tried and is unstable here: IK keeps children's tips where they were while
- *          their heads ride on the returning parents, and the crown's short bones over-rotate); keep_length (1: IK keeps bone lengths; 0: bones stretch, as in the paper).
+ *          return_rate (1/s: each tip target is pulled towards its home, the rest tip moved by its
+ *          voxel particle's displacement, so that the tree deforms with its box (paper Fig. 10) and
+ *          returns to rest when the box does; 0 for none. A parent-relative angular spring was
+ *          tried and is unstable here: IK keeps children's tips where they were while their heads
+ *          ride on the returning parents, and the crown's short bones over-rotate); keep_length (1: IK keeps bone lengths; 0: bones stretch, as in the paper).
  */
 #include "common.h"
 
@@ -42,15 +45,21 @@ __kernel void branches_drive(const int count,
                              __global const int *template_tip_particle,
                              __global const float *template_tip_R,
                              __global const float *particle_accel,
+                             __global const float *particle_pos,
+                             __global const float *particle_rest,
+                             __global const float *bone_rest_tail,
                              __global const float *tip_pos,
                              __global float *tip_vel,
-                             __global float *tip_target)
+                             __global float *tip_target,
+                             __global float *tip_home)
 {
     const int b = get_global_id(0);
     if (b >= count) return;
     const int tree = bone_tree[b];
     const int t = template_index(b, tree, tree_bone_start, tree_template_bone_start);
-    const float3 a = vload3(tree_particle_start[tree] + template_tip_particle[t], particle_accel);
+    const int p = tree_particle_start[tree] + template_tip_particle[t];
+    const float3 a = vload3(p, particle_accel);
+    vstore3(vload3(b, bone_rest_tail) + (vload3(p, particle_pos) - vload3(p, particle_rest)), b, tip_home);
     const float gain = drive_gain(template_tip_R[t] * tree_scale[tree], tree_h[tree], r_min);
     float3 v = vload3(b, tip_vel);
     v = v + dt * (gain * a - damping * v);
@@ -102,6 +111,7 @@ __kernel void branches_solve(const int count,
                              __global const int *template_bone_parent,
                              __global const float *bone_rest_head,
                              __global const float *bone_rest_tail,
+                             __global const float *tip_home,
                              __global float *tip_target,
                              __global float *bone_sum,
                              __global float *tip_pos,
@@ -118,7 +128,7 @@ __kernel void branches_solve(const int count,
         vstore4((float4)(0.0f), b, bone_sum);
         if (relax > 0.0f) {
             const float3 target = vload3(b, tip_target);
-            vstore3(target + relax * (vload3(b, bone_rest_tail) - target), b, tip_target);
+            vstore3(target + relax * (vload3(b, tip_home) - target), b, tip_target);
         }
     }
     if (keep_length) {

@@ -17,11 +17,16 @@
  *   template_pinned              (Pt,)    uint8    1 for the pinned bottom layer
  *   particle_rest                (P,3)    float32  rest positions (m)
  *   noise_value                  (P,3)    float32  unit-variance 1/f^beta noise this step
+ *   tree_gust_start              (T,)     int32    first gust node of each tree
+ *   template_gust_node           (Pt,8)   int32    tree-local gust nodes around each particle
+ *   template_gust_weight         (Pt,8)   float32  their trilinear weights
+ *   gust_value                   (G,3)    float32  unit-variance 1/f^beta noise of every gust node
  *   force_big                    (P,3)    float32  wind force per unit mass (m/s^2)
  *   pos_in, vel_in               (P,3)    float32  state at the start of the step (m, m/s)
  *   pos_out, vel_out             (P,3)    float32  out: state at its end
  *   accel_out                    (P,3)    float32  out: a_vp = dv/dt this step (m/s^2)
- * Scalars: dt (s), k_link (1/s^2), k_tether (1/s^2), damping (1/s), noise_amplitude (m/s^2).
+ * Scalars: dt (s), k_link (1/s^2), k_tether (1/s^2), damping (1/s), noise_amplitude and
+ *          gust_amplitude (m/s^2; 0 skips the gust buffers).
  */
 #include "common.h"
 
@@ -31,6 +36,7 @@ __kernel void lattice_integrate(const int count,
                                 const float k_tether,
                                 const float damping,
                                 const float noise_amplitude,
+                                const float gust_amplitude,
                                 __global const int *particle_tree,
                                 __global const int *tree_particle_start,
                                 __global const int *tree_template_particle_start,
@@ -38,6 +44,10 @@ __kernel void lattice_integrate(const int count,
                                 __global const uchar *template_pinned,
                                 __global const float *particle_rest,
                                 __global const float *noise_value,
+                                __global const int *tree_gust_start,
+                                __global const int *template_gust_node,
+                                __global const float *template_gust_weight,
+                                __global const float *gust_value,
                                 __global const float *force_big,
                                 __global const float *pos_in,
                                 __global const float *vel_in,
@@ -60,6 +70,12 @@ __kernel void lattice_integrate(const int count,
     }
     const float3 x0 = vload3(i, particle_rest);
     float3 f = noise_amplitude * vload3(i, noise_value) + vload3(i, force_big);
+    if (gust_amplitude > 0.0f) {
+        float3 g = (float3)(0.0f);
+        for (int c = 0; c < 8; ++c)
+            g += template_gust_weight[8 * t + c] * vload3(tree_gust_start[tree] + template_gust_node[8 * t + c], gust_value);
+        f += gust_amplitude * g;
+    }
     for (int k = 0; k < 26; ++k) {
         const int j = template_neighbors[t * 26 + k];
         if (j < 0) continue;

@@ -12,16 +12,20 @@
  * Buffers (P particles, K sections):
  *   particle_key  (P,)        uint32   dense-box corner index of each particle
  *   particle_tree (P,)        int32    tree of each particle
- *   state_factor  (K+1,K+1)   float32  L with L L^T = the filter's stationary state covariance
+ *   state_factor  (K+1,R)     float32  L with L L^T ~ the filter's stationary state covariance
+ *                                      (its top R eigenvectors: > 99.999% of the variance)
  *   section_zero  (K,)        float32  zero of each section (z-plane, dimensionless)
  *   section_pole  (K,)        float32  pole of each section
  *   noise_state   (P,3,K+1)   float32  in/out: [k<K] previous input of section k, [K] previous output
  *   noise_value   (P,3)       float32  out: this step's sample per axis, unit standard deviation
- * Scalars: seed (uint32), step (uint32), sections K, gain (input scale for unit output variance).
+ * Scalars: seed (uint32), step (uint32), sections K, gain (input scale for unit output variance),
+ *          stream_base (0: voxel particles, 2: gust nodes; keeps their random numbers apart).
  * noise_init fills noise_state; noise_advance steps it and writes noise_value.
  */
 #include "common.h"
 #include <pyopencl-random123/philox.cl>
+
+#define MAX_STATE_RANK 4  /* clsway.noise.STATE_RANK */
 
 /* Two standard normals from two 32-bit words (Box-Muller; u in (0,1], never 0). */
 inline float2 normal_pair(uint a, uint b)
@@ -33,12 +37,12 @@ inline float2 normal_pair(uint a, uint b)
     return (float2)(r * cos(t), r * sin(t));
 }
 
-/* The white normals of (particle, step, stream): stream 0 gives axes x, y; stream 1 gives z. */
-inline float3 white3(uint key0, uint tree, uint seed, uint step)
+/* The white normals of (particle, step): stream_base gives axes x, y; stream_base + 1 gives z. */
+inline float3 white3(uint key0, uint tree, uint seed, uint step, uint stream_base)
 {
     philox4x32_key_t k = {{seed, 0x6E6F6973u}};
-    philox4x32_ctr_t c0 = {{key0, step, 0u, tree}};
-    philox4x32_ctr_t c1 = {{key0, step, 1u, tree}};
+    philox4x32_ctr_t c0 = {{key0, step, stream_base, tree}};
+    philox4x32_ctr_t c1 = {{key0, step, stream_base + 1u, tree}};
     const philox4x32_ctr_t r0 = philox4x32(c0, k);
     const philox4x32_ctr_t r1 = philox4x32(c1, k);
     const float2 n01 = normal_pair(r0.v[0], r0.v[1]);
@@ -47,10 +51,13 @@ inline float3 white3(uint key0, uint tree, uint seed, uint step)
 }
 
 /* Draw each particle's filter state from the stationary distribution: s = L n, n standard
- * normal from the counters (key, 0xFFFFFFFF, 2 + slot, tree), one slot per state element. */
+ * normal; normal pair q of an axis from the counter (key, 0xFFFFFFFF, 512 stream_base + 2 + 8 axis
+ * + q, tree). */
 __kernel void noise_init(const int count,
                          const uint seed,
+                         const uint stream_base,
                          const int sections,
+                         const int rank,
                          __global const uint *particle_key,
                          __global const int *particle_tree,
                          __global const float *state_factor,
@@ -61,19 +68,27 @@ __kernel void noise_init(const int count,
     const int n = sections + 1;
     philox4x32_key_t k = {{seed, 0x696E6974u}};
     for (int axis = 0; axis < 3; ++axis) {
-        __global float *s = noise_state + ((size_t)i * 3 + axis) * n;
-        for (int r = 0; r < n; ++r) s[r] = 0.0f;
-        for (int c = 0; c < n; ++c) {
-            philox4x32_ctr_t ctr = {{particle_key[i], 0xFFFFFFFFu, (uint)(2 + axis * n + c), (uint)particle_tree[i]}};
+        float z[MAX_STATE_RANK];
+        for (int q = 0; 2 * q < rank; ++q) {
+            philox4x32_ctr_t ctr = {{particle_key[i], 0xFFFFFFFFu, 512u * stream_base + (uint)(2 + 8 * axis + q),
+                                     (uint)particle_tree[i]}};
             const philox4x32_ctr_t w = philox4x32(ctr, k);
-            const float z = normal_pair(w.v[0], w.v[1]).x;
-            for (int r = 0; r < n; ++r) s[r] += state_factor[r * n + c] * z;
+            const float2 pair = normal_pair(w.v[0], w.v[1]);
+            z[2 * q] = pair.x;
+            if (2 * q + 1 < rank) z[2 * q + 1] = pair.y;
+        }
+        __global float *s = noise_state + ((size_t)i * 3 + axis) * n;
+        for (int r = 0; r < n; ++r) {
+            float acc = 0.0f;
+            for (int c = 0; c < rank; ++c) acc += state_factor[r * rank + c] * z[c];
+            s[r] = acc;
         }
     }
 }
 
 __kernel void noise_advance(const int count,
                             const uint seed,
+                            const uint stream_base,
                             const uint step,
                             const int sections,
                             const float gain,
@@ -86,7 +101,7 @@ __kernel void noise_advance(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    const float3 w = white3(particle_key[i], (uint)particle_tree[i], seed, step);
+    const float3 w = white3(particle_key[i], (uint)particle_tree[i], seed, step, stream_base);
     const float white[3] = {w.x, w.y, w.z};
     for (int axis = 0; axis < 3; ++axis) {
         __global float *s = noise_state + ((size_t)i * 3 + axis) * (sections + 1);

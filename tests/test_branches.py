@@ -18,39 +18,49 @@ def state(sim):
 
 
 def test_drive_matches_reference(sim):
-    rt, m, B = sim.rt, sim.model, sim.bones.count
+    rt, m, B, P = sim.rt, sim.model, sim.bones.count, sim.particle_count
     rng = np.random.default_rng(1)
-    accel = rng.normal(scale=3, size=(sim.particle_count, 3)).astype(np.float32)
+    accel = rng.normal(scale=3, size=(P, 3)).astype(np.float32)
+    prest = host(sim, sim.particle_rest, P)
+    ppos = prest + rng.normal(scale=0.05, size=(P, 3)).astype(np.float32)
     tail0 = state(sim)["tail0"]
     tip_vel = rng.normal(scale=0.1, size=(B, 3)).astype(np.float32)
-    d_vel, d_target = rt.to_device(tip_vel), rt.empty(B * 12)
+    d_vel, d_target, d_home = rt.to_device(tip_vel), rt.empty(B * 12), rt.empty(B * 12)
     r_min = 0.0 if sim.paper else 0.25
     ops.branches_drive(rt, B, 0.01, r_min, 2.0, sim.dev["bones.tree"], sim.dev["bones.start"], sim.dev["bones.template_start"],
                        sim.dev["particles.start"], sim.dev["tree_scale"], sim.dev["tree_h"], sim.dev["tip_particle"],
-                       sim.dev["tip_R"], rt.to_device(accel), rt.to_device(tail0), d_vel, d_target)
-    want_vel, want_target = tip_vel.copy(), np.zeros_like(tip_vel)
+                       sim.dev["tip_R"], rt.to_device(accel), rt.to_device(ppos), sim.particle_rest, sim.bone_rest_tail,
+                       rt.to_device(tail0), d_vel, d_target, d_home)
+    want_vel, want_target, want_home = tip_vel.copy(), np.zeros_like(tip_vel), np.zeros_like(tip_vel)
     ref.branches_drive(0.01, r_min, 2.0, m["bones.tree"], m["bones.start"], m["bones.template_start"], m["particles.start"],
-                       m["tree_scale"], m["tree_h"], m["tip_particle"], m["tip_R"], accel, tail0, want_vel, want_target)
+                       m["tree_scale"], m["tree_h"], m["tip_particle"], m["tip_R"], accel, ppos, prest, tail0,
+                       tail0, want_vel, want_target, want_home)
     np.testing.assert_allclose(host(sim, d_vel, B), want_vel, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(host(sim, d_target, B), want_target, atol=1e-5)
+    np.testing.assert_allclose(host(sim, d_home, B), want_home, atol=1e-5)
+    # Home is the rest tip carried by its particle's displacement: the tree deforms with its box.
+    p = m["tip_particle"]
+    np.testing.assert_allclose(want_home - tail0, (ppos - prest)[p], atol=1e-5)
 
 
-def solve(sim, targets, tips, heads, matrices, return_rate, dt=0.01, device=True):
-    """One solve from the given state; returns (tip_pos, bone_head, bone_matrix, tip_vel)."""
+def solve(sim, targets, tips, heads, matrices, return_rate, dt=0.01, device=True, home=None):
+    """One solve from the given state (home: where the return spring pulls, default the rest
+    tips); returns (tip_pos, bone_head, bone_matrix, tip_vel)."""
     rt, m, B = sim.rt, sim.model, sim.bones.count
     s = state(sim)
+    home = s["tail0"] if home is None else home
     keep = 0 if sim.paper else 1
     if device:
         d = [rt.to_device(a.astype(np.float32)) for a in (targets, tips, heads, matrices)]
         d_sum, d_vel = rt.empty(B * 16), rt.empty(B * 12)
         ops.branches_solve(rt, sim.forest.tree_count, dt, return_rate, keep, sim.dev["bones.start"],
                            sim.dev["bones.template_start"], sim.dev["bone_parent"], sim.bone_rest_head,
-                           sim.bone_rest_tail, d[0], d_sum, d[1], d_vel, d[2], d[3])
+                           sim.bone_rest_tail, rt.to_device(home.astype(np.float32)), d[0], d_sum, d[1], d_vel, d[2], d[3])
         return host(sim, d[1], B), host(sim, d[2], B), host(sim, d[3], B, 12), host(sim, d_vel, B)
     targets, tips, heads, matrices = (a.astype(np.float64).copy() for a in (targets, tips, heads, matrices))
     vel, bsum = np.zeros((B, 3)), np.zeros((B, 4))
     ref.branches_solve(dt, return_rate, keep, m["bones.start"], m["bones.template_start"], m["bone_parent"],
-                       s["head0"], s["tail0"], targets, bsum, tips, vel, heads, matrices)
+                       s["head0"], s["tail0"], home.astype(np.float64), targets, bsum, tips, vel, heads, matrices)
     return tips, heads, matrices, vel
 
 
@@ -145,3 +155,19 @@ def test_angular_spring_brings_the_tree_back():
     for _ in range(300):  # 3 s with no drive: targets = where the tips are
         tips, heads, mats, _ = solve(sim, tips, tips, heads, mats, 3.0)
     assert np.abs(tips - s["tail0"]).max() < 0.1 * first
+
+
+def test_tree_follows_its_box():
+    """Displace the home of every tip by a smooth bend: the tips settle there (lengths kept)."""
+    sim = small_sim("improved")
+    s = state(sim)
+    y = s["tail0"][:, 1]
+    home = s["tail0"] + np.stack([0.02 * (y / y.max()) ** 2, 0 * y, 0 * y], 1)
+    B = sim.bones.count
+    identity = np.tile(np.array([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0], np.float64), (B, 1))
+    tips, heads, mats = s["tail0"].copy(), s["head0"].copy(), identity
+    for _ in range(400):
+        tips, heads, mats, _ = solve(sim, tips, tips, heads, mats, 3.0, home=home)
+    moved = tips[:, 0] - s["tail0"][:, 0]
+    top = y > 0.8 * y.max()
+    assert np.median(moved[top]) > 0.6 * 0.02 * 0.8 ** 2

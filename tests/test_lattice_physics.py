@@ -23,6 +23,9 @@ class OneTree:
                          template_pinned=lattice.particle_pinned, particle_rest=lattice.particle_rest)
         self.dev = {k: rt.to_device(v) for k, v in self.host.items()}
         self.noise = rt.to_device(np.zeros((P, 3), np.float32))
+        self.gust_amplitude = 0.0
+        self.gust = {"start": rt.to_device(np.zeros(1, np.int32)), "node": rt.to_device(np.zeros(8 * P, np.int32)),
+                     "weight": rt.to_device(np.zeros(8 * P, np.float32)), "value": rt.to_device(np.zeros(3, np.float32))}
         self.big = rt.to_device(np.zeros((P, 3), np.float32))
         self.pos = [rt.to_device(lattice.particle_rest.copy()), rt.empty(P * 12)]
         self.vel = [rt.to_device(np.zeros((P, 3), np.float32)), rt.empty(P * 12)]
@@ -34,10 +37,12 @@ class OneTree:
 
     def step(self):
         d = self.dev
+        g = self.gust
         ops.lattice_integrate(self.rt, self.P, DT, self.params["k_link"], self.params["k_tether"], self.params["damping"],
-                              self.params["noise_amplitude"], d["particle_tree"], d["tree_particle_start"],
-                              d["tree_template_particle_start"], d["template_neighbors"],
-                              d["template_pinned"], d["particle_rest"], self.noise, self.big,
+                              self.params["noise_amplitude"], self.gust_amplitude, d["particle_tree"],
+                              d["tree_particle_start"], d["tree_template_particle_start"], d["template_neighbors"],
+                              d["template_pinned"], d["particle_rest"], self.noise, g["start"], g["node"], g["weight"],
+                              g["value"], self.big,
                               self.pos[0], self.vel[0], self.pos[1], self.vel[1], self.acc)
         self.pos.reverse()
         self.vel.reverse()
@@ -69,13 +74,20 @@ def test_kernel_matches_reference(rt):
     big = rng.normal(scale=2.0, size=(P, 3)).astype(np.float32)
     sim.set_state(pos, vel)
     sim.noise, sim.big = rt.to_device(noise), rt.to_device(big)
+    from clsway.lattice import gust_grid
+    node, weight, G = gust_grid(lat, 1.5)
+    gust = rng.normal(size=(G, 3)).astype(np.float32)
+    sim.gust_amplitude = 1.3
+    sim.gust = {"start": rt.to_device(np.zeros(1, np.int32)), "node": rt.to_device(node), "weight": rt.to_device(weight),
+                "value": rt.to_device(gust)}
     sim.step()
     got_pos, got_vel = sim.state()
     got_acc = rt.to_host(sim.acc, (P, 3), np.float32)
     h = sim.host
-    want = ref.lattice_integrate(DT, 400, 4, 1.5, 0.7, h["particle_tree"], h["tree_particle_start"],
+    want = ref.lattice_integrate(DT, 400, 4, 1.5, 0.7, 1.3, h["particle_tree"], h["tree_particle_start"],
                                  h["tree_template_particle_start"], h["template_neighbors"],
-                                 h["template_pinned"], h["particle_rest"], noise, big, pos, vel)
+                                 h["template_pinned"], h["particle_rest"], noise, np.zeros(1, np.int32), node, weight,
+                                 gust, big, pos, vel)
     np.testing.assert_allclose(got_acc, want[2], atol=2e-2)
     np.testing.assert_allclose(got_vel, want[1], atol=2e-4)
     np.testing.assert_allclose(got_pos, want[0], atol=1e-4)
@@ -161,3 +173,28 @@ def test_pinned_base_never_moves(rt):
     pinned = lat.particle_pinned == 1
     np.testing.assert_array_equal(pos[pinned], lat.particle_rest[pinned])
     assert np.abs(pos[~pinned] - lat.particle_rest[~pinned]).max() > 1e-3
+
+
+def test_gust_noise_is_correlated_over_its_grid_and_the_plain_noise_is_not():
+    import clsway
+    from clsway.sim import Simulation
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0),
+                         noise=clsway.NoiseSpec(amplitude=0.0, gust_amplitude=1.0, gust_size=3.0)).validate()
+    sim = Simulation(scene)
+    lat = sim.lattices[0]
+    rest = lat.particle_rest
+    # Two particles a voxel apart, and two 6 m apart.
+    a = int(np.argmin(np.linalg.norm(rest - rest.mean(0), axis=1)))
+    near = int(np.flatnonzero(lat.particle_neighbors[a] >= 0)[0])
+    near = int(lat.particle_neighbors[a, near])
+    far = int(np.argmin(np.abs(np.linalg.norm(rest - rest[a], axis=1) - 6.0)))
+    P = sim.particle_count
+    series = []
+    for step in range(400):
+        sim.gust.advance(step)
+        g = sim.rt.to_host(sim.gust.d_value, (sim.gusts.count, 3), np.float32)
+        node, w = sim.model["gust_node"], sim.model["gust_weight"]
+        series.append(np.einsum("pc,pck->pk", w[[a, near, far]], g[node[[a, near, far]]])[:, 0])
+    s = np.diff(np.array(series), axis=0).T  # increments: see test_noise
+    assert np.corrcoef(s[0], s[1])[0, 1] > 0.9
+    assert abs(np.corrcoef(s[0], s[2])[0, 1]) < 0.3

@@ -34,7 +34,7 @@ def test_kernel_matches_reference(rt):
     ref_state = state.copy()
     for step in range(20):
         bank.advance(step)
-        want = ref_noise.noise_advance(11, step, f.gain, key, tree, f.zero, f.pole, ref_state)
+        want = ref_noise.noise_advance(11, 0, step, f.gain, key, tree, f.zero, f.pole, ref_state)
     got = rt.to_host(bank.d_value, (P, 3), np.float32)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)
     np.testing.assert_allclose(rt.to_host(bank.d_state, state.shape, np.float32), ref_state, rtol=0, atol=1e-4)
@@ -45,8 +45,12 @@ def test_init_matches_reference_and_is_stationary(rt):
     key, tree = keys(4000, seed=1)
     bank = noise.NoiseBank(rt, key, tree, 2.5, DT, seed=3)
     got = rt.to_host(bank.d_state, (4000, 3, f.sections + 1), np.float32)
-    want = ref_noise.noise_init(3, f.sections, key, tree, noise.state_factor(f))
+    factor = noise.state_factor(f)
+    want = ref_noise.noise_init(3, 0, f.sections, factor.shape[1], key, tree, factor)
     np.testing.assert_allclose(got, want, atol=1e-4)
+    # The rank-4 factor keeps the whole covariance: L L^T matches it to 1e-4 of its largest entry.
+    P_full = noise._stationary_covariance(f)
+    assert np.abs(factor.astype(np.float64) @ factor.T - P_full).max() < 1e-4 * np.abs(P_full).max()
     # The output slot's variance is 1 from the start: no transient.
     assert got[:, :, -1].std() == pytest.approx(1.0, abs=0.05)
 
@@ -61,6 +65,12 @@ def test_white_normals_follow_the_reference_words(rt):
     got = rt.to_host(bank.d_value, (64, 3), np.float32)
     want = ref_noise.white(key, tree, 5, 9) * np.float32(f.gain)
     np.testing.assert_allclose(got, want, rtol=2e-6, atol=2e-6)
+    # Another stream (the gust nodes') draws other numbers from the same keys.
+    gust = noise.NoiseBank(rt, key, tree, 0.0, DT, seed=5, stream_base=2)
+    gust.advance(9)
+    other = rt.to_host(gust.d_value, (64, 3), np.float32)
+    np.testing.assert_allclose(other, ref_noise.white(key, tree, 5, 9, 2) * np.float32(f.gain), rtol=2e-6, atol=2e-6)
+    assert abs(np.corrcoef(other.ravel(), got.ravel())[0, 1]) < 0.2
 
 
 def test_a_corner_has_the_same_signal_however_sparse_the_lattice(rt):

@@ -12,10 +12,13 @@ def drive_gain(R, h, r_min):
 
 
 def branches_drive(dt, r_min, damping, bone_tree, tree_bone_start, tree_template_bone_start, tree_particle_start,
-                   tree_scale, tree_h, template_tip_particle, template_tip_R, particle_accel, tip_pos, tip_vel, tip_target):
+                   tree_scale, tree_h, template_tip_particle, template_tip_R, particle_accel, particle_pos, particle_rest,
+                   bone_rest_tail, tip_pos, tip_vel, tip_target, tip_home):
     tree = np.asarray(bone_tree)
     t = np.asarray(tree_template_bone_start)[tree] + np.arange(len(tree)) - np.asarray(tree_bone_start)[tree]
-    a = np.asarray(particle_accel, np.float64)[np.asarray(tree_particle_start)[tree] + np.asarray(template_tip_particle)[t]]
+    p = np.asarray(tree_particle_start)[tree] + np.asarray(template_tip_particle)[t]
+    a = np.asarray(particle_accel, np.float64)[p]
+    tip_home[:] = np.asarray(bone_rest_tail, np.float64) + (np.asarray(particle_pos, np.float64)[p] - np.asarray(particle_rest, np.float64)[p])
     gain = drive_gain(np.asarray(template_tip_R)[t] * np.asarray(tree_scale)[tree], np.asarray(tree_h, np.float64)[tree], r_min)
     v = tip_vel.astype(np.float64)
     v = v + dt * (gain[:, None] * a - damping * v)
@@ -36,7 +39,7 @@ def rotation_between(a, b):
 
 
 def branches_solve(dt, return_rate, keep_length, tree_bone_start, tree_template_bone_start, template_bone_parent,
-                   bone_rest_head, bone_rest_tail, tip_target, bone_sum, tip_pos, tip_vel, bone_head,
+                   bone_rest_head, bone_rest_tail, tip_home, tip_target, bone_sum, tip_pos, tip_vel, bone_head,
                    bone_matrix):
     relax = 1.0 - np.exp(-return_rate * dt)
     starts = np.asarray(tree_bone_start)
@@ -46,7 +49,7 @@ def branches_solve(dt, return_rate, keep_length, tree_bone_start, tree_template_
         parent_of = lambda b: int(template_bone_parent[tfirst + b - first])
         bone_sum[first:last] = 0
         if relax > 0:
-            tip_target[first:last] += relax * (bone_rest_tail[first:last] - tip_target[first:last])
+            tip_target[first:last] += relax * (tip_home[first:last] - tip_target[first:last])
         if keep_length:
             for b in range(last - 1, first - 1, -1):
                 target = (tip_target[b] + bone_sum[b, :3]) / (1 + bone_sum[b, 3])

@@ -4,9 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 
-def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, particle_tree, tree_particle_start,
-                      tree_template_particle_start, template_neighbors, template_pinned, particle_rest,
-                      noise_value, force_big, pos_in, vel_in):
+def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, gust_amplitude, particle_tree,
+                      tree_particle_start, tree_template_particle_start, template_neighbors, template_pinned,
+                      particle_rest, noise_value, tree_gust_start, template_gust_node, template_gust_weight,
+                      gust_value, force_big, pos_in, vel_in):
     f64 = np.float64
     tree = np.asarray(particle_tree)
     P = len(tree)
@@ -14,6 +15,10 @@ def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, particle_t
     t = np.asarray(tree_template_particle_start)[tree] + np.arange(P) - base
     x, v = np.asarray(pos_in, f64), np.asarray(vel_in, f64)
     f = noise_amplitude * np.asarray(noise_value, f64) + np.asarray(force_big, f64)
+    if gust_amplitude > 0:
+        node = np.asarray(tree_gust_start)[tree][:, None] + np.asarray(template_gust_node)[t]
+        w = np.asarray(template_gust_weight, f64)[t]
+        f += gust_amplitude * np.einsum("pc,pck->pk", w, np.asarray(gust_value, f64)[node])
     X = np.asarray(particle_rest, np.float32)
     nb = np.asarray(template_neighbors)[t]
     for k in range(26):
@@ -60,8 +65,8 @@ def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_p
     shadow = 0.0
     if dt:
         zeros = np.zeros_like(x)
-        force = lattice_integrate(dt, k_link, k_tether, 0.0, 0.0, particle_tree, tree_particle_start,
+        force = lattice_integrate(dt, k_link, k_tether, 0.0, 0.0, 0.0, particle_tree, tree_particle_start,
                                   tree_template_particle_start, template_neighbors, template_pinned,
-                                  particle_rest, zeros, zeros, x, zeros)[2]
+                                  particle_rest, zeros, None, None, None, None, zeros, x, zeros)[2]
         shadow = 0.5 * dt * float(np.sum(vel * force))
     return float(0.5 * np.sum(vel ** 2) + U + shadow)

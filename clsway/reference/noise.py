@@ -16,35 +16,37 @@ def _words(key0, tree, word1, word2, seed, key1):
     return philox4x32(ctr, (seed, key1))
 
 
-def white(particle_key, particle_tree, seed: int, step: int) -> np.ndarray:
+def white(particle_key, particle_tree, seed: int, step: int, stream_base: int = 0) -> np.ndarray:
     """(P,3) float32: the kernel's white normals for one step."""
-    r0 = _words(particle_key, particle_tree, step, 0, seed, NOISE_KEY1)
-    r1 = _words(particle_key, particle_tree, step, 1, seed, NOISE_KEY1)
+    r0 = _words(particle_key, particle_tree, step, stream_base, seed, NOISE_KEY1)
+    r1 = _words(particle_key, particle_tree, step, stream_base + 1, seed, NOISE_KEY1)
     n0, n1 = normal_pair(r0[:, 0], r0[:, 1])
     n2, _ = normal_pair(r1[:, 0], r1[:, 1])
     return np.stack([n0, n1, n2], 1)
 
 
-def noise_init(seed, sections, particle_key, particle_tree, state_factor):
+def noise_init(seed, stream_base, sections, rank, particle_key, particle_tree, state_factor):
     """(P,3,K+1) float32 stationary start, as the kernel draws it."""
     n = sections + 1
     P = len(particle_key)
-    L = np.asarray(state_factor, np.float32).reshape(n, n)
+    L = np.asarray(state_factor, np.float32).reshape(n, rank)
     out = np.zeros((P, 3, n), np.float32)
     for axis in range(3):
-        z = np.stack([normal_pair(*_words(particle_key, particle_tree, 0xFFFFFFFF, 2 + axis * n + c, seed,
-                                          INIT_KEY1)[:, :2].T)[0] for c in range(n)], 1)
-        out[:, axis] = z @ L.T
+        z = []
+        for q in range((rank + 1) // 2):
+            w = _words(particle_key, particle_tree, 0xFFFFFFFF, 512 * stream_base + 2 + 8 * axis + q, seed, INIT_KEY1)
+            z += list(normal_pair(w[:, 0], w[:, 1]))
+        out[:, axis] = np.stack(z[:rank], 1) @ L.T
     return out
 
 
-def noise_advance(seed, step, gain, particle_key, particle_tree, section_zero, section_pole, noise_state):
+def noise_advance(seed, stream_base, step, gain, particle_key, particle_tree, section_zero, section_pole, noise_state):
     """One step. noise_state (P,3,K+1) float32 is updated in place, as in the kernel; returns
     noise_value (P,3) float32."""
     z = np.asarray(section_zero, np.float32)
     p = np.asarray(section_pole, np.float32)
     s = noise_state
-    x = np.float32(gain) * white(particle_key, particle_tree, seed, step)
+    x = np.float32(gain) * white(particle_key, particle_tree, seed, step, stream_base)
     for k in range(len(z)):
         y = (x - z[k] * s[:, :, k]) + p[k] * s[:, :, k + 1]
         s[:, :, k] = x
