@@ -52,24 +52,29 @@ def _entity(forest: Forest, template_sizes: list[int]) -> Entity:
                   np.repeat(np.arange(forest.tree_count, dtype=np.int32), sizes))
 
 
-def _vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _concat_csr(starts: list[np.ndarray]) -> np.ndarray:
+    """Join per-template CSR start arrays into one over the concatenated element arrays."""
+    base = _starts([a[-1] for a in starts])
+    return np.concatenate([a[:-1] + base[k] for k, a in enumerate(starts)] + [base[-1:]]).astype(np.int32)
+
+
+def _vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-vertex CSR of a template's leaf springs, each spring seen from both ends (gathers need
-    no atomics): start (Nt+1,), other (E,), rest (E,) (template frame; the kernel measures rest
-    lengths on the world rest pose instead), weight (E,)."""
+    no atomics): start (Nt+1,), other (E,), weight (E,). Rest lengths are not stored: the kernel
+    measures them on the world rest pose."""
     pairs = template.spring_pair.astype(np.int64)
     owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
     other = np.concatenate([pairs[:, 1], pairs[:, 0]])
     order = np.argsort(owner, kind="stable")
-    rest = np.tile(template.spring_rest, 2)[order]
     weight = np.tile(template.spring_weight, 2)[order]
     start = _starts(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))
-    return start, other[order].astype(np.int32), rest.astype(np.float32), weight.astype(np.float32)
+    return start, other[order].astype(np.int32), weight.astype(np.float32)
 
 
 def leaf_substeps(template, spec, dt: float) -> int:
     """Leaf substeps that keep every leaf spring, damper and tie stable: omega_max * dt_leaf <= 1
     (Gershgorin bound on the stiffness: twice a vertex's summed k) and summed D * dt_leaf <= 0.5."""
-    start, _, _, weight = _vertex_springs(template)
+    start, _, weight = _vertex_springs(template)
     k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * weight)
     d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * weight)
     owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
@@ -107,7 +112,6 @@ class Simulation:
     # Model: never changes ---------------------------------------------------------------
     def _build_model(self) -> None:
         f, rt, tpl, lat = self.forest, self.rt, self.forest.templates, self.lattices
-        up = lambda array: array  # collected on the host first, uploaded together below
         self.particles = _entity(f, [la.particle_count for la in lat])
         self.bones = _entity(f, [t.bone_count for t in tpl])
         self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
@@ -119,45 +123,41 @@ class Simulation:
         self.tree_scale = f.tree_scale.astype(np.float32)
         self.tree_h = np.array([lat[k].h for k in f.tree_template], np.float32) * self.tree_scale
         d = {}
-        d["transform"] = up(f.tree_transform)
-        d["tree_scale"], d["tree_h"] = up(self.tree_scale), up(self.tree_h)
+        d["transform"] = f.tree_transform
+        d["tree_scale"], d["tree_h"] = self.tree_scale, self.tree_h
         for name in ("particles", "bones", "branch_vertices", "leaves", "leaf_vertices"):
             e = getattr(self, name)
-            d[f"{name}.tree"], d[f"{name}.start"] = up(e.element_tree), up(e.tree_start)
-            d[f"{name}.template_start"] = up(e.tree_template_start)
+            d[f"{name}.tree"], d[f"{name}.start"] = e.element_tree, e.tree_start
+            d[f"{name}.template_start"] = e.tree_template_start
         cat = lambda arrays, dtype: np.ascontiguousarray(np.concatenate(arrays), dtype=dtype)
-        d["neighbors"] = up(cat([la.particle_neighbors for la in lat], np.int32))
+        d["neighbors"] = cat([la.particle_neighbors for la in lat], np.int32)
         self.gust_on = self.scene.noise.gust_amplitude > 0
         if self.gust_on:
             grids = [gust_grid(la, self.scene.noise.gust_size) for la in lat]
             self.gusts = _entity(f, [g[2] for g in grids])
-            d["gust_node"] = up(cat([g[0] for g in grids], np.int32))
-            d["gust_weight"] = up(cat([g[1] for g in grids], np.float32))
-            d["gusts.start"] = up(self.gusts.tree_start)
+            d["gust_node"] = cat([g[0] for g in grids], np.int32)
+            d["gust_weight"] = cat([g[1] for g in grids], np.float32)
+            d["gusts.start"] = self.gusts.tree_start
         else:  # the kernel skips these when gust_amplitude is 0
             d["gust_node"], d["gust_weight"] = np.zeros(1, np.int32), np.zeros(1, np.float32)
             d["gusts.start"] = np.zeros(1, np.int32)
-        d["pinned"] = up(cat([la.particle_pinned for la in lat], np.uint8))
-        d["bone_parent"] = up(cat([t.bone_parent for t in tpl], np.int32))
-        d["tip_particle"] = up(cat([la.bone_tip_particle for la in lat], np.int32))
-        d["tip_R"] = up(cat([la.bone_tip_R for la in lat], np.float32))
-        d["skin_bones"] = up(cat([t.branch_vertex_bones for t in tpl], np.int32))
-        d["skin_weights"] = up(cat([t.branch_vertex_weights for t in tpl], np.float32))
-        vertex_base = _starts([len(t.leaf_vertex_rest) for t in tpl])
-        d["leaf_vertex_start"] = up(np.concatenate([t.leaf_vertex_start[:-1] + vertex_base[k] for k, t in enumerate(tpl)]
-                                                   + [vertex_base[-1:]]).astype(np.int32))
-        d["leaf_bone"] = up(cat([t.leaf_bone for t in tpl], np.int32))
-        d["vertex_particle"] = up(cat([la.leaf_vertex_particle for la in lat], np.int32))
-        d["vertex_R"] = up(cat([la.leaf_vertex_R for la in lat], np.float32))
-        d["vertex_leaf"] = up(cat([np.repeat(np.arange(t.leaf_count), np.diff(t.leaf_vertex_start)) for t in tpl], np.int32))
-        d["vertex_petiole"] = up(cat([t.leaf_vertex_petiole for t in tpl], np.uint8))
+        d["pinned"] = cat([la.particle_pinned for la in lat], np.uint8)
+        d["bone_parent"] = cat([t.bone_parent for t in tpl], np.int32)
+        d["tip_particle"] = cat([la.bone_tip_particle for la in lat], np.int32)
+        d["tip_R"] = cat([la.bone_tip_R for la in lat], np.float32)
+        d["skin_bones"] = cat([t.branch_vertex_bones for t in tpl], np.int32)
+        d["skin_weights"] = cat([t.branch_vertex_weights for t in tpl], np.float32)
+        d["leaf_vertex_start"] = _concat_csr([t.leaf_vertex_start for t in tpl])
+        d["leaf_bone"] = cat([t.leaf_bone for t in tpl], np.int32)
+        d["vertex_particle"] = cat([la.leaf_vertex_particle for la in lat], np.int32)
+        d["vertex_R"] = cat([la.leaf_vertex_R for la in lat], np.float32)
+        d["vertex_leaf"] = cat([np.repeat(np.arange(t.leaf_count), np.diff(t.leaf_vertex_start)) for t in tpl], np.int32)
+        d["vertex_petiole"] = cat([t.leaf_vertex_petiole for t in tpl], np.uint8)
         springs = [_vertex_springs(t) for t in tpl]
-        edge_base = _starts([len(s[1]) for s in springs])
-        d["spring_start"] = up(np.concatenate([s[0][:-1] + edge_base[k] for k, s in enumerate(springs)]
-                                              + [edge_base[-1:]]).astype(np.int32))
-        d["spring_other"] = up(cat([s[1] for s in springs], np.int32))
-        d["spring_weight"] = up(cat([s[3] for s in springs], np.float32))
-        self.model = d  # host copies: what the references are fed in tests
+        d["spring_start"] = _concat_csr([s[0] for s in springs])
+        d["spring_other"] = cat([s[1] for s in springs], np.int32)
+        d["spring_weight"] = cat([s[2] for s in springs], np.float32)
+        self.model = d  # every static array, on the host first (the references are fed these in tests)
         self.dev = {k: rt.to_device(v) for k, v in d.items()}
         self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
         # World rest poses, expanded from the templates on the device.

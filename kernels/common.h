@@ -18,13 +18,6 @@ inline float3 affine_apply(__global const float *m, float3 p)
                     m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]);
 }
 
-/* Lattice neighbour k (0..25, the order of clsway.lattice.NEIGHBOR_OFFSETS: 6 face, 12 edge,
- * 8 body-diagonal) sits at this many voxel edges at rest. */
-inline float neighbor_rest(int k)
-{
-    return k < 6 ? 1.0f : (k < 18 ? 1.41421356237f : 1.73205080757f);
-}
-
 /* Index of forest-wide element i (of tree `tree`) in its template's shared arrays. */
 inline int template_index(int i, int tree, __global const int *tree_start, __global const int *tree_template_start)
 {
