@@ -21,6 +21,7 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
                          {"fps": scene.time.fps, "substeps": scene.time.substeps, "trees": sim.forest.tree_count,
                           "leaf_vertices": sim.leaf_vertex_count, "branch_vertices": sim.branch_vertex_count})
     writer.write_topology(sim.topology)
+    sim.preroll()  # before the bar starts, so that its time-left estimate is about frames
     bar = Progress(len(frame_list), enabled=progress)
     try:
         for frame in sim.run(frame_list, voxels=voxels):

@@ -282,15 +282,19 @@ class Simulation:
         frames = sorted(int(x) for x in frames)
         if frames and frames[0] < self.frame_time:
             raise ValueError(f"frame {frames[0]} is before the simulation's current frame {self.frame_time}")
-        if self.step_count == 0:
-            for _ in range(round(self.scene.time.preroll / self.scene.dt)):
-                self.step()
+        self.preroll()
         for index in frames:
             started = time.perf_counter()
             for _ in range((index - self.frame_time) * self.scene.time.substeps):
                 self.step()
             self.frame_time = index
             yield self._frame(index, voxels, time.perf_counter() - started)
+
+    def preroll(self) -> None:
+        """Simulate ``time.preroll`` seconds before frame 0, once (``run`` calls it)."""
+        if self.step_count == 0:
+            for _ in range(round(self.scene.time.preroll / self.scene.dt)):
+                self.step()
 
     # Frames and checks --------------------------------------------------------------------
     SPEED_LIMIT = 100.0  # m/s: nothing in a swaying tree moves this fast
