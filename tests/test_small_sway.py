@@ -1,4 +1,6 @@
 """Small sway end to end on the default broadleaf: the invariants of SPEC §4-5."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,7 @@ from clsway.trees.template import SPRING_STRUCTURAL
 
 @pytest.fixture(scope="module", params=["improved", "paper"])
 def run(request):
-    scene = clsway.load_scene(clsway.__path__[0] + "/../scenes/single_tree.toml")
+    scene = clsway.load_scene(Path(__file__).resolve().parent.parent / "scenes" / "single_tree.toml")
     scene.scene.fidelity = request.param
     scene.time.preroll = 0.5
     sim = clsway.Simulation(scene)
