@@ -77,3 +77,25 @@ def test_leaves_keep_their_shape_in_improved(run):
     assert np.percentile(strain, 50) < 0.05
     if fidelity == "improved":
         assert np.percentile(strain, 99) < 0.3
+
+
+def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
+    """No work-item reads what another writes in the same launch: same scene, same bits, whatever
+    the local size (and gusts on, so every stage runs)."""
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0),
+                         noise=clsway.NoiseSpec(gust_amplitude=2.0)).validate()
+
+    def frames():
+        sim = clsway.Simulation(scene)
+        return [(f.leaf_positions.copy(), f.branch_positions.copy()) for f in sim.run([1, 2, 3])]
+
+    a, b = frames(), frames()
+    from clsway.runtime import Runtime
+    launch = Runtime.launch
+    monkeypatch.setattr(Runtime, "launch", lambda self, k, n, *args, local_size=64: launch(self, k, n, *args, local_size=1 if local_size == 1 else 16))
+    c = frames()
+    for (la, ba), (lb, bb), (lc, bc) in zip(a, b, c):
+        np.testing.assert_array_equal(la, lb)
+        np.testing.assert_array_equal(la, lc)
+        np.testing.assert_array_equal(ba, bc)
+    assert not np.array_equal(a[0][0], a[2][0])  # and it moves
