@@ -142,3 +142,16 @@ def test_petiole_tie_follows_the_twig():
             assert abs(error.mean()) < 0.002 and np.abs(error).max() < 0.01
         else:
             assert np.abs(pos - rest).max() < 1e-5
+
+
+@pytest.mark.parametrize("k_petiole, k_tip, d_petiole, d_tip", [(1, 0.01, 1, 0.01), (0.01, 0.01, 0.01, 0.01), (0.01, 1, 0.01, 1)])
+def test_paper_fidelity_has_no_blow_up_over_the_spring_range(k_petiole, k_tip, d_petiole, d_tip):
+    """The paper's own model at its k, D corners: leaves leave their twigs (as it reports), but
+    nothing becomes NaN and nothing reaches the watchdog's speed limit."""
+    import clsway
+    scene = clsway.Scene(scene=clsway.SceneInfo(fidelity="paper"), trees=[clsway.TreeSpec(preset="conifer")],
+                         time=clsway.TimeSpec(frames="1-48"),
+                         leaves=clsway.LeafSpec(k_petiole=k_petiole, k_tip=k_tip, d_petiole=d_petiole, d_tip=d_tip)).validate()
+    s = clsway.Simulation(scene)
+    speeds = [f.stats["max_speed_leaves"] for f in s.run(range(1, 49))]
+    assert max(speeds) < 0.5 * clsway.Simulation.SPEED_LIMIT
