@@ -193,6 +193,12 @@ class Runtime:
     def empty(self, nbytes: int) -> cl.Buffer:
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
+    def zeros(self, nbytes: int) -> cl.Buffer:
+        """A zero-filled buffer, filled on the device (no host array, no transfer)."""
+        buffer = self.empty(nbytes)
+        cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.float32), 0, max(int(nbytes), 4))
+        return buffer
+
     def to_host(self, buffer: cl.Buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)
         if out.nbytes:

@@ -161,18 +161,18 @@ class Simulation:
         self.dev = {k: rt.to_device(v) for k, v in d.items()}
         self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
         # World rest poses, expanded from the templates on the device.
-        self.particle_rest = self._place(self.particles, [la.particle_rest for la in lat])
-        self.branch_rest = self._place(self.branch_vertices, [t.branch_vertex_rest for t in tpl])
-        self.leaf_rest = self._place(self.leaf_vertices, [t.leaf_vertex_rest for t in tpl])
-        self.bone_rest_head = self._place(self.bones, [t.bone_head for t in tpl])
-        self.bone_rest_tail = self._place(self.bones, [t.bone_tail for t in tpl])
+        self.particle_rest = self._place("particles", [la.particle_rest for la in lat])
+        self.branch_rest = self._place("branch_vertices", [t.branch_vertex_rest for t in tpl])
+        self.leaf_rest = self._place("leaf_vertices", [t.leaf_vertex_rest for t in tpl])
+        self.bone_rest_head = self._place("bones", [t.bone_head for t in tpl])
+        self.bone_rest_tail = self._place("bones", [t.bone_tail for t in tpl])
 
-    def _place(self, entity: Entity, per_template: list[np.ndarray]):
-        rt = self.rt
-        out = rt.empty(entity.count * 12)
-        template_start = _starts([len(a) for a in per_template])
-        ops.forest_place(rt, entity.count, rt.to_device(entity.element_tree), rt.to_device(entity.tree_start[:-1]),
-                         rt.to_device(template_start[self.forest.tree_template]), self.dev["transform"],
+    def _place(self, entity: str, per_template: list[np.ndarray]):
+        """World rest positions of one entity, expanded from its templates on the device."""
+        rt, d = self.rt, self.dev
+        out = rt.empty(getattr(self, entity).count * 12)
+        ops.forest_place(rt, getattr(self, entity).count, d[f"{entity}.tree"], d[f"{entity}.start"],
+                         d[f"{entity}.template_start"], d["transform"],
                          rt.to_device(np.concatenate(per_template).astype(np.float32)), out)
         return out
 
@@ -182,9 +182,9 @@ class Simulation:
         P, B, L = self.particle_count, self.bones.count, self.leaves.count
         copy = lambda src, n: self._copy(src, n * 12)
         self.particle_pos = [copy(self.particle_rest, P), rt.empty(P * 12)]
-        self.particle_vel = [self._zeros(P * 12), rt.empty(P * 12)]
-        self.particle_accel = self._zeros(P * 12)
-        self.force_big = self._zeros(P * 12)
+        self.particle_vel = [rt.zeros(P * 12), rt.empty(P * 12)]
+        self.particle_accel = rt.zeros(P * 12)
+        self.force_big = rt.zeros(P * 12)
         keys = np.concatenate([self.lattices[k].particle_key for k in self.forest.tree_template])
         self.noise = NoiseBank(rt, keys, self.particles.element_tree, s.noise.beta, s.dt, s.scene.seed, s.noise.f_min,
                                s.noise_f_max)
@@ -195,7 +195,7 @@ class Simulation:
             self.gust = NoiseBank(rt, local.astype(np.uint32), g.element_tree, s.noise.beta, s.dt, s.scene.seed,
                                   s.noise.f_min, s.noise_f_max, stream_base=2)
         self.tip_pos = copy(self.bone_rest_tail, B)
-        self.tip_vel = self._zeros(B * 12)
+        self.tip_vel = rt.zeros(B * 12)
         self.tip_target = rt.empty(B * 12)
         self.tip_home = copy(self.bone_rest_tail, B)
         self.bone_sum = rt.empty(B * 16)
@@ -205,12 +205,9 @@ class Simulation:
         self.branch_pos = copy(self.branch_rest, self.branch_vertex_count)
         N = self.leaf_vertex_count
         self.leaf_pos = [copy(self.leaf_rest, N), rt.empty(N * 12)]
-        self.leaf_vel = [self._zeros(N * 12), rt.empty(N * 12)]
+        self.leaf_vel = [rt.zeros(N * 12), rt.empty(N * 12)]
         self.leaf_driver = rt.to_device(-np.ones(max(L, 1), np.int32))
-        self.leaf_drive = self._zeros(L * 12)
-
-    def _zeros(self, nbytes: int):
-        return self.rt.to_device(np.zeros(max(nbytes // 4, 1), np.float32))
+        self.leaf_drive = rt.zeros(L * 12)
 
     def _copy(self, src, nbytes: int):
         import pyopencl as cl
