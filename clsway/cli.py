@@ -75,6 +75,36 @@ def simulate(scene, output, frames, device, voxels, quiet):
 
 
 @main.command()
+@click.argument("scene", type=click.Path(dir_okay=False))
+@click.option("--device", default=None, help="OpenCL device 'platform[:device]' (index or name part).")
+@click.option("--json", "as_json", is_flag=True, help="Print the statistics as one JSON object.")
+def info(scene, device, as_json):
+    """Build SCENE and print what it holds: trees, templates, lattice sizes, step, build time."""
+    import json
+
+    from .scene import load_scene
+    from .sim import Simulation
+    try:
+        stats = Simulation(load_scene(scene), device=device).stats
+    except SceneError as exc:
+        _fail(str(exc), 2)
+    except DeviceError as exc:
+        _fail(str(exc), 1)
+    if as_json:
+        click.echo(json.dumps(stats))
+        return
+    click.echo(f"{stats['trees']} trees on {stats['device']} ({stats['fidelity']} fidelity), "
+               f"step {stats['dt'] * 1000:.2f} ms, {stats['leaf_substeps']} leaf substeps")
+    for t in stats["templates"]:
+        la = t["lattice"]
+        click.echo(f"  {t['name']}: {t['branch_polygons']:,} branch / {t['leaf_polygons']:,} leaf polygons, "
+                   f"{t['leaves']:,} leaves, {t['bones']:,} bones; lattice h {la['h']:.3f} m, "
+                   f"{' x '.join(map(str, la['dims']))} voxels, {la['particles']:,} particles")
+    click.echo(f"  forest: {stats['voxel_particles']:,} voxel particles, {stats['leaf_vertices']:,} leaf and "
+               f"{stats['branch_vertices']:,} branch vertices; built in {stats['build_seconds']['total']} s")
+
+
+@main.command()
 def keys():
     """Print the reference of every scene key (Markdown)."""
     click.echo(reference_markdown())

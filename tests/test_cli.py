@@ -62,3 +62,18 @@ def test_unknown_device_exits_1_with_the_list(tmp_path):
 def test_keys_prints_the_reference():
     r = clsway("keys")
     assert r.returncode == 0 and "`trees.height`" in r.stdout
+
+
+def test_info_prints_what_the_scene_holds(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    r = clsway("info", scene)
+    assert r.returncode == 0, r.stderr
+    assert "1 trees" in r.stdout and "conifer.0" in r.stdout and "voxel particles" in r.stdout
+    r = clsway("info", scene, "--json")
+    import json
+    assert json.loads(r.stdout)["trees"] == 1
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[forest]\ncount = -3\n")
+    r = clsway("info", bad)
+    assert r.returncode == 2 and "forest.count: must be >= 1, got -3" in r.stderr

@@ -30,11 +30,10 @@ def test_stable_and_moving(run):
     assert np.sqrt((d ** 2).mean()) > 5e-4  # it sways
 
 
+@pytest.mark.parametrize("run", ["improved"], indirect=True)  # paper leaves drift off: no calm to measure
 def test_inner_crown_is_calmer_than_outer(run):
     """Paper §3.2: Pf_m keeps inner particles, and so inner leaves, near rest."""
     fidelity, sim, frames = run
-    if fidelity == "paper":
-        pytest.skip("paper leaves drift off their twigs; calmness is measured in the improved fidelity")
     t = sim.forest.templates[sim.forest.tree_template[0]]
     rest = sim.topology.leaf_rest_positions.astype(np.float64)
     leaf = sim.topology.leaf_vertex_leaf
