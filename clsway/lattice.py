@@ -66,6 +66,16 @@ def corner_key(ijk_geo: np.ndarray) -> np.ndarray:
     return (((x + 1024) << 21) | ((z + 1024) << 10) | y).astype(np.uint32)
 
 
+def neighbor_table(ijk: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """(N,26) int32: for each of the N cells at ``ijk``, the number that the dense grid ``index``
+    holds at each NEIGHBOR_OFFSETS neighbour (-1 outside the grid or where ``index`` is -1)."""
+    n_ijk = ijk[:, None, :].astype(np.int64) + NEIGHBOR_OFFSETS[None]
+    shape = np.array(index.shape)
+    inside = np.all((n_ijk >= 0) & (n_ijk < shape), axis=2)
+    c = np.clip(n_ijk, 0, shape - 1)
+    return np.where(inside, index[c[..., 0], c[..., 1], c[..., 2]], -1).astype(np.int32)
+
+
 def _box_dilate(grid: np.ndarray, r: int) -> np.ndarray:
     """Dilation by a (2r+1)^3 cube, separably: a window count along each axis (cumulative sums)."""
     out = grid
@@ -104,13 +114,8 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     occupied[tuple(voxels.T)] = True
     if fill:
         occupied = _close(occupied, int(fill))
-    for _ in range(shell):
-        grown = occupied.copy()
-        for o in NEIGHBOR_OFFSETS:
-            src = tuple(slice(max(-d, 0), n - max(d, 0)) for d, n in zip(o, dims))
-            dst = tuple(slice(max(d, 0), n - max(-d, 0)) for d, n in zip(o, dims))
-            grown[dst] |= occupied[src]
-        occupied = grown
+    if shell:
+        occupied = _box_dilate(occupied, shell)  # `shell` rings of 26-neighbours = a cube of radius shell
     corner = np.zeros(dims + 1, bool)
     for o in itertools.product((0, 1), repeat=3):
         corner[o[0]:o[0] + dims[0], o[1]:o[1] + dims[1], o[2]:o[2] + dims[2]] |= occupied
@@ -118,10 +123,7 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     index = -np.ones(dims + 1, np.int32)
     index[tuple(particle_ijk.T)] = np.arange(len(particle_ijk), dtype=np.int32)
 
-    n_ijk = particle_ijk[:, None, :] + NEIGHBOR_OFFSETS[None, :, :]
-    inside = np.all((n_ijk >= 0) & (n_ijk <= dims), axis=2)
-    clipped = np.clip(n_ijk, 0, dims)
-    neighbors = np.where(inside, index[clipped[..., 0], clipped[..., 1], clipped[..., 2]], -1).astype(np.int32)
+    neighbors = neighbor_table(particle_ijk, index)
 
     def register(points):
         local = (points - origin) / h
@@ -150,14 +152,10 @@ def box_lattice(nx: int, ny: int, nz: int, h: float = 1.0) -> Lattice:
     ijk = np.argwhere(np.ones((nx + 1, ny + 1, nz + 1), bool)).astype(np.int32)
     index = -np.ones((nx + 1, ny + 1, nz + 1), np.int32)
     index[tuple(ijk.T)] = np.arange(len(ijk), dtype=np.int32)
-    n_ijk = ijk[:, None, :] + NEIGHBOR_OFFSETS[None]
-    dims = np.array([nx, ny, nz])
-    inside = np.all((n_ijk >= 0) & (n_ijk <= dims), axis=2)
-    c = np.clip(n_ijk, 0, dims)
     empty_i, empty_v, empty_f = np.zeros(0, np.int32), np.zeros((0, 3), np.int32), np.zeros(0, np.float32)
     return Lattice(h=float(h), origin=np.zeros(3, np.float32), dims=(nx, ny, nz), voxel_count=nx * ny * nz,
                    particle_ijk=ijk, particle_key=corner_key(ijk), particle_rest=(ijk * h).astype(np.float32),
-                   particle_neighbors=np.where(inside, index[c[..., 0], c[..., 1], c[..., 2]], -1).astype(np.int32),
+                   particle_neighbors=neighbor_table(ijk, index),
                    particle_pinned=(ijk[:, 1] == 0).astype(np.uint8),
                    leaf_vertex_particle=empty_i, leaf_vertex_voxel=empty_v, leaf_vertex_R=empty_f,
                    bone_tip_particle=empty_i, bone_tip_voxel=empty_v, bone_tip_R=empty_f)

@@ -97,7 +97,7 @@ def _face_edges(faces) -> np.ndarray:
 
 def _skeleton(points: np.ndarray, cell: float):
     """Bones from the branch vertices: returns head (B,3), tail (B,3), parent (B,), vertex bone (V,)."""
-    from ..lattice import NEIGHBOR_OFFSETS
+    from ..lattice import neighbor_table
 
     lo = points.min(0)
     ijk = np.floor((points - lo) / cell).astype(np.int64)
@@ -106,10 +106,7 @@ def _skeleton(points: np.ndarray, cell: float):
     dims = cells.max(0) + 1
     index = -np.ones(dims, np.int64)
     index[tuple(cells.T)] = np.arange(len(cells))
-    n_ijk = cells[:, None, :] + NEIGHBOR_OFFSETS[None]
-    inside = np.all((n_ijk >= 0) & (n_ijk < dims), axis=2)
-    n_ijk = np.clip(n_ijk, 0, dims - 1)
-    nbr = np.where(inside, index[n_ijk[..., 0], n_ijk[..., 1], n_ijk[..., 2]], -1)  # (C,26)
+    nbr = neighbor_table(cells, index).astype(np.int64)  # (C,26)
     centre = (cells + 0.5) * cell + lo
     # Root: the lowest cell nearest the mean x,z of the lowest cells (the trunk base).
     low = np.flatnonzero(cells[:, 1] == cells[:, 1].min())
