@@ -141,10 +141,9 @@ def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None
     particles = (int(count) + 2) // 3
     bank = NoiseBank(rt, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)
     out = np.empty((int(steps), particles * 3), np.float32)
-    import pyopencl as cl
     for step in range(int(steps)):
         bank.advance(step)
-        cl.enqueue_copy(rt.queue, out[step], bank.d_value, is_blocking=False)
+        rt.to_host_into(bank.d_value, out[step], wait=False)
     rt.queue.finish()
     return np.ascontiguousarray(out[:, :count].T)
 

@@ -199,11 +199,23 @@ class Runtime:
         cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.float32), 0, max(int(nbytes), 4))
         return buffer
 
+    def copy(self, buffer: cl.Buffer, nbytes: int) -> cl.Buffer:
+        """A new device buffer holding the first ``nbytes`` of ``buffer`` (copied on the device)."""
+        out = self.empty(nbytes)
+        if nbytes:
+            cl.enqueue_copy(self.queue, out, buffer, byte_count=int(nbytes))
+        return out
+
     def to_host(self, buffer: cl.Buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)
-        if out.nbytes:
-            cl.enqueue_copy(self.queue, out, buffer)
+        self.to_host_into(buffer, out)
         return out
+
+    def to_host_into(self, buffer: cl.Buffer, out: np.ndarray, wait: bool = True) -> None:
+        """Copy into an existing contiguous host array; ``wait=False`` returns at once (the copy
+        is done when the queue is finished)."""
+        if out.nbytes:
+            cl.enqueue_copy(self.queue, out, buffer, is_blocking=wait)
 
     def launch(self, kernel: cl.Kernel, count: int, *args, local_size: int = 64) -> None:
         """One work-item per element, global size rounded up (no non-uniform groups on PoCL):

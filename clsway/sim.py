@@ -180,7 +180,7 @@ class Simulation:
     def _build_state(self) -> None:
         rt, s = self.rt, self.scene
         P, B, L = self.particle_count, self.bones.count, self.leaves.count
-        copy = lambda src, n: self._copy(src, n * 12)
+        copy = lambda src, n: rt.copy(src, n * 12)
         self.particle_pos = [copy(self.particle_rest, P), rt.empty(P * 12)]
         self.particle_vel = [rt.zeros(P * 12), rt.empty(P * 12)]
         self.particle_accel = rt.zeros(P * 12)
@@ -208,13 +208,6 @@ class Simulation:
         self.leaf_vel = [rt.zeros(N * 12), rt.empty(N * 12)]
         self.leaf_driver = rt.to_device(-np.ones(max(L, 1), np.int32))
         self.leaf_drive = rt.zeros(L * 12)
-
-    def _copy(self, src, nbytes: int):
-        import pyopencl as cl
-        out = self.rt.empty(nbytes)
-        if nbytes:
-            cl.enqueue_copy(self.rt.queue, out, src, byte_count=nbytes)
-        return out
 
     # Stepping ---------------------------------------------------------------------------
     def step(self) -> None:
