@@ -36,7 +36,7 @@ def measure(fidelity: str, frames: int, sample_every: int = 5, gust: float = 0.0
     head0, tail0 = host(sim, sim.bone_rest_head, sim.bones.count), host(sim, sim.bone_rest_tail, sim.bones.count)
     len0 = np.linalg.norm(tail0 - head0, axis=1)
     petiole = np.flatnonzero(template.leaf_vertex_petiole == 1)
-    leaf_of = np.repeat(np.arange(template.leaf_count), np.diff(template.leaf_vertex_start))
+    leaf_of = template.leaf_vertex_leaf
     pet_bone = template.leaf_bone[leaf_of[petiole]]
     centroid = np.array([rest[template.leaf_vertex_start[i]:template.leaf_vertex_start[i + 1]].mean(0)
                          for i in range(template.leaf_count)])

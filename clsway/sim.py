@@ -151,7 +151,7 @@ class Simulation:
         d["leaf_bone"] = cat([t.leaf_bone for t in tpl], np.int32)
         d["vertex_particle"] = cat([la.leaf_vertex_particle for la in lat], np.int32)
         d["vertex_R"] = cat([la.leaf_vertex_R for la in lat], np.float32)
-        d["vertex_leaf"] = cat([np.repeat(np.arange(t.leaf_count), np.diff(t.leaf_vertex_start)) for t in tpl], np.int32)
+        d["vertex_leaf"] = cat([t.leaf_vertex_leaf for t in tpl], np.int32)
         d["vertex_petiole"] = cat([t.leaf_vertex_petiole for t in tpl], np.uint8)
         springs = [_vertex_springs(t) for t in tpl]
         d["spring_start"] = _concat_csr([s[0] for s in springs])
@@ -326,8 +326,7 @@ class Simulation:
             t = f.templates[k]
             leaf_tris.append(t.leaf_triangles + lv.tree_start[tree])
             branch_tris.append(t.branch_triangles + bv.tree_start[tree])
-            leaf_of_vertex.append(np.repeat(np.arange(t.leaf_count, dtype=np.int32), np.diff(t.leaf_vertex_start))
-                                  + self.leaves.tree_start[tree])
+            leaf_of_vertex.append(t.leaf_vertex_leaf + self.leaves.tree_start[tree])
         rt = self.rt
         return Topology(
             leaf_triangles=np.concatenate(leaf_tris).astype(np.int32),

@@ -46,6 +46,11 @@ class TreeTemplate:
         return len(self.leaf_vertex_start) - 1
 
     @property
+    def leaf_vertex_leaf(self) -> np.ndarray:
+        """(Vl,) int32 leaf of each leaf vertex (derived from the CSR)."""
+        return np.repeat(np.arange(self.leaf_count, dtype=np.int32), np.diff(self.leaf_vertex_start))
+
+    @property
     def bone_count(self) -> int:
         return len(self.bone_parent)
 
