@@ -292,13 +292,18 @@ class Simulation:
     def _frame(self, index: int, voxels: bool, seconds: float) -> Frame:
         rt = self.rt
         host = lambda buf, n: rt.to_host(buf, (n, 3), np.float32)
-        particle_pos, particle_vel = host(self.particle_pos[0], self.particle_count), host(self.particle_vel[0], self.particle_count)
+        # Particle positions come back only when asked for: an unpinned particle's position cannot
+        # go bad without its velocity going bad first (x += v dt), and that is checked.
+        particle_vel = host(self.particle_vel[0], self.particle_count)
+        particle_pos = host(self.particle_pos[0], self.particle_count) if voxels else None
         tips = host(self.tip_pos, self.bones.count)
         branch = host(self.branch_pos, self.branch_vertex_count)
         leaf, leaf_vel = host(self.leaf_pos[0], self.leaf_vertex_count), host(self.leaf_vel[0], self.leaf_vertex_count)
-        checks = [("lattice", particle_pos, self.particles), ("lattice", particle_vel, self.particles),
-                  ("branches", tips, self.bones), ("branches", branch, self.branch_vertices),
-                  ("leaves", leaf, self.leaf_vertices), ("leaves", leaf_vel, self.leaf_vertices)]
+        checks = [("lattice", particle_vel, self.particles), ("branches", tips, self.bones),
+                  ("branches", branch, self.branch_vertices), ("leaves", leaf, self.leaf_vertices),
+                  ("leaves", leaf_vel, self.leaf_vertices)]
+        if voxels:
+            checks.insert(0, ("lattice", particle_pos, self.particles))
         nan_count = 0
         for stage, array, entity in checks:
             bad = ~np.isfinite(array).all(axis=1)
@@ -316,7 +321,7 @@ class Simulation:
                 tree = int(entity.element_tree[np.argmax(speed)])
                 raise SimulationError(f"frame {index}: stage {stage!r} reached {speed.max():.3g} m/s in tree {tree} "
                                       f"(limit {self.SPEED_LIMIT:g} m/s); earlier frames are kept")
-        return Frame(index, leaf, branch, stats, particle_pos if voxels else None)
+        return Frame(index, leaf, branch, stats, particle_pos)
 
     def _build_topology(self) -> Topology:
         f = self.forest
