@@ -130,7 +130,7 @@ class _Stem:
     length: float
     radius: float
     bones: list             # bone index per segment
-    offset_in_parent: float
+    parent_length: float    # length of the stem it grows on (its own for the trunk)
 
 
 class _Builder:
@@ -144,7 +144,7 @@ class _Builder:
         """Uniform in [-spread, +spread] (the paper's ±V variations)."""
         return float(self.rng.uniform(-spread, spread)) if spread else 0.0
 
-    def grow(self, level: int, origin, frame, length, radius, parent_bone, offset_in_parent):
+    def grow(self, level: int, origin, frame, length, radius, parent_bone, parent_length):
         lv = self.p.levels[level]
         n = lv.curve_res
         seg = length / n
@@ -168,7 +168,7 @@ class _Builder:
             else:
                 bend = (lv.curve / max(n // 2, 1) if lv.curve_back else lv.curve / n)
             frame = _rot(frame[:, 0], bend + curve_v + self.u(lv.curve_v / n * 0.3)) @ frame
-        stem = _Stem(level, np.array(joints), np.array(frames), length, radius, bones, offset_in_parent)
+        stem = _Stem(level, np.array(joints), np.array(frames), length, radius, bones, parent_length)
         self.stems.append(stem)
         if level + 1 < len(self.p.levels):
             self.children(stem)
@@ -195,7 +195,7 @@ class _Builder:
             start = self.p.base_size * L
         else:
             prev = self.p.levels[parent.level]
-            count = int(round(lv.branches * (0.2 + 0.8 * (L / self.parent_length_of(parent)) / max(prev.length, 1e-6))))
+            count = int(round(lv.branches * (0.2 + 0.8 * (L / parent.parent_length) / max(prev.length, 1e-6))))
             start = 0.1 * L
         if count <= 0:
             return
@@ -221,14 +221,7 @@ class _Builder:
             spun = _rot(axis, rotation) @ pframe
             frame = _rot(spun[:, 0], down) @ spun
             radius = min(parent.radius * (length / L) ** self.p.ratio_power, self.radius_at(parent, offset) * 0.9)
-            self.grow(level, pos, frame, length, max(radius, 1e-4), parent.bones[s], offset)
-
-    def parent_length_of(self, stem: _Stem) -> float:
-        # Stems are grown depth first, so the parent of a level-l stem is the last stem of level l-1.
-        for other in reversed(self.stems):
-            if other.level == stem.level - 1:
-                return other.length
-        return stem.length
+            self.grow(level, pos, frame, length, max(radius, 1e-4), parent.bones[s], L)
 
 
 def _branch_mesh(builder: _Builder):
@@ -365,7 +358,7 @@ def generate(preset: str | Preset = "broadleaf", seed: int = 0, *, height: float
     branch_seq, leaf_seq = seq.spawn(2)
     builder = _Builder(preset, np.random.default_rng(branch_seq))
     trunk_length = preset.height + builder.u(preset.height_v)
-    builder.grow(0, np.zeros(3), np.eye(3), trunk_length, trunk_length * preset.ratio, -1, 0.0)
+    builder.grow(0, np.zeros(3), np.eye(3), trunk_length, trunk_length * preset.ratio, -1, trunk_length)
     verts, tris, polys, vb, vw = _branch_mesh(builder)
     leaves = _leaves(builder, np.random.default_rng(leaf_seq), leaf_count or preset.leaf_count,
                      leaf_length or preset.leaf_length, nu, nv)
