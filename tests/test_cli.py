@@ -18,7 +18,7 @@ TINY = '[scene]\nname = "tiny"\n[time]\nframes = "1-2"\n[trees]\npreset = "conif
 def test_devices_lists_the_default():
     r = clsway("devices")
     assert r.returncode == 0, r.stderr
-    assert "*" in r.stdout and "Portable Computing Language" in r.stdout or "NVIDIA" in r.stdout
+    assert "*" in r.stdout and ("Portable Computing Language" in r.stdout or "NVIDIA" in r.stdout)
 
 
 def test_simulate_writes_a_cache_with_plain_progress(tmp_path):

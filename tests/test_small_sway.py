@@ -73,9 +73,10 @@ def test_leaves_keep_their_shape_in_improved(run):
     L0 = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1)
     p = frames[-1].leaf_positions.astype(np.float64)
     strain = np.abs(np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1) / L0 - 1)
-    assert np.percentile(strain, 50) < 0.05
+    # Measured at frame 48 on PoCL: p50 0.003 / 0.002, p99 0.145 (improved).
+    assert np.percentile(strain, 50) < 0.02
     if fidelity == "improved":
-        assert np.percentile(strain, 99) < 0.3
+        assert np.percentile(strain, 99) < 0.25
 
 
 def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
