@@ -126,7 +126,7 @@ def select_device(device=None) -> cl.Device:
     candidates = [(p, d) for p in platforms for d in _safe_devices(p)]
     if not candidates:
         raise DeviceError("OpenCL platforms exist but none has a device")
-    for p, d in candidates:
+    for _, d in candidates:
         if d.type & cl.device_type.GPU:
             return d
     for p, d in candidates:

@@ -93,7 +93,7 @@ def test_solve_matches_reference(sim):
 def test_lengths_kept_in_improved_and_stretched_in_paper(sim):
     s = state(sim)
     targets, tips, heads, mats = perturbed(sim, scale=0.05)
-    tip, head, _, _ = solve(sim, targets, tips, heads, mats, 0.0)
+    tip, head, solved, _ = solve(sim, targets, tips, heads, mats, 0.0)
     length = np.linalg.norm(tip - head, axis=1) / np.linalg.norm(s["tail0"] - s["head0"], axis=1)
     if sim.paper:
         assert np.abs(length - 1).max() > 0.05
@@ -104,7 +104,7 @@ def test_lengths_kept_in_improved_and_stretched_in_paper(sim):
     m = sim.model
     child = np.flatnonzero(m["bone_parent"] >= 0)
     parent = m["bone_parent"][child]
-    M = mats_after = solve(sim, targets, tips, heads, mats, 0.0)[2].reshape(-1, 3, 4)
+    M = solved.reshape(-1, 3, 4)
     carried = np.einsum("nij,nj->ni", M[parent][:, :, :3], s["head0"][child]) + M[parent][:, :, 3]
     np.testing.assert_allclose(head[child], carried, atol=1e-4)
 

@@ -185,15 +185,13 @@ def test_gust_noise_is_correlated_over_its_grid_and_the_plain_noise_is_not():
     rest = lat.particle_rest
     # Two particles a voxel apart, and two 6 m apart.
     a = int(np.argmin(np.linalg.norm(rest - rest.mean(0), axis=1)))
-    near = int(np.flatnonzero(lat.particle_neighbors[a] >= 0)[0])
-    near = int(lat.particle_neighbors[a, near])
+    near = int(lat.particle_neighbors[a][lat.particle_neighbors[a] >= 0][0])
     far = int(np.argmin(np.abs(np.linalg.norm(rest - rest[a], axis=1) - 6.0)))
-    P = sim.particle_count
+    node, w = sim.model["gust_node"], sim.model["gust_weight"]
     series = []
     for step in range(400):
         sim.gust.advance(step)
         g = sim.rt.to_host(sim.gust.d_value, (sim.gusts.count, 3), np.float32)
-        node, w = sim.model["gust_node"], sim.model["gust_weight"]
         series.append(np.einsum("pc,pck->pk", w[[a, near, far]], g[node[[a, near, far]]])[:, 0])
     s = np.diff(np.array(series), axis=0).T  # increments: see test_noise
     assert np.corrcoef(s[0], s[1])[0, 1] > 0.9

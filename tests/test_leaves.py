@@ -73,7 +73,7 @@ def identity(B):
 
 def test_integrate_matches_reference(sim):
     rng = np.random.default_rng(8)
-    N, B, L = sim.leaf_vertex_count, sim.bones.count, sim.leaves.count
+    N, B = sim.leaf_vertex_count, sim.bones.count
     rest = host(sim, sim.leaf_rest, N)
     pos = rest + rng.normal(scale=0.005, size=(N, 3)).astype(np.float32)
     vel = rng.normal(scale=0.05, size=(N, 3)).astype(np.float32)
@@ -105,9 +105,7 @@ def test_stable_over_the_papers_whole_spring_range(k_petiole, k_tip, d_petiole, 
                          leaves=clsway.LeafSpec(k_petiole=k_petiole, k_tip=k_tip, d_petiole=d_petiole, d_tip=d_tip),
                          noise=clsway.NoiseSpec(amplitude=8.0)).validate()
     s = clsway.Simulation(scene)
-    last = None
-    for last in s.run(range(1, 49)):
-        pass
+    last = list(s.run(range(1, 49)))[-1]
     assert last.stats["nan_count"] == 0 and last.stats["max_speed_leaves"] < 20
     gap = np.linalg.norm(last.leaf_positions - s.topology.leaf_rest_positions, axis=1)
     assert np.percentile(gap, 99) < 0.5

@@ -96,6 +96,7 @@ def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
     c = frames()
     for (la, ba), (lb, bb), (lc, bc) in zip(a, b, c):
         np.testing.assert_array_equal(la, lb)
+        np.testing.assert_array_equal(ba, bb)
         np.testing.assert_array_equal(la, lc)
         np.testing.assert_array_equal(ba, bc)
     assert not np.array_equal(a[0][0], a[2][0])  # and it moves
