@@ -4,7 +4,7 @@ Layout::
 
     DIR/manifest.json         format, version, scene hash, counts, frames written
     DIR/topology.npz          static topology, written once
-    DIR/frames/frame.0001.npz leaf_positions, branch_positions[, voxel_positions], stats
+    DIR/frames/frame.0001.npz leaf_positions, branch_positions, stats[, voxel_positions][, wind_*]
 
 Every file is written atomically (a temporary file in the same folder, fsync, rename), so a
 killed run leaves either the old file or the new one, never half of one.
@@ -23,7 +23,7 @@ from . import __version__
 from .topology import Frame, Topology
 
 FORMAT = "clsway-cache"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: wind arrays in frames, vertex particles in the topology
 
 
 class CacheError(RuntimeError):
@@ -90,8 +90,9 @@ class CacheWriter:
     def write_frame(self, frame: Frame) -> None:
         arrays = {"leaf_positions": frame.leaf_positions, "branch_positions": frame.branch_positions,
                   "stats": np.frombuffer(json.dumps(frame.stats).encode(), np.uint8)}
-        if frame.voxel_positions is not None:
-            arrays["voxel_positions"] = frame.voxel_positions
+        for name in ("voxel_positions",) + Frame.WIND_ARRAYS:
+            if getattr(frame, name) is not None:
+                arrays[name] = getattr(frame, name)
         self._write(self.dir / "frames" / frame_name(frame.index), _npz_bytes(arrays))
         frames = set(self.manifest["frames"])
         frames.add(int(frame.index))
@@ -149,9 +150,9 @@ class Cache:
         path = self.dir / "frames" / frame_name(int(index))
         try:
             with np.load(path) as z:
+                optional = {k: z[k] for k in ("voxel_positions",) + Frame.WIND_ARRAYS if k in z.files}
                 return Frame(int(index), z["leaf_positions"], z["branch_positions"],
-                             json.loads(z["stats"].tobytes().decode()),
-                             z["voxel_positions"] if "voxel_positions" in z.files else None)
+                             json.loads(z["stats"].tobytes().decode()), **optional)
         except FileNotFoundError:
             raise CacheError(f"{path}: frame {index} is not in this cache (frames: {_short(self.frames)})") from None
         except (OSError, ValueError, KeyError) as exc:

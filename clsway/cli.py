@@ -102,6 +102,11 @@ def info(scene, device, as_json):
                    f"{' x '.join(map(str, la['dims']))} voxels, {la['particles']:,} particles")
     click.echo(f"  forest: {stats['voxel_particles']:,} voxel particles, {stats['leaf_vertices']:,} leaf and "
                f"{stats['branch_vertices']:,} branch vertices; built in {stats['build_seconds']['total']} s")
+    for w in stats.get("winds", []):
+        size = " x ".join(f"{x:.0f}" for x in w["space_size"])
+        click.echo(f"  wind {w['index']}: path {w['length']:.1f} m, pool {w['slots']:,} particles "
+                   f"(steady state needs {w['needed']:,}), collision space {size} m in {w['cells']:,} cells of "
+                   f"{w['cell_edge']:.2f} m, {w['trees_inside']} trees inside")
 
 
 @main.command()

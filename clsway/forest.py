@@ -108,13 +108,19 @@ def build_forest(scene: Scene) -> Forest:
     origin = str(scene.source) if scene.source else "<python scene>"
     rng = np.random.default_rng(_seed(scene.scene.seed, 0xF0E57))
     width, depth = spec.area
-    if spec.count > 1 and (width <= 0 or depth <= 0):
-        raise SceneError(f"{origin}: forest.area: {spec.count} trees need an area with both sides > 0, got {list(spec.area)}")
-    candidates = poisson_disk(width, depth, spec.min_spacing, rng)
-    if len(candidates) < spec.count:
-        raise SceneError(f"{origin}: forest.count: only {len(candidates)} trees fit in area {list(spec.area)} m "
-                         f"at min_spacing {spec.min_spacing} m, got count {spec.count}: enlarge forest.area or lower forest.min_spacing")
-    xz = candidates[rng.permutation(len(candidates))[: spec.count]]
+    if spec.positions:
+        if len(spec.positions) != spec.count:
+            raise SceneError(f"{origin}: forest.positions: {len(spec.positions)} positions for forest.count = {spec.count}; "
+                             "give one [x, z] per tree")
+        xz = np.array(spec.positions, np.float64)
+    else:
+        if spec.count > 1 and (width <= 0 or depth <= 0):
+            raise SceneError(f"{origin}: forest.area: {spec.count} trees need an area with both sides > 0, got {list(spec.area)}")
+        candidates = poisson_disk(width, depth, spec.min_spacing, rng)
+        if len(candidates) < spec.count:
+            raise SceneError(f"{origin}: forest.count: only {len(candidates)} trees fit in area {list(spec.area)} m "
+                             f"at min_spacing {spec.min_spacing} m, got count {spec.count}: enlarge forest.area or lower forest.min_spacing")
+        xz = candidates[rng.permutation(len(candidates))[: spec.count]]
     weights = np.array([scene.trees[s].weight for s in species], float)
     # A species' weight is shared among its variants.
     counts = np.bincount(species, minlength=len(scene.trees))

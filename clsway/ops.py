@@ -89,3 +89,51 @@ def leaves_integrate(rt: Runtime, count, dt, alpha, step_dt, k0, k_petiole, k_ti
               tree_bone_start, template_vertex_leaf, template_vertex_petiole, template_leaf_bone,
               template_spring_start, template_spring_other, template_spring_weight,
               bone_matrix_prev, bone_matrix, vertex_rest, leaf_driver, leaf_drive, pos_in, vel_in, pos_out, vel_out)
+
+
+def wind_emit(rt: Runtime, count, seed, segment, serial_base, step, slot_base, parent_base, children, parent_birth,
+              dt, speed, speed_jitter, cos_cone, width, segment_wind, segment_stage, segment_decay, path_start,
+              path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
+              wind_unborn) -> None:
+    f32, i32 = np.float32, np.int32
+    rt.launch(rt.kernel("wind", "wind_emit"), count, np.uint32(seed), i32(segment), np.uint32(serial_base), i32(step),
+              i32(slot_base), i32(parent_base), i32(children), i32(parent_birth), f32(dt), f32(speed),
+              f32(speed_jitter), f32(cos_cone), f32(width), segment_wind, segment_stage, segment_decay, path_start,
+              path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
+              wind_unborn)
+
+
+def wind_advance(rt: Runtime, count, step, dt, segment_wind, segment_decay, segment_life, slot_segment,
+                 path_start, path_spacing, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
+                 wind_vel) -> None:
+    rt.launch(rt.kernel("wind", "wind_advance"), count, np.int32(step), np.float32(dt), segment_wind, segment_decay,
+              segment_life, slot_segment, path_start, path_spacing, path_tangent, wind_birth, wind_pos, wind_dir,
+              wind_speed0, wind_arc, wind_vel)
+
+
+def collide_count(rt: Runtime, count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start, wind_birth,
+                  wind_pos, wind_cell, cell_count) -> None:
+    rt.launch(rt.kernel("collide", "collide_count"), count, slot_wind, space_lo, space_inv_edge, space_dims,
+              space_cell_start, wind_birth, wind_pos, wind_cell, cell_count)
+
+
+def collide_scan_blocks(rt: Runtime, count, cells, block_size, cell_count, block_sum) -> None:
+    rt.launch(rt.kernel("collide", "collide_scan_blocks"), count, np.int32(cells), np.int32(block_size), cell_count,
+              block_sum)
+
+
+def collide_scan_cells(rt: Runtime, count, cells, block_size, cell_count, block_sum, cell_start) -> None:
+    rt.launch(rt.kernel("collide", "collide_scan_cells"), count, np.int32(cells), np.int32(block_size), cell_count,
+              block_sum, cell_start)
+
+
+def collide_scatter(rt: Runtime, count, wind_cell, cell_start, cell_count, cell_entry) -> None:
+    rt.launch(rt.kernel("collide", "collide_scatter"), count, wind_cell, cell_start, cell_count, cell_entry)
+
+
+def collide_gather(rt: Runtime, count, winds, space_lo, space_inv_edge, space_dims, space_cell_start, wind_radius,
+                   wind_coupling, cell_start, cell_entry, wind_pos, wind_vel, particle_tree, tree_h, particle_pos,
+                   particle_vel, force_big) -> None:
+    rt.launch(rt.kernel("collide", "collide_gather"), count, np.int32(winds), space_lo, space_inv_edge, space_dims,
+              space_cell_start, wind_radius, wind_coupling, cell_start, cell_entry, wind_pos, wind_vel, particle_tree,
+              tree_h, particle_pos, particle_vel, force_big)

@@ -7,6 +7,7 @@ Errors name the file, the key path and the problem, e.g.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import hashlib
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import frames as _frames
+from .wind import WindPath
 
 
 class SceneError(ValueError):
@@ -30,7 +32,7 @@ def key(default, unit: str, doc: str, check=None, choices=None):
     check(value) -> problem-or-None."""
     meta = {"unit": unit, "doc": doc, "check": check, "choices": choices}
     if isinstance(default, (list, dict)):
-        return field(default_factory=lambda: type(default)(default), metadata=meta)
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -110,6 +112,7 @@ class ForestSpec:
     min_spacing: float = key(6.0, "m", "Smallest distance between two trunks (Poisson-disk radius).", positive)
     scale_variation: float = key(0.15, "", "Each tree's scale is drawn from 1 ± this.", in_range(0.0, 0.9))
     random_yaw: bool = key(True, "", "Turn each tree by a random angle about Y.")
+    positions: tuple[tuple[float, float], ...] = key([], "m", "Trunk positions `[[x, z], ...]`, one per tree, instead of Poisson-disk placement in `area` (empty: placed at random).")
 
 
 @dataclass
@@ -150,6 +153,50 @@ class NoiseSpec:
     f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the step rate fps x substeps, 19.2 Hz at the defaults; at most the Nyquist frequency).", positive)
 
 
+def _angle(v):
+    return None if 0 <= v < 90 else f"must be in [0, 90) degrees, got {v!r}"
+
+
+@dataclass
+class WindStageSpec:
+    births: int = key(200, "particles", "Stage 1: particles born at the path's start every frame. Later stages: children that each particle of the previous stage splits off, once, when it reaches `split_age`.", at_least(1))
+    split_age: float = key(0.5, "s", "Later stages: the parent's age at the split (below the parent stage's `lifetime`). Ignored for stage 1.", positive)
+    cone: float = key(5.0, "deg", "Half-angle of each particle's random turn: stage 1 from the path's tangent, later stages from the parent's direction.", _angle)
+    decay: float = key(0.0, "m/s^2", "Linear loss of speed per second of age; a particle whose speed reaches 0 dies.", non_negative)
+    lifetime: float = key(4.0, "s", "Age at which a particle of this stage dies.", positive)
+
+
+def _paper_stages():
+    return [WindStageSpec(births=200, cone=3.0, lifetime=5.0),
+            WindStageSpec(births=2, split_age=0.5, cone=12.0, lifetime=2.5),
+            WindStageSpec(births=1, split_age=0.5, cone=20.0, decay=1.0, lifetime=2.0)]
+
+
+def _points(v):
+    if len(v) < 2:
+        return f"a wind path needs at least 2 points, got {len(v)}"
+    if all(p == v[0] for p in v):
+        return "a wind path has zero length: all its points coincide"
+    return None
+
+
+@dataclass
+class WindSpec:
+    points: tuple[tuple[float, float, float], ...] = key([], "m", "Control points of the wind path `[[x, y, z], ...]`, at least 2; the wind blows from the first to the last.", _points)
+    kind: str = key("catmull-rom", "", "Curve through the points: centripetal Catmull-Rom, or straight segments.",
+                    choices=("catmull-rom", "linear"))
+    speed: float = key(6.0, "m/s", "Speed v0 of a stage-1 particle at birth (paper: 0.25 scene units a frame).", positive)
+    speed_jitter: float = key(1.0, "m/s", "Random addition to the birth speed, uniform in [0, this].", non_negative)
+    width: float = key(1.0, "m", "[beyond] Diameter of the disc, across the path's start, over which stage-1 particles are born (0: the paper's point source).", non_negative)
+    radius: float = key(0.4, "m", "Wind particle radius: it hits a voxel particle (radius half a voxel edge) when their centres are closer than the sum of the radii.", positive)
+    coupling: float = key(0.05, "1/s", "c of SPEC §6.2: a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
+    a: float = key(2.0, "", "Eq. 6: the collision space widens the path's x and z extent by extent / a on each side.", positive)
+    b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
+    start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
+    capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least(0))
+    stages: list[WindStageSpec] = key(_paper_stages(), "", "Emission stages, `[[wind.stages]]` tables (default: the paper's three, 200 births a frame, then splits of 2 and 1).")
+
+
 SECTIONS: dict[str, type] = {
     "scene": SceneInfo,
     "time": TimeSpec,
@@ -159,8 +206,9 @@ SECTIONS: dict[str, type] = {
     "leaves": LeafSpec,
     "bones": BoneSpec,
     "noise": NoiseSpec,
+    "wind": WindSpec,
 }
-LIST_SECTIONS = {"trees"}
+LIST_SECTIONS = {"trees", "wind"}
 
 
 @dataclass
@@ -176,6 +224,7 @@ class Scene:
     leaves: LeafSpec = field(default_factory=LeafSpec)
     bones: BoneSpec = field(default_factory=BoneSpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
+    wind: list[WindSpec] = field(default_factory=list)
     source: Path | None = field(default=None, compare=False, repr=False)
 
     def validate(self) -> "Scene":
@@ -186,7 +235,7 @@ class Scene:
             value = getattr(self, name)
             items = value if name in LIST_SECTIONS else [value]
             for i, item in enumerate(items):
-                path = f"{name}[{i}]" if name in LIST_SECTIONS and len(items) > 1 else name
+                path = f"{name}[{i}]" if name in LIST_SECTIONS and (len(items) > 1 or name == "wind") else name
                 if not isinstance(item, cls):
                     raise SceneError(f"{origin}: {path}: must be a {cls.__name__}, got {type(item).__name__}")
                 _validate_section(item, origin, path)
@@ -203,6 +252,17 @@ class Scene:
             limit = (1.5 / self.dt) ** 2 / 17.3
             raise SceneError(f"{origin}: lattice.k_link: {self.lattice.k_link:g} is unstable at the time step {self.dt:.4g} s "
                              f"(needs <= {limit:.0f}); lower lattice.k_link or raise time.substeps")
+        for i, wind in enumerate(self.wind):
+            where = f"{origin}: wind[{i}]"
+            for k in range(1, len(wind.stages)):
+                parent, stage = wind.stages[k - 1], wind.stages[k]
+                if stage.split_age >= parent.lifetime:
+                    raise SceneError(f"{where}.stages[{k}].split_age: must be below the lifetime of stage {k} "
+                                     f"({parent.lifetime:g} s), got {stage.split_age:g}: its parents would be dead")
+            try:
+                WindPath(wind.points, wind.kind)
+            except ValueError as exc:
+                raise SceneError(f"{where}.points: {exc}") from None
         for i, tree in enumerate(self.trees):
             if tree.obj:
                 path = self.resolve(tree.obj)
@@ -247,9 +307,25 @@ class Scene:
         return 1.0 / (self.time.fps * self.time.substeps)
 
 
+def _plain(v):
+    if dataclasses.is_dataclass(v):
+        return _section_dict(v)
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    return v
+
+
 def _section_dict(obj) -> dict:
-    return {f.name: (list(v) if isinstance(v := getattr(obj, f.name), tuple) else v)
-            for f in dataclasses.fields(obj) if getattr(obj, f.name) is not None}
+    return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj) if getattr(obj, f.name) is not None}
+
+
+def _nested_section(hint):
+    """The dataclass of a ``list[Section]`` key (an array of tables inside a section), else None."""
+    if typing.get_origin(hint) is list:
+        (arg,) = typing.get_args(hint)
+        if dataclasses.is_dataclass(arg):
+            return arg
+    return None
 
 
 def _hints(cls) -> dict:
@@ -304,6 +380,21 @@ def _validate_section(obj, origin: str, path: str) -> None:
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         where = f"{origin}: {path}.{f.name}"
+        nested = _nested_section(hints[f.name])
+        if nested is not None:
+            if not isinstance(value, (list, tuple)):
+                raise SceneError(f"{where}: must be an array of tables, got {_type_name(value)}")
+            if not value:
+                raise SceneError(f"{where}: needs at least one entry, got none")
+            items = []
+            for i, item in enumerate(value):
+                if isinstance(item, nested):
+                    _validate_section(item, origin, f"{path}.{f.name}[{i}]")
+                    items.append(item)
+                else:
+                    items.append(_section_from_dict(nested, item, origin, f"{path}.{f.name}[{i}]"))
+            setattr(obj, f.name, items)
+            continue
         if value is None:
             if type(None) in typing.get_args(hints[f.name]):
                 continue
@@ -344,12 +435,12 @@ def scene_from_dict(data: dict, source: Path | None = None) -> Scene:
             raise SceneError(f"{origin}: {k}: unknown section{_did_you_mean(k, SECTIONS)}")
     parts = {}
     for name, cls in SECTIONS.items():
-        raw = data.get(name, {} if name not in LIST_SECTIONS else [{}])
+        raw = data.get(name, [] if name == "wind" else [{}] if name in LIST_SECTIONS else {})
         if name in LIST_SECTIONS:
             if isinstance(raw, dict):
                 parts[name] = [_section_from_dict(cls, raw, origin, name)]
             elif isinstance(raw, list):
-                if not raw:
+                if not raw and name == "trees":
                     raise SceneError(f"{origin}: {name}: needs at least one species, got none")
                 parts[name] = [_section_from_dict(cls, item, origin, f"{name}[{i}]") for i, item in enumerate(raw)]
             else:
@@ -378,11 +469,21 @@ def load_scene(path) -> Scene:
 def reference_markdown() -> str:
     """The README's table of every scene key (generated, so that it cannot drift)."""
     lines = ["| key | unit | default | meaning |", "| --- | --- | --- | --- |"]
-    for name, cls in SECTIONS.items():
+    def rows(prefix, cls):
+        hints = _hints(cls)
         for f in dataclasses.fields(cls):
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-            shown = "(see meaning)" if default is None else json.dumps(list(default) if isinstance(default, tuple) else default)
+            nested = _nested_section(hints[f.name])
+            if nested is not None:
+                shown = f"({len(default)} tables)"
+            else:
+                shown = "(see meaning)" if default is None else json.dumps(_plain(default))
             choices = f.metadata.get("choices")
             doc = f.metadata["doc"] + (f" One of: {', '.join(f'`{c}`' for c in choices)}." if choices else "")
-            lines.append(f"| `{name}.{f.name}` | {f.metadata['unit']} | `{shown}` | {doc} |")
+            lines.append(f"| `{prefix}.{f.name}` | {f.metadata['unit']} | `{shown}` | {doc} |")
+            if nested is not None:
+                rows(f"{prefix}.{f.name}", nested)
+
+    for name, cls in SECTIONS.items():
+        rows(name, cls)
     return "\n".join(lines)

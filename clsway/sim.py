@@ -22,6 +22,7 @@ from .noise import NoiseBank
 from .runtime import Runtime, get_runtime
 from .scene import Scene
 from .topology import Frame, Topology
+from .wind import WindField, plan_winds
 
 
 class SimulationError(RuntimeError):
@@ -157,6 +158,12 @@ class Simulation:
         d["spring_start"] = _concat_csr([s[0] for s in springs])
         d["spring_other"] = cat([s[1] for s in springs], np.int32)
         d["spring_weight"] = cat([s[2] for s in springs], np.float32)
+        self.wind_plan = None
+        if self.scene.wind:
+            lo, hi = self._tree_boxes()
+            s = self.scene
+            self.wind_plan = plan_winds(s.wind, s.dt, s.time.substeps, round(s.time.preroll / s.dt), lo, hi,
+                                        self.tree_h, str(s.source) if s.source else "<python scene>")
         self.model = d  # every static array, on the host first (the references are fed these in tests)
         self.dev = {k: rt.to_device(v) for k, v in d.items()}
         self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
@@ -166,6 +173,18 @@ class Simulation:
         self.leaf_rest = self._place("leaf_vertices", [t.leaf_vertex_rest for t in tpl])
         self.bone_rest_head = self._place("bones", [t.bone_head for t in tpl])
         self.bone_rest_tail = self._place("bones", [t.bone_tail for t in tpl])
+
+    def _tree_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """World axis-aligned box (T,3) lo, hi of every tree's lattice."""
+        lo, hi = [], []
+        for tree, k in enumerate(self.forest.tree_template):
+            la = self.lattices[k]
+            corners = la.origin + la.h * np.array(np.meshgrid(*[[0, n] for n in la.dims], indexing="ij")).reshape(3, -1).T
+            m = self.forest.tree_transform[tree].reshape(3, 4).astype(np.float64)
+            world = corners @ m[:, :3].T + m[:, 3]
+            lo.append(world.min(0))
+            hi.append(world.max(0))
+        return np.array(lo), np.array(hi)
 
     def _place(self, entity: str, per_template: list[np.ndarray]):
         """World rest positions of one entity, expanded from its templates on the device."""
@@ -208,17 +227,27 @@ class Simulation:
         self.leaf_vel = [rt.zeros(N * 12), rt.empty(N * 12)]
         self.leaf_driver = rt.to_device(-np.ones(max(L, 1), np.int32))
         self.leaf_drive = rt.zeros(L * 12)
+        self.wind = None
+        if self.wind_plan:
+            self.wind = WindField(rt, self.wind_plan, s.wind, s.scene.seed, s.dt)
+            self.wind.warm_up()
 
     # Stepping ---------------------------------------------------------------------------
     def step(self) -> None:
-        """One simulation step, SPEC §7 (wind arrives with its issue; F_big stays 0 until then)."""
+        """One simulation step, SPEC §7."""
         s, d, rt, dt = self.scene, self.dev, self.rt, self.scene.dt
         paper = self.paper
-        # noise -> F_small (noise + inter-particle + tether), integrate voxel particles, a_vp recorded
+        P = self.particles
+        # noise (F_small's random part)
         self.noise.advance(self.step_count)
         if self.gust is not None:
             self.gust.advance(self.step_count)
-        P = self.particles
+        # wind: birth / split / advance / age / die; bin into collision cells; F_big gather
+        if self.wind is not None:
+            self.wind.emit_and_advance(self.step_count)
+            self.wind.collide(P.count, d["particles.tree"], d["tree_h"], self.particle_pos[0], self.particle_vel[0],
+                              self.force_big)
+        # F_vp = F_big + F_small (noise + inter-particle + tether): integrate voxel particles, a_vp recorded
         ops.lattice_integrate(rt, P.count, dt, s.lattice.k_link, 0.0 if paper else s.lattice.k_tether,
                               s.lattice.damping, s.noise.amplitude, s.noise.gust_amplitude, d["particles.tree"],
                               d["particles.start"], d["particles.template_start"], d["neighbors"], d["pinned"],
@@ -321,17 +350,30 @@ class Simulation:
                 tree = int(entity.element_tree[np.argmax(speed)])
                 raise SimulationError(f"frame {index}: stage {stage!r} reached {speed.max():.3g} m/s in tree {tree} "
                                       f"(limit {self.SPEED_LIMIT:g} m/s); earlier frames are kept")
-        return Frame(index, leaf, branch, stats, particle_pos)
+        frame = Frame(index, leaf, branch, stats, particle_pos)
+        if self.wind is not None:
+            snap = self.wind.snapshot()
+            force = host(self.force_big, self.particle_count)
+            frame.wind_positions, frame.wind_stage, frame.wind_speed = snap["positions"], snap["stage"], snap["speed"]
+            frame.particle_wind_force = np.linalg.norm(force, axis=1).astype(np.float32)
+            stats.update(wind_particles=int(len(snap["positions"])), wind_dropped=snap["dropped"],
+                         wind_orphaned=snap["orphaned"],
+                         wind_force_max=float(frame.particle_wind_force.max(initial=0.0)),
+                         wind_hit_particles=int(np.count_nonzero(frame.particle_wind_force)))
+        return frame
 
     def _build_topology(self) -> Topology:
         f = self.forest
         lv, bv = self.leaf_vertices, self.branch_vertices
-        leaf_tris, branch_tris, leaf_of_vertex = [], [], []
+        leaf_tris, branch_tris, leaf_of_vertex, leaf_particle, branch_particle = [], [], [], [], []
         for tree, k in enumerate(f.tree_template):
-            t = f.templates[k]
+            t, la = f.templates[k], self.lattices[k]
+            base = self.particles.tree_start[tree]
             leaf_tris.append(t.leaf_triangles + lv.tree_start[tree])
             branch_tris.append(t.branch_triangles + bv.tree_start[tree])
             leaf_of_vertex.append(t.leaf_vertex_leaf + self.leaves.tree_start[tree])
+            leaf_particle.append(la.leaf_vertex_particle + base)
+            branch_particle.append(la.bone_tip_particle[t.branch_vertex_bones[:, 0]] + base)
         rt = self.rt
         return Topology(
             leaf_triangles=np.concatenate(leaf_tris).astype(np.int32),
@@ -340,6 +382,8 @@ class Simulation:
             branch_rest_positions=rt.to_host(self.branch_rest, (self.branch_vertex_count, 3), np.float32),
             leaf_vertex_tree=lv.element_tree, branch_vertex_tree=bv.element_tree,
             leaf_vertex_leaf=np.concatenate(leaf_of_vertex).astype(np.int32),
+            leaf_vertex_particle=np.concatenate(leaf_particle).astype(np.int32),
+            branch_vertex_particle=np.concatenate(branch_particle).astype(np.int32),
             tree_template=f.tree_template, tree_transform=f.tree_transform,
         )
 
@@ -358,4 +402,20 @@ class Simulation:
             "branch_triangles": int(len(self.topology.branch_triangles)),
             "dt": self.scene.dt,
             "leaf_substeps": self.leaf_substeps,
+            "winds": self._wind_stats(),
         }
+
+    def _wind_stats(self) -> list[dict]:
+        p = self.wind_plan
+        if p is None:
+            return []
+        lo, hi = self._tree_boxes()
+        out = []
+        for w, path in enumerate(p.paths):
+            inside = np.all((hi >= p.space_lo[w]) & (lo <= p.space_hi[w]), axis=1)
+            out.append({"index": w, "length": round(path.length, 3),
+                        "slots": int(sum(s.slots for s in p.segments if s.wind == w)), "needed": p.needed[w],
+                        "space_lo": p.space_lo[w].tolist(), "space_size": (p.space_hi[w] - p.space_lo[w]).tolist(),
+                        "cells": int(p.space_cell_start[w + 1] - p.space_cell_start[w]),
+                        "cell_edge": float(p.space_edge[w]), "trees_inside": int(inside.sum())})
+        return out

@@ -16,6 +16,8 @@ class Topology:
     leaf_vertex_tree: np.ndarray       # (Nl,) int32 tree index
     branch_vertex_tree: np.ndarray     # (Nb,) int32 tree index
     leaf_vertex_leaf: np.ndarray       # (Nl,) int32 leaf index (forest-wide)
+    leaf_vertex_particle: np.ndarray   # (Nl,) int32 voxel particle that drives each leaf vertex
+    branch_vertex_particle: np.ndarray  # (Nb,) int32 voxel particle of each branch vertex's main bone tip
     tree_template: np.ndarray          # (T,) int32 template of each tree
     tree_transform: np.ndarray         # (T,12) float32 row-major 3x4 template frame -> world
 
@@ -34,3 +36,10 @@ class Frame:
     branch_positions: np.ndarray       # (Nb,3) float32 m
     stats: dict = field(default_factory=dict)
     voxel_positions: np.ndarray | None = None  # (P,3) float32 m, on request
+    # With wind: the live wind particles (slot order) and where large sway acts.
+    wind_positions: np.ndarray | None = None       # (W,3) float32 m
+    wind_stage: np.ndarray | None = None           # (W,) int32, 1 = born on the path
+    wind_speed: np.ndarray | None = None           # (W,) float32 m/s
+    particle_wind_force: np.ndarray | None = None  # (P,) float32 |F_big| per voxel particle (m/s^2)
+
+    WIND_ARRAYS = ("wind_positions", "wind_stage", "wind_speed", "particle_wind_force")

@@ -1,4 +1,5 @@
-"""Wind paths (SPEC §6.1, §6.2): the splines an artist draws, as the wind kernels will read them.
+"""Controllable wind (SPEC §6): the paths an artist draws, the wind particles that stream along
+them, and their collisions with the voxel particles (large sway).
 
 A path interpolates its control points with a centripetal Catmull-Rom spline (Yuksel et al.
 2011: knot spacing |P_i+1 - P_i|^0.5, which neither cusps nor loops within a segment, unlike the
@@ -8,9 +9,12 @@ wind particle that carries its arc length s finds its place and direction by one
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from . import ops
 
 SAMPLES_PER_SEGMENT = 64
 
@@ -114,12 +118,250 @@ class WindPath:
 
 def collision_space(path: WindPath, a: float, b: float, tallest_box: float) -> tuple[np.ndarray, np.ndarray]:
     """The paper's eq. 6: the spline's extent widened by extent/a in x and z and by b * H_b in y
-    (H_b: the tallest tree box inside the space). Returns (min, max) (3,) m."""
+    (H_b: the tallest tree box inside the space). Returns (min, max) (3,) m.
+
+    [beyond] x and z are both widened by the larger of the two horizontal extents / a: read
+    literally, eq. 6 gives a straight path along x a space of zero depth in z, which no wind
+    particle that drifts sideways could hit anything in."""
     if not a > 0:
         raise PathError(f"collision space: a must be > 0, got {a}")
     if b < 0 or tallest_box < 0:
         raise PathError(f"collision space: b and H_b must be >= 0, got {b}, {tallest_box}")
     lo, hi = path.bounds
     extent = hi - lo
-    grow = np.array([extent[0] / a, b * tallest_box, extent[2] / a])
+    horizontal = max(extent[0], extent[2]) / a
+    grow = np.array([horizontal, b * tallest_box, horizontal])
     return lo - grow, hi + grow
+
+
+# The wind field: pool layout, collision spaces and device state ------------------------------
+
+FORCE_QUANTUM = 65536.0  # kernels/collide.cl: F_big is summed in integer steps of 1/65536 m/s^2
+TABLE_SPACING = 0.1      # m of arc between path table entries
+
+
+@dataclass
+class Segment:
+    """One (wind, stage) ring of the pool: batch b of the stage lives in slots
+    offset + (b mod batches) * batch_size + [0, batch_size)."""
+    wind: int
+    stage: int
+    offset: int        # first slot
+    batches: int       # batches the ring holds
+    batch_size: int    # births per batch (stage 1: births a frame; stage k: batch of stage k-1 x children)
+    children: int      # stage k > 1: children per parent
+    delay: int         # steps from the wind's first birth to the stage's first birth
+    life: int          # lifetime (steps)
+    decay: float       # m/s^2
+    cos_cone: float
+
+    @property
+    def slots(self) -> int:
+        return self.batches * self.batch_size
+
+
+@dataclass
+class WindPlan:
+    """Everything about the winds that never changes during a run (host side)."""
+    paths: list[WindPath]
+    segments: list[Segment]
+    first_step: list[int]       # (W,) wind step of each wind's first birth
+    warmup_steps: int           # wind steps before the simulation's first step (wind step = step + this)
+    substeps: int               # steps between two batches of one stage (one frame)
+    slot_count: int
+    needed: list[int]           # (W,) slots each wind's emission needs in steady state
+    path_start: np.ndarray      # (W+1,) int32
+    path_spacing: np.ndarray    # (W,) float32 m
+    path_pos: np.ndarray        # (M,3) float32 m
+    path_tangent: np.ndarray    # (M,3) float32
+    space_lo: np.ndarray        # (W,3) float32 m
+    space_hi: np.ndarray        # (W,3) float32 m
+    space_edge: np.ndarray      # (W,) float32 m
+    space_dims: np.ndarray      # (W,3) int32
+    space_cell_start: np.ndarray  # (W+1,) int32
+    radius: np.ndarray          # (W,) float32 m
+    coupling: np.ndarray        # (W,) float32 1/s
+
+    @property
+    def cell_count(self) -> int:
+        return int(self.space_cell_start[-1])
+
+    def births(self, step: int):
+        """The (segment index, batch) pairs born at ``step``."""
+        out = []
+        for k, seg in enumerate(self.segments):
+            since = step - self.first_step[seg.wind] - seg.delay
+            if since >= 0 and since % self.substeps == 0:
+                out.append((k, since // self.substeps))
+        return out
+
+
+MAX_CELLS = 1 << 25
+
+
+def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.ndarray, tree_hi: np.ndarray,
+               tree_h: np.ndarray, origin: str = "<python scene>") -> WindPlan:
+    """Lay out the pool and the collision spaces of ``winds`` (``WindSpec`` list). tree_lo/hi:
+    (T,3) world boxes of the trees; tree_h: (T,) their voxel edges (m)."""
+    from .scene import SceneError  # scene imports this module
+    paths, segments, starts, needed = [], [], [], []
+    offset, warmup = 0, 0
+    for w, spec in enumerate(winds):
+        paths.append(WindPath(np.asarray(spec.points, np.float64), spec.kind))
+        rings, delay, batch = [], 0, 0
+        for k, stage in enumerate(spec.stages):
+            if k:
+                delay += max(1, round(stage.split_age / dt))
+                batch *= stage.births
+            else:
+                batch = stage.births
+            life = max(1, round(stage.lifetime / dt))
+            # +1: batch b + batches is born in the step where batch b dies (births come first)
+            rings.append((k, batch, stage, delay, life, math.ceil(life / substeps) + 1))
+        need = sum(b * n for _, b, _, _, _, n in rings)
+        needed.append(need)
+        if spec.start_frame is None:  # blowing long before: the pool is in steady state at the start
+            warmup = max(warmup, max(delay + life for _, _, _, delay, life, _ in rings))
+            starts.append(None)
+        else:
+            starts.append(preroll_steps + spec.start_frame * substeps)
+        scale = min(1.0, spec.capacity / need) if spec.capacity else 1.0
+        for k, batch, stage, delay, life, batches in rings:
+            kept = max(1, int(batches * scale)) if scale < 1 else batches
+            segments.append(Segment(w, k, offset, kept, batch, stage.births if k else 1, delay, life,
+                                    float(stage.decay), math.cos(math.radians(stage.cone))))
+            offset += kept * batch
+    tables = [p.table(TABLE_SPACING) for p in paths]
+    lo, hi, edge, dims, cells = [], [], [], [], [0]
+    r_tree = 0.5 * float(np.max(tree_h)) if len(tree_h) else 0.0
+    for w, (spec, path) in enumerate(zip(winds, paths)):
+        # eq. 6: H_b is the tallest tree box whose footprint meets the x/z-widened space
+        x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0)
+        meets = ((tree_hi[:, 0] >= x_lo[0]) & (tree_lo[:, 0] <= x_hi[0]) &
+                 (tree_hi[:, 2] >= x_lo[2]) & (tree_lo[:, 2] <= x_hi[2]))
+        tallest = float(np.max(tree_hi[meets, 1] - tree_lo[meets, 1])) if meets.any() else 0.0
+        s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest)
+        e = 1.001 * (spec.radius + r_tree)  # every hit within the 3x3x3 cells around a particle
+        n = np.maximum(np.ceil((s_hi - s_lo) / e), 1).astype(np.int64)
+        if int(np.prod(n)) > MAX_CELLS:
+            where = f"wind[{w}]"
+            raise SceneError(f"{origin}: {where}.radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
+                             f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
+                             "raise the radius or raise a (a narrower space)")
+        lo.append(s_lo)
+        hi.append(s_lo + n * e)
+        edge.append(e)
+        dims.append(n)
+        cells.append(cells[-1] + int(np.prod(n)))
+    first = [0 if start is None else max(warmup + int(start), 0) for start in starts]
+    f32, i32 = np.float32, np.int32
+    return WindPlan(
+        paths=paths, segments=segments, first_step=first, warmup_steps=warmup, substeps=substeps, slot_count=offset, needed=needed,
+        path_start=np.array([0] + list(np.cumsum([len(t[0]) for t in tables])), i32),
+        path_spacing=np.array([t[2] for t in tables], f32),
+        path_pos=np.concatenate([t[0] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
+        path_tangent=np.concatenate([t[1] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
+        space_lo=np.array(lo, f32).reshape(-1, 3), space_hi=np.array(hi, f32).reshape(-1, 3),
+        space_edge=np.array(edge, f32), space_dims=np.array(dims, i32).reshape(-1, 3),
+        space_cell_start=np.array(cells, i32),
+        radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))
+
+
+class WindField:
+    """The winds of a scene on the device: ``emit_and_advance(step)`` (births, splits, motion,
+    ageing, deaths) then ``collide(...)`` (binning and the F_big gather), once per step."""
+
+    def __init__(self, rt, plan: WindPlan, winds, seed: int, dt: float):
+        self.rt, self.plan, self.specs, self.seed, self.dt = rt, plan, winds, int(seed), float(dt)
+        p, N = plan, plan.slot_count
+        self.slot_segment = np.concatenate([np.full(s.slots, k, np.int32) for k, s in enumerate(p.segments)])
+        self.slot_wind = np.array([p.segments[k].wind for k in self.slot_segment], np.int32)
+        self.slot_stage = np.array([p.segments[k].stage for k in self.slot_segment], np.int32)
+        model = {
+            "segment_wind": np.array([s.wind for s in p.segments], np.int32),
+            "segment_stage": np.array([s.stage for s in p.segments], np.int32),
+            "segment_decay": np.array([s.decay for s in p.segments], np.float32),
+            "segment_life": np.array([s.life for s in p.segments], np.int32),
+            "slot_segment": self.slot_segment, "slot_wind": self.slot_wind,
+            "path_start": p.path_start, "path_spacing": p.path_spacing, "path_pos": p.path_pos,
+            "path_tangent": p.path_tangent, "space_lo": p.space_lo,
+            "space_inv_edge": (1.0 / p.space_edge).astype(np.float32), "space_dims": p.space_dims,
+            "space_cell_start": p.space_cell_start, "radius": p.radius, "coupling": p.coupling,
+        }
+        self.model = model
+        self.dev = {k: rt.to_device(v) for k, v in model.items()}
+        self.birth = rt.to_device(np.full(max(N, 1), -1, np.int32))
+        self.pos, self.dir, self.vel = rt.zeros(N * 12), rt.zeros(N * 12), rt.zeros(N * 12)
+        self.speed0, self.arc = rt.zeros(N * 4), rt.zeros(N * 4)
+        self.unborn = rt.zeros(len(p.segments) * 8)
+        C = p.cell_count
+        self.block_size = max(256, math.ceil(math.sqrt(C)))
+        self.blocks = math.ceil(C / self.block_size)
+        self.cell = rt.empty(N * 4)
+        self.cell_count = rt.zeros(C * 4)
+        self.block_sum = rt.empty(self.blocks * 4)
+        self.cell_start = rt.empty((C + 1) * 4)
+        self.cell_entry = rt.empty(N * 4)
+
+    def warm_up(self) -> None:
+        """Run the wind alone (no trees) up to the simulation's first step."""
+        for step in range(-self.plan.warmup_steps, 0):
+            self.emit_and_advance(step)
+
+    def emit_batches(self, step: int) -> list[tuple]:
+        """The scalar arguments of every wind_emit launch of wind step ``step`` (count .. width)."""
+        p, out = self.plan, []
+        for k, batch in p.births(step):
+            seg = p.segments[k]
+            spec = self.specs[seg.wind]
+            slot_base = seg.offset + (batch % seg.batches) * seg.batch_size
+            parent_base, parent_birth = 0, -1
+            if seg.stage:
+                parent = p.segments[k - 1]
+                parent_base = parent.offset + (batch % parent.batches) * parent.batch_size
+                parent_birth = step - (seg.delay - parent.delay)
+            out.append((seg.batch_size, self.seed, k, (batch * seg.batch_size) & 0xFFFFFFFF, step, slot_base,
+                        parent_base, seg.children, parent_birth, self.dt, spec.speed, spec.speed_jitter, seg.cos_cone,
+                        spec.width if seg.stage == 0 else 0.0))
+        return out
+
+    def emit_and_advance(self, step: int) -> None:
+        """Births, splits, motion, ageing and deaths of simulation step ``step``."""
+        rt, d, p = self.rt, self.dev, self.plan
+        step += p.warmup_steps
+        for args in self.emit_batches(step):
+            ops.wind_emit(rt, *args, d["segment_wind"], d["segment_stage"], d["segment_decay"], d["path_start"],
+                          d["path_spacing"], d["path_pos"], d["path_tangent"], self.birth, self.pos, self.dir,
+                          self.speed0, self.arc, self.unborn)
+        ops.wind_advance(rt, p.slot_count, step, self.dt, d["segment_wind"], d["segment_decay"],
+                         d["segment_life"], d["slot_segment"], d["path_start"], d["path_spacing"], d["path_tangent"],
+                         self.birth, self.pos, self.dir, self.speed0, self.arc, self.vel)
+
+    def collide(self, particle_count, particle_tree, tree_h, particle_pos, particle_vel, force_big) -> None:
+        rt, d, p = self.rt, self.dev, self.plan
+        N, C = p.slot_count, p.cell_count
+        ops.collide_count(rt, N, d["slot_wind"], d["space_lo"], d["space_inv_edge"], d["space_dims"],
+                          d["space_cell_start"], self.birth, self.pos, self.cell, self.cell_count)
+        ops.collide_scan_blocks(rt, self.blocks, C, self.block_size, self.cell_count, self.block_sum)
+        ops.collide_scan_cells(rt, self.blocks, C, self.block_size, self.cell_count, self.block_sum, self.cell_start)
+        ops.collide_scatter(rt, N, self.cell, self.cell_start, self.cell_count, self.cell_entry)
+        ops.collide_gather(rt, particle_count, len(self.specs), d["space_lo"], d["space_inv_edge"], d["space_dims"],
+                           d["space_cell_start"], d["radius"], d["coupling"], self.cell_start, self.cell_entry,
+                           self.pos, self.vel, particle_tree, tree_h, particle_pos, particle_vel, force_big)
+
+    def state(self) -> dict:
+        """Host copies of the pool's state buffers (tests, checkpoints)."""
+        rt, N = self.rt, self.plan.slot_count
+        return {"birth": rt.to_host(self.birth, (max(N, 1),), np.int32)[:N], "pos": rt.to_host(self.pos, (N, 3), np.float32),
+                "dir": rt.to_host(self.dir, (N, 3), np.float32), "speed0": rt.to_host(self.speed0, (N,), np.float32),
+                "arc": rt.to_host(self.arc, (N,), np.float32), "vel": rt.to_host(self.vel, (N, 3), np.float32),
+                "unborn": rt.to_host(self.unborn, (len(self.plan.segments) * 2,), np.int32)}
+
+    def snapshot(self) -> dict:
+        """Live wind particles, slot order: positions (W,3) m, stage (W,) int32 (1-based), speed (W,)
+        m/s, wind (W,) int32; and per-segment drop counts since the start."""
+        h = self.state()
+        alive = h["birth"] >= 0
+        return {"positions": h["pos"][alive], "stage": self.slot_stage[alive] + 1, "wind": self.slot_wind[alive],
+                "speed": np.linalg.norm(h["vel"][alive], axis=1).astype(np.float32),
+                "dropped": int(h["unborn"][0::2].sum()), "orphaned": int(h["unborn"][1::2].sum())}

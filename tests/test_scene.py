@@ -94,3 +94,62 @@ def test_noise_band_must_fit_the_step(tmp_path):
 def test_unstable_lattice_step_is_refused(tmp_path):
     with pytest.raises(clsway.SceneError, match=r"lattice.k_link: 400 is unstable at the time step 0.04167 s \(needs <= 75\); lower lattice.k_link or raise time.substeps"):
         clsway.load_scene(write(tmp_path, "[time]\nsubsteps = 1\n"))
+
+
+# Wind keys ---------------------------------------------------------------------------------
+
+WIND_TOML = """
+[[wind]]
+points = [[-20, 4, 0], [0, 5, 3], [20, 4, 0]]
+speed = 7
+[[wind.stages]]
+births = 100
+[[wind.stages]]
+births = 2
+split_age = 0.3
+"""
+
+
+def test_wind_paths_and_stages_load(tmp_path):
+    from clsway import load_scene
+    p = tmp_path / "w.toml"
+    p.write_text(WIND_TOML)
+    s = load_scene(p)
+    assert len(s.wind) == 1 and s.wind[0].speed == 7.0 and s.wind[0].points[1] == (0.0, 5.0, 3.0)
+    assert [st.births for st in s.wind[0].stages] == [100, 2] and s.wind[0].stages[1].split_age == 0.3
+    assert s.hash() != load_scene_text(tmp_path, WIND_TOML.replace("speed = 7", "speed = 8")).hash()
+
+
+def load_scene_text(tmp_path, text):
+    from clsway import load_scene
+    p = tmp_path / "x.toml"
+    p.write_text(text)
+    return load_scene(p)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[[wind]]\npoints = [[0, 1, 2]]\n", "wind\\[0\\].points: a wind path needs at least 2 points, got 1"),
+    ("[[wind]]\npoints = [[0, 1, 2], [0, 1, 2]]\n", "wind\\[0\\].points: a wind path has zero length"),
+    ("[[wind]]\npoints = [[0, 1], [0, 1]]\n", r"wind\[0\].points\[0\]: must be an array of 3 values"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\nspeed = -1\n", "wind\\[0\\].speed: must be > 0"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, nan]]\n", r"wind\[0\].points\[1\]\[2\]: must be a finite number"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\nbirths = 5\nlifetme = 3\n",
+     r"wind\[0\].stages\[0\].lifetme: unknown key \(did you mean 'lifetime'\?\)"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\nlifetime = 1\n[[wind.stages]]\nsplit_age = 2\n",
+     r"wind\[0\].stages\[1\].split_age: must be below the lifetime of stage 1"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\nstages = []\n", "wind\\[0\\].stages: needs at least one entry"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\ncone = 95\n", r"wind\[0\].stages\[0\].cone: must be in \[0, 90\)"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind]]\nkind = 'bezier'\npoints = [[0, 1, 2], [5, 1, 2]]\n",
+     r"wind\[1\].kind: must be one of"),
+])
+def test_bad_wind_keys_are_named(tmp_path, text, message):
+    from clsway import SceneError
+    with pytest.raises(SceneError, match=message):
+        load_scene_text(tmp_path, text)
+
+
+def test_forest_positions_must_match_count(tmp_path):
+    from clsway import SceneError, Simulation
+    s = load_scene_text(tmp_path, "[forest]\ncount = 3\npositions = [[0, 0], [10, 0]]\n")
+    with pytest.raises(SceneError, match="forest.positions: 2 positions for forest.count = 3"):
+        Simulation(s)

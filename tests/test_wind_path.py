@@ -73,8 +73,12 @@ def test_linear_paths_and_straight_lines():
 def test_collision_space_is_eq_6():
     path = WindPath(np.array([[0, 1, 0], [20, 3, 10]], float))
     lo, hi = collision_space(path, a=2.0, b=1.0, tallest_box=14.0)
-    np.testing.assert_allclose(lo, [0 - 10, 1 - 14, 0 - 5])
-    np.testing.assert_allclose(hi, [20 + 10, 3 + 14, 10 + 5])
+    # x and z both widen by the larger horizontal extent / a (20 / 2); y by b * H_b
+    np.testing.assert_allclose(lo, [0 - 10, 1 - 14, 0 - 10])
+    np.testing.assert_allclose(hi, [20 + 10, 3 + 14, 10 + 10])
+    straight = WindPath(np.array([[0, 5, 0], [30, 5, 0]], float))
+    lo, hi = collision_space(straight, a=2.0, b=1.0, tallest_box=14.0)
+    assert hi[2] - lo[2] == pytest.approx(30.0)  # not zero depth
     with pytest.raises(PathError, match="a must be > 0"):
         collision_space(path, a=0.0, b=1.0, tallest_box=14.0)
 

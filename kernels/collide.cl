@@ -1,0 +1,175 @@
+/* Stage "collide": wind particles against voxel particles (SPEC §6.2, paper eqs. 5-6).
+ *
+ * Each wind has a collision space (eq. 6) cut into cubic cells of edge >= the largest sum of
+ * radii, so every hit lies in the 3x3x3 cells around a voxel particle. Every step: live wind
+ * particles inside their wind's space are counted per cell (integer atomics), the counts are
+ * scanned into cell starts (two passes of serial blocks: deterministic), the particles are
+ * scattered into the cells, and each voxel particle gathers
+ *     F_big = sum over hits p of c (v_p - v_vp)   (= sum of dv_p / dt, dv_p = c dt (v_p - v_vp))
+ * Wind particles outside every space are never binned; voxel particles outside test nothing.
+ * The order of particles within a cell depends on the atomics, so the gather sums fixed-point
+ * integers (quantum FORCE_QUANTUM): the sum, and so the run, is the same whatever that order.
+ *
+ * Buffers (N wind slots, W winds, C cells over all winds, P voxel particles, T trees):
+ *   slot_wind        (N,)    int32    wind of each slot
+ *   space_lo         (W,3)   float32  collision space corner (m)
+ *   space_inv_edge   (W,)    float32  1 / cell edge (1/m)
+ *   space_dims       (W,3)   int32    cells along x, y, z
+ *   space_cell_start (W,)    int32    first cell of each wind's space
+ *   wind_radius      (W,)    float32  wind particle radius (m)
+ *   wind_coupling    (W,)    float32  c (1/s)
+ *   wind_birth       (N,)    int32    birth step, -1 when dead
+ *   wind_pos         (N,3)   float32  positions (m)
+ *   wind_vel         (N,3)   float32  velocities (m/s)
+ *   wind_cell        (N,)    int32    out of count: cell of each slot, -1 if not binned
+ *   cell_count       (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
+ *   block_sum        (B,)    int32    particles in each block of block_size cells
+ *   cell_start       (C+1,)  int32    first entry of each cell; [C] = entries in all
+ *   cell_entry       (N,)    int32    slots, grouped by cell
+ *   particle_tree    (P,)    int32    tree of each voxel particle
+ *   tree_h           (T,)    float32  voxel edge of each tree (m); a voxel particle's radius is h/2
+ *   particle_pos     (P,3)   float32  voxel particle positions (m)
+ *   particle_vel     (P,3)   float32  voxel particle velocities (m/s)
+ *   force_big        (P,3)   float32  out: F_big per unit mass (m/s^2)
+ */
+#include "common.h"
+
+#define FORCE_QUANTUM 65536.0f  /* clsway.wind.FORCE_QUANTUM: steps per m/s^2 */
+
+/* Cell (x, y, z) of point p in wind w's space; 0 when outside it. */
+inline int cell_of(float3 p, int w, __global const float *space_lo, __global const float *space_inv_edge,
+                   __global const int *space_dims, int3 *cell)
+{
+    const float3 u = (p - vload3(w, space_lo)) * space_inv_edge[w];
+    const int3 c = convert_int3_sat_rtn(u);
+    const int3 n = vload3(w, space_dims);
+    *cell = c;
+    return u.x >= 0.0f && u.y >= 0.0f && u.z >= 0.0f && c.x < n.x && c.y < n.y && c.z < n.z;
+}
+
+__kernel void collide_count(const int count,
+                            __global const int *slot_wind,
+                            __global const float *space_lo,
+                            __global const float *space_inv_edge,
+                            __global const int *space_dims,
+                            __global const int *space_cell_start,
+                            __global const int *wind_birth,
+                            __global const float *wind_pos,
+                            __global int *wind_cell,
+                            __global int *cell_count)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int w = slot_wind[i];
+    int3 c;
+    if (wind_birth[i] < 0 || !cell_of(vload3(i, wind_pos), w, space_lo, space_inv_edge, space_dims, &c)) {
+        wind_cell[i] = -1;
+        return;
+    }
+    const int3 n = vload3(w, space_dims);
+    const int cell = space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
+    wind_cell[i] = cell;
+    atomic_inc(&cell_count[cell]);
+}
+
+/* count = blocks; each work-item sums block_size cells. */
+__kernel void collide_scan_blocks(const int count,
+                                  const int cells,
+                                  const int block_size,
+                                  __global const int *cell_count,
+                                  __global int *block_sum)
+{
+    const int b = get_global_id(0);
+    if (b >= count) return;
+    const int end = min(cells, (b + 1) * block_size);
+    int sum = 0;
+    for (int c = b * block_size; c < end; ++c) sum += cell_count[c];
+    block_sum[b] = sum;
+}
+
+/* count = blocks; each work-item adds up the blocks before its own, then writes its cells' starts. */
+__kernel void collide_scan_cells(const int count,
+                                 const int cells,
+                                 const int block_size,
+                                 __global const int *cell_count,
+                                 __global const int *block_sum,
+                                 __global int *cell_start)
+{
+    const int b = get_global_id(0);
+    if (b >= count) return;
+    int run = 0;
+    for (int k = 0; k < b; ++k) run += block_sum[k];
+    const int end = min(cells, (b + 1) * block_size);
+    for (int c = b * block_size; c < end; ++c) {
+        cell_start[c] = run;
+        run += cell_count[c];
+    }
+    if (b == count - 1) cell_start[cells] = run;
+}
+
+__kernel void collide_scatter(const int count,
+                              __global const int *wind_cell,
+                              __global const int *cell_start,
+                              __global int *cell_count,
+                              __global int *cell_entry)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int cell = wind_cell[i];
+    if (cell < 0) return;
+    cell_entry[cell_start[cell] + atomic_dec(&cell_count[cell]) - 1] = i;
+}
+
+inline long quantize(float x)
+{
+    return convert_long_rte(x * FORCE_QUANTUM);
+}
+
+__kernel void collide_gather(const int count,
+                             const int winds,
+                             __global const float *space_lo,
+                             __global const float *space_inv_edge,
+                             __global const int *space_dims,
+                             __global const int *space_cell_start,
+                             __global const float *wind_radius,
+                             __global const float *wind_coupling,
+                             __global const int *cell_start,
+                             __global const int *cell_entry,
+                             __global const float *wind_pos,
+                             __global const float *wind_vel,
+                             __global const int *particle_tree,
+                             __global const float *tree_h,
+                             __global const float *particle_pos,
+                             __global const float *particle_vel,
+                             __global float *force_big)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const float3 x = vload3(i, particle_pos);
+    const float3 v = vload3(i, particle_vel);
+    const float r_particle = 0.5f * tree_h[particle_tree[i]];
+    long fx = 0, fy = 0, fz = 0;
+    for (int w = 0; w < winds; ++w) {
+        int3 c;
+        if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
+        const int3 n = vload3(w, space_dims);
+        const float reach = wind_radius[w] + r_particle;
+        const float reach2 = reach * reach;
+        const float coupling = wind_coupling[w];
+        for (int z = max(c.z - 1, 0); z <= min(c.z + 1, n.z - 1); ++z)
+            for (int y = max(c.y - 1, 0); y <= min(c.y + 1, n.y - 1); ++y)
+                for (int xx = max(c.x - 1, 0); xx <= min(c.x + 1, n.x - 1); ++xx) {
+                    const int cell = space_cell_start[w] + (z * n.y + y) * n.x + xx;
+                    for (int e = cell_start[cell]; e < cell_start[cell + 1]; ++e) {
+                        const int p = cell_entry[e];
+                        const float3 r = vload3(p, wind_pos) - x;
+                        if (r.x * r.x + r.y * r.y + r.z * r.z >= reach2) continue;
+                        const float3 dv = coupling * (vload3(p, wind_vel) - v);
+                        fx += quantize(dv.x);
+                        fy += quantize(dv.y);
+                        fz += quantize(dv.z);
+                    }
+                }
+    }
+    vstore3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, force_big);
+}

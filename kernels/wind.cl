@@ -1,0 +1,201 @@
+/* Stage "wind": wind particles (SPEC §6.1) born at a path's start, split in stages, advanced,
+ * aged and killed. They are never deflected by trees.
+ *
+ * The pool is one array of slots cut into segments, one per (wind, stage). Every particle of a
+ * stage lives equally long, so a segment is a ring of batches: batch b of a stage (its b-th
+ * frame of births) lives in batch slot b mod (the segment's batches). A child's slot follows from
+ * its parent's, so births and splits need no atomics and are deterministic; a birth that finds
+ * its slot still alive is dropped and counted (that only happens with a user-set capacity).
+ *
+ * Every particle follows the path: it keeps a fixed direction in the path's local frame
+ * (N1, N2, T) at its arc length, and advances that arc length by speed * dir.T * dt, so a curved
+ * path curves the whole wind, split-off stages included [beyond: SPEC lets later stages fly
+ * straight, which on a curved path sends them off the drawn wind]. Past the path's end the
+ * frame is the end's: the wind flies on straight.
+ *
+ * Buffers (N slots, S segments, W winds, M path table entries over all winds):
+ *   segment_wind        (S,)    int32    wind of each segment
+ *   segment_stage       (S,)    int32    stage of each segment, 0 = stage 1
+ *   segment_decay       (S,)    float32  linear speed loss (m/s^2)
+ *   segment_life        (S,)    int32    lifetime (steps)
+ *   slot_segment        (N,)    int32    segment of each slot
+ *   path_start          (W+1,)  int32    first table entry of each wind's path
+ *   path_spacing        (W,)    float32  arc length between table entries (m)
+ *   path_pos            (M,3)   float32  path positions every path_spacing (m)
+ *   path_tangent        (M,3)   float32  unit tangents there
+ *   wind_birth          (N,)    int32    in/out: birth step, -1 for a dead or unborn slot
+ *   wind_pos            (N,3)   float32  in/out: position (m)
+ *   wind_dir            (N,3)   float32  in/out: unit direction in the path frame (N1, N2, T) at wind_arc
+ *   wind_speed0         (N,)    float32  in/out: speed at birth (m/s)
+ *   wind_arc            (N,)    float32  in/out: arc length along the path (m)
+ *   wind_vel            (N,3)   float32  out: velocity this step (m/s), 0 when dead
+ *   wind_unborn         (2S,)   int32    in/out: per segment, births dropped because the slot was
+ *                                        alive [2s], and splits whose parent was gone [2s+1]
+ * Random numbers: Philox4x32-10 keyed (seed, "wind"), counter (birth serial, segment, 0|1, 0).
+ */
+#include "common.h"
+#include <pyopencl-random123/philox.cl>
+
+#define WIND_KEY 0x77696E64u
+
+/* Unit tangent of wind w's path at arc length s (linear in the table, clamped at the ends). */
+inline float3 path_tangent_at(float s, int w, __global const int *path_start, __global const float *path_spacing,
+                              __global const float *path_tangent)
+{
+    const int first = path_start[w];
+    const int last = path_start[w + 1] - 1;
+    const float u = fmax(s, 0.0f) / path_spacing[w];
+    const int i = min((int)u, last - first - 1);
+    const float t = fmin(u - (float)i, 1.0f);
+    const float3 a = vload3(first + i, path_tangent);
+    const float3 b = vload3(first + i + 1, path_tangent);
+    return normalize(a + t * (b - a));
+}
+
+/* Right-handed frame (N1, N2, axis) around a unit axis, continuous for every non-vertical axis. */
+inline void frame_around(float3 axis, float3 *n1, float3 *n2)
+{
+    const float3 helper = fabs(axis.y) < 0.999f ? (float3)(0.0f, 1.0f, 0.0f) : (float3)(1.0f, 0.0f, 0.0f);
+    *n1 = normalize(cross(helper, axis));
+    *n2 = cross(axis, *n1);
+}
+
+inline float uniform01(uint word)
+{
+    return (float)(word >> 8) * 0x1.0p-24f;
+}
+
+/* A random unit direction within the cone of half-angle acos(cos_cone) around the local z axis. */
+inline float3 cone_local(uint a, uint b, float cos_cone)
+{
+    const float c = 1.0f - uniform01(a) * (1.0f - cos_cone);
+    const float s = sqrt(fmax(1.0f - c * c, 0.0f));
+    const float phi = 6.283185307179586f * uniform01(b);
+    return (float3)(s * cos(phi), s * sin(phi), c);
+}
+
+/* World direction of a slot: its path-frame direction in the frame at its arc length. */
+inline float3 world_dir(int slot, int w, __global const int *path_start, __global const float *path_spacing,
+                        __global const float *path_tangent, __global const float *wind_dir, __global const float *wind_arc)
+{
+    const float3 d = vload3(slot, wind_dir);
+    const float3 t = path_tangent_at(wind_arc[slot], w, path_start, path_spacing, path_tangent);
+    float3 n1, n2;
+    frame_around(t, &n1, &n2);
+    return d.x * n1 + d.y * n2 + d.z * t;
+}
+
+/* One batch of births of one segment: count = births of the batch. Stage 1 is born on a disc of
+ * diameter `width` across the path's start; later stages split off parent parent_base + j/children
+ * (which must have been born at step parent_birth), at its position, arc length and current speed,
+ * its path-frame direction turned by the stage's cone. */
+__kernel void wind_emit(const int count,
+                        const uint seed,
+                        const int segment,
+                        const uint serial_base,
+                        const int step,
+                        const int slot_base,
+                        const int parent_base,
+                        const int children,
+                        const int parent_birth,
+                        const float dt,
+                        const float speed,
+                        const float speed_jitter,
+                        const float cos_cone,
+                        const float width,
+                        __global const int *segment_wind,
+                        __global const int *segment_stage,
+                        __global const float *segment_decay,
+                        __global const int *path_start,
+                        __global const float *path_spacing,
+                        __global const float *path_pos,
+                        __global const float *path_tangent,
+                        __global int *wind_birth,
+                        __global float *wind_pos,
+                        __global float *wind_dir,
+                        __global float *wind_speed0,
+                        __global float *wind_arc,
+                        __global int *wind_unborn)
+{
+    const int j = get_global_id(0);
+    if (j >= count) return;
+    const int slot = slot_base + j;
+    const int w = segment_wind[segment];
+    const int stage = segment_stage[segment];
+    if (wind_birth[slot] >= 0) {
+        atomic_inc(&wind_unborn[2 * segment]);
+        return;
+    }
+    philox4x32_key_t key = {{seed, WIND_KEY}};
+    philox4x32_ctr_t c0 = {{serial_base + (uint)j, (uint)segment, 0u, 0u}};
+    philox4x32_ctr_t c1 = {{serial_base + (uint)j, (uint)segment, 1u, 0u}};
+    const philox4x32_ctr_t r0 = philox4x32(c0, key);
+    const philox4x32_ctr_t r1 = philox4x32(c1, key);
+    const float3 turn = cone_local(r0.v[0], r0.v[1], cos_cone);
+    if (stage == 0) {
+        const float3 t = vload3(path_start[w], path_tangent);
+        float3 n1, n2;
+        frame_around(t, &n1, &n2);
+        const float r = 0.5f * width * sqrt(uniform01(r0.v[3]));
+        const float psi = 6.283185307179586f * uniform01(r1.v[0]);
+        vstore3(vload3(path_start[w], path_pos) + r * cos(psi) * n1 + r * sin(psi) * n2, slot, wind_pos);
+        vstore3(turn, slot, wind_dir);
+        wind_speed0[slot] = speed + speed_jitter * uniform01(r0.v[2]);
+        wind_arc[slot] = 0.0f;
+    } else {
+        const int parent = parent_base + j / children;
+        if (wind_birth[parent] != parent_birth) {
+            atomic_inc(&wind_unborn[2 * segment + 1]);
+            return;
+        }
+        const float3 axis = vload3(parent, wind_dir);
+        float3 n1, n2;
+        frame_around(axis, &n1, &n2);
+        vstore3(vload3(parent, wind_pos), slot, wind_pos);
+        vstore3(turn.x * n1 + turn.y * n2 + turn.z * axis, slot, wind_dir);
+        const float age = (float)(step - parent_birth) * dt;
+        wind_speed0[slot] = fmax(wind_speed0[parent] - segment_decay[segment - 1] * age, 0.0f);
+        wind_arc[slot] = wind_arc[parent];
+    }
+    wind_birth[slot] = step;
+}
+
+/* Every slot: a particle past its lifetime or out of speed dies; a live one moves one step. */
+__kernel void wind_advance(const int count,
+                           const int step,
+                           const float dt,
+                           __global const int *segment_wind,
+                           __global const float *segment_decay,
+                           __global const int *segment_life,
+                           __global const int *slot_segment,
+                           __global const int *path_start,
+                           __global const float *path_spacing,
+                           __global const float *path_tangent,
+                           __global int *wind_birth,
+                           __global float *wind_pos,
+                           __global const float *wind_dir,
+                           __global const float *wind_speed0,
+                           __global float *wind_arc,
+                           __global float *wind_vel)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int birth = wind_birth[i];
+    const int seg = slot_segment[i];
+    if (birth < 0) {
+        vstore3((float3)(0.0f), i, wind_vel);
+        return;
+    }
+    const int age = step - birth;
+    const float speed = wind_speed0[i] - segment_decay[seg] * ((float)age * dt);
+    if (age >= segment_life[seg] || speed <= 0.0f) {
+        wind_birth[i] = -1;
+        vstore3((float3)(0.0f), i, wind_vel);
+        return;
+    }
+    const float3 dir = world_dir(i, segment_wind[seg], path_start, path_spacing, path_tangent, wind_dir, wind_arc);
+    const float3 vel = speed * dir;
+    vstore3(vload3(i, wind_pos) + dt * vel, i, wind_pos);
+    wind_arc[i] += dt * speed * vload3(i, wind_dir).z;
+    vstore3(vel, i, wind_vel);
+}

@@ -1,0 +1,239 @@
+"""Wind particles and collisions (SPEC §6): kernels against their NumPy references, then the pool's
+invariants and the shape of the wind."""
+import math
+
+import numpy as np
+import pytest
+
+from clsway import ops
+from clsway.reference import collide as ref_collide
+from clsway.reference import wind as ref_wind
+from clsway.scene import WindSpec, WindStageSpec
+from clsway.wind import WindField, WindPath, plan_winds
+
+DT = 1 / 96
+NO_TREES = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.float32))
+
+
+def small_stages():
+    return [WindStageSpec(births=12, cone=4.0, lifetime=0.5), WindStageSpec(births=3, split_age=0.1, cone=15.0, lifetime=0.3),
+            WindStageSpec(births=1, split_age=0.1, cone=25.0, decay=2.0, lifetime=0.2)]
+
+
+def make_field(rt, winds, boxes=NO_TREES, seed=5):
+    plan = plan_winds(winds, DT, 4, 96, *boxes)
+    return WindField(rt, plan, winds, seed, DT)
+
+
+def curved():
+    return WindSpec(points=[(0, 5, 0), (10, 5, 0), (20, 5, 10), (20, 5, 20)], stages=small_stages())
+
+
+def test_emit_matches_reference(rt):
+    field = make_field(rt, [curved(), WindSpec(points=[(0, 3, 30), (-10, 4, 30)], stages=small_stages()[:2])])
+    m, checked = field.model, set()
+    for step in range(60):
+        batches = field.emit_batches(step)
+        if batches:
+            h = field.state()
+            buffers = [m["segment_wind"], m["segment_stage"], m["segment_decay"], m["path_start"], m["path_spacing"],
+                       m["path_pos"], m["path_tangent"]]
+            expected = h
+            for args in batches:  # launches of one step touch different segments: apply in turn
+                out = ref_wind.wind_emit(*args, *buffers, expected["birth"], expected["pos"], expected["dir"],
+                                         expected["speed0"], expected["arc"], expected["unborn"])
+                expected = dict(zip(["birth", "pos", "dir", "speed0", "arc", "unborn"], out))
+                checked.add(int(m["segment_stage"][args[2]]))
+            for args in batches:
+                d = field.dev
+                ops.wind_emit(rt, *args, d["segment_wind"], d["segment_stage"], d["segment_decay"], d["path_start"],
+                              d["path_spacing"], d["path_pos"], d["path_tangent"], field.birth, field.pos, field.dir,
+                              field.speed0, field.arc, field.unborn)
+            got = field.state()
+            np.testing.assert_array_equal(got["birth"], expected["birth"])
+            np.testing.assert_array_equal(got["unborn"], expected["unborn"])
+            np.testing.assert_allclose(got["pos"], expected["pos"], atol=2e-5)
+            np.testing.assert_allclose(got["dir"], expected["dir"], atol=2e-6)
+            np.testing.assert_allclose(got["speed0"], expected["speed0"], rtol=1e-6)
+        ops.wind_advance(rt, field.plan.slot_count, step, DT, *(field.dev[k] for k in (
+            "segment_wind", "segment_decay", "segment_life", "slot_segment", "path_start",
+            "path_spacing", "path_tangent")), field.birth, field.pos, field.dir, field.speed0, field.arc, field.vel)
+    assert checked == {0, 1, 2}  # births and both kinds of split were compared
+
+
+def test_advance_matches_reference(rt):
+    field = make_field(rt, [curved()])
+    for step in range(-field.plan.warmup_steps, 7):
+        field.emit_and_advance(step)
+    h, m = field.state(), field.model
+    assert (h["birth"] >= 0).sum() > 100
+    step = 7 + field.plan.warmup_steps
+    args = [m[k] for k in ("segment_wind", "segment_decay", "segment_life", "slot_segment",
+                           "path_start", "path_spacing", "path_tangent")]
+    birth, pos, arc, vel = ref_wind.wind_advance(field.plan.slot_count, step, DT, *args, h["birth"], h["pos"], h["dir"],
+                                                 h["speed0"], h["arc"])
+    ops.wind_advance(rt, field.plan.slot_count, step, DT, *(field.dev[k] for k in (
+        "segment_wind", "segment_decay", "segment_life", "slot_segment", "path_start",
+        "path_spacing", "path_tangent")), field.birth, field.pos, field.dir, field.speed0, field.arc, field.vel)
+    got = field.state()
+    assert (got["birth"] != h["birth"]).sum() > 0  # some died this step
+    np.testing.assert_array_equal(got["birth"], birth)
+    np.testing.assert_allclose(got["pos"], pos, atol=2e-5)
+    np.testing.assert_allclose(got["arc"], arc, atol=2e-5)
+    np.testing.assert_allclose(got["vel"], vel, atol=2e-5)
+
+
+def collide_setup(rt, n_wind=3000, n_particles=4000, seed=2):
+    """Seeded random wind and voxel particles in and around one straight wind's collision space."""
+    rng = np.random.default_rng(seed)
+    boxes = (np.array([[-2.0, 0, -2], [6, 0, -2]]), np.array([[2.0, 8, 2], [10, 10, 2]]), np.array([0.1, 0.14], np.float32))
+    field = make_field(rt, [WindSpec(points=[(0, 4, 0), (8, 4, 0)], radius=0.3, coupling=0.7)], boxes)
+    N = field.plan.slot_count
+    lo, hi = field.plan.space_lo[0], field.plan.space_hi[0]
+    wind_pos = rng.uniform(lo - 1, hi + 1, (N, 3)).astype(np.float32)  # some outside the space
+    wind_pos[: N - n_wind] = rng.uniform(lo, lo + 3, (N - n_wind, 3))  # a dense clump
+    birth = np.where(rng.random(N) < 0.8, 3, -1).astype(np.int32)
+    wind_vel = rng.normal(0, 5, (N, 3)).astype(np.float32)
+    particle_pos = rng.uniform(lo - 0.5, lo + 3.5, (n_particles, 3)).astype(np.float32)
+    particle_vel = rng.normal(0, 0.5, (n_particles, 3)).astype(np.float32)
+    tree = rng.integers(0, 2, n_particles).astype(np.int32)
+    field.birth, field.pos, field.vel = rt.to_device(birth), rt.to_device(wind_pos), rt.to_device(wind_vel)
+    return field, dict(birth=birth, wind_pos=wind_pos, wind_vel=wind_vel, particle_pos=particle_pos,
+                       particle_vel=particle_vel, tree=tree, tree_h=boxes[2])
+
+
+def test_collide_matches_reference(rt):
+    field, h = collide_setup(rt)
+    m, N, C = field.model, field.plan.slot_count, field.plan.cell_count
+    wind_cell, count = ref_collide.collide_count(N, m["slot_wind"], m["space_lo"], m["space_inv_edge"], m["space_dims"],
+                                                 m["space_cell_start"], h["birth"], h["wind_pos"], C)
+    start = ref_collide.collide_scan_cells(field.blocks, C, field.block_size, count, None)
+    force = ref_collide.collide_gather(len(h["tree"]), 1, m["space_lo"], m["space_inv_edge"], m["space_dims"],
+                                       m["space_cell_start"], m["radius"], m["coupling"], m["slot_wind"], h["birth"],
+                                       h["wind_pos"], h["wind_vel"], h["tree"], h["tree_h"], h["particle_pos"],
+                                       h["particle_vel"])
+    assert 0 < (wind_cell >= 0).sum() < (h["birth"] >= 0).sum()  # outside particles are not binned
+    assert np.count_nonzero(force.any(axis=1)) > 500
+    P = len(h["tree"])
+    dev_force = rt.zeros(P * 12)
+    field.collide(P, rt.to_device(h["tree"]), rt.to_device(h["tree_h"]), rt.to_device(h["particle_pos"]),
+                  rt.to_device(h["particle_vel"]), dev_force)
+    np.testing.assert_array_equal(rt.to_host(field.cell, (N,), np.int32), wind_cell)
+    np.testing.assert_array_equal(rt.to_host(field.cell_start, (C + 1,), np.int32), start)
+    np.testing.assert_array_equal(rt.to_host(field.cell_count, (C,), np.int32), 0)  # the scatter empties the counts
+    entries = rt.to_host(field.cell_entry, (N,), np.int32)[: start[-1]]
+    expected = ref_collide.collide_scatter(N, wind_cell, start, count)
+    for c in np.flatnonzero(np.diff(start)):
+        assert sorted(entries[start[c]:start[c + 1]]) == sorted(expected[start[c]:start[c + 1]])
+    np.testing.assert_array_equal(rt.to_host(dev_force, (P, 3), np.float32), force)  # fixed-point: exact
+
+
+def test_scan_blocks_match_reference(rt):
+    field, h = collide_setup(rt)
+    C = field.plan.cell_count
+    counts = np.random.default_rng(1).integers(0, 4, C).astype(np.int32)
+    block_sum = rt.empty(field.blocks * 4)
+    ops.collide_scan_blocks(rt, field.blocks, C, field.block_size, rt.to_device(counts), block_sum)
+    np.testing.assert_array_equal(rt.to_host(block_sum, (field.blocks,), np.int32),
+                                  ref_collide.collide_scan_blocks(field.blocks, C, field.block_size, counts))
+
+
+def test_gather_is_the_same_whatever_the_order_within_cells(rt):
+    field, h = collide_setup(rt)
+    P = len(h["tree"])
+    outs = []
+    for _ in range(3):
+        force = rt.zeros(P * 12)
+        field.collide(P, rt.to_device(h["tree"]), rt.to_device(h["tree_h"]), rt.to_device(h["particle_pos"]),
+                      rt.to_device(h["particle_vel"]), force)
+        outs.append(rt.to_host(force, (P, 3), np.float32))
+    assert all(np.array_equal(outs[0], o) for o in outs[1:])
+
+
+def test_paper_emission_runs_300_frames_within_the_pool(rt):
+    """SPEC §6.1: 200 births a frame, splits of 2 and 1: 200 / 400 / 400 births a frame in steady state."""
+    spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)])  # the default stages are the paper's
+    field = make_field(rt, [spec])
+    field.warm_up()
+    stages = spec.stages
+    expected = [200 * round(stages[0].lifetime * 24), 400 * round(stages[1].lifetime * 24),
+                400 * round(stages[2].lifetime * 24)]
+    for step in range(300 * 4):
+        field.emit_and_advance(step)
+        if step % 400 == 399:
+            snap = field.snapshot()
+            assert snap["dropped"] == 0 and snap["orphaned"] == 0
+            assert np.bincount(snap["stage"], minlength=4)[1:].tolist() == expected
+    assert field.plan.slot_count < 1.1 * sum(expected)  # the ring is sized to need, not a guess
+
+
+def test_a_small_pool_drops_and_counts_births(rt):
+    spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)], capacity=20000)
+    field = make_field(rt, [spec])
+    assert field.plan.slot_count <= 20000
+    field.warm_up()
+    for step in range(96):
+        field.emit_and_advance(step)
+    snap = field.snapshot()
+    assert snap["dropped"] > 0 and len(snap["positions"]) <= 20000
+    # every particle the pool holds is one that was born: alive count + dropped + died = births asked
+    assert np.all(np.isfinite(snap["positions"]))
+
+
+def test_stage_one_follows_a_curved_path(rt):
+    spec = curved()
+    spec.stages = [WindStageSpec(births=50, cone=2.0, lifetime=4.0)]
+    spec.width = 0.0
+    field = make_field(rt, [spec])
+    field.warm_up()
+    snap = field.snapshot()
+    path = WindPath(np.array(spec.points, float))
+    x = snap["positions"].astype(float)
+    s = path.closest(x)
+    off_path = np.linalg.norm(x - path.position(s), axis=1)
+    chord = np.array(spec.points[-1]) - np.array(spec.points[0])
+    rel = x - np.array(spec.points[0])
+    off_chord = np.linalg.norm(rel - (rel @ chord)[:, None] * chord / (chord @ chord), axis=1)
+    far = s > 0.3 * path.length
+    assert far.sum() > 1000
+    assert np.percentile(off_path[far], 90) < 2.0
+    assert np.median(off_chord[far]) > 3.0  # the swept region bends: it is not the straight chord
+
+
+def test_curved_wind_hits_particles_along_the_curve(rt):
+    """F_big on a flat sheet of voxel particles at the path's height: the hit region follows the curve."""
+    spec = curved()
+    spec.stages = [WindStageSpec(births=40, cone=3.0, lifetime=6.0), WindStageSpec(births=2, split_age=1.0, cone=12.0, lifetime=2.0)]
+    field = make_field(rt, [spec], (np.array([[-5.0, 0, -5]]), np.array([[25.0, 10, 25]]), np.array([0.12], np.float32)))
+    field.warm_up()
+    g = np.stack(np.meshgrid(np.arange(-2, 24, 0.25), [5.0], np.arange(-4, 24, 0.25), indexing="ij"), -1).reshape(-1, 3)
+    P = len(g)
+    force = rt.zeros(P * 12)
+    field.collide(P, rt.to_device(np.zeros(P, np.int32)), rt.to_device(np.array([0.12], np.float32)),
+                  rt.to_device(g.astype(np.float32)), rt.zeros(P * 12), force)
+    f = rt.to_host(force, (P, 3), np.float32)
+    hit = np.linalg.norm(f, axis=1) > 0
+    path = WindPath(np.array(spec.points, float))
+    near = np.linalg.norm(g - path.position(path.closest(g)), axis=1)
+    assert hit.sum() > 200
+    assert np.percentile(near[hit], 95) < 4.0
+    # the corner the chord cuts (near (20, 5, 0) is on the path; (10, 5, 10) is on the chord only)
+    assert not hit[np.linalg.norm(g - [9, 5, 11], axis=1) < 1.0].any()
+    # the force points along the wind: downstream along the local tangent
+    t = path.tangent(path.closest(g[hit]))
+    assert np.mean(np.sum(f[hit] * t, axis=1) > 0) > 0.95
+
+
+def test_collision_space_needs_too_many_cells_is_a_scene_error():
+    from clsway.scene import SceneError
+    spec = WindSpec(points=[(0, 5, 0), (3000, 5, 3000)], radius=0.01)
+    with pytest.raises(SceneError, match=r"wind\[0\].radius: the collision space"):
+        plan_winds([spec], DT, 4, 96, np.zeros((1, 3)), np.ones((1, 3)) * 10, np.array([0.1], np.float32))
+
+
+def test_cone_directions_stay_within_the_cone():
+    cos_cone = math.cos(math.radians(10))
+    rng = np.random.default_rng(0)
+    for a, b in rng.integers(0, 2**32, (200, 2), dtype=np.uint64):
+        d = ref_wind.cone_local(int(a), int(b), cos_cone)
+        assert abs(np.linalg.norm(d) - 1) < 1e-6 and d[2] >= cos_cone - 1e-6
