@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 # PoCL's compiled-kernel cache, inside the checkout so that CI's runs reuse it.
 export POCL_CACHE_DIR ?= $(CURDIR)/.cache/pocl
 
-.PHONY: demo test setup bench clean
+.PHONY: demo test setup llvm bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,10 +13,20 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $@
 
-setup: $(BIN)/.installed
+# Mitsuba's fast CPU variant (llvm) needs libLLVM >= 16; Debian 12's default 15 crashes it.
+# Installed when we can (root with apt-get); without it the renderer falls back to the scalar
+# variant and says so.
+llvm:
+	@ls /usr/lib/*/libLLVM.so.1[6-9]* /usr/lib/*/libLLVM-1[6-9].so /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* >/dev/null 2>&1 \
+	|| { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	     && { apt-get install -y -q libllvm19 >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libllvm19 >/dev/null 2>&1; }; } \
+	     || echo "note: libLLVM >= 16 not installed (apt-get install libllvm19): rendering uses Mitsuba's slower scalar variant"; }
 
+setup: $(BIN)/.installed llvm
+
+# Simulate the default scene, then render it: 48 EXR frames in out/ (a few minutes on 2 cores).
 demo: setup
-	$(BIN)/clsway simulate scenes/forest.toml -o out/forest_cache
+	$(BIN)/clsway run scenes/forest.toml --cache out/forest_cache -o 'out/forest.####.exr' --resolution 480x270 --spp 16
 
 test: setup
 	$(BIN)/python -m pytest -q

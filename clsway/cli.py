@@ -109,6 +109,155 @@ def info(scene, device, as_json):
                    f"{w['cell_edge']:.2f} m, {w['trees_inside']} trees inside")
 
 
+def _resolution(value):
+    if value is None:
+        return None
+    try:
+        w, h = (int(x) for x in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"must be WIDTHxHEIGHT, e.g. 1280x720, got {value!r}") from None
+    if not (8 <= w <= 16384 and 8 <= h <= 16384):
+        raise click.BadParameter(f"each side must be in [8, 16384], got {value!r}")
+    return w, h
+
+
+def _aovs(value):
+    if value is None:
+        return None
+    return [] if value.strip().lower() == "none" else [a.strip() for a in value.split(",") if a.strip()]
+
+
+def render_options(f):
+    for option in reversed([
+        click.option("-o", "--output", "output", default=None, help="EXR names with the frame as a run of #: out/forest.####.exr (default: out/<scene name>.####.exr)."),
+        click.option("--frames", default=None, help="Frames: A, A-B, A-BxS or comma lists (default: the cache's / the scene's)."),
+        click.option("--spp", type=click.IntRange(1, 1 << 20), default=None, help="Samples per pixel (default: render.spp)."),
+        click.option("--resolution", default=None, help="WIDTHxHEIGHT (default: render.resolution)."),
+        click.option("--float", "full_float", is_flag=True, help="Write RGBA and AOVs as 32-bit float (default: half; Z is always float)."),
+        click.option("--aovs", default=None, help="Comma list of Z,N,albedo,tree,wind, or none (default: render.aovs)."),
+        click.option("--compression", default="zip", type=click.Choice(["zip", "zips", "piz", "none", "dwaa", "dwab", "zstd"]), help="EXR compression."),
+        click.option("--skip-existing", is_flag=True, help="Keep frames whose EXR is already complete (resume a render)."),
+        click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm, else scalar)."),
+        click.option("--quiet", is_flag=True, help="No progress output."),
+    ]):
+        f = option(f)
+    return f
+
+
+def _render(scene_obj, cache_dir, output, frames, spp, resolution, full_float, aovs, compression, skip_existing,
+            variant, quiet):
+    from .render import ExrError, render_sequence
+    try:
+        output = output or f"out/{scene_obj.scene.name}.####.exr"
+        stats = render_sequence(scene_obj, cache_dir, output, frames=_frames_option(frames), spp=spp,
+                                resolution=_resolution(resolution), aovs=_aovs(aovs), half=not full_float,
+                                compression=compression, skip_existing=skip_existing, progress=not quiet,
+                                variant=variant)
+    except click.BadParameter as exc:
+        _fail(exc.message, 2)
+    except (SceneError, ValueError) as exc:
+        _fail(str(exc), 2)
+    except (CacheError, ExrError, RuntimeError) as exc:
+        _fail(str(exc), 1)
+    if not quiet:
+        click.echo(f"rendered {len(stats.frames)} frames to {output}")
+
+
+@main.command()
+@click.argument("scene", type=click.Path(dir_okay=False))
+@click.option("--cache", "cache_dir", required=True, type=click.Path(file_okay=False), help="Frame cache written by `clsway simulate`.")
+@render_options
+def render(scene, cache_dir, **options):
+    """Path-trace the frames of a cache to an EXR sequence (Mitsuba 3)."""
+    from .scene import load_scene
+    try:
+        scene_obj = load_scene(scene)
+    except SceneError as exc:
+        _fail(str(exc), 2)
+    _render(scene_obj, cache_dir, **options)
+
+
+@main.command()
+@click.argument("scene", type=click.Path(dir_okay=False))
+@click.option("--cache", "cache_dir", default=None, type=click.Path(file_okay=False), help="Cache folder (default: out/<scene name>_cache).")
+@click.option("--device", default=None, help="OpenCL device 'platform[:device]' for the simulation.")
+@render_options
+def run(scene, cache_dir, device, **options):
+    """Simulate SCENE, then render it: the whole job in one command."""
+    from .jobs import simulate as run_simulate
+    from .scene import load_scene
+    try:
+        scene_obj = load_scene(scene)
+        cache_dir = cache_dir or f"out/{scene_obj.scene.name}_cache"
+        run_simulate(scene_obj, cache_dir, frames=_frames_option(options["frames"]), device=device,
+                     progress=not options["quiet"])
+    except click.BadParameter as exc:
+        _fail(f"--frames: {exc.message}", 2)
+    except SceneError as exc:
+        _fail(str(exc), 2)
+    except (DeviceError, CacheError, SimulationError) as exc:
+        _fail(str(exc), 1)
+    _render(scene_obj, cache_dir, **options)
+
+
+@main.command()
+@click.argument("scene", type=click.Path(dir_okay=False))
+@click.option("--exr", "exr_pattern", required=True, help="The rendered EXRs: out/forest.####.exr.")
+@click.option("--cache", "cache_dir", default=None, type=click.Path(file_okay=False), help="The frame cache (needed for --wind: the wind particles).")
+@click.option("--frames", default=None, help="Frames (default: every frame of the pattern that exists).")
+@click.option("--png", "png_pattern", default=None, help="Write a PNG per frame: out/preview.####.png.")
+@click.option("--mp4", "mp4_path", default=None, help="Write the sequence as one MP4.")
+@click.option("--wind", "show_wind", is_flag=True, help="Draw the wind paths and the wind particles coloured by stage.")
+@click.option("--exposure", type=float, default=0.0, help="Exposure in stops.")
+def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_wind, exposure):
+    """Tone-mapped PNGs and an MP4 of rendered frames, with the wind drawn over them on request."""
+    from .render import ExrError, frame_path
+    from .render.preview import preview_frame, write_mp4, write_png
+    from .scene import load_scene
+    from .wind import WindPath
+    try:
+        scene_obj = load_scene(scene)
+        frame_path(exr_pattern, 0)
+        if png_pattern:
+            frame_path(png_pattern, 0)
+        frame_list = _frames_option(frames)
+    except click.BadParameter as exc:
+        _fail(f"--frames: {exc.message}", 2)
+    except (SceneError, ValueError) as exc:
+        _fail(str(exc), 2)
+    if not png_pattern and not mp4_path:
+        _fail("preview: give --png PATTERN and/or --mp4 FILE", 2)
+    if frame_list is None:
+        frame_list = [f for f in range(0, 100000) if frame_path(exr_pattern, f).is_file()]
+    if not frame_list:
+        _fail(f"preview: no EXR matches {exr_pattern}", 1)
+    if show_wind and not cache_dir:
+        _fail("preview: --wind needs --cache (the wind particles live in the frame cache)", 2)
+    from .cache import open_cache
+    try:
+        cache = open_cache(cache_dir) if show_wind else None
+        paths = [WindPath(w.points, w.kind) for w in scene_obj.wind] if show_wind else []
+
+        def images():
+            for f in frame_list:
+                frame = cache.frame(f) if cache else None
+                image = preview_frame(frame_path(exr_pattern, f), exposure, paths,
+                                      frame.wind_positions if frame is not None else None,
+                                      frame.wind_stage if frame is not None else None)
+                if png_pattern:
+                    write_png(frame_path(png_pattern, f), image)
+                yield image
+
+        if mp4_path:
+            write_mp4(mp4_path, images(), scene_obj.time.fps)
+        else:
+            for _ in images():
+                pass
+    except (ExrError, CacheError, OSError) as exc:
+        _fail(str(exc), 1)
+    click.echo(f"previewed {len(frame_list)} frames" + (f" to {mp4_path}" if mp4_path else ""))
+
+
 @main.command()
 def keys():
     """Print the reference of every scene key (Markdown)."""

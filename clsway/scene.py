@@ -194,7 +194,58 @@ class WindSpec:
     b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
     start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
     capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least(0))
-    stages: list[WindStageSpec] = key(_paper_stages(), "", "Emission stages, `[[wind.stages]]` tables (default: the paper's three, 200 births a frame, then splits of 2 and 1).")
+    stages: list[WindStageSpec] = key(_paper_stages(), "", check=lambda v: None if v else "needs at least one stage, got none", doc="Emission stages, `[[wind.stages]]` tables (default: the paper's three, 200 births a frame, then splits of 2 and 1).")
+
+
+def _unit_colour(v):
+    return None if all(0 <= x <= 1 for x in v) else f"must be 3 values in [0, 1], got {_show(v)}"
+
+
+def _resolution(v):
+    return None if all(8 <= x <= 16384 for x in v) else f"must be [width, height], each in [8, 16384], got {_show(v)}"
+
+
+AOVS = ("Z", "N", "albedo", "tree", "wind")
+
+
+def _aovs(v):
+    bad = [a for a in v if a not in AOVS]
+    return f"unknown AOV {bad[0]!r}{_did_you_mean(bad[0], AOVS)}; choose from {', '.join(AOVS)}" if bad else None
+
+
+@dataclass
+class RenderSpec:
+    resolution: tuple[int, int] = key([960, 540], "pixels", "Image `[width, height]` (`clsway render --resolution` overrides).", _resolution)
+    spp: int = key(32, "samples", "Samples per pixel of the beauty pass (`--spp` overrides).", at_least(1))
+    max_depth: int = key(6, "bounces", "Longest light path of the path tracer.", at_least(1))
+    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15).", _aovs)
+    aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
+    leaf_copies: int = key(4, "", "[beyond] Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
+    leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)
+    leaf_color: tuple[float, float, float] = key([0.16, 0.30, 0.07], "linear RGB", "Leaf base colour.", _unit_colour)
+    leaf_translucency: float = key(0.45, "", "Share of the light a leaf lets through (diffuse transmission).", in_range(0.0, 1.0))
+    bark_color: tuple[float, float, float] = key([0.22, 0.16, 0.11], "linear RGB", "Bark colour.", _unit_colour)
+    ground_color: tuple[float, float, float] = key([0.17, 0.20, 0.09], "linear RGB", "Ground colour (a plane at y = 0).", _unit_colour)
+    sun_elevation: float = key(38.0, "deg", "Sun height above the horizon.", in_range(1.0, 90.0))
+    sun_azimuth: float = key(135.0, "deg", "Sun direction about +Y, from +Z towards +X.", in_range(-360.0, 360.0))
+    sun_intensity: float = key(3.0, "W/m^2", "Sun irradiance (white-ish, slightly warm).", non_negative)
+    sky_intensity: float = key(0.5, "", "Sky radiance (a blue-grey dome).", non_negative)
+
+
+@dataclass
+class CameraKey:
+    frame: float = key(1.0, "frame", "Frame of this key.")
+    position: tuple[float, float, float] = key([30.0, 10.0, 30.0], "m", "Camera position.")
+    target: tuple[float, float, float] = key([0.0, 5.0, 0.0], "m", "Point the camera looks at.")
+    fov: float = key(40.0, "deg", "Horizontal field of view.", in_range(1.0, 170.0))
+
+
+@dataclass
+class CameraSpec:
+    fov: float = key(40.0, "deg", "Horizontal field of view of the automatic camera.", in_range(1.0, 170.0))
+    azimuth: float = key(35.0, "deg", "Automatic camera: direction it looks from, about +Y from +Z towards +X.", in_range(-360.0, 360.0))
+    elevation: float = key(6.0, "deg", "Automatic camera: height angle it looks down from.", in_range(-10.0, 89.0))
+    keys: list[CameraKey] = key([], "", "`[[camera.keys]]` keyframes (frame, position, target, fov), interpolated linearly; none given: framed automatically on the forest.")
 
 
 SECTIONS: dict[str, type] = {
@@ -207,7 +258,10 @@ SECTIONS: dict[str, type] = {
     "bones": BoneSpec,
     "noise": NoiseSpec,
     "wind": WindSpec,
+    "render": RenderSpec,
+    "camera": CameraSpec,
 }
+RENDER_SECTIONS = {"render", "camera"}  # not in the simulation's hash: re-rendering keeps the cache
 LIST_SECTIONS = {"trees", "wind"}
 
 
@@ -225,6 +279,8 @@ class Scene:
     bones: BoneSpec = field(default_factory=BoneSpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     wind: list[WindSpec] = field(default_factory=list)
+    render: RenderSpec = field(default_factory=RenderSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
     source: Path | None = field(default=None, compare=False, repr=False)
 
     def validate(self) -> "Scene":
@@ -287,9 +343,11 @@ class Scene:
                 out[name] = _section_dict(value)
         return out
 
-    def hash(self) -> str:
-        """Content hash of every key (not of the file's formatting): names caches and EXRs."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+    def hash(self, render: bool = False) -> str:
+        """Content hash of the keys (not of the file's formatting). Caches are named by the
+        simulation's keys only (``render=False``); EXRs also carry the hash of every key."""
+        data = {k: v for k, v in self.to_dict().items() if render or k not in RENDER_SECTIONS}
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @property
@@ -384,8 +442,6 @@ def _validate_section(obj, origin: str, path: str) -> None:
         if nested is not None:
             if not isinstance(value, (list, tuple)):
                 raise SceneError(f"{where}: must be an array of tables, got {_type_name(value)}")
-            if not value:
-                raise SceneError(f"{where}: needs at least one entry, got none")
             items = []
             for i, item in enumerate(value):
                 if isinstance(item, nested):
@@ -394,6 +450,9 @@ def _validate_section(obj, origin: str, path: str) -> None:
                 else:
                     items.append(_section_from_dict(nested, item, origin, f"{path}.{f.name}[{i}]"))
             setattr(obj, f.name, items)
+            check = f.metadata.get("check")
+            if check and (problem := check(items)):
+                raise SceneError(f"{where}: {problem}")
             continue
         if value is None:
             if type(None) in typing.get_args(hints[f.name]):

@@ -383,6 +383,7 @@ class Simulation:
             leaf_vertex_tree=lv.element_tree, branch_vertex_tree=bv.element_tree,
             leaf_vertex_leaf=np.concatenate(leaf_of_vertex).astype(np.int32),
             leaf_vertex_particle=np.concatenate(leaf_particle).astype(np.int32),
+            leaf_vertex_petiole=np.concatenate([f.templates[k].leaf_vertex_petiole for k in f.tree_template]).astype(np.uint8),
             branch_vertex_particle=np.concatenate(branch_particle).astype(np.int32),
             tree_template=f.tree_template, tree_transform=f.tree_transform,
         )

@@ -17,6 +17,7 @@ class Topology:
     branch_vertex_tree: np.ndarray     # (Nb,) int32 tree index
     leaf_vertex_leaf: np.ndarray       # (Nl,) int32 leaf index (forest-wide)
     leaf_vertex_particle: np.ndarray   # (Nl,) int32 voxel particle that drives each leaf vertex
+    leaf_vertex_petiole: np.ndarray    # (Nl,) uint8 1 for a leaf's petiole row
     branch_vertex_particle: np.ndarray  # (Nb,) int32 voxel particle of each branch vertex's main bone tip
     tree_template: np.ndarray          # (T,) int32 template of each tree
     tree_transform: np.ndarray         # (T,12) float32 row-major 3x4 template frame -> world

@@ -137,7 +137,7 @@ def load_scene_text(tmp_path, text):
      r"wind\[0\].stages\[0\].lifetme: unknown key \(did you mean 'lifetime'\?\)"),
     ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\nlifetime = 1\n[[wind.stages]]\nsplit_age = 2\n",
      r"wind\[0\].stages\[1\].split_age: must be below the lifetime of stage 1"),
-    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\nstages = []\n", "wind\\[0\\].stages: needs at least one entry"),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\nstages = []\n", "wind\\[0\\].stages: needs at least one stage"),
     ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\ncone = 95\n", r"wind\[0\].stages\[0\].cone: must be in \[0, 90\)"),
     ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind]]\nkind = 'bezier'\npoints = [[0, 1, 2], [5, 1, 2]]\n",
      r"wind\[1\].kind: must be one of"),

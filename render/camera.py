@@ -1,0 +1,92 @@
+"""The camera of a frame: keyframes from the scene, or framed automatically on the forest.
+
+Conventions (written into every EXR, and used by the preview's overlays): world Y up; camera
+space as in OpenGL and Nuke (the camera looks down -Z, +Y up, +X right); ``worldToNDC`` maps to
+[-1, 1]^2 with +Y up; the field of view is horizontal.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class CameraPose:
+    position: np.ndarray   # (3,) m
+    target: np.ndarray     # (3,) m
+    fov: float             # deg, horizontal
+
+    def world_to_camera(self) -> np.ndarray:
+        """(4,4) float64: world -> camera (OpenGL: looking down -Z)."""
+        f = self.target - self.position
+        f = f / np.linalg.norm(f)
+        up = np.array([0.0, 1.0, 0.0]) if abs(f[1]) < 0.999 else np.array([0.0, 0.0, 1.0])
+        r = np.cross(f, up)
+        r /= np.linalg.norm(r)
+        u = np.cross(r, f)
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = r, u, -f
+        m[:3, 3] = -m[:3, :3] @ self.position
+        return m
+
+    def projection(self, width: int, height: int, near: float = 0.1, far: float = 10000.0) -> np.ndarray:
+        """(4,4) OpenGL perspective for a horizontal fov."""
+        sx = 1.0 / math.tan(math.radians(self.fov) / 2)
+        sy = sx * width / height
+        m = np.zeros((4, 4))
+        m[0, 0], m[1, 1] = sx, sy
+        m[2, 2], m[2, 3] = -(far + near) / (far - near), -2 * far * near / (far - near)
+        m[3, 2] = -1.0
+        return m
+
+    def world_to_ndc(self, width: int, height: int) -> np.ndarray:
+        return self.projection(width, height) @ self.world_to_camera()
+
+    def to_pixels(self, points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """(n,2) pixel coordinates (x right, y down, pixel centres at .5) and (n,) in-front flags."""
+        p = np.c_[np.asarray(points, np.float64), np.ones(len(points))] @ self.world_to_ndc(width, height).T
+        front = p[:, 3] > 1e-6
+        ndc = p[:, :2] / np.where(front, p[:, 3], 1.0)[:, None]
+        return np.column_stack([(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]), front
+
+
+def auto_pose(points: np.ndarray, fov: float, azimuth: float, elevation: float, aspect: float) -> CameraPose:
+    """Look at the forest from ``azimuth`` and ``elevation`` (deg), from as close as keeps its
+    whole width in the horizontal field of view and its height in the vertical one."""
+    lo, hi = points.min(0), points.max(0)
+    centre = (lo + hi) / 2
+    centre[1] = lo[1] + 0.45 * (hi[1] - lo[1])
+    az, el = math.radians(azimuth), math.radians(elevation)
+    view = np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])  # towards the camera
+    right = np.cross([0.0, 1.0, 0.0], view)
+    right /= np.linalg.norm(right)
+    corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T - centre
+    half_width = float(np.abs(corners @ right).max())
+    half_height = float(np.abs(corners[:, 1]).max())
+    depth = float(np.abs(corners @ view).max())
+    tan_x = math.tan(math.radians(fov) / 2)
+    tan_y = tan_x / aspect
+    distance = max(half_width / tan_x, half_height / tan_y) + 0.35 * depth
+    return CameraPose(centre + distance * view, centre, fov)
+
+
+def pose_at(camera, frame: float, points: np.ndarray, aspect: float) -> CameraPose:
+    """The camera at ``frame``: linear between keyframes (held before the first and after the
+    last), or framed automatically when the scene gives none."""
+    keys = sorted(camera.keys, key=lambda k: k.frame)
+    if not keys:
+        return auto_pose(points, camera.fov, camera.azimuth, camera.elevation, aspect)
+    if frame <= keys[0].frame or len(keys) == 1:
+        k = keys[0] if frame <= keys[0].frame else keys[-1]
+        return CameraPose(np.array(k.position, float), np.array(k.target, float), k.fov)
+    if frame >= keys[-1].frame:
+        k = keys[-1]
+        return CameraPose(np.array(k.position, float), np.array(k.target, float), k.fov)
+    for a, b in zip(keys, keys[1:]):
+        if a.frame <= frame <= b.frame:
+            t = (frame - a.frame) / (b.frame - a.frame) if b.frame > a.frame else 0.0
+            lerp = lambda x, y: (1 - t) * np.array(x, float) + t * np.array(y, float)
+            return CameraPose(lerp(a.position, b.position), lerp(a.target, b.target), (1 - t) * a.fov + t * b.fov)
+    raise AssertionError("unreachable: keys are sorted")

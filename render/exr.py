@@ -1,0 +1,84 @@
+"""EXR output (OpenEXR 3.x Python binding): channels named as Nuke and Blender read them, written
+atomically (a temporary file in the same folder, fsync, rename: a killed render leaves the old
+frame or the new one, never half of one)."""
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..cache import publish
+
+COMPRESSIONS = ("zip", "zips", "piz", "none", "dwaa", "dwab", "zstd")
+
+
+class ExrError(RuntimeError):
+    """An EXR that cannot be written or read; names the file."""
+
+
+def frame_path(pattern: str, frame: int) -> Path:
+    """``out/forest.####.exr`` (or ``%04d``) with the frame number, padded to the width of the #s."""
+    if "%" in pattern:
+        try:
+            return Path(pattern % frame)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"output pattern {pattern!r}: {exc}") from None
+    runs = re.findall(r"#+", pattern)
+    if len(runs) != 1:
+        raise ValueError(f"output pattern {pattern!r} needs one run of # (e.g. out/forest.####.exr) for the frame number")
+    return Path(pattern.replace(runs[0], f"{frame:0{len(runs[0])}d}"))
+
+
+def write_exr(path, channels: dict[str, np.ndarray], attributes: dict, compression: str = "zip") -> None:
+    """Write ``channels`` ((H, W) arrays; float16 -> half, float32 -> float) and header
+    ``attributes`` (int, float, str, (4,4) float32 matrix) to ``path`` atomically."""
+    import OpenEXR
+    path = Path(path)
+    codes = {"zip": OpenEXR.ZIP_COMPRESSION, "zips": OpenEXR.ZIPS_COMPRESSION, "piz": OpenEXR.PIZ_COMPRESSION,
+             "none": OpenEXR.NO_COMPRESSION, "dwaa": OpenEXR.DWAA_COMPRESSION, "dwab": OpenEXR.DWAB_COMPRESSION,
+             "zstd": getattr(OpenEXR, "ZSTD_COMPRESSION", OpenEXR.ZIP_COMPRESSION)}
+    header = {"compression": codes[compression], "type": OpenEXR.scanlineimage, **attributes}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.exr", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise ExrError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        with OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}) as f:
+            f.write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        publish(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        if isinstance(exc, (OSError, RuntimeError)):
+            raise ExrError(f"{path}: cannot write: {exc}") from None
+        raise
+
+
+def read_exr(path) -> tuple[dict[str, np.ndarray], dict]:
+    """(channels, header) of an EXR written by :func:`write_exr`."""
+    import OpenEXR
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            return {k: v.pixels for k, v in f.channels().items()}, dict(f.header())
+    except Exception as exc:  # the binding raises plain RuntimeError/ValueError on bad files
+        raise ExrError(f"{path}: unreadable EXR: {exc}") from None
+
+
+def is_complete(path) -> bool:
+    """True when ``path`` is a readable EXR (``--skip-existing`` keeps it)."""
+    if not Path(path).is_file():
+        return False
+    try:
+        read_exr(path)
+    except ExrError:
+        return False
+    return True

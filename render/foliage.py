@@ -1,0 +1,99 @@
+"""[beyond] Render-time foliage: each simulated leaf is drawn as ``copies`` leaves, the leaf
+itself and copies turned about its petiole and spread around it, all carried by the simulated
+leaf's own frame every frame (so they flutter and sway with it). The paper's leaf count (2,884
+leaves of 12 cm on a 12 m tree) renders as a bare early-spring crown; a summer crown needs
+several times the leaf area, and the simulation need not pay for it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _frame(a, b, c):
+    """Orthonormal frames (n,3,3), columns tip t, width w, normal n, from anchor a, tip b, side c."""
+    t = b - a
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    n = np.cross(t, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    w = np.cross(n, t)
+    return np.stack([t, w, n], axis=2)
+
+
+def _rotations(axis_angle: np.ndarray) -> np.ndarray:
+    """Rodrigues: (n,3) axis * angle -> (n,3,3)."""
+    theta = np.linalg.norm(axis_angle, axis=1)
+    k = axis_angle / np.maximum(theta, 1e-12)[:, None]
+    K = np.zeros((len(k), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K = K - K.transpose(0, 2, 1)
+    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+class Foliage:
+    """Built once from the topology; ``positions(leaf_positions)`` per frame."""
+
+    def __init__(self, topology, copies: int, spread: float, seed: int = 0):
+        self.copies = int(copies)
+        leaf = topology.leaf_vertex_leaf.astype(np.int64)
+        rest = topology.leaf_rest_positions.astype(np.float64)
+        self.vertex_count = len(rest)
+        self.leaf = leaf
+        L = int(leaf.max()) + 1 if len(leaf) else 0
+        self.leaf_count = L
+        petiole = topology.leaf_vertex_petiole.astype(bool)
+        weight = np.where(petiole, 1.0, 0.0)
+        count = np.maximum(np.bincount(leaf, weight, L), 1)
+        self._petiole_weight = weight / count[leaf]
+        anchor = self._anchor(rest)
+        # fixed per leaf: the rest tip (farthest vertex from the anchor) and side (farthest from that line)
+        d = np.linalg.norm(rest - anchor[leaf], axis=1)
+        self.tip = _argmax_per(leaf, d, L)
+        t = rest[self.tip][leaf] - anchor[leaf]
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+        r = rest - anchor[leaf]
+        side = np.linalg.norm(r - (r * t).sum(1, keepdims=True) * t, axis=1)
+        self.side = _argmax_per(leaf, side, L)
+        rng = np.random.default_rng(seed)
+        K = self.copies - 1
+        # copy k of a leaf: turned by up to ~70 degrees, mostly about the leaf's normal, and moved
+        # by up to `spread` in the leaf's frame (less along its normal: copies stay in the crown's shell)
+        axis = rng.normal(0, 1, (K, L, 3)) * np.array([0.35, 0.35, 1.0])
+        angle = rng.uniform(0.5, 1.2, (K, L, 1)) * rng.choice([-1, 1], (K, L, 1))
+        self.turn = _rotations((axis / np.linalg.norm(axis, axis=2, keepdims=True) * angle).reshape(-1, 3)).reshape(K, L, 3, 3)
+        self.offset = rng.uniform(-1, 1, (K, L, 3)) * np.array([1.0, 1.0, 0.4]) * spread
+        self.scale = rng.uniform(0.8, 1.15, (K, L, 1, 1))
+
+    def _anchor(self, positions):
+        return np.stack([np.bincount(self.leaf, positions[:, k] * self._petiole_weight, self.leaf_count)
+                         for k in range(3)], 1)
+
+    def triangles(self, leaf_triangles: np.ndarray) -> np.ndarray:
+        """(copies * T, 3) triangles over the copies' vertices (copy k's vertices follow copy k-1's)."""
+        return np.concatenate([leaf_triangles + k * self.vertex_count for k in range(self.copies)]).astype(np.int32)
+
+    def replicate(self, per_vertex: np.ndarray) -> np.ndarray:
+        """A per-vertex attribute repeated for every copy."""
+        return np.concatenate([per_vertex] * self.copies)
+
+    def positions(self, leaf_positions: np.ndarray) -> np.ndarray:
+        """(copies * N, 3) float32 positions of the rendered leaves for one frame."""
+        v = leaf_positions.astype(np.float64)
+        if self.copies == 1:
+            return leaf_positions.astype(np.float32)
+        a = self._anchor(v)
+        F = _frame(a, v[self.tip], v[self.side])                     # (L,3,3) leaf frame this frame
+        local = np.einsum("lji,lj->li", F[self.leaf], v - a[self.leaf])  # vertices in their leaf's frame
+        out = [v]
+        for k in range(self.copies - 1):
+            M = F @ (self.scale[k] * self.turn[k])                     # (L,3,3)
+            moved = np.einsum("lij,lj->li", M[self.leaf], local) + a[self.leaf] + np.einsum("lij,lj->li", F, self.offset[k])[self.leaf]
+            out.append(moved)
+        return np.concatenate(out).astype(np.float32)
+
+
+def _argmax_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:
+    """Index of the largest value within each group."""
+    order = np.lexsort((value, group))
+    last = np.searchsorted(group[order], np.arange(groups), side="right") - 1
+    return order[last]

@@ -1,0 +1,222 @@
+"""The one module that touches Mitsuba 3 (its Python API changes between releases; tested with
+3.9.1 and drjit 1.5.0).
+
+Scene structure, chosen for the per-frame BVH rebuild (every parameter update rebuilds Mitsuba's
+whole Embree BVH; there is no refit): every tree deforms on its own, so nothing that moves can be
+instanced. The forest is two flat meshes, all leaves and all bark, whose vertex positions are
+written in place each frame; the ground, sun and sky never change; the camera moves through its
+parameters (no rebuild). Update cost is then one BVH build over the forest's triangles.
+
+Two integrators render the same scene: ``path`` for the beauty pass, and a small Python
+integrator for the AOVs (Mitsuba 3.9.1's ``aov`` integrator renders its nested integrator twice
+and has no per-object mattes), which returns coverage, hit distance, shading normal, diffuse
+albedo, and the mesh attributes ``vertex_tree`` and ``vertex_wind``. The film's reconstruction
+filter is a box, so that the one-sample ID pass gives whole tree indices.
+"""
+from __future__ import annotations
+
+import glob
+import math
+import os
+import re
+
+import numpy as np
+
+LLVM_SEARCH = [
+    "/usr/lib/x86_64-linux-gnu/libLLVM.so.{v}*", "/usr/lib/x86_64-linux-gnu/libLLVM-{v}.so*",
+    "/usr/lib/aarch64-linux-gnu/libLLVM.so.{v}*", "/usr/lib/aarch64-linux-gnu/libLLVM-{v}.so*",
+    "/usr/lib/llvm-{v}/lib/libLLVM*.so*", "/usr/lib64/libLLVM.so.{v}*", "/usr/lib64/libLLVM-{v}.so*",
+    "/opt/homebrew/opt/llvm@{v}/lib/libLLVM*.dylib", "/usr/local/opt/llvm@{v}/lib/libLLVM*.dylib",
+]
+LLVM_VERSIONS = (21, 20, 19, 18, 17, 16)  # drjit 1.5 crashes on Debian's LLVM 15 ("Cannot select fminimum")
+
+
+def find_libllvm() -> str | None:
+    """A libLLVM that drjit's LLVM backend works with (>= 16), or None."""
+    for v in LLVM_VERSIONS:
+        for pattern in LLVM_SEARCH:
+            hits = sorted(glob.glob(pattern.format(v=v)))
+            if hits:
+                return hits[0]
+    return None
+
+
+def _llvm_version(path: str) -> int | None:
+    m = re.search(r"(?:libLLVM(?:\.so\.|-)|llvm[-@])(\d+)", path)
+    return int(m.group(1)) if m else None
+
+
+def choose_variant(requested: str | None = None) -> tuple[str, str]:
+    """The Mitsuba variant to use and why: cuda where present, else llvm with a working libLLVM,
+    else scalar. Must run before Mitsuba or drjit is imported (drjit reads DRJIT_LIBLLVM_PATH once)."""
+    requested = requested or os.environ.get("CLSWAY_MITSUBA_VARIANT") or None
+    user_llvm = os.environ.get("DRJIT_LIBLLVM_PATH")
+    llvm = user_llvm if user_llvm and os.path.exists(user_llvm) else find_libllvm()
+    llvm_ok = llvm is not None and (user_llvm == llvm or (_llvm_version(llvm) or 0) >= 16)
+    if llvm_ok and not user_llvm:
+        os.environ["DRJIT_LIBLLVM_PATH"] = llvm
+    import drjit as dr
+    import mitsuba as mi
+    available = set(mi.variants())
+    if requested:
+        if requested not in available:
+            raise RenderSetupError(f"Mitsuba variant {requested!r} is not in this build (have: {', '.join(sorted(available))})")
+        if requested.startswith("llvm") and not llvm_ok:
+            raise RenderSetupError(f"Mitsuba variant {requested!r} needs libLLVM >= 16 (found: {llvm or 'none'}); "
+                                   "install libllvm19 or set DRJIT_LIBLLVM_PATH")
+        return requested, "requested"
+    if "cuda_ad_rgb" in available and dr.has_backend(dr.JitBackend.CUDA):
+        return "cuda_ad_rgb", "a CUDA device is present"
+    if "llvm_ad_rgb" in available and llvm_ok and dr.has_backend(dr.JitBackend.LLVM):
+        return "llvm_ad_rgb", f"no CUDA device; libLLVM at {llvm}"
+    why = (f"libLLVM {_llvm_version(llvm)} at {llvm} is too old" if llvm else "no libLLVM >= 16 found") + \
+        " (apt-get install libllvm19, or set DRJIT_LIBLLVM_PATH); the scalar variant is much slower"
+    return "scalar_rgb", why
+
+
+class RenderSetupError(RuntimeError):
+    """Mitsuba cannot be set up as asked (variant, library)."""
+
+
+AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree"]
+
+
+def _register_aov_integrator(mi, dr):
+    class ClswayAov(mi.SamplingIntegrator):
+        """Coverage, hit distance, normal, albedo and the forest's mesh attributes, first hit only."""
+
+        def __init__(self, props):
+            super().__init__(props)
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            si = scene.ray_intersect(ray, active)
+            hit = si.is_valid()
+            one = dr.select(hit, 1.0, 0.0)
+            n = si.sh_frame.n
+            bsdf = si.bsdf(ray)
+            albedo = bsdf.eval_diffuse_reflectance(si, hit)
+            forest = hit & si.shape.has_attribute("vertex_tree")
+            tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
+            wind = dr.select(forest, si.shape.eval_attribute_1("vertex_wind", si, forest), 0.0)
+            t = dr.select(hit, si.t, 0.0)
+            aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
+                    wind, tree]
+            return mi.Spectrum(0.0), hit, aovs
+
+        def aov_names(self):
+            return AOV_CHANNELS
+
+        def to_string(self):
+            return "ClswayAov[]"
+
+    mi.register_integrator("clsway_aov", lambda props: ClswayAov(props))
+
+
+class MitsubaForest:
+    """``MitsubaForest(topology, render_spec, width, height, variant)``; per frame
+    ``set_frame(leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
+    ``beauty(spp, seed)`` and ``aovs(spp, seed)``."""
+
+    def __init__(self, topology, spec, width: int, height: int, variant: str, foliage):
+        import drjit as dr
+        import mitsuba as mi
+        mi.set_variant(variant)
+        self.mi, self.dr, self.variant = mi, dr, variant
+        self.width, self.height, self.spec = int(width), int(height), spec
+        self.foliage = foliage
+        self.scalar = variant.startswith("scalar")
+        _register_aov_integrator(mi, dr)
+        leaf_tree = foliage.replicate(topology.leaf_vertex_tree.astype(np.float32) + 1)
+        self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions),
+                                    foliage.triangles(topology.leaf_triangles), self._leaf_bsdf(), leaf_tree)
+        self.bark_mesh = self._mesh("bark", topology.branch_rest_positions, topology.branch_triangles, self._bark_bsdf(),
+                                    topology.branch_vertex_tree.astype(np.float32) + 1)
+        self.scene = mi.load_dict(self._scene_dict())
+        self.params = mi.traverse(self.scene)
+        self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
+        self.aov = mi.load_dict({"type": "clsway_aov"})
+        self.triangles = len(topology.branch_triangles) + len(foliage.triangles(topology.leaf_triangles))
+
+    # construction -------------------------------------------------------------------------
+    def _array(self, values, kind):
+        mi, dr = self.mi, self.dr
+        values = np.ascontiguousarray(values).ravel()
+        if self.scalar:
+            return dr.scalar.ArrayXf(values.astype(np.float32)) if kind == "f" else dr.scalar.ArrayXu(values.astype(np.uint32))
+        return mi.Float(values.astype(np.float32)) if kind == "f" else mi.UInt32(values.astype(np.uint32))
+
+    def _mesh(self, name, positions, triangles, bsdf, tree):
+        mi = self.mi
+        props = mi.Properties()
+        props["bsdf"] = bsdf
+        mesh = mi.Mesh(name, len(positions), len(triangles), props=props, has_vertex_normals=False)
+        p = mi.traverse(mesh)
+        p["vertex_positions"] = self._array(positions, "f")
+        p["faces"] = self._array(triangles, "u")
+        mesh.add_attribute("vertex_tree", 1, self._array(tree, "f"))
+        mesh.add_attribute("vertex_wind", 1, self._array(np.zeros(len(positions), np.float32), "f"))
+        p.update()
+        return mesh
+
+    def _leaf_bsdf(self):
+        s = self.spec
+        return self.mi.load_dict({"type": "principledthin", "base_color": {"type": "rgb", "value": list(s.leaf_color)},
+                                  "diff_trans": float(s.leaf_translucency), "roughness": 0.55, "spec_tint": 0.0})
+
+    def _bark_bsdf(self):
+        return self.mi.load_dict({"type": "twosided", "material": {
+            "type": "diffuse", "reflectance": {"type": "rgb", "value": list(self.spec.bark_color)}}})
+
+    def _scene_dict(self):
+        mi, s = self.mi, self.spec
+        el, az = math.radians(s.sun_elevation), math.radians(s.sun_azimuth)
+        towards_sun = [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
+        warm = np.array([1.0, 0.93, 0.82]) * s.sun_intensity
+        sky = np.array([0.55, 0.70, 1.0]) * s.sky_intensity
+        T = mi.ScalarTransform4f
+        return {
+            "type": "scene",
+            "sensor": {"type": "perspective", "fov": 40.0, "fov_axis": "x", "near_clip": 0.05, "far_clip": 20000.0,
+                       "to_world": T().look_at(origin=[0, 5, 30], target=[0, 5, 0], up=[0, 1, 0]),
+                       "film": {"type": "hdrfilm", "width": self.width, "height": self.height,
+                                "pixel_format": "rgba", "rfilter": {"type": "box"}},
+                       "sampler": {"type": "independent", "sample_count": 1}},
+            "sun": {"type": "directional", "direction": [-x for x in towards_sun],
+                    "irradiance": {"type": "rgb", "value": warm.tolist()}},
+            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": sky.tolist()}},
+            "ground": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2000.0),
+                       "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(s.ground_color)}}},
+            "leaves": self.leaf_mesh, "bark": self.bark_mesh,
+        }
+
+    # per frame -----------------------------------------------------------------------------
+    def set_frame(self, leaf_positions, branch_positions, leaf_wind, branch_wind, pose) -> None:
+        p, mi = self.params, self.mi
+        p["leaves.vertex_positions"] = self._array(self.foliage.positions(leaf_positions), "f")
+        p["bark.vertex_positions"] = self._array(branch_positions, "f")
+        p["leaves.vertex_wind"] = self._array(self.foliage.replicate(leaf_wind), "f")
+        p["bark.vertex_wind"] = self._array(branch_wind, "f")
+        p["sensor.to_world"] = mi.ScalarTransform4f().look_at(origin=[float(x) for x in pose.position],
+                                                              target=[float(x) for x in pose.target], up=[0, 1, 0])
+        p["sensor.x_fov"] = float(pose.fov)
+        p.update()
+        self.dr.eval()
+        self.dr.sync_thread()
+
+    def beauty(self, spp: int, seed: int) -> np.ndarray:
+        """(H, W, 4) float32 linear RGBA (alpha: 0 where only sky is seen)."""
+        img = self.mi.render(self.scene, integrator=self.path, spp=int(spp), seed=int(seed))
+        return np.array(img, dtype=np.float32).reshape(self.height, self.width, -1)[..., :4]
+
+    def aovs(self, spp: int, seed: int) -> dict[str, np.ndarray]:
+        """Raw AOV channels (H, W) float32, as pixel means over ``spp`` samples (see AOV_CHANNELS)."""
+        img = np.array(self.mi.render(self.scene, integrator=self.aov, spp=int(spp), seed=int(seed)), dtype=np.float32)
+        img = img.reshape(self.height, self.width, -1)
+        first = img.shape[2] - len(AOV_CHANNELS)
+        return {name: img[..., first + k] for k, name in enumerate(AOV_CHANNELS)}
+
+
+def versions() -> str:
+    import drjit as dr
+    import mitsuba as mi
+    return f"Mitsuba {mi.__version__}, drjit {dr.__version__}"

@@ -1,0 +1,129 @@
+"""Previews for artists: tone-mapped PNGs of rendered EXRs and an MP4 of a sequence, optionally
+with the wind drawn over them: each path as a cyan line and the wind particles as dots coloured
+by stage (stage 1 blue, 2 orange, 3 green, then red), like the paper's Figs. 11 and 14.
+
+The overlay projects with the ``worldToNDC`` matrix stored in each EXR, so it lines up with the
+pixels whatever camera rendered them.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from ..cache import atomic_write_bytes, publish
+from .exr import ExrError, read_exr
+
+STAGE_COLOURS = np.array([[0.2, 0.55, 1.0], [1.0, 0.6, 0.1], [0.3, 0.9, 0.3], [0.95, 0.2, 0.2]])
+PATH_COLOUR = np.array([0.2, 1.0, 1.0])
+SKY = np.array([0.55, 0.70, 1.0]) * 0.5  # the renderer's sky radiance, behind alpha-0 pixels
+
+
+def tonemap(rgba: np.ndarray, exposure: float = 0.0) -> np.ndarray:
+    """Linear RGBA (over the renderer's sky where alpha < 1) -> sRGB float (H, W, 3) in [0, 1]."""
+    rgb = rgba[..., :3].astype(np.float64) * 2.0 ** exposure
+    if rgba.shape[-1] > 3:
+        rgb = rgb + (1.0 - rgba[..., 3:4]) * SKY * 2.0 ** exposure
+    rgb = rgb / (1.0 + 0.15 * rgb)  # a gentle shoulder: sun-lit highlights keep colour
+    rgb = np.clip(rgb, 0.0, 1.0)
+    return np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
+
+
+def project(points: np.ndarray, world_to_ndc: np.ndarray, width: int, height: int):
+    p = np.c_[np.asarray(points, np.float64), np.ones(len(points))] @ np.asarray(world_to_ndc, np.float64).T
+    front = p[:, 3] > 1e-6
+    ndc = p[:, :2] / np.where(front, p[:, 3], 1.0)[:, None]
+    return np.column_stack([(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]), front
+
+
+def _splat(image: np.ndarray, xy: np.ndarray, colour, radius: int = 1, opacity: float = 0.8) -> None:
+    h, w = image.shape[:2]
+    xi, yi = np.floor(xy[:, 0]).astype(int), np.floor(xy[:, 1]).astype(int)
+    colour = np.broadcast_to(np.asarray(colour, float), (len(xy), 3))
+    for dy in range(-radius + 1, radius):
+        for dx in range(-radius + 1, radius):
+            x, y = xi + dx, yi + dy
+            ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            image[y[ok], x[ok]] = (1 - opacity) * image[y[ok], x[ok]] + opacity * colour[ok]
+
+
+def overlay_wind(image: np.ndarray, world_to_ndc, paths, wind_positions=None, wind_stage=None) -> np.ndarray:
+    """Draw paths (WindPath list) and wind particles onto an sRGB float image (in place; returned)."""
+    h, w = image.shape[:2]
+    if wind_positions is not None and len(wind_positions):
+        xy, front = project(wind_positions, world_to_ndc, w, h)
+        stage = np.clip(np.asarray(wind_stage) - 1, 0, len(STAGE_COLOURS) - 1)
+        _splat(image, xy[front], STAGE_COLOURS[stage[front]], radius=1, opacity=0.7)
+    for path in paths:
+        s = np.linspace(0.0, path.length, max(int(path.length * 20), 2))
+        xy, front = project(path.position(s), world_to_ndc, w, h)
+        _splat(image, xy[front], PATH_COLOUR, radius=2, opacity=1.0)
+    return image
+
+
+def to_bytes(image: np.ndarray) -> np.ndarray:
+    return (np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def write_png(path, image: np.ndarray) -> None:
+    """8-bit RGB PNG (zlib; no imaging library needed), written atomically."""
+    rgb = to_bytes(image)
+    h, w = rgb.shape[:2]
+    raw = b"".join(b"\x00" + rgb[y].tobytes() for y in range(h))
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + \
+        chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    atomic_write_bytes(Path(path), data)
+
+
+def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None, wind_stage=None) -> np.ndarray:
+    """sRGB float image (H, W, 3) of one rendered EXR, with the wind drawn over it on request."""
+    channels, header = read_exr(exr_path)
+    try:
+        rgba = np.stack([channels[c] for c in "RGBA"], -1).astype(np.float32)
+    except KeyError:
+        raise ExrError(f"{exr_path}: no R, G, B, A channels: not a clsway render") from None
+    image = tonemap(rgba, exposure)
+    if paths or wind_positions is not None:
+        m = header.get("worldToNDC")
+        if m is None:
+            raise ExrError(f"{exr_path}: no worldToNDC matrix in the header: cannot place the wind")
+        overlay_wind(image, m, paths, wind_positions, wind_stage)
+    return image
+
+
+def write_mp4(path, images, fps: float) -> None:
+    """H.264 MP4 of sRGB float images (even sizes: a trailing odd row/column is dropped),
+    written to a temporary file and renamed."""
+    import imageio_ffmpeg
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mp4", dir=path.parent)
+    os.close(fd)
+    writer = None
+    try:
+        for image in images:
+            rgb = to_bytes(image)
+            rgb = rgb[: rgb.shape[0] // 2 * 2, : rgb.shape[1] // 2 * 2]
+            if writer is None:
+                writer = imageio_ffmpeg.write_frames(tmp, (rgb.shape[1], rgb.shape[0]), fps=fps, codec="libx264",
+                                                     pix_fmt_out="yuv420p", macro_block_size=2, quality=8,
+                                                     ffmpeg_log_level="error")
+                writer.send(None)
+            writer.send(np.ascontiguousarray(rgb))
+        if writer is not None:
+            writer.close()
+            writer = None
+        publish(tmp, path)
+    finally:
+        if writer is not None:
+            writer.close()
+        if os.path.exists(tmp):
+            os.unlink(tmp)

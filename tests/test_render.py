@@ -1,0 +1,292 @@
+"""Rendering (issue 5): EXRs read back by an independent reader with the channels, size and
+metadata promised; farm behaviour (atomic frames, --skip-existing, split ranges); camera and
+foliage geometry; previews."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+import clsway
+import clsway.render
+from clsway.render import frame_path, frame_seed, render_sequence
+from clsway.render.camera import CameraPose, pose_at
+from clsway.render.foliage import Foliage
+from clsway.scene import CameraKey, CameraSpec, RenderSpec, WindSpec, WindStageSpec
+
+import exr_reader
+
+W, H = 64, 36
+CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B", "tree.id", "wind.matte"])
+
+
+def tiny_scene():
+    wind = WindSpec(points=[(-10, 5, 0), (10, 5, 0)], kind="linear",
+                    stages=[WindStageSpec(births=60, cone=4.0, lifetime=4.0)])
+    return clsway.Scene(scene=clsway.SceneInfo(name="tiny", seed=3), time=clsway.TimeSpec(preroll=0.05, frames="1-2"),
+                        trees=[clsway.TreeSpec(preset="conifer")], wind=[wind],
+                        render=RenderSpec(resolution=(W, H), spp=2, aov_spp=2, leaf_copies=2)).validate()
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("render")
+    scene = tiny_scene()
+    cache = clsway.simulate(scene, folder / "cache", progress=False)
+    lines = []
+    stats = render_sequence(scene, cache, str(folder / "exr" / "tiny.####.exr"), progress=False, log=lines.append)
+    return scene, folder, cache, stats, lines
+
+
+def test_exrs_open_in_an_independent_reader(rendered):
+    scene, folder, cache, stats, _ = rendered
+    for f in (1, 2):
+        path = folder / "exr" / f"tiny.{f:04d}.exr"
+        header, channels = exr_reader.read(path)
+        assert sorted(channels) == CHANNELS
+        assert header["dataWindow"] == (0, 0, W - 1, H - 1)
+        assert header["compression"] == 3  # ZIP
+        kinds = dict(header["channels"])
+        assert kinds["R"] == 1 and kinds["A"] == 1 and kinds["N.X"] == 1  # half by default
+        assert kinds["Z"] == 2 and kinds["tree.id"] == 2  # depth and IDs stay float
+        assert header["clsway/frame"] == f and header["clsway/spp"] == 2
+        assert header["clsway/seed"] == frame_seed(3, f)
+        assert header["clsway/scene_hash"] == scene.hash() == cache.scene_hash
+        assert header["software"].startswith(f"clsway {clsway.__version__} (Mitsuba 3.9.1")
+        assert header["worldToCamera"].shape == (4, 4) and header["worldToNDC"].shape == (4, 4)
+        a = channels["A"].astype(float)
+        assert 0 <= a.min() and a.max() <= 1 and a.max() == 1.0  # the tree and ground cover some pixels
+        ids = channels["tree.id"]
+        assert set(np.unique(ids)) <= {0.0, 1.0} and (ids == 1).sum() > 20  # whole numbers: one tree
+        z = channels["Z"]
+        seen = a > 0.99
+        ground_or_tree = z[seen][z[seen] != clsway.render.BACKGROUND_Z]  # (the horizon's pixels may miss in the AOV pass)
+        assert len(ground_or_tree) > 0.98 * seen.sum()
+        assert np.all(ground_or_tree > 1) and np.all(ground_or_tree < 3500)  # metres, in front of the camera (ground: +-2 km)
+        n = np.stack([channels[f"N.{c}"].astype(float) for c in "XYZ"], -1)
+        hit = seen & (z != clsway.render.BACKGROUND_Z)
+        assert np.allclose(np.linalg.norm(n[hit], axis=-1), 1, atol=0.02)
+        assert 0 <= channels["wind.matte"].astype(float).min() and channels["wind.matte"].astype(float).max() <= 1
+        rgb = np.stack([channels[c].astype(float) for c in "RGB"], -1)
+        assert np.isfinite(rgb).all() and rgb.max() > 0.01
+
+
+def test_variant_is_logged_with_its_reason(rendered):
+    _, _, _, stats, lines = rendered
+    assert any(line.startswith(f"render: Mitsuba variant {stats.variant} (") for line in lines)
+    assert stats.variant in ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
+
+
+def test_the_tree_matte_is_where_the_camera_sees_the_tree(rendered):
+    scene, folder, cache, _, _ = rendered
+    header, channels = exr_reader.read(folder / "exr" / "tiny.0001.exr")
+    from clsway.render.preview import project
+    top = cache.topology
+    xy, front = project(top.branch_rest_positions, header["worldToNDC"], W, H)
+    inside = front & (xy[:, 0] >= 0) & (xy[:, 0] < W) & (xy[:, 1] >= 0) & (xy[:, 1] < H)
+    assert inside.mean() > 0.95
+    ids = channels["tree.id"]
+    tree = np.pad(ids == 1, 1)
+    near = np.zeros_like(ids, bool)  # a tree pixel in the 3x3 around (thin twigs cover parts of pixels)
+    for dy in range(3):
+        for dx in range(3):
+            near |= tree[dy:dy + H, dx:dx + W]
+    assert near[xy[inside, 1].astype(int), xy[inside, 0].astype(int)].mean() > 0.8
+    lo, hi = xy[inside].min(0), xy[inside].max(0)
+    ys, xs = np.nonzero(ids == 1)
+    assert lo[0] - 3 <= xs.min() and xs.max() <= hi[0] + 6 and lo[1] - 3 <= ys.min()
+
+
+def test_skip_existing_resumes_and_a_split_range_gives_the_same_frame(rendered):
+    scene, folder, cache, _, _ = rendered
+    out = str(folder / "exr" / "tiny.####.exr")
+    first, second = folder / "exr" / "tiny.0001.exr", folder / "exr" / "tiny.0002.exr"
+    before = first.stat().st_mtime_ns
+    second.write_bytes(b"not an exr")  # as if a foreign tool broke it
+    stats = render_sequence(scene, cache, out, skip_existing=True, progress=False, log=lambda _: None)
+    assert [f["frame"] for f in stats.frames] == [2]
+    assert first.stat().st_mtime_ns == before
+    exr_reader.read(second)
+    # frame 2 alone, in another folder: same seed, same pixels (Mitsuba reproduces to float rounding)
+    alone = render_sequence(scene, cache, str(folder / "alone" / "tiny.####.exr"), frames=[2], progress=False,
+                            log=lambda _: None)
+    assert len(alone.frames) == 1
+    _, a = exr_reader.read(second)
+    _, b = exr_reader.read(folder / "alone" / "tiny.0002.exr")
+    for c in "RGBA":
+        np.testing.assert_allclose(a[c].astype(float), b[c].astype(float), atol=2e-3)
+    assert np.array_equal(a["tree.id"], b["tree.id"])
+
+
+def test_no_temporary_files_are_left(rendered):
+    _, folder, _, _, _ = rendered
+    assert not [p for p in (folder / "exr").iterdir() if p.name.startswith(".")]
+    assert oct((folder / "exr" / "tiny.0001.exr").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask():
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def test_float_output_on_request(rendered, tmp_path):
+    scene, _, cache, _, _ = rendered
+    render_sequence(scene, cache, str(tmp_path / "f.####.exr"), frames=[1], half=False, aovs=["Z"], progress=False,
+                    log=lambda _: None)
+    header, channels = exr_reader.read(tmp_path / "f.0001.exr")
+    assert sorted(channels) == ["A", "B", "G", "R", "Z"] and all(t == 2 for _, t in header["channels"])
+
+
+def test_bad_render_input_is_refused(rendered, tmp_path):
+    scene, _, cache, _, _ = rendered
+    other = tiny_scene()
+    other.scene.seed = 4
+    with pytest.raises(clsway.CacheError, match="simulated from another scene"):
+        render_sequence(other, cache, str(tmp_path / "x.####.exr"), progress=False, log=lambda _: None)
+    with pytest.raises(clsway.CacheError, match=r"frames \[7\] are not in the cache"):
+        render_sequence(scene, cache, str(tmp_path / "x.####.exr"), frames=[7], progress=False, log=lambda _: None)
+    with pytest.raises(ValueError, match="needs one run of #"):
+        render_sequence(scene, cache, str(tmp_path / "x.exr"), progress=False, log=lambda _: None)
+    with pytest.raises(clsway.SceneError, match="unknown AOV 'depth'"):
+        render_sequence(scene, cache, str(tmp_path / "x.####.exr"), aovs=["depth"], progress=False, log=lambda _: None)
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_render_keys_do_not_change_the_cache_hash():
+    a, b = tiny_scene(), tiny_scene()
+    b.render.spp = 99
+    b.camera.fov = 20
+    assert a.hash() == b.hash() and a.hash(render=True) != b.hash(render=True)
+
+
+def test_frame_path_padding():
+    assert str(frame_path("out/f.####.exr", 7)) == "out/f.0007.exr"
+    assert str(frame_path("out/f.%05d.exr", 7)) == "out/f.00007.exr"
+    assert str(frame_path("out/f.##.exr", 123)) == "out/f.123.exr"
+
+
+def test_camera_keys_interpolate_and_hold():
+    cam = CameraSpec(keys=[CameraKey(frame=1, position=(0, 2, 10), target=(0, 2, 0), fov=40),
+                           CameraKey(frame=11, position=(10, 2, 10), target=(0, 4, 0), fov=20)])
+    mid = pose_at(cam, 6, None, 16 / 9)
+    np.testing.assert_allclose(mid.position, [5, 2, 10])
+    np.testing.assert_allclose(mid.target, [0, 3, 0])
+    assert mid.fov == pytest.approx(30)
+    np.testing.assert_allclose(pose_at(cam, -5, None, 1).position, [0, 2, 10])
+    np.testing.assert_allclose(pose_at(cam, 50, None, 1).position, [10, 2, 10])
+
+
+def test_projection_puts_the_target_at_the_centre_and_keeps_the_fov():
+    pose = CameraPose(np.array([3.0, 2, 10]), np.array([0.0, 1, 0]), 60.0)
+    xy, front = pose.to_pixels(np.array([[0.0, 1, 0]]), 200, 100)
+    assert front[0] and np.allclose(xy[0], [100, 50])
+    # a point on the edge of the horizontal field of view lands on the image's edge
+    f = (pose.target - pose.position) / np.linalg.norm(pose.target - pose.position)
+    right = np.cross(f, [0, 1, 0])
+    right /= np.linalg.norm(right)
+    edge = pose.position + 10 * f + 10 * math.tan(math.radians(30)) * right
+    xy, _ = pose.to_pixels(edge[None], 200, 100)
+    assert xy[0, 0] == pytest.approx(200, abs=1e-6) and xy[0, 1] == pytest.approx(50, abs=1e-6)
+
+
+def test_auto_camera_sees_the_whole_forest():
+    pts = np.random.default_rng(0).uniform([-20, 0, -15], [20, 14, 15], (2000, 3))
+    pose = pose_at(CameraSpec(), 1, pts, 16 / 9)
+    xy, front = pose.to_pixels(pts, 1600, 900)
+    assert front.all() and (xy[:, 0] >= 0).all() and (xy[:, 0] <= 1600).all()
+    assert (xy[:, 1] >= 0).all() and (xy[:, 1] <= 900).all()
+    assert xy[:, 0].max() - xy[:, 0].min() > 0.6 * 1600  # ... and fills the frame
+
+
+def test_leaf_copies_ride_with_their_leaf(conifer):
+    """Move every leaf rigidly: each copy moves by the same rigid motion (the copies are carried
+    by the leaf's own frame), and copy 0 is the simulated leaf itself."""
+    class Top:
+        leaf_vertex_leaf = conifer.leaf_vertex_leaf
+        leaf_rest_positions = conifer.leaf_vertex_rest
+        leaf_vertex_petiole = conifer.leaf_vertex_petiole
+    fol = Foliage(Top, copies=4, spread=0.2, seed=1)
+    rest = conifer.leaf_vertex_rest.astype(np.float64)
+    c, s = math.cos(0.7), math.sin(0.7)
+    R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    moved = rest @ R.T + [1.0, 2.0, 3.0]
+    a = fol.positions(rest.astype(np.float32)).astype(np.float64)
+    b = fol.positions(moved.astype(np.float32)).astype(np.float64)
+    np.testing.assert_allclose(a @ R.T + [1.0, 2.0, 3.0], b, atol=2e-4)
+    N = len(rest)
+    np.testing.assert_allclose(a[:N], rest, atol=1e-6)
+    # copies stay within spread + a leaf length of their leaf
+    anchor = np.repeat(rest, 1, axis=0)
+    far = np.linalg.norm(a[N:].reshape(3, N, 3) - anchor[None], axis=2).max()
+    assert far < 0.2 * math.sqrt(1 + 1 + 0.16) + 3 * conifer.leaf_length_median
+    assert len(fol.triangles(conifer.leaf_triangles)) == 4 * len(conifer.leaf_triangles)
+
+
+def test_preview_png_and_mp4(rendered, tmp_path):
+    scene, folder, cache, _, _ = rendered
+    from click.testing import CliRunner
+
+    from clsway.cli import main
+    import tomllib  # noqa: F401  (the CLI reads a scene file: write the tiny scene as TOML)
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(_toml(scene))
+    assert clsway.load_scene(toml).hash() == scene.hash()
+    result = CliRunner().invoke(main, ["preview", str(toml), "--exr", str(folder / "exr" / "tiny.####.exr"),
+                                       "--cache", str(folder / "cache"), "--png", str(tmp_path / "p.####.png"),
+                                       "--mp4", str(tmp_path / "p.mp4"), "--wind"])
+    assert result.exit_code == 0, result.output
+    png = (tmp_path / "p.0001.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and int.from_bytes(png[16:20], "big") == W
+    assert (tmp_path / "p.mp4").stat().st_size > 1000
+
+
+def _toml(scene) -> str:
+    """The scene as TOML (enough of a writer for the test's scene)."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+    lines = []
+    for name, data in scene.to_dict().items():
+        if isinstance(data, list):
+            for item in data:
+                lines.append(f"[[{name}]]")
+                nested = {k: v for k, v in item.items() if isinstance(v, list) and v and isinstance(v[0], dict)}
+                lines += [f"{k} = {value(v)}" for k, v in item.items() if k not in nested]
+                for k, items in nested.items():
+                    for sub in items:
+                        lines.append(f"[[{name}.{k}]]")
+                        lines += [f"{kk} = {value(vv)}" for kk, vv in sub.items()]
+        else:
+            lines.append(f"[{name}]")
+            lines += [f"{k} = {value(v)}" for k, v in data.items() if not (isinstance(v, list) and v and isinstance(v[0], dict))]
+    return "\n".join(lines) + "\n"
+
+
+def test_render_cli_exit_codes(rendered, tmp_path):
+    from click.testing import CliRunner
+
+    from clsway.cli import main
+    scene, folder, _, _, _ = rendered
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(_toml(scene))
+    run = lambda *args: CliRunner().invoke(main, ["render", str(toml), "--cache", str(folder / "cache"), *args])
+    bad = run("-o", str(tmp_path / "o.####.exr"), "--resolution", "12by9")
+    assert bad.exit_code == 2 and "WIDTHxHEIGHT" in bad.output
+    bad = run("-o", str(tmp_path / "o.exr"))
+    assert bad.exit_code == 2 and "needs one run of #" in bad.output
+    other = tmp_path / "other.toml"
+    other.write_text(_toml(scene).replace("seed = 3", "seed = 5", 1))
+    bad = CliRunner().invoke(main, ["render", str(other), "--cache", str(folder / "cache"), "-o", str(tmp_path / "o.####.exr")])
+    assert bad.exit_code == 1 and "another scene" in bad.output
+    ok = run("-o", str(tmp_path / "o.####.exr"), "--frames", "2", "--resolution", "32x18", "--spp", "1", "--aovs", "none",
+             "--quiet")
+    assert ok.exit_code == 0, ok.output
+    header, channels = exr_reader.read(tmp_path / "o.0002.exr")
+    assert sorted(channels) == ["A", "B", "G", "R"] and header["dataWindow"] == (0, 0, 31, 17)
+    assert not (tmp_path / "o.0001.exr").exists()
