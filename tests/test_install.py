@@ -13,7 +13,8 @@ def test_installed_package_finds_kernels(tmp_path):
                             "--target", str(target), str(ROOT)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-2000:]
     assert (target / "clsway" / "kernels" / "forest.cl").is_file()
-    script = ("import clsway, clsway.runtime as r; rt = r.get_runtime(); rt.kernel('forest', 'forest_place'); "
+    assert (target / "clsway" / "render" / "mitsuba_adapter.py").is_file()  # render/ ships as clsway.render
+    script = ("import clsway, clsway.runtime as r, clsway.render; rt = r.get_runtime(); rt.kernel('forest', 'forest_place'); "
               "print(clsway.__file__); print(r.kernel_dir())")
     env = dict(os.environ, PYTHONPATH=str(target))
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)

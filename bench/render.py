@@ -1,0 +1,62 @@
+"""Render cost on the default scene (issue 5).
+
+    python bench/render.py [--cache out/forest_cache] [--frames 3] [--memory-frames 50] [--json]
+
+1. At 1280x720 and 64 spp: per frame, the scene update (foliage + vertex upload + Mitsuba's BVH
+   rebuild) against the render (beauty + AOV passes), side by side; the update must stay under
+   10% of the render.
+2. Memory (RSS) over --memory-frames frames at 320x180, 4 spp: it must not grow.
+Needs a cache of scenes/forest.toml; without --cache one is simulated into out/bench_render_cache.
+"""
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+import clsway
+from clsway.render import render_sequence
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--cache", default=None)
+    parser.add_argument("--frames", type=int, default=3)
+    parser.add_argument("--memory-frames", type=int, default=50)
+    parser.add_argument("--json", action="store_true")
+    a = parser.parse_args()
+    scene = clsway.load_scene(ROOT / "scenes" / "forest.toml")
+    cache_dir = a.cache or str(ROOT / "out" / "bench_render_cache")
+    need = list(range(1, max(a.frames, a.memory_frames) + 1))
+    try:
+        cache = clsway.open_cache(cache_dir)
+        missing = [f for f in need if f not in cache.frames]
+    except clsway.CacheError:
+        missing = need
+    if missing:
+        clsway.simulate(scene, cache_dir, frames=need, progress=False)
+    quiet = lambda _: None
+    with tempfile.TemporaryDirectory() as tmp:
+        big = render_sequence(scene, cache_dir, f"{tmp}/hd.####.exr", frames=need[:a.frames], spp=64,
+                              resolution=(1280, 720), progress=False, log=quiet)
+        small = render_sequence(scene, cache_dir, f"{tmp}/small.####.exr", frames=need[:a.memory_frames], spp=4,
+                                resolution=(320, 180), progress=False, log=quiet)
+    hd = big.frames[1:] or big.frames  # the first frame pays the JIT compilation
+    update = float(np.median([f["update"] for f in hd]))
+    render = float(np.median([f["beauty"] + f["aov"] for f in hd]))
+    rss = [f["rss_mb"] for f in small.frames]
+    out = {"variant": big.variant, "triangles": big.triangles, "build_seconds": big.build_seconds,
+           "hd_1280x720_64spp": {"update_s": round(update, 3), "render_s": round(render, 3),
+                                 "update_over_render": round(update / render, 4),
+                                 "per_frame": hd},
+           "memory_320x180_4spp": {"frames": len(rss), "rss_mb_first": rss[0], "rss_mb_after_5": rss[min(5, len(rss) - 1)],
+                                   "rss_mb_last": rss[-1], "rss_mb_max": max(rss),
+                                   "growth_after_frame_5_mb": round(rss[-1] - rss[min(5, len(rss) - 1)], 1)}}
+    print(json.dumps(out, indent=None if a.json else 1))
+
+
+if __name__ == "__main__":
+    main()
