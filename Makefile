@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 # PoCL's compiled-kernel cache, inside the checkout so that CI's runs reuse it.
 export POCL_CACHE_DIR ?= $(CURDIR)/.cache/pocl
 
-.PHONY: demo test setup llvm bench clean
+.PHONY: demo test setup llvm oclgrind bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,14 @@ llvm:
 	     && { apt-get install -y -q libllvm19 >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libllvm19 >/dev/null 2>&1; }; } \
 	     || echo "note: libLLVM >= 16 not installed (apt-get install libllvm19): rendering uses Mitsuba's slower scalar variant"; }
 
-setup: $(BIN)/.installed llvm
+# Oclgrind checks every kernel's memory accesses in the test suite (tests/test_oclgrind.py).
+oclgrind:
+	@command -v oclgrind >/dev/null \
+	|| { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	     && { apt-get install -y -q oclgrind >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q oclgrind >/dev/null 2>&1; }; } \
+	     || echo "note: oclgrind not installed (apt-get install oclgrind): the kernel memory checks will be skipped"; }
+
+setup: $(BIN)/.installed llvm oclgrind
 
 # Simulate the default scene, then render it: 48 EXR frames in out/ (a few minutes on 2 cores).
 demo: setup

@@ -57,13 +57,16 @@ def devices():
 @click.option("--frames", default=None, help="Frames to simulate: A, A-B, A-BxS or comma lists (default: the scene's time.frames).")
 @click.option("--device", default=None, help="OpenCL device 'platform[:device]' (index or name part).")
 @click.option("--voxels", is_flag=True, help="Also write voxel particle positions in every frame.")
+@click.option("--checkpoint-every", type=click.IntRange(0), default=24, show_default=True,
+              help="Save the whole state every N frames, so that a rerun after a kill resumes (0: never).")
 @click.option("--quiet", is_flag=True, help="No progress output.")
-def simulate(scene, output, frames, device, voxels, quiet):
-    """Simulate SCENE into a frame cache."""
+def simulate(scene, output, frames, device, voxels, checkpoint_every, quiet):
+    """Simulate SCENE into a frame cache (resumes: rerun the same command after a kill)."""
     from .jobs import simulate as run_simulate
     try:
         frame_list = _frames_option(frames)
-        cache = run_simulate(scene, output, frames=frame_list, device=device, voxels=voxels, progress=not quiet)
+        cache = run_simulate(scene, output, frames=frame_list, device=device, voxels=voxels, progress=not quiet,
+                             checkpoint_every=checkpoint_every)
     except click.BadParameter as exc:
         _fail(f"--frames: {exc.message}", 2)
     except SceneError as exc:

@@ -36,8 +36,14 @@ class DeviceError(RuntimeError):
 
 
 def kernel_dir() -> Path:
-    """The folder holding the ``.cl`` sources: inside the package when installed from a wheel,
-    beside it in a source checkout."""
+    """The folder holding the ``.cl`` sources: ``CLSWAY_KERNEL_DIR`` when set (kernel
+    development, and the test that checks Oclgrind catches a bad access), else inside the
+    package when installed from a wheel, else beside it in a source checkout."""
+    override = os.environ.get("CLSWAY_KERNEL_DIR")
+    if override:
+        if not (Path(override) / "common.h").is_file():
+            raise DeviceError(f"CLSWAY_KERNEL_DIR={override}: no common.h there")
+        return Path(override)
     here = Path(__file__).resolve().parent
     for candidate in (here / "kernels", here.parent / "kernels"):
         if (candidate / "common.h").is_file():
@@ -158,6 +164,10 @@ class Runtime:
         self._kernels: dict[tuple, cl.Kernel] = {}
         self._lock = threading.Lock()
 
+    def memory_limits(self) -> tuple[int, int]:
+        """(global memory, largest single buffer) of the device, in bytes."""
+        return int(self.device.global_mem_size), int(self.device.max_mem_alloc_size)
+
     @property
     def description(self) -> str:
         return f"{self.device.platform.name.strip()} / {self.device.name.strip()}"
@@ -205,6 +215,12 @@ class Runtime:
         if nbytes:
             cl.enqueue_copy(self.queue, out, buffer, byte_count=int(nbytes))
         return out
+
+    def to_device_into(self, array: np.ndarray, buffer: cl.Buffer) -> None:
+        """Overwrite the start of an existing device buffer with ``array`` (blocking)."""
+        array = np.ascontiguousarray(array)
+        if array.nbytes:
+            cl.enqueue_copy(self.queue, buffer, array, is_blocking=True)
 
     def to_host(self, buffer: cl.Buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)

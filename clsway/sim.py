@@ -18,8 +18,8 @@ import numpy as np
 from . import ops
 from .forest import Forest, build_forest
 from .lattice import Lattice, build_lattice, gust_grid
-from .noise import NoiseBank
-from .runtime import Runtime, get_runtime
+from .noise import NoiseBank, design
+from .runtime import DeviceError, Runtime, get_runtime
 from .scene import Scene
 from .topology import Frame, Topology
 from .wind import WindField, plan_winds
@@ -100,6 +100,14 @@ class Simulation:
         self.lattices: list[Lattice] = [build_lattice(t, scene.lattice.voxel_size, scene.lattice.shell, scene.lattice.fill)
                                         for t in self.forest.templates]
         t2 = time.perf_counter()
+        self.tree_scale = self.forest.tree_scale.astype(np.float32)
+        self.tree_h = np.array([self.lattices[k].h for k in self.forest.tree_template], np.float32) * self.tree_scale
+        self.wind_plan = None
+        if scene.wind:
+            lo, hi = self._tree_boxes()
+            self.wind_plan = plan_winds(scene.wind, scene.dt, scene.time.substeps, round(scene.time.preroll / scene.dt),
+                                        lo, hi, self.tree_h, str(scene.source) if scene.source else "<python scene>")
+        self.memory_estimate = self._check_memory()
         self._build_model()
         self._build_state()
         self.topology = self._build_topology()
@@ -121,8 +129,6 @@ class Simulation:
         self.particle_count = self.particles.count
         self.leaf_vertex_count = self.leaf_vertices.count
         self.branch_vertex_count = self.branch_vertices.count
-        self.tree_scale = f.tree_scale.astype(np.float32)
-        self.tree_h = np.array([lat[k].h for k in f.tree_template], np.float32) * self.tree_scale
         d = {}
         d["transform"] = f.tree_transform
         d["tree_scale"], d["tree_h"] = self.tree_scale, self.tree_h
@@ -158,12 +164,6 @@ class Simulation:
         d["spring_start"] = _concat_csr([s[0] for s in springs])
         d["spring_other"] = cat([s[1] for s in springs], np.int32)
         d["spring_weight"] = cat([s[2] for s in springs], np.float32)
-        self.wind_plan = None
-        if self.scene.wind:
-            lo, hi = self._tree_boxes()
-            s = self.scene
-            self.wind_plan = plan_winds(s.wind, s.dt, s.time.substeps, round(s.time.preroll / s.dt), lo, hi,
-                                        self.tree_h, str(s.source) if s.source else "<python scene>")
         self.model = d  # every static array, on the host first (the references are fed these in tests)
         self.dev = {k: rt.to_device(v) for k, v in d.items()}
         self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
@@ -173,6 +173,35 @@ class Simulation:
         self.leaf_rest = self._place("leaf_vertices", [t.leaf_vertex_rest for t in tpl])
         self.bone_rest_head = self._place("bones", [t.bone_head for t in tpl])
         self.bone_rest_tail = self._place("bones", [t.bone_tail for t in tpl])
+
+    def _check_memory(self) -> dict:
+        """Estimate the device memory the scene needs before allocating any of it, and refuse
+        (DeviceError, with the numbers and what to reduce) when it will not fit."""
+        f, s = self.forest, self.scene
+        P = sum(self.lattices[k].particle_count for k in f.tree_template)
+        N = sum(f.templates[k].leaf_vertex_rest.shape[0] for k in f.tree_template)
+        V = sum(f.templates[k].branch_vertex_rest.shape[0] for k in f.tree_template)
+        B = sum(f.templates[k].bone_count for k in f.tree_template)
+        sections = design(s.noise.beta, s.dt, s.noise.f_min, s.noise_f_max).sections
+        parts = {
+            "voxel particles": P * (7 * 12 + 4 + 4),                 # pos, vel (x2), accel, F_big, rest; tree, key
+            "noise": P * (12 * (sections + 1) + 12) * (2 if s.noise.gust_amplitude > 0 else 1),
+            "leaves": N * (5 * 12 + 4),
+            "branches": V * 24 + B * (12 * 6 + 16 + 48 * 2),
+        }
+        if self.wind_plan is not None:  # per slot: birth, pos, dir, vel, speed0, arc, cell, entry; per cell: count, start
+            parts["wind"] = self.wind_plan.slot_count * 56 + self.wind_plan.cell_count * 8
+        total = sum(parts.values())
+        limit, largest = self.rt.memory_limits()
+        biggest = P * 12 * (sections + 1)  # the noise state is the largest single buffer
+        gib = lambda b: f"{b / 2**30:.2f} GiB"
+        if total > 0.9 * limit or biggest > largest:
+            detail = ", ".join(f"{k} {gib(v)}" for k, v in parts.items())
+            raise DeviceError(f"this scene needs about {gib(total)} of device memory ({detail}; largest buffer "
+                              f"{gib(biggest)}), but {self.rt.description} has {gib(limit)} (largest buffer "
+                              f"{gib(largest)}): lower forest.count, raise lattice.voxel_size, or choose a bigger "
+                              "device with --device")
+        return {k: int(v) for k, v in parts.items()} | {"total": int(total), "device": int(limit)}
 
     def _tree_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """World axis-aligned box (T,3) lo, hi of every tree's lattice."""
@@ -231,6 +260,49 @@ class Simulation:
         if self.wind_plan:
             self.wind = WindField(rt, self.wind_plan, s.wind, s.scene.seed, s.dt)
             self.wind.warm_up()
+
+    # Checkpoints -------------------------------------------------------------------------
+    def _state_buffers(self) -> dict:
+        """Every device buffer that carries state from one step to the next (and the few that a
+        step overwrites, so that a restored run is bit-identical without reasoning about which)."""
+        P, B, N, L = self.particle_count, self.bones.count, self.leaf_vertex_count, self.leaves.count
+        f4, i4 = np.float32, np.int32
+        out = {"particle_pos": (self.particle_pos[0], (P, 3), f4), "particle_vel": (self.particle_vel[0], (P, 3), f4),
+               "particle_accel": (self.particle_accel, (P, 3), f4), "force_big": (self.force_big, (P, 3), f4),
+               "noise_state": (self.noise.d_state, (self.noise.count * 3 * (self.noise.filter.sections + 1),), f4),
+               "tip_pos": (self.tip_pos, (B, 3), f4), "tip_vel": (self.tip_vel, (B, 3), f4),
+               "tip_target": (self.tip_target, (B, 3), f4), "tip_home": (self.tip_home, (B, 3), f4),
+               "bone_head": (self.bone_head, (B, 3), f4), "bone_matrix_prev": (self.bone_matrix[0], (B, 12), f4),
+               "bone_matrix": (self.bone_matrix[1], (B, 12), f4), "branch_pos": (self.branch_pos, (self.branch_vertex_count, 3), f4),
+               "leaf_pos": (self.leaf_pos[0], (N, 3), f4), "leaf_vel": (self.leaf_vel[0], (N, 3), f4),
+               "leaf_driver": (self.leaf_driver, (max(L, 1),), i4), "leaf_drive": (self.leaf_drive, (L, 3), f4)}
+        if self.gust is not None:
+            out["gust_state"] = (self.gust.d_state, (self.gust.count * 3 * (self.gust.filter.sections + 1),), f4)
+        if self.wind is not None:
+            w, n = self.wind, self.wind.plan.slot_count
+            out.update(wind_birth=(w.birth, (max(n, 1),), i4), wind_pos=(w.pos, (n, 3), f4), wind_dir=(w.dir, (n, 3), f4),
+                       wind_speed0=(w.speed0, (n,), f4), wind_arc=(w.arc, (n,), f4), wind_vel=(w.vel, (n, 3), f4),
+                       wind_unborn=(w.unborn, (len(w.plan.segments) * 2,), i4))
+        return out
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """The whole simulation state at the current frame, as host arrays (see :meth:`restore`)."""
+        arrays = {name: self.rt.to_host(buf, shape, dtype) for name, (buf, shape, dtype) in self._state_buffers().items()}
+        arrays["counters"] = np.array([self.step_count, self.frame_time], np.int64)
+        return arrays
+
+    def restore(self, arrays: dict) -> None:
+        """Continue from a :meth:`checkpoint` of the same scene: the run goes on bit for bit."""
+        for name, (buf, shape, dtype) in self._state_buffers().items():
+            if name not in arrays:
+                raise ValueError(f"checkpoint has no {name!r}")
+            a = np.ascontiguousarray(arrays[name], dtype)
+            if a.shape != tuple(shape):
+                raise ValueError(f"checkpoint {name!r} has shape {a.shape}, this scene needs {tuple(shape)}")
+            if a.nbytes:
+                self.rt.to_device_into(a, buf)
+        self.rt.queue.finish()
+        self.step_count, self.frame_time = (int(x) for x in arrays["counters"])
 
     # Stepping ---------------------------------------------------------------------------
     def step(self) -> None:
@@ -404,6 +476,7 @@ class Simulation:
             "dt": self.scene.dt,
             "leaf_substeps": self.leaf_substeps,
             "winds": self._wind_stats(),
+            "device_memory_estimate": self.memory_estimate,
         }
 
     def _wind_stats(self) -> list[dict]:

@@ -64,3 +64,14 @@ def test_inf_in_the_cli_exits_1_with_the_message(tmp_path):
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 1, r.stderr
     assert "stage 'leaves'" in r.stderr and "earlier frames are kept" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_scene_too_big_for_the_device_is_refused_before_allocating(monkeypatch):
+    from clsway.runtime import DeviceError, Runtime
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")]).validate()
+    sim = clsway.Simulation(scene)
+    need = sim.stats["device_memory_estimate"]["total"]
+    assert need > 10 * 2**20
+    monkeypatch.setattr(Runtime, "memory_limits", lambda self: (need // 2, need))
+    with pytest.raises(DeviceError, match=r"needs about .* GiB of device memory .* lower forest.count"):
+        clsway.Simulation(scene)

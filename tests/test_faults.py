@@ -1,0 +1,106 @@
+"""Faults a farm job meets (issue 7): each gives one clear message, a non-zero exit, and leaves
+earlier output intact."""
+import errno
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import clsway
+from clsway.cli import main
+
+SMALL = """
+[scene]
+name = "faults"
+seed = 2
+[time]
+preroll = 0.05
+frames = "1-3"
+[trees]
+preset = "conifer"
+"""
+
+
+def _cli(*args):
+    return CliRunner().invoke(main, list(args))
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SMALL)
+    return path
+
+
+def test_output_under_a_file_exits_1_naming_it(scene_file, tmp_path):
+    blocker = tmp_path / "plain_file"
+    blocker.write_text("x")
+    result = _cli("simulate", str(scene_file), "-o", str(blocker / "cache"), "--quiet")
+    assert result.exit_code == 1 and str(blocker) in result.output and "Traceback" not in result.output
+
+
+def test_a_full_disk_stops_cleanly_and_keeps_the_frames_written(scene_file, tmp_path, monkeypatch):
+    out = tmp_path / "cache"
+    assert _cli("simulate", str(scene_file), "-o", str(out), "--frames", "1-2", "--quiet").exit_code == 0
+    before = {p.name: p.read_bytes() for p in (out / "frames").iterdir()}
+    import clsway.cache as cache_module
+    real = cache_module.atomic_write_bytes
+
+    def full(path, data):
+        if "frame.0003" in str(path):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, data)
+    monkeypatch.setattr(cache_module, "atomic_write_bytes", full)
+    result = _cli("simulate", str(scene_file), "-o", str(out), "--quiet")
+    assert result.exit_code == 1 and "No space left on device" in result.output and "frame.0003" in result.output
+    assert {p.name: p.read_bytes() for p in (out / "frames").iterdir()} == before
+    assert json.loads((out / "manifest.json").read_text())["frames"] == [1, 2]
+    assert not [p for p in out.rglob(".*") if p.is_file()]
+
+
+def test_a_cache_from_another_version_is_refused(scene_file, tmp_path):
+    out = tmp_path / "cache"
+    assert _cli("simulate", str(scene_file), "-o", str(out), "--frames", "1", "--quiet").exit_code == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["version"] = 1
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    result = _cli("simulate", str(scene_file), "-o", str(out), "--quiet")
+    assert result.exit_code == 1 and "cache format version 1" in result.output
+    with pytest.raises(clsway.CacheError, match="version 1"):
+        clsway.open_cache(out)
+
+
+def test_an_empty_forest_and_a_bad_path_exit_2(tmp_path):
+    for text, message in [("[forest]\ncount = 0\n", "forest.count: must be >= 1"),
+                          ("[[wind]]\npoints = [[1, 2, 3]]\n", "wind[0].points: a wind path needs at least 2 points"),
+                          ("[[wind]]\npoints = [[1, 2, 3], [1, 2, 3]]\n", "zero length"),
+                          ("[noise]\namplitude = nan\n", "noise.amplitude: must be a finite number"),
+                          ("[time\n", "invalid TOML")]:
+        path = tmp_path / "bad.toml"
+        path.write_text(text)
+        result = _cli("simulate", str(path), "-o", str(tmp_path / "out"), "--quiet")
+        assert result.exit_code == 2 and message in result.output, (text, result.output)
+        assert not (tmp_path / "out").exists()
+
+
+def test_the_watchdog_keeps_every_good_frame(scene_file, tmp_path):
+    """A NaN that appears at frame 3 stops the run there; frames 1-2 are in the cache, whole."""
+    out = tmp_path / "cache"
+    import clsway.sim as sim_module
+    real = sim_module.Simulation._frame
+
+    def poisoned(self, index, voxels, seconds):
+        if index == 3:
+            bad = np.full((self.leaf_vertex_count, 3), np.nan, np.float32)
+            self.rt.to_device_into(bad, self.leaf_pos[0])
+        return real(self, index, voxels, seconds)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(sim_module.Simulation, "_frame", poisoned)
+    try:
+        result = _cli("simulate", str(scene_file), "-o", str(out), "--quiet")
+    finally:
+        mp.undo()
+    assert result.exit_code == 1 and "frame 3" in result.output and "leaves" in result.output
+    cache = clsway.open_cache(out)
+    assert cache.frames == [1, 2] and np.isfinite(cache.frame(2).leaf_positions).all()

@@ -1,0 +1,88 @@
+"""Resume after kill -9 (issue 7): the rerun continues from the newest checkpoint and the cache
+ends bit-identical to an uninterrupted run on the same device."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import clsway
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENE = """
+[scene]
+name = "resume"
+seed = 9
+[time]
+preroll = 0.1
+frames = "1-40"
+[trees]
+preset = "conifer"
+[noise]
+gust_amplitude = 1.0
+[[wind]]
+points = [[-12, 5, 0], [12, 5, 0]]
+[[wind.stages]]
+births = 40
+lifetime = 4.0
+[[wind.stages]]
+births = 2
+split_age = 0.3
+lifetime = 1.0
+"""
+
+
+def _cmd(scene, out):
+    return [sys.executable, "-m", "clsway", "simulate", str(scene), "-o", str(out), "--checkpoint-every", "4", "--quiet"]
+
+
+def _frames(out):
+    try:
+        return json.loads((out / "manifest.json").read_text())["frames"]
+    except (OSError, ValueError, KeyError):
+        return []
+
+
+def test_kill_9_then_rerun_gives_the_same_cache(tmp_path):
+    scene = tmp_path / "resume.toml"
+    scene.write_text(SCENE)
+    env = dict(os.environ)
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert subprocess.run(_cmd(scene, whole), env=env, timeout=600).returncode == 0
+    proc = subprocess.Popen(_cmd(scene, killed), env=env)
+    deadline = time.time() + 300
+    while len(_frames(killed)) < 10 and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    written = _frames(killed)
+    assert 10 <= len(written) < 40, f"the kill landed outside the run ({len(written)} frames)"
+    assert list((killed / "checkpoints").glob("state.*.npz"))
+    assert subprocess.run(_cmd(scene, killed), env=env, timeout=600).returncode == 0
+    a, b = clsway.open_cache(whole), clsway.open_cache(killed)
+    assert a.frames == b.frames == list(range(1, 41))
+    for f in a.frames:
+        fa, fb = a.frame(f), b.frame(f)
+        for name in ("leaf_positions", "branch_positions", "wind_positions", "particle_wind_force"):
+            assert np.array_equal(getattr(fa, name), getattr(fb, name)), (f, name)
+    assert not [p for p in killed.rglob(".*") if p.is_file()]  # no temporary file survived
+
+
+def test_checkpoint_restore_continues_bit_for_bit(tmp_path):
+    scene = tmp_path / "resume.toml"
+    scene.write_text(SCENE)
+    s = clsway.load_scene(scene)
+    one = clsway.Simulation(s)
+    frames = [f.leaf_positions.copy() for f in one.run(range(1, 7))]
+    two = clsway.Simulation(s)
+    list(two.run(range(1, 4)))
+    saved = two.checkpoint()
+    three = clsway.Simulation(s)
+    three.restore(saved)
+    again = [f.leaf_positions.copy() for f in three.run(range(4, 7))]
+    for x, y in zip(frames[3:], again):
+        assert np.array_equal(x, y)
