@@ -4,7 +4,8 @@ Layout::
 
     DIR/manifest.json         format, version, scene hash, counts, frames written
     DIR/topology.npz          static topology, written once
-    DIR/frames/frame.0001.npz leaf_positions, branch_positions, stats[, voxel_positions][, wind_*]
+    DIR/frames/frame.0001.npz leaf/branch positions as int16 offsets from rest + quantum, stats,
+                              [voxel_positions], [wind particles], [sparse per-particle wind force]
 
 Every file is written atomically (a temporary file in the same folder, fsync, rename), so a
 killed run leaves either the old file or the new one, never half of one.
@@ -23,7 +24,22 @@ from . import __version__
 from .topology import Frame, Topology
 
 FORMAT = "clsway-cache"
-FORMAT_VERSION = 2  # 2: wind arrays in frames, vertex particles in the topology
+FORMAT_VERSION = 3  # 2: wind arrays in frames, vertex particles in the topology; 3: encoded positions
+QUANTUM_STEPS = 32767  # int16 offsets: the largest offset of an array and frame maps to +-32767
+
+
+def encode_positions(positions: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions as int16 offsets from the rest pose and a per-array quantum (m): 6 bytes a
+    vertex instead of 12; the error is at most half a quantum (max offset / 65534: 15 um for
+    offsets up to 1 m), plus float32 rounding of the sum."""
+    offset = positions.astype(np.float64) - rest
+    largest = float(np.abs(offset).max(initial=0.0))
+    quantum = largest / QUANTUM_STEPS if largest > 0 else 1.0
+    return np.rint(offset / quantum).astype(np.int16), np.array(quantum, np.float64)
+
+
+def decode_positions(q: np.ndarray, quantum, rest: np.ndarray) -> np.ndarray:
+    return (rest.astype(np.float64) + q.astype(np.float64) * float(quantum)).astype(np.float32)
 
 
 class CacheError(RuntimeError):
@@ -86,13 +102,15 @@ class CacheWriter:
             self.manifest = old
         else:
             self.manifest = {"format": FORMAT, "version": FORMAT_VERSION, "clsway": __version__,
-                             "scene_hash": scene_hash, "scene_name": scene_name, "frames": [], **info}
+                             "scene_hash": scene_hash, "scene_name": scene_name, "frames": [],
+                             "encoding": "positions: int16 offsets from the rest pose x per-array quantum (m)", **info}
         try:
             (self.dir / "frames").mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise CacheError(f"{self.dir}: cannot create the cache folder: {exc}") from None
 
     def write_topology(self, topology: Topology) -> None:
+        self._rest = {"leaf": topology.leaf_rest_positions, "branch": topology.branch_rest_positions}
         path = self.dir / "topology.npz"
         if path.exists() and self.manifest.get("topology_written"):
             return
@@ -101,11 +119,20 @@ class CacheWriter:
         self._write_manifest()
 
     def write_frame(self, frame: Frame) -> None:
-        arrays = {"leaf_positions": frame.leaf_positions, "branch_positions": frame.branch_positions,
-                  "stats": np.frombuffer(json.dumps(frame.stats).encode(), np.uint8)}
-        for name in ("voxel_positions",) + Frame.WIND_ARRAYS:
+        """Positions go in as int16 offsets from the rest pose (see ``encode_positions``); the
+        per-particle wind force only where it is not zero. Needs ``write_topology`` first."""
+        arrays = {"stats": np.frombuffer(json.dumps(frame.stats).encode(), np.uint8)}
+        for name in ("leaf", "branch"):
+            arrays[f"{name}_offset"], arrays[f"{name}_quantum"] = encode_positions(
+                getattr(frame, f"{name}_positions"), self._rest[name])
+        for name in ("voxel_positions", "wind_positions", "wind_stage", "wind_speed"):
             if getattr(frame, name) is not None:
                 arrays[name] = getattr(frame, name)
+        if frame.particle_wind_force is not None:
+            force = frame.particle_wind_force
+            hit = np.flatnonzero(force)
+            arrays["wind_force_count"] = np.array(len(force), np.int64)
+            arrays["wind_force_index"], arrays["wind_force_value"] = hit.astype(np.int32), force[hit].astype(np.float32)
         self._write(self.dir / "frames" / frame_name(frame.index), _npz_bytes(arrays))
         frames = set(self.manifest["frames"])
         frames.add(int(frame.index))
@@ -163,8 +190,14 @@ class Cache:
         path = self.dir / "frames" / frame_name(int(index))
         try:
             with np.load(path) as z:
-                optional = {k: z[k] for k in ("voxel_positions",) + Frame.WIND_ARRAYS if k in z.files}
-                return Frame(int(index), z["leaf_positions"], z["branch_positions"],
+                top = self.topology
+                optional = {k: z[k] for k in ("voxel_positions", "wind_positions", "wind_stage", "wind_speed") if k in z.files}
+                if "wind_force_index" in z.files:
+                    force = np.zeros(int(z["wind_force_count"]), np.float32)
+                    force[z["wind_force_index"]] = z["wind_force_value"]
+                    optional["particle_wind_force"] = force
+                return Frame(int(index), decode_positions(z["leaf_offset"], z["leaf_quantum"], top.leaf_rest_positions),
+                             decode_positions(z["branch_offset"], z["branch_quantum"], top.branch_rest_positions),
                              json.loads(z["stats"].tobytes().decode()), **optional)
         except FileNotFoundError:
             raise CacheError(f"{path}: frame {index} is not in this cache (frames: {_short(self.frames)})") from None

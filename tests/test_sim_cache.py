@@ -79,16 +79,19 @@ def test_cache_round_trip(small_scene, tmp_path):
         np.testing.assert_array_equal(getattr(reopened.topology, name), array, err_msg=name)
     f = reopened.frame(2)
     assert f.index == 2 and f.leaf_positions.dtype == np.float32
-    # Same scene, same device: a fresh run gives the cached frame bit for bit.
+    # Same scene, same device: a fresh run gives the cached frame, to the encoding's half quantum.
     fresh = list(clsway.Simulation(small_scene).run([1, 2]))[-1]
-    np.testing.assert_array_equal(f.leaf_positions, fresh.leaf_positions)
-    np.testing.assert_array_equal(f.branch_positions, fresh.branch_positions)
+    for name, rest in (("leaf_positions", sim_topo.leaf_rest_positions), ("branch_positions", sim_topo.branch_rest_positions)):
+        exact = getattr(fresh, name)
+        bound = np.abs(exact.astype(np.float64) - rest).max() / 32767 / 2 + 1e-5
+        assert np.abs(getattr(f, name).astype(np.float64) - exact).max() <= bound, name
     assert f.stats["step"] == round(small_scene.time.preroll / small_scene.dt) + 8
     with pytest.raises(clsway.CacheError, match="frame 9 is not in this cache"):
         reopened.frame(9)
     # Frame 3 is frame 3 whatever range a farm machine is given.
     alone = next(clsway.Simulation(small_scene).run([3]))
-    np.testing.assert_array_equal(alone.leaf_positions, reopened.frame(3).leaf_positions)
+    again = clsway.cache.encode_positions(alone.leaf_positions, sim_topo.leaf_rest_positions)
+    np.testing.assert_array_equal(again[0], np.load(out / "frames" / "frame.0003.npz")["leaf_offset"])
     # Static topology is written once: a second run over more frames does not rewrite it.
     stamp = (out / "topology.npz").stat().st_mtime_ns
     clsway.simulate(small_scene, out, frames="4", progress=False)
@@ -127,3 +130,17 @@ def test_manifest_is_valid_json_after_every_frame(small_scene, tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["format"] == "clsway-cache" and manifest["frames"] == [1, 2]
     assert manifest["scene_hash"] == small_scene.hash()
+
+
+def test_position_encoding_error_and_size():
+    from clsway.cache import decode_positions, encode_positions
+    rng = np.random.default_rng(0)
+    rest = rng.uniform(-60, 60, (10000, 3)).astype(np.float32)
+    moved = (rest + rng.normal(0, 0.3, rest.shape)).astype(np.float32)
+    q, quantum = encode_positions(moved, rest)
+    assert q.dtype == np.int16 and q.nbytes == moved.nbytes // 2
+    back = decode_positions(q, quantum, rest)
+    err = np.abs(back.astype(np.float64) - moved).max()
+    assert err <= float(quantum) / 2 + 8e-6 and err < 5e-5  # metres: well under a tenth of a millimetre
+    still = decode_positions(*encode_positions(rest, rest), rest)
+    np.testing.assert_array_equal(still, rest)  # at rest: exact

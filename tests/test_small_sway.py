@@ -81,13 +81,18 @@ def test_leaves_keep_their_shape_in_improved(run):
 
 def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
     """No work-item reads what another writes in the same launch: same scene, same bits, whatever
-    the local size (and gusts on, so every stage runs)."""
+    the local size (gusts and wind on, so every stage runs; the wind's bins fill in atomics'
+    order, which the fixed-point gather makes irrelevant)."""
+    wind = clsway.WindSpec(points=[(-10, 5, 0), (10, 5, 0)],
+                           stages=[clsway.WindStageSpec(births=80, lifetime=3.0), clsway.WindStageSpec(births=2, split_age=0.2, lifetime=1.0)])
     scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0),
-                         noise=clsway.NoiseSpec(gust_amplitude=2.0)).validate()
+                         noise=clsway.NoiseSpec(gust_amplitude=2.0), wind=[wind]).validate()
 
     def frames():
         sim = clsway.Simulation(scene)
-        return [(f.leaf_positions.copy(), f.branch_positions.copy()) for f in sim.run([1, 2, 3])]
+        out = [(f.leaf_positions.copy(), f.branch_positions.copy(), f.stats["wind_hit_particles"]) for f in sim.run([1, 2, 3])]
+        assert out[-1][2] > 0  # the wind reaches the tree
+        return [o[:2] for o in out]
 
     a, b = frames(), frames()
     from clsway.runtime import Runtime
