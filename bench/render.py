@@ -35,6 +35,9 @@ def main():
         cache = clsway.open_cache(cache_dir)
         missing = [f for f in need if f not in cache.frames]
     except clsway.CacheError:
+        if a.cache is None:  # our own scratch cache, from an older format or scene: start again
+            import shutil
+            shutil.rmtree(cache_dir, ignore_errors=True)
         missing = need
     if missing:
         clsway.simulate(scene, cache_dir, frames=need, progress=False)

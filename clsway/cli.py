@@ -262,6 +262,42 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
 
 
 @main.command()
+@click.argument("scene", type=click.Path(dir_okay=False), default=None, required=False)
+@click.option("--trees", default="1", help="Comma list of tree counts, e.g. 1,10,50,200 (same density as the scene).")
+@click.option("--steps", type=click.IntRange(1), default=8, show_default=True, help="Timed steps per count.")
+@click.option("--no-numpy", is_flag=True, help="Skip the NumPy reference (it runs at the first count only).")
+@click.option("--device", default=None, help="OpenCL device 'platform[:device]'.")
+@click.option("--json", "as_json", is_flag=True, help="Print the results as one JSON object.")
+def bench(scene, trees, steps, no_numpy, device, as_json):
+    """Time every simulation stage on the device, side by side with NumPy (default scene:
+    scenes/paper_forest.toml next to the package, else the built-in defaults)."""
+    import json
+    from pathlib import Path
+
+    from . import bench as benchmark
+    from .scene import Scene, load_scene
+    try:
+        counts = [int(x) for x in trees.split(",") if x.strip()]
+        if not counts or min(counts) < 1:
+            raise ValueError
+    except ValueError:
+        _fail(f"--trees: a comma list of positive counts, got {trees!r}", 2)
+    try:
+        if scene is None:
+            default = Path(__file__).resolve().parent.parent / "scenes" / "paper_forest.toml"
+            scene_obj = load_scene(default) if default.is_file() else Scene().validate()
+        else:
+            scene_obj = load_scene(scene)
+        log = None if as_json else (lambda entry: click.echo(f"... {entry['trees']} trees done", err=True))
+        results = benchmark.run(scene_obj, counts, steps=steps, numpy=not no_numpy, device=device, log=log)
+    except SceneError as exc:
+        _fail(str(exc), 2)
+    except DeviceError as exc:
+        _fail(str(exc), 1)
+    click.echo(json.dumps(results) if as_json else benchmark.format_table(results))
+
+
+@main.command()
 def keys():
     """Print the reference of every scene key (Markdown)."""
     click.echo(reference_markdown())

@@ -137,3 +137,7 @@ def collide_gather(rt: Runtime, count, winds, space_lo, space_inv_edge, space_di
     rt.launch(rt.kernel("collide", "collide_gather"), count, np.int32(winds), space_lo, space_inv_edge, space_dims,
               space_cell_start, wind_radius, wind_coupling, cell_start, cell_entry, wind_pos, wind_vel, particle_tree,
               tree_h, particle_pos, particle_vel, force_big)
+
+
+def bench_copy(rt: Runtime, count, src, dst) -> None:
+    rt.launch(rt.kernel("bench", "bench_copy"), count, src, dst, local_size=256)

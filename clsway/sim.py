@@ -117,6 +117,7 @@ class Simulation:
                                        "upload": round(t3 - t2, 3), "total": round(t3 - t0, 3)}
         self.step_count = 0
         self.frame_time = 0  # the frame number the state is at
+        self.stage_seconds: dict[str, float] | None = None  # set to {} to time each stage (clsway bench)
 
     # Model: never changes ---------------------------------------------------------------
     def _build_model(self) -> None:
@@ -305,20 +306,34 @@ class Simulation:
         self.step_count, self.frame_time = (int(x) for x in arrays["counters"])
 
     # Stepping ---------------------------------------------------------------------------
+    def _mark(self, stage: str) -> None:
+        """With stage timing on, wait for the device and charge the time since the last mark to ``stage``."""
+        if self.stage_seconds is None:
+            return
+        self.rt.queue.finish()
+        now = time.perf_counter()
+        self.stage_seconds[stage] = self.stage_seconds.get(stage, 0.0) + now - self._mark_time
+        self._mark_time = now
+
     def step(self) -> None:
         """One simulation step, SPEC §7."""
         s, d, rt, dt = self.scene, self.dev, self.rt, self.scene.dt
         paper = self.paper
         P = self.particles
+        if self.stage_seconds is not None:
+            self.rt.queue.finish()
+            self._mark_time = time.perf_counter()
         # noise (F_small's random part)
         self.noise.advance(self.step_count)
         if self.gust is not None:
             self.gust.advance(self.step_count)
+        self._mark("noise_advance")
         # wind: birth / split / advance / age / die; bin into collision cells; F_big gather
         if self.wind is not None:
             self.wind.emit_and_advance(self.step_count)
+            self._mark("wind_emit_advance")
             self.wind.collide(P.count, d["particles.tree"], d["tree_h"], self.particle_pos[0], self.particle_vel[0],
-                              self.force_big)
+                              self.force_big, mark=self._mark)
         # F_vp = F_big + F_small (noise + inter-particle + tether): integrate voxel particles, a_vp recorded
         ops.lattice_integrate(rt, P.count, dt, s.lattice.k_link, 0.0 if paper else s.lattice.k_tether,
                               s.lattice.damping, s.noise.amplitude, s.noise.gust_amplitude, d["particles.tree"],
@@ -329,6 +344,7 @@ class Simulation:
                               self.particle_accel)
         self.particle_pos.reverse()
         self.particle_vel.reverse()
+        self._mark("lattice_integrate")
         # effectors: F = a/R, integrate; IK over each tree's bones, then SSD skinning
         r_min = 0.0 if paper else s.leaves.r_min
         ops.branches_drive(rt, self.bones.count, dt, r_min, s.bones.damping, d["bones.tree"], d["bones.start"],
@@ -336,19 +352,23 @@ class Simulation:
                            d["tip_particle"], d["tip_R"], self.particle_accel, self.particle_pos[0],
                            self.particle_rest, self.bone_rest_tail, self.tip_pos, self.tip_vel, self.tip_target,
                            self.tip_home)
+        self._mark("branches_drive")
         self.bone_matrix.reverse()
         ops.branches_solve(rt, self.forest.tree_count, dt, 0.0 if paper else s.bones.return_rate, 0 if paper else 1,
                            d["bones.start"], d["bones.template_start"], d["bone_parent"], self.bone_rest_head,
                            self.bone_rest_tail, self.tip_home, self.tip_target, self.bone_sum, self.tip_pos, self.tip_vel,
                            self.bone_head, self.bone_matrix[1])
+        self._mark("branches_solve")
         ops.branches_skin(rt, self.branch_vertex_count, d["branch_vertices.tree"], d["branch_vertices.start"],
                           d["branch_vertices.template_start"], d["bones.start"], d["skin_bones"], d["skin_weights"],
                           self.bone_matrix[1], self.branch_rest, self.branch_pos)
+        self._mark("branches_skin")
         # leaves: driver (steps 1-2), springs + drive + petiole tie (step 3), integrate
         ops.leaves_drive(rt, self.leaves.count, r_min, d["leaves.tree"], d["leaves.start"], d["leaves.template_start"],
                          d["leaf_vertex_start"], d["leaf_vertices.start"], d["leaf_vertices.template_start"],
                          d["vertex_particle"], d["vertex_R"], d["particles.start"], d["tree_scale"], d["tree_h"],
                          self.particle_accel, self.leaf_driver, self.leaf_drive)
+        self._mark("leaves_drive")
         n = self.leaf_substeps
         lv = s.leaves
         for k in range(n):
@@ -362,6 +382,7 @@ class Simulation:
                                  self.leaf_pos[0], self.leaf_vel[0], self.leaf_pos[1], self.leaf_vel[1])
             self.leaf_pos.reverse()
             self.leaf_vel.reverse()
+        self._mark("leaves_integrate")
         self.step_count += 1
 
     def run(self, frames, voxels: bool = False):

@@ -337,7 +337,9 @@ class WindField:
                          d["segment_life"], d["slot_segment"], d["path_start"], d["path_spacing"], d["path_tangent"],
                          self.birth, self.pos, self.dir, self.speed0, self.arc, self.vel)
 
-    def collide(self, particle_count, particle_tree, tree_h, particle_pos, particle_vel, force_big) -> None:
+    def collide(self, particle_count, particle_tree, tree_h, particle_pos, particle_vel, force_big, mark=None) -> None:
+        """Bin the live wind particles, then gather F_big for every voxel particle; ``mark(stage)``
+        (optional) is called after each part (stage timing)."""
         rt, d, p = self.rt, self.dev, self.plan
         N, C = p.slot_count, p.cell_count
         ops.collide_count(rt, N, d["slot_wind"], d["space_lo"], d["space_inv_edge"], d["space_dims"],
@@ -345,9 +347,13 @@ class WindField:
         ops.collide_scan_blocks(rt, self.blocks, C, self.block_size, self.cell_count, self.block_sum)
         ops.collide_scan_cells(rt, self.blocks, C, self.block_size, self.cell_count, self.block_sum, self.cell_start)
         ops.collide_scatter(rt, N, self.cell, self.cell_start, self.cell_count, self.cell_entry)
+        if mark:
+            mark("collide_bin")
         ops.collide_gather(rt, particle_count, len(self.specs), d["space_lo"], d["space_inv_edge"], d["space_dims"],
                            d["space_cell_start"], d["radius"], d["coupling"], self.cell_start, self.cell_entry,
                            self.pos, self.vel, particle_tree, tree_h, particle_pos, particle_vel, force_big)
+        if mark:
+            mark("collide_gather")
 
     def state(self) -> dict:
         """Host copies of the pool's state buffers (tests, checkpoints)."""

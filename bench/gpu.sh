@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# GPU readiness (issue 6): on a machine with an NVIDIA GPU and no network, find the GPU's OpenCL
+# platform, run the test suite and the benchmark on it, and print one summary table.
+#
+#     bash bench/gpu.sh [--trees 1,10,50,200]
+#
+# Needs the project installed (make setup, or .venv carried over). pyopencl's wheel brings its
+# own ICD loader, which reads OCL_ICD_VENDORS: when /etc/OpenCL/vendors has no NVIDIA entry,
+# this script writes one into a temporary folder pointing at libnvidia-opencl.so.1.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+TREES="1,10,50"
+[ "${1:-}" = "--trees" ] && TREES="$2"
+PY="${PYTHON:-.venv/bin/python}"
+[ -x "$PY" ] || PY=python3
+export POCL_CACHE_DIR="${POCL_CACHE_DIR:-$PWD/.cache/pocl}"
+OUT="${OUT:-$PWD/out/gpu}"
+mkdir -p "$OUT"
+
+if ! ls /etc/OpenCL/vendors/*nvidia* >/dev/null 2>&1; then
+  lib=$(ldconfig -p 2>/dev/null | awk '/libnvidia-opencl\.so\.1/{print $NF; exit}')
+  [ -z "$lib" ] && lib=$(ls /usr/lib/x86_64-linux-gnu/libnvidia-opencl.so.1 /usr/lib64/libnvidia-opencl.so.1 /usr/local/nvidia/lib64/libnvidia-opencl.so.1 2>/dev/null | head -1)
+  if [ -n "$lib" ]; then
+    vendors=$(mktemp -d)
+    echo "$lib" > "$vendors/nvidia.icd"
+    ls /etc/OpenCL/vendors/*.icd >/dev/null 2>&1 && cp /etc/OpenCL/vendors/*.icd "$vendors/" 2>/dev/null
+    export OCL_ICD_VENDORS="$vendors"
+    echo "gpu.sh: NVIDIA ICD at $lib (OCL_ICD_VENDORS=$vendors)"
+  else
+    echo "gpu.sh: no libnvidia-opencl.so.1 found; listing what OpenCL sees"
+  fi
+fi
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null | sed 's/^/gpu.sh: /'
+"$PY" -m clsway devices | tee "$OUT/devices.txt"
+if ! grep -qi nvidia "$OUT/devices.txt"; then
+  echo "gpu.sh: no NVIDIA OpenCL device visible; stopping"; exit 1
+fi
+export CLSWAY_DEVICE=nvidia
+
+start=$(date +%s)
+"$PY" -m pytest -q -p no:cacheprovider -x > "$OUT/tests.txt" 2>&1; tests_rc=$?
+tests_s=$(( $(date +%s) - start ))
+tail -3 "$OUT/tests.txt"
+"$PY" -m clsway bench --trees "$TREES" --steps 8 --json > "$OUT/bench.json" 2> "$OUT/bench.err"; bench_rc=$?
+
+"$PY" - "$OUT" "$tests_rc" "$tests_s" "$bench_rc" <<'PYEOF'
+import json, sys
+from pathlib import Path
+out, tests_rc, tests_s, bench_rc = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+tail = (out / "tests.txt").read_text().strip().splitlines()[-1:] or ["(no output)"]
+print(f"\n== summary ==\ntests: rc {tests_rc} in {tests_s} s: {tail[0]}")
+if bench_rc != 0:
+    print(f"bench: rc {bench_rc}\n" + (out / "bench.err").read_text()[-2000:])
+    sys.exit(1)
+from clsway.bench import format_table
+print(format_table(json.loads((out / "bench.json").read_text())))
+PYEOF
