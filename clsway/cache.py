@@ -125,9 +125,12 @@ class CacheWriter:
         for name in ("leaf", "branch"):
             arrays[f"{name}_offset"], arrays[f"{name}_quantum"] = encode_positions(
                 getattr(frame, f"{name}_positions"), self._rest[name])
-        for name in ("voxel_positions", "wind_positions", "wind_stage", "wind_speed"):
-            if getattr(frame, name) is not None:
-                arrays[name] = getattr(frame, name)
+        if frame.voxel_positions is not None:
+            arrays["voxel_positions"] = frame.voxel_positions
+        if frame.wind_positions is not None:  # for drawing: half floats (6 cm at 100 m), stage in a byte
+            arrays["wind_positions"] = frame.wind_positions.astype(np.float16)
+            arrays["wind_stage"] = frame.wind_stage.astype(np.uint8)
+            arrays["wind_speed"] = frame.wind_speed.astype(np.float16)
         if frame.particle_wind_force is not None:
             force = frame.particle_wind_force
             hit = np.flatnonzero(force)
@@ -191,7 +194,10 @@ class Cache:
         try:
             with np.load(path) as z:
                 top = self.topology
-                optional = {k: z[k] for k in ("voxel_positions", "wind_positions", "wind_stage", "wind_speed") if k in z.files}
+                optional = {k: z[k] for k in ("voxel_positions",) if k in z.files}
+                if "wind_positions" in z.files:
+                    optional.update(wind_positions=z["wind_positions"].astype(np.float32),
+                                    wind_stage=z["wind_stage"].astype(np.int32), wind_speed=z["wind_speed"].astype(np.float32))
                 if "wind_force_index" in z.files:
                     force = np.zeros(int(z["wind_force_count"]), np.float32)
                     force[z["wind_force_index"]] = z["wind_force_value"]

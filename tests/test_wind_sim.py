@@ -56,8 +56,11 @@ def test_frames_hand_out_the_wind(windy_run, tmp_path):
     writer.write_topology(sim.topology)
     writer.write_frame(f)
     back = clsway.open_cache(tmp_path).frame(f.index)
-    for name in clsway.Frame.WIND_ARRAYS:
-        np.testing.assert_array_equal(getattr(back, name), getattr(f, name))
+    np.testing.assert_array_equal(back.particle_wind_force, f.particle_wind_force)  # exact (sparse)
+    np.testing.assert_array_equal(back.wind_stage, f.wind_stage)
+    assert back.wind_positions.dtype == np.float32  # stored as half floats: for drawing
+    np.testing.assert_allclose(back.wind_positions, f.wind_positions, atol=0.02)
+    np.testing.assert_allclose(back.wind_speed, f.wind_speed, rtol=1e-3)
     top = clsway.open_cache(tmp_path).topology
     assert top.leaf_vertex_particle.max() < sim.particle_count
 
