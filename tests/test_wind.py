@@ -228,7 +228,17 @@ def test_collision_space_needs_too_many_cells_is_a_scene_error():
     from clsway.scene import SceneError
     spec = WindSpec(points=[(0, 5, 0), (3000, 5, 3000)], radius=0.01)
     with pytest.raises(SceneError, match=r"wind\[0\].radius: the collision space"):
-        plan_winds([spec], DT, 4, 96, np.zeros((1, 3)), np.ones((1, 3)) * 10, np.array([0.1], np.float32))
+        plan_winds([spec], DT, 4, 96, np.zeros((1, 3)), np.array([[3000.0, 10, 3000]]), np.array([0.1], np.float32))
+
+
+def test_cells_cover_only_where_trees_are():
+    """The grid covers the space clipped to the trees' boxes (plus reach and sway margin): a
+    small forest under a long path gets a small grid, still covering every box."""
+    spec = WindSpec(points=[(0, 5, 0), (200, 5, 0)])
+    wide = plan_winds([spec], DT, 4, 96, np.array([[0.0, 0, -100]]), np.array([[200.0, 15, 100]]), np.array([0.1], np.float32))
+    narrow = plan_winds([spec], DT, 4, 96, np.array([[90.0, 0, -5]]), np.array([[100.0, 15, 5]]), np.array([0.1], np.float32))
+    assert narrow.cell_count < wide.cell_count / 50
+    assert np.all(narrow.space_lo[0] <= [90 - 3, 0 - 3, -5 - 3]) and np.all(narrow.space_hi[0] >= [100 + 3, 15 + 3, 5 + 3])
 
 
 def test_cone_directions_stay_within_the_cone():
