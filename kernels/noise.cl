@@ -1,13 +1,13 @@
 /* Stage "noise": 1/f^beta noise, three independent signals (x, y, z) per voxel particle,
  * advanced once per simulation step; one work-item per particle.
  *
- * White Philox/Box-Muller normals go through a cascade of K first-order sections
+ * White Philox numbers (uniform, unit variance) go through a cascade of K first-order sections
  * (out = in - zero*in_prev + pole*out_prev): pole-zero pairs spaced geometrically over the band
  * shape the spectrum to f^-beta, and for beta >= 2 one leaky integrator section (zero 0) adds
  * the last f^-2 (clsway/noise.py designs them). A particle's numbers are keyed by (tree, its
  * corner's index in the tree's dense box), not by its place in the sparse arrays: the same corner
- * gets the same signal however sparse the lattice. Same seed -> same numbers on any device (to
- * the last bit of Box-Muller's log/cos).
+ * gets the same signal however sparse the lattice. Same seed -> the same white input on any
+ * device, bit for bit (the stationary start drawn by noise_init uses Box-Muller normals).
  *
  * Buffers (P particles, K sections):
  *   particle_key  (P,)        uint32   dense-box corner index of each particle
@@ -37,17 +37,22 @@ inline float2 normal_pair(uint a, uint b)
     return (float2)(r * cos(t), r * sin(t));
 }
 
-/* The white normals of (particle, step): stream_base gives axes x, y; stream_base + 1 gives z. */
+/* The white input of (particle, step): three uniform numbers of unit variance from one Philox
+ * call (words 0-2 of the counter (key, step, stream_base, tree)). Uniform, not normal: the
+ * filters sum many past inputs, so their output is Gaussian anyway (central limit), and the
+ * white spectrum is the same; Box-Muller's log/sin/cos cost 3x the rest of the stage on PoCL.
+ * Exact in float32 on every device: 23-bit integers, a half, powers of two, one rounding. */
+inline float uniform_unit_variance(uint word)
+{
+    return (((float)(word >> 9) + 0.5f) * 0x1.0p-23f - 0.5f) * 3.4641016151377544f;  /* sqrt(12) */
+}
+
 inline float3 white3(uint key0, uint tree, uint seed, uint step, uint stream_base)
 {
     philox4x32_key_t k = {{seed, 0x6E6F6973u}};
-    philox4x32_ctr_t c0 = {{key0, step, stream_base, tree}};
-    philox4x32_ctr_t c1 = {{key0, step, stream_base + 1u, tree}};
-    const philox4x32_ctr_t r0 = philox4x32(c0, k);
-    const philox4x32_ctr_t r1 = philox4x32(c1, k);
-    const float2 n01 = normal_pair(r0.v[0], r0.v[1]);
-    const float2 n2 = normal_pair(r1.v[0], r1.v[1]);
-    return (float3)(n01.x, n01.y, n2.x);
+    philox4x32_ctr_t c = {{key0, step, stream_base, tree}};
+    const philox4x32_ctr_t r = philox4x32(c, k);
+    return (float3)(uniform_unit_variance(r.v[0]), uniform_unit_variance(r.v[1]), uniform_unit_variance(r.v[2]));
 }
 
 /* Draw each particle's filter state from the stationary distribution: s = L n, n standard

@@ -55,16 +55,17 @@ def test_init_matches_reference_and_is_stationary(rt):
     assert got[:, :, -1].std() == pytest.approx(1.0, abs=0.05)
 
 
-def test_white_normals_follow_the_reference_words(rt):
-    """The kernel's random words equal the NumPy Philox port: the same seed gives the same signal
-    on any device (to Box-Muller's last-bit rounding)."""
+def test_white_input_follows_the_reference_words(rt):
+    """The kernel's random words equal the NumPy Philox port, and the white input made of them is
+    the same to the last bit: the same seed gives the same signal on any device."""
     f = noise.design(0.0, DT)  # no sections: output = white normals
     key, tree = keys(64, seed=2)
     bank = noise.NoiseBank(rt, key, tree, 0.0, DT, seed=5)
     bank.advance(9)
     got = rt.to_host(bank.d_value, (64, 3), np.float32)
     want = ref_noise.white(key, tree, 5, 9) * np.float32(f.gain)
-    np.testing.assert_allclose(got, want, rtol=2e-6, atol=2e-6)
+    np.testing.assert_array_equal(got, want)
+    assert abs(want.std() - 1) < 0.15 and np.abs(want).max() <= 3.4641017  # unit variance, uniform
     # Another stream (the gust nodes') draws other numbers from the same keys.
     gust = noise.NoiseBank(rt, key, tree, 0.0, DT, seed=5, stream_base=2)
     gust.advance(9)

@@ -16,13 +16,16 @@ def _words(key0, tree, word1, word2, seed, key1):
     return philox4x32(ctr, (seed, key1))
 
 
+def uniform_unit_variance(word) -> np.ndarray:
+    """The kernel's uniform number of unit variance from a 32-bit word (exact in float32)."""
+    u = ((np.asarray(word) >> 9).astype(np.float32) + np.float32(0.5)) * np.float32(2.0 ** -23) - np.float32(0.5)
+    return (u * np.float32(3.4641016151377544)).astype(np.float32)
+
+
 def white(particle_key, particle_tree, seed: int, step: int, stream_base: int = 0) -> np.ndarray:
-    """(P,3) float32: the kernel's white normals for one step."""
-    r0 = _words(particle_key, particle_tree, step, stream_base, seed, NOISE_KEY1)
-    r1 = _words(particle_key, particle_tree, step, stream_base + 1, seed, NOISE_KEY1)
-    n0, n1 = normal_pair(r0[:, 0], r0[:, 1])
-    n2, _ = normal_pair(r1[:, 0], r1[:, 1])
-    return np.stack([n0, n1, n2], 1)
+    """(P,3) float32: the kernel's white input for one step (uniform, unit variance)."""
+    r = _words(particle_key, particle_tree, step, stream_base, seed, NOISE_KEY1)
+    return np.stack([uniform_unit_variance(r[:, k]) for k in range(3)], 1)
 
 
 def noise_init(seed, stream_base, sections, rank, particle_key, particle_tree, state_factor):
