@@ -62,19 +62,23 @@ def devices():
 @click.option("--quiet", is_flag=True, help="No progress output.")
 def simulate(scene, output, frames, device, voxels, checkpoint_every, quiet):
     """Simulate SCENE into a frame cache (resumes: rerun the same command after a kill)."""
+    cache = _simulate(scene, output, frames, device, voxels, checkpoint_every, quiet)
+    if not quiet:
+        click.echo(f"wrote {len(cache.frames)} frames to {output}")
+
+
+def _simulate(scene, output, frames, device, voxels, checkpoint_every, quiet):
+    """Run the simulation job, mapping its errors to exit codes (2: bad input, 1: runtime)."""
     from .jobs import simulate as run_simulate
     try:
-        frame_list = _frames_option(frames)
-        cache = run_simulate(scene, output, frames=frame_list, device=device, voxels=voxels, progress=not quiet,
-                             checkpoint_every=checkpoint_every)
+        return run_simulate(scene, output, frames=_frames_option(frames), device=device, voxels=voxels,
+                            progress=not quiet, checkpoint_every=checkpoint_every)
     except click.BadParameter as exc:
         _fail(f"--frames: {exc.message}", 2)
     except SceneError as exc:
         _fail(str(exc), 2)
     except (DeviceError, CacheError, SimulationError) as exc:
         _fail(str(exc), 1)
-    if not quiet:
-        click.echo(f"wrote {len(cache.frames)} frames to {output}")
 
 
 @main.command()
@@ -184,22 +188,18 @@ def render(scene, cache_dir, **options):
 @click.argument("scene", type=click.Path(dir_okay=False))
 @click.option("--cache", "cache_dir", default=None, type=click.Path(file_okay=False), help="Cache folder (default: out/<scene name>_cache).")
 @click.option("--device", default=None, help="OpenCL device 'platform[:device]' for the simulation.")
+@click.option("--checkpoint-every", type=click.IntRange(0), default=24, show_default=True,
+              help="Simulation state saved every N frames, for resuming after a kill (0: never).")
 @render_options
-def run(scene, cache_dir, device, **options):
-    """Simulate SCENE, then render it: the whole job in one command."""
-    from .jobs import simulate as run_simulate
+def run(scene, cache_dir, device, checkpoint_every, **options):
+    """Simulate SCENE, then render it: the whole job in one command (both halves resume)."""
     from .scene import load_scene
     try:
         scene_obj = load_scene(scene)
-        cache_dir = cache_dir or f"out/{scene_obj.scene.name}_cache"
-        run_simulate(scene_obj, cache_dir, frames=_frames_option(options["frames"]), device=device,
-                     progress=not options["quiet"])
-    except click.BadParameter as exc:
-        _fail(f"--frames: {exc.message}", 2)
     except SceneError as exc:
         _fail(str(exc), 2)
-    except (DeviceError, CacheError, SimulationError) as exc:
-        _fail(str(exc), 1)
+    cache_dir = cache_dir or f"out/{scene_obj.scene.name}_cache"
+    _simulate(scene_obj, cache_dir, options["frames"], device, False, checkpoint_every, options["quiet"])
     _render(scene_obj, cache_dir, **options)
 
 

@@ -290,3 +290,18 @@ def test_render_cli_exit_codes(rendered, tmp_path):
     header, channels = exr_reader.read(tmp_path / "o.0002.exr")
     assert sorted(channels) == ["A", "B", "G", "R"] and header["dataWindow"] == (0, 0, 31, 17)
     assert not (tmp_path / "o.0001.exr").exists()
+
+
+def test_run_simulates_then_renders(tmp_path):
+    from click.testing import CliRunner
+
+    from clsway.cli import main
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(_toml(tiny_scene()))
+    result = CliRunner().invoke(main, ["run", str(toml), "--cache", str(tmp_path / "cache"), "-o",
+                                       str(tmp_path / "r.####.exr"), "--frames", "1", "--resolution", "32x18",
+                                       "--spp", "1", "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert clsway.open_cache(tmp_path / "cache").frames == [1]
+    header, _ = exr_reader.read(tmp_path / "r.0001.exr")
+    assert header["clsway/frame"] == 1
