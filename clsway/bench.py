@@ -155,7 +155,8 @@ def reference_stage_seconds(sim: Simulation, sample: int = 4000) -> dict[str, tu
         wm = w.model
         count = min(S, sample)
         t = _timed(lambda: ref_wind.wind_advance(count, sim.step_count + w.plan.warmup_steps, dt, wm["segment_wind"],
-                                                 wm["segment_decay"], wm["segment_life"], wm["slot_segment"],
+                                                 wm["segment_decay"], wm["segment_life"], wm["segment_follow"],
+                                                 wm["slot_segment"],
                                                  wm["path_start"], wm["path_spacing"], wm["path_tangent"],
                                                  hw["birth"][:count], hw["pos"][:count], hw["dir"][:count],
                                                  hw["speed0"][:count], hw["arc"][:count]))

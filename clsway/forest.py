@@ -116,6 +116,10 @@ def build_forest(scene: Scene) -> Forest:
     else:
         if spec.count > 1 and (width <= 0 or depth <= 0):
             raise SceneError(f"{origin}: forest.area: {spec.count} trees need an area with both sides > 0, got {list(spec.area)}")
+        candidates_expected = width * depth / spec.min_spacing ** 2
+        if candidates_expected > 5e6:
+            raise SceneError(f"{origin}: forest.min_spacing: {spec.min_spacing} m in an area of {width:g} x {depth:g} m "
+                             f"would place about {candidates_expected:.3g} candidate trunks; raise min_spacing or shrink the area")
         candidates = poisson_disk(width, depth, spec.min_spacing, rng)
         if len(candidates) < spec.count:
             raise SceneError(f"{origin}: forest.count: only {len(candidates)} trees fit in area {list(spec.area)} m "

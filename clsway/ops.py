@@ -92,22 +92,22 @@ def leaves_integrate(rt: Runtime, count, dt, alpha, step_dt, k0, k_petiole, k_ti
 
 
 def wind_emit(rt: Runtime, count, seed, segment, serial_base, step, slot_base, parent_base, children, parent_birth,
-              dt, speed, speed_jitter, cos_cone, width, segment_wind, segment_stage, segment_decay, path_start,
-              path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
+              dt, speed, speed_jitter, cos_cone, width, segment_wind, segment_stage, segment_decay, segment_follow,
+              path_start, path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
               wind_unborn) -> None:
     f32, i32 = np.float32, np.int32
     rt.launch(rt.kernel("wind", "wind_emit"), count, np.uint32(seed), i32(segment), np.uint32(serial_base), i32(step),
               i32(slot_base), i32(parent_base), i32(children), i32(parent_birth), f32(dt), f32(speed),
-              f32(speed_jitter), f32(cos_cone), f32(width), segment_wind, segment_stage, segment_decay, path_start,
-              path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
+              f32(speed_jitter), f32(cos_cone), f32(width), segment_wind, segment_stage, segment_decay, segment_follow,
+              path_start, path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
               wind_unborn)
 
 
-def wind_advance(rt: Runtime, count, step, dt, segment_wind, segment_decay, segment_life, slot_segment,
+def wind_advance(rt: Runtime, count, step, dt, segment_wind, segment_decay, segment_life, segment_follow, slot_segment,
                  path_start, path_spacing, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc,
                  wind_vel) -> None:
     rt.launch(rt.kernel("wind", "wind_advance"), count, np.int32(step), np.float32(dt), segment_wind, segment_decay,
-              segment_life, slot_segment, path_start, path_spacing, path_tangent, wind_birth, wind_pos, wind_dir,
+              segment_life, segment_follow, slot_segment, path_start, path_spacing, path_tangent, wind_birth, wind_pos, wind_dir,
               wind_speed0, wind_arc, wind_vel)
 
 

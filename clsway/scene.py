@@ -51,6 +51,28 @@ def at_least(n):
     return check
 
 
+def positive_up_to(hi):
+    def check(v):
+        return positive(v) or (None if v <= hi else f"must be <= {hi:g}, got {v!r}")
+    return check
+
+
+def non_negative_up_to(hi):
+    def check(v):
+        values = v if isinstance(v, tuple) else (v,)
+        if not all(x >= 0 for x in values):
+            return f"must be >= 0, got {_show(v)}"
+        return None if all(x <= hi for x in values) else f"must be <= {hi:g}, got {_show(v)}"
+    return check
+
+
+def at_least_up_to(n, hi):
+    def check(v):
+        values = v if isinstance(v, tuple) else (v,)
+        return at_least(n)(v) or (None if all(x <= hi for x in values) else f"must be <= {hi:g}, got {_show(v)}")
+    return check
+
+
 def in_range(lo, hi):
     def check(v):
         return None if lo <= v <= hi else f"must be in [{lo}, {hi}], got {v!r}"
@@ -83,10 +105,10 @@ class SceneInfo:
 
 @dataclass
 class TimeSpec:
-    fps: float = key(24.0, "1/s", "Frames per second of the output.", positive)
-    substeps: int = key(4, "", "Simulation steps per frame.", at_least(1))
+    fps: float = key(24.0, "1/s", "Frames per second of the output.", positive_up_to(1000.0))
+    substeps: int = key(4, "", "Simulation steps per frame.", at_least_up_to(1, 1000))
     frames: str = key("1-48", "frame range", "Default frames to simulate (`A`, `A-B`, `A-BxS`, comma lists).", frame_range)
-    preroll: float = key(1.0, "s", "Simulated before the first frame (from frame 0), so that frame 1 is already swaying.", non_negative)
+    preroll: float = key(1.0, "s", "Simulated before the first frame (from frame 0), so that frame 1 is already swaying.", non_negative_up_to(3600.0))
 
 
 @dataclass
@@ -98,26 +120,27 @@ class TreeSpec:
     leaf_names: tuple[str, ...] = key(["leaf", "leaves", "foliage", "needle"], "",
                                       "OBJ: a face is a leaf when its material or group name contains one of these (case-insensitive).")
     seed: int = key(0, "", "Species seed, mixed with `scene.seed`; each variant adds 1.")
-    variants: int = key(1, "", "Distinct generated templates of this species that the forest draws from.", at_least(1))
+    variants: int = key(1, "", "Distinct generated templates of this species that the forest draws from.", at_least_up_to(1, 64))
     weight: float = key(1.0, "", "Relative share of this species in the forest.", positive)
-    height: float | None = key(None, "m", "Tree height (default: the preset's, 12 m broadleaf, 14 m conifer).", positive)
-    leaf_length: float | None = key(None, "m", "Leaf length (default: the preset's, 0.12 m broadleaf, 0.14 m conifer).", positive)
-    leaf_grid: tuple[int, int] = key([3, 4], "vertices", "Leaf mass-spring grid `[nu, nv]`: across, and along from the petiole row.", at_least(2))
+    height: float | None = key(None, "m", "Tree height (default: the preset's, 12 m broadleaf, 14 m conifer).", positive_up_to(200.0))
+    leaf_length: float | None = key(None, "m", "Leaf length (default: the preset's, 0.12 m broadleaf, 0.14 m conifer).", positive_up_to(5.0))
+    leaf_grid: tuple[int, int] = key([3, 4], "vertices", "Leaf mass-spring grid `[nu, nv]`: across, and along from the petiole row.", at_least_up_to(2, 16))
 
 
 @dataclass
 class ForestSpec:
-    count: int = key(1, "trees", "Number of trees.", at_least(1))
-    area: tuple[float, float] = key([0.0, 0.0], "m", "Placement area `[x, z]`, centred on the origin.", all_non_negative)
-    min_spacing: float = key(6.0, "m", "Smallest distance between two trunks (Poisson-disk radius).", positive)
+    count: int = key(1, "trees", "Number of trees.", at_least_up_to(1, 100000))
+    area: tuple[float, float] = key([0.0, 0.0], "m", "Placement area `[x, z]`, centred on the origin.", non_negative_up_to(1e5))
+    min_spacing: float = key(6.0, "m", "Smallest distance between two trunks (Poisson-disk radius).", positive_up_to(1e4))
     scale_variation: float = key(0.15, "", "Each tree's scale is drawn from 1 ± this.", in_range(0.0, 0.9))
     random_yaw: bool = key(True, "", "Turn each tree by a random angle about Y.")
-    positions: tuple[tuple[float, float], ...] = key([], "m", "Trunk positions `[[x, z], ...]`, one per tree, instead of Poisson-disk placement in `area` (empty: placed at random).")
+    positions: tuple[tuple[float, float], ...] = key([], "m", "Trunk positions `[[x, z], ...]`, one per tree, instead of Poisson-disk placement in `area` (empty: placed at random).",
+                                                     lambda v: None if all(abs(x) <= 1e5 for p in v for x in p) else "coordinates must be within 100 km of the origin")
 
 
 @dataclass
 class LatticeSpec:
-    voxel_size: float | None = key(None, "m", "Voxel edge h (default: the median leaf length of the tree).", positive)
+    voxel_size: float | None = key(None, "m", "Voxel edge h (default: the median leaf length of the tree).", positive_up_to(10.0))
     shell: int = key(1, "voxels", "Empty voxels kept around the occupied ones.", at_least(0))
     fill: int = key(0, "voxels", "Radius of the closing that fills the crown's inside with particles (gaps up to twice this are filled), so that inner particles, and the leaves on them, are calmer than outer ones (paper §3.2); 0: only voxels holding geometry.", at_least(0))
     k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
@@ -127,14 +150,14 @@ class LatticeSpec:
 
 @dataclass
 class LeafSpec:
-    stiffness: float = key(4000.0, "1/s^2", "Leaf spring stiffness scale k0: a spring's k = k0 (k_tip + (k_petiole - k_tip) w).", positive)
-    damping: float = key(20.0, "1/s", "Leaf damper scale D0: a spring's D = D0 (d_tip + (d_petiole - d_tip) w).", non_negative)
-    k_petiole: float = key(1.0, "", "Relative spring stiffness at the petiole row (paper: 0.01-1).", positive)
-    k_tip: float = key(0.01, "", "Relative spring stiffness at the tip row; falls linearly from the petiole.", positive)
-    d_petiole: float = key(1.0, "", "Relative damper coefficient at the petiole row (paper: 0.01-1).", non_negative)
-    d_tip: float = key(0.01, "", "Relative damper coefficient at the tip row.", non_negative)
+    stiffness: float = key(4000.0, "1/s^2", "Leaf spring stiffness scale k0: a spring's k = k0 (k_tip + (k_petiole - k_tip) w).", positive_up_to(1e7))
+    damping: float = key(20.0, "1/s", "Leaf damper scale D0: a spring's D = D0 (d_tip + (d_petiole - d_tip) w).", non_negative_up_to(1e5))
+    k_petiole: float = key(1.0, "", "Relative spring stiffness at the petiole row (paper: 0.01-1).", positive_up_to(100.0))
+    k_tip: float = key(0.01, "", "Relative spring stiffness at the tip row; falls linearly from the petiole.", positive_up_to(100.0))
+    d_petiole: float = key(1.0, "", "Relative damper coefficient at the petiole row (paper: 0.01-1).", non_negative_up_to(100.0))
+    d_tip: float = key(0.01, "", "Relative damper coefficient at the tip row.", non_negative_up_to(100.0))
     r_min: float = key(0.25, "voxel edges", "[beyond] F = a_vp / R with R clamped below at r_min (the paper tears leaves at small R). Fidelity `paper`: F = 0 at R = 0.", positive)
-    tie: float = key(2.0, "", "[beyond] Petiole-to-twig tie stiffness, in units of the petiole springs' (the stiffest spring). Fidelity `paper`: no tie.", positive)
+    tie: float = key(2.0, "", "[beyond] Petiole-to-twig tie stiffness, in units of the petiole springs' (the stiffest spring). Fidelity `paper`: no tie.", positive_up_to(100.0))
 
 
 @dataclass
@@ -159,11 +182,11 @@ def _angle(v):
 
 @dataclass
 class WindStageSpec:
-    births: int = key(200, "particles", "Stage 1: particles born at the path's start every frame. Later stages: children that each particle of the previous stage splits off, once, when it reaches `split_age`.", at_least(1))
-    split_age: float = key(0.5, "s", "Later stages: the parent's age at the split (below the parent stage's `lifetime`). Ignored for stage 1.", positive)
+    births: int = key(200, "particles", "Stage 1: particles born at the path's start every frame. Later stages: children that each particle of the previous stage splits off, once, when it reaches `split_age`.", at_least_up_to(1, 100000))
+    split_age: float = key(0.5, "s", "Later stages: the parent's age at the split (below the parent stage's `lifetime`). Ignored for stage 1.", positive_up_to(600.0))
     cone: float = key(5.0, "deg", "Half-angle of each particle's random turn: stage 1 from the path's tangent, later stages from the parent's direction.", _angle)
     decay: float = key(0.0, "m/s^2", "Linear loss of speed per second of age; a particle whose speed reaches 0 dies.", non_negative)
-    lifetime: float = key(4.0, "s", "Age at which a particle of this stage dies.", positive)
+    lifetime: float = key(4.0, "s", "Age at which a particle of this stage dies.", positive_up_to(600.0))
 
 
 def _paper_stages():
@@ -173,6 +196,8 @@ def _paper_stages():
 
 
 def _points(v):
+    if any(abs(x) > 1e5 for p in v for x in p):
+        return "coordinates must be within 100 km of the origin"
     if len(v) < 2:
         return f"a wind path needs at least 2 points, got {len(v)}"
     if all(p == v[0] for p in v):
@@ -185,15 +210,15 @@ class WindSpec:
     points: tuple[tuple[float, float, float], ...] = key([], "m", "Control points of the wind path `[[x, y, z], ...]`, at least 2; the wind blows from the first to the last.", _points)
     kind: str = key("catmull-rom", "", "Curve through the points: centripetal Catmull-Rom, or straight segments.",
                     choices=("catmull-rom", "linear"))
-    speed: float = key(6.0, "m/s", "Speed v0 of a stage-1 particle at birth (paper: 0.25 scene units a frame).", positive)
-    speed_jitter: float = key(1.0, "m/s", "Random addition to the birth speed, uniform in [0, this].", non_negative)
+    speed: float = key(6.0, "m/s", "Speed v0 of a stage-1 particle at birth (paper: 0.25 scene units a frame).", positive_up_to(500.0))
+    speed_jitter: float = key(1.0, "m/s", "Random addition to the birth speed, uniform in [0, this].", non_negative_up_to(500.0))
     width: float = key(1.0, "m", "[beyond] Diameter of the disc, across the path's start, over which stage-1 particles are born (0: the paper's point source).", non_negative)
     radius: float = key(0.4, "m", "Wind particle radius: it hits a voxel particle (radius half a voxel edge) when their centres are closer than the sum of the radii.", positive)
     coupling: float = key(0.05, "1/s", "c of SPEC §6.2: a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
     a: float = key(2.0, "", "Eq. 6: the collision space widens the path's x and z extent by extent / a on each side.", positive)
     b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
     start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
-    capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least(0))
+    capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least_up_to(0, 1 << 30))
     stages: list[WindStageSpec] = key(_paper_stages(), "", check=lambda v: None if v else "needs at least one stage, got none", doc="Emission stages, `[[wind.stages]]` tables (default: the paper's three, 200 births a frame, then splits of 2 and 1).")
 
 

@@ -106,7 +106,8 @@ class Simulation:
         if scene.wind:
             lo, hi = self._tree_boxes()
             self.wind_plan = plan_winds(scene.wind, scene.dt, scene.time.substeps, round(scene.time.preroll / scene.dt),
-                                        lo, hi, self.tree_h, str(scene.source) if scene.source else "<python scene>")
+                                        lo, hi, self.tree_h, str(scene.source) if scene.source else "<python scene>",
+                                        paper=self.paper)
         self.memory_estimate = self._check_memory()
         self._build_model()
         self._build_state()

@@ -116,7 +116,7 @@ class WindPath:
         return self._dense.min(0), self._dense.max(0)
 
 
-def collision_space(path: WindPath, a: float, b: float, tallest_box: float) -> tuple[np.ndarray, np.ndarray]:
+def collision_space(path: WindPath, a: float, b: float, tallest_box: float, literal: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The paper's eq. 6: the spline's extent widened by extent/a in x and z and by b * H_b in y
     (H_b: the tallest tree box inside the space). Returns (min, max) (3,) m.
 
@@ -129,8 +129,11 @@ def collision_space(path: WindPath, a: float, b: float, tallest_box: float) -> t
         raise PathError(f"collision space: b and H_b must be >= 0, got {b}, {tallest_box}")
     lo, hi = path.bounds
     extent = hi - lo
-    horizontal = max(extent[0], extent[2]) / a
-    grow = np.array([horizontal, b * tallest_box, horizontal])
+    if literal:  # fidelity "paper": each of x and z by its own extent
+        grow = np.array([extent[0] / a, b * tallest_box, extent[2] / a])
+    else:
+        horizontal = max(extent[0], extent[2]) / a
+        grow = np.array([horizontal, b * tallest_box, horizontal])
     return lo - grow, hi + grow
 
 
@@ -154,6 +157,7 @@ class Segment:
     life: int          # lifetime (steps)
     decay: float       # m/s^2
     cos_cone: float
+    follow: bool       # directions in the path's frame (every stage, improved) or in world space
 
     @property
     def slots(self) -> int:
@@ -201,9 +205,10 @@ SWAY_MARGIN = 3.0  # m: voxel particles further than this from their rest box ar
 
 
 def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.ndarray, tree_hi: np.ndarray,
-               tree_h: np.ndarray, origin: str = "<python scene>") -> WindPlan:
+               tree_h: np.ndarray, origin: str = "<python scene>", paper: bool = False) -> WindPlan:
     """Lay out the pool and the collision spaces of ``winds`` (``WindSpec`` list). tree_lo/hi:
-    (T,3) world boxes of the trees; tree_h: (T,) their voxel edges (m)."""
+    (T,3) world boxes of the trees; tree_h: (T,) their voxel edges (m). ``paper``: fidelity
+    "paper" (later stages fly straight; eq. 6 as written)."""
     from .scene import SceneError  # scene imports this module
     paths, segments, starts, needed = [], [], [], []
     offset, warmup = 0, 0
@@ -230,18 +235,18 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
         for k, batch, stage, delay, life, batches in rings:
             kept = max(1, int(batches * scale)) if scale < 1 else batches
             segments.append(Segment(w, k, offset, kept, batch, stage.births if k else 1, delay, life,
-                                    float(stage.decay), math.cos(math.radians(stage.cone))))
+                                    float(stage.decay), math.cos(math.radians(stage.cone)), follow=not (paper and k > 0)))
             offset += kept * batch
     tables = [p.table(TABLE_SPACING) for p in paths]
     lo, hi, edge, dims, cells = [], [], [], [], [0]
     r_tree = 0.5 * float(np.max(tree_h)) if len(tree_h) else 0.0
     for w, (spec, path) in enumerate(zip(winds, paths)):
         # eq. 6: H_b is the tallest tree box whose footprint meets the x/z-widened space
-        x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0)
+        x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0, literal=paper)
         meets = ((tree_hi[:, 0] >= x_lo[0]) & (tree_lo[:, 0] <= x_hi[0]) &
                  (tree_hi[:, 2] >= x_lo[2]) & (tree_lo[:, 2] <= x_hi[2]))
         tallest = float(np.max(tree_hi[meets, 1] - tree_lo[meets, 1])) if meets.any() else 0.0
-        s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest)
+        s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest, literal=paper)
         e = 1.001 * (spec.radius + r_tree)  # every hit within the 3x3x3 cells around a particle
         if len(tree_lo):
             # Cells only where a hit can happen: the space clipped to the trees' boxes (plus the
@@ -289,6 +294,7 @@ class WindField:
             "segment_stage": np.array([s.stage for s in p.segments], np.int32),
             "segment_decay": np.array([s.decay for s in p.segments], np.float32),
             "segment_life": np.array([s.life for s in p.segments], np.int32),
+            "segment_follow": np.array([int(s.follow) for s in p.segments], np.int32),
             "slot_segment": self.slot_segment, "slot_wind": self.slot_wind,
             "path_start": p.path_start, "path_spacing": p.path_spacing, "path_pos": p.path_pos,
             "path_tangent": p.path_tangent, "space_lo": p.space_lo,
@@ -337,11 +343,12 @@ class WindField:
         rt, d, p = self.rt, self.dev, self.plan
         step += p.warmup_steps
         for args in self.emit_batches(step):
-            ops.wind_emit(rt, *args, d["segment_wind"], d["segment_stage"], d["segment_decay"], d["path_start"],
+            ops.wind_emit(rt, *args, d["segment_wind"], d["segment_stage"], d["segment_decay"], d["segment_follow"],
+                          d["path_start"],
                           d["path_spacing"], d["path_pos"], d["path_tangent"], self.birth, self.pos, self.dir,
                           self.speed0, self.arc, self.unborn)
         ops.wind_advance(rt, p.slot_count, step, self.dt, d["segment_wind"], d["segment_decay"],
-                         d["segment_life"], d["slot_segment"], d["path_start"], d["path_spacing"], d["path_tangent"],
+                         d["segment_life"], d["segment_follow"], d["slot_segment"], d["path_start"], d["path_spacing"], d["path_tangent"],
                          self.birth, self.pos, self.dir, self.speed0, self.arc, self.vel)
 
     def collide(self, particle_count, particle_tree, tree_h, particle_pos, particle_vel, force_big, mark=None) -> None:

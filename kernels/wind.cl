@@ -7,17 +7,19 @@
  * its parent's, so births and splits need no atomics and are deterministic; a birth that finds
  * its slot still alive is dropped and counted (that only happens with a user-set capacity).
  *
- * Every particle follows the path: it keeps a fixed direction in the path's local frame
+ * A particle of a following segment keeps a fixed direction in the path's local frame
  * (N1, N2, T) at its arc length, and advances that arc length by speed * dir.T * dt, so a curved
- * path curves the whole wind, split-off stages included [beyond: SPEC lets later stages fly
- * straight, which on a curved path sends them off the drawn wind]. Past the path's end the
- * frame is the end's: the wind flies on straight.
+ * path curves the wind; past the path's end the frame is the end's and the wind flies on
+ * straight. Improved fidelity: every stage follows [beyond: SPEC lets later stages fly
+ * straight, which on a curved path sends them off the drawn wind]; paper fidelity: stage 1
+ * follows, later stages fly straight in world space from where they split.
  *
  * Buffers (N slots, S segments, W winds, M path table entries over all winds):
  *   segment_wind        (S,)    int32    wind of each segment
  *   segment_stage       (S,)    int32    stage of each segment, 0 = stage 1
  *   segment_decay       (S,)    float32  linear speed loss (m/s^2)
  *   segment_life        (S,)    int32    lifetime (steps)
+ *   segment_follow      (S,)    int32    1: directions in the path frame; 0: in world space
  *   slot_segment        (N,)    int32    segment of each slot
  *   path_start          (W+1,)  int32    first table entry of each wind's path
  *   path_spacing        (W,)    float32  arc length between table entries (m)
@@ -25,7 +27,7 @@
  *   path_tangent        (M,3)   float32  unit tangents there
  *   wind_birth          (N,)    int32    in/out: birth step, -1 for a dead or unborn slot
  *   wind_pos            (N,3)   float32  in/out: position (m)
- *   wind_dir            (N,3)   float32  in/out: unit direction in the path frame (N1, N2, T) at wind_arc
+ *   wind_dir            (N,3)   float32  in/out: unit direction (path frame at wind_arc, or world)
  *   wind_speed0         (N,)    float32  in/out: speed at birth (m/s)
  *   wind_arc            (N,)    float32  in/out: arc length along the path (m)
  *   wind_vel            (N,3)   float32  out: velocity this step (m/s), 0 when dead
@@ -74,11 +76,13 @@ inline float3 cone_local(uint a, uint b, float cos_cone)
     return (float3)(s * cos(phi), s * sin(phi), c);
 }
 
-/* World direction of a slot: its path-frame direction in the frame at its arc length. */
-inline float3 world_dir(int slot, int w, __global const int *path_start, __global const float *path_spacing,
+/* World direction of a slot: stored as is (follow 0), or its path-frame direction in the frame
+ * at its arc length (follow 1). */
+inline float3 world_dir(int slot, int w, int follow, __global const int *path_start, __global const float *path_spacing,
                         __global const float *path_tangent, __global const float *wind_dir, __global const float *wind_arc)
 {
     const float3 d = vload3(slot, wind_dir);
+    if (!follow) return d;
     const float3 t = path_tangent_at(wind_arc[slot], w, path_start, path_spacing, path_tangent);
     float3 n1, n2;
     frame_around(t, &n1, &n2);
@@ -106,6 +110,7 @@ __kernel void wind_emit(const int count,
                         __global const int *segment_wind,
                         __global const int *segment_stage,
                         __global const float *segment_decay,
+                        __global const int *segment_follow,
                         __global const int *path_start,
                         __global const float *path_spacing,
                         __global const float *path_pos,
@@ -148,7 +153,11 @@ __kernel void wind_emit(const int count,
             atomic_inc(&wind_unborn[2 * segment + 1]);
             return;
         }
-        const float3 axis = vload3(parent, wind_dir);
+        /* turned about the parent's direction, in the child's own frame kind */
+        const int follow = segment_follow[segment];
+        const float3 axis = follow ? vload3(parent, wind_dir)
+                                   : world_dir(parent, w, segment_follow[segment - 1], path_start, path_spacing,
+                                               path_tangent, wind_dir, wind_arc);
         float3 n1, n2;
         frame_around(axis, &n1, &n2);
         vstore3(vload3(parent, wind_pos), slot, wind_pos);
@@ -167,6 +176,7 @@ __kernel void wind_advance(const int count,
                            __global const int *segment_wind,
                            __global const float *segment_decay,
                            __global const int *segment_life,
+                           __global const int *segment_follow,
                            __global const int *slot_segment,
                            __global const int *path_start,
                            __global const float *path_spacing,
@@ -193,9 +203,10 @@ __kernel void wind_advance(const int count,
         vstore3((float3)(0.0f), i, wind_vel);
         return;
     }
-    const float3 dir = world_dir(i, segment_wind[seg], path_start, path_spacing, path_tangent, wind_dir, wind_arc);
+    const int follow = segment_follow[seg];
+    const float3 dir = world_dir(i, segment_wind[seg], follow, path_start, path_spacing, path_tangent, wind_dir, wind_arc);
     const float3 vel = speed * dir;
     vstore3(vload3(i, wind_pos) + dt * vel, i, wind_pos);
-    wind_arc[i] += dt * speed * vload3(i, wind_dir).z;
+    if (follow) wind_arc[i] += dt * speed * vload3(i, wind_dir).z;
     vstore3(vel, i, wind_vel);
 }

@@ -9,7 +9,7 @@ from clsway import ops
 from clsway.reference import collide as ref_collide
 from clsway.reference import wind as ref_wind
 from clsway.scene import WindSpec, WindStageSpec
-from clsway.wind import WindField, WindPath, plan_winds
+from clsway.wind import WindField, WindPath, collision_space, plan_winds
 
 DT = 1 / 96
 NO_TREES = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.float32))
@@ -20,8 +20,8 @@ def small_stages():
             WindStageSpec(births=1, split_age=0.1, cone=25.0, decay=2.0, lifetime=0.2)]
 
 
-def make_field(rt, winds, boxes=NO_TREES, seed=5):
-    plan = plan_winds(winds, DT, 4, 96, *boxes)
+def make_field(rt, winds, boxes=NO_TREES, seed=5, paper=False):
+    plan = plan_winds(winds, DT, 4, 96, *boxes, paper=paper)
     return WindField(rt, plan, winds, seed, DT)
 
 
@@ -29,15 +29,16 @@ def curved():
     return WindSpec(points=[(0, 5, 0), (10, 5, 0), (20, 5, 10), (20, 5, 20)], stages=small_stages())
 
 
-def test_emit_matches_reference(rt):
-    field = make_field(rt, [curved(), WindSpec(points=[(0, 3, 30), (-10, 4, 30)], stages=small_stages()[:2])])
+@pytest.mark.parametrize("paper", [False, True], ids=["improved", "paper"])
+def test_emit_matches_reference(rt, paper):
+    field = make_field(rt, [curved(), WindSpec(points=[(0, 3, 30), (-10, 4, 30)], stages=small_stages()[:2])], paper=paper)
     m, checked = field.model, set()
     for step in range(60):
         batches = field.emit_batches(step)
         if batches:
             h = field.state()
-            buffers = [m["segment_wind"], m["segment_stage"], m["segment_decay"], m["path_start"], m["path_spacing"],
-                       m["path_pos"], m["path_tangent"]]
+            buffers = [m["segment_wind"], m["segment_stage"], m["segment_decay"], m["segment_follow"], m["path_start"],
+                       m["path_spacing"], m["path_pos"], m["path_tangent"]]
             expected = h
             for args in batches:  # launches of one step touch different segments: apply in turn
                 out = ref_wind.wind_emit(*args, *buffers, expected["birth"], expected["pos"], expected["dir"],
@@ -46,9 +47,9 @@ def test_emit_matches_reference(rt):
                 checked.add(int(m["segment_stage"][args[2]]))
             for args in batches:
                 d = field.dev
-                ops.wind_emit(rt, *args, d["segment_wind"], d["segment_stage"], d["segment_decay"], d["path_start"],
-                              d["path_spacing"], d["path_pos"], d["path_tangent"], field.birth, field.pos, field.dir,
-                              field.speed0, field.arc, field.unborn)
+                ops.wind_emit(rt, *args, d["segment_wind"], d["segment_stage"], d["segment_decay"], d["segment_follow"],
+                              d["path_start"], d["path_spacing"], d["path_pos"], d["path_tangent"], field.birth, field.pos,
+                              field.dir, field.speed0, field.arc, field.unborn)
             got = field.state()
             np.testing.assert_array_equal(got["birth"], expected["birth"])
             np.testing.assert_array_equal(got["unborn"], expected["unborn"])
@@ -56,24 +57,25 @@ def test_emit_matches_reference(rt):
             np.testing.assert_allclose(got["dir"], expected["dir"], atol=2e-6)
             np.testing.assert_allclose(got["speed0"], expected["speed0"], rtol=1e-6)
         ops.wind_advance(rt, field.plan.slot_count, step, DT, *(field.dev[k] for k in (
-            "segment_wind", "segment_decay", "segment_life", "slot_segment", "path_start",
+            "segment_wind", "segment_decay", "segment_life", "segment_follow", "slot_segment", "path_start",
             "path_spacing", "path_tangent")), field.birth, field.pos, field.dir, field.speed0, field.arc, field.vel)
     assert checked == {0, 1, 2}  # births and both kinds of split were compared
 
 
-def test_advance_matches_reference(rt):
-    field = make_field(rt, [curved()])
+@pytest.mark.parametrize("paper", [False, True], ids=["improved", "paper"])
+def test_advance_matches_reference(rt, paper):
+    field = make_field(rt, [curved()], paper=paper)
     for step in range(-field.plan.warmup_steps, 7):
         field.emit_and_advance(step)
     h, m = field.state(), field.model
     assert (h["birth"] >= 0).sum() > 100
     step = 7 + field.plan.warmup_steps
-    args = [m[k] for k in ("segment_wind", "segment_decay", "segment_life", "slot_segment",
+    args = [m[k] for k in ("segment_wind", "segment_decay", "segment_life", "segment_follow", "slot_segment",
                            "path_start", "path_spacing", "path_tangent")]
     birth, pos, arc, vel = ref_wind.wind_advance(field.plan.slot_count, step, DT, *args, h["birth"], h["pos"], h["dir"],
                                                  h["speed0"], h["arc"])
     ops.wind_advance(rt, field.plan.slot_count, step, DT, *(field.dev[k] for k in (
-        "segment_wind", "segment_decay", "segment_life", "slot_segment", "path_start",
+        "segment_wind", "segment_decay", "segment_life", "segment_follow", "slot_segment", "path_start",
         "path_spacing", "path_tangent")), field.birth, field.pos, field.dir, field.speed0, field.arc, field.vel)
     got = field.state()
     assert (got["birth"] != h["birth"]).sum() > 0  # some died this step
@@ -247,3 +249,31 @@ def test_cone_directions_stay_within_the_cone():
     for a, b in rng.integers(0, 2**32, (200, 2), dtype=np.uint64):
         d = ref_wind.cone_local(int(a), int(b), cos_cone)
         assert abs(np.linalg.norm(d) - 1) < 1e-6 and d[2] >= cos_cone - 1e-6
+
+
+def test_paper_fidelity_lets_later_stages_fly_straight(rt):
+    """Fidelity "paper" (SPEC §6.1 as written): stage 1 follows the curve, later stages keep the
+    world direction they split with, so on a curve they leave it; improved keeps them on it."""
+    spec = curved()
+    spec.stages = [WindStageSpec(births=40, cone=2.0, lifetime=6.0), WindStageSpec(births=2, split_age=1.0, cone=5.0, lifetime=3.0)]
+    path = WindPath(np.array(spec.points, float))
+    off = {}
+    for paper in (False, True):
+        field = make_field(rt, [spec], paper=paper)
+        field.warm_up()
+        snap = field.snapshot()
+        x = snap["positions"][snap["stage"] == 2].astype(float)
+        off[paper] = np.median(np.linalg.norm(x - path.position(path.closest(x)), axis=1))
+        if paper:
+            h = field.state()
+            alive = (h["birth"] >= 0) & (field.slot_stage == 1)
+            v = h["vel"][alive] / np.linalg.norm(h["vel"][alive], axis=1, keepdims=True)
+            np.testing.assert_allclose(v, h["dir"][alive], atol=1e-5)  # world direction, never turned
+    assert off[True] > 2 * off[False] and off[True] > 1.5
+
+
+def test_paper_fidelity_reads_eq_6_literally():
+    straight = WindPath(np.array([[0, 5, 0], [30, 5, 0]], float))
+    lo, hi = collision_space(straight, a=2.0, b=1.0, tallest_box=14.0, literal=True)
+    assert hi[2] - lo[2] == 0.0  # as written: no depth for a path along x
+    np.testing.assert_allclose([lo[0], hi[0]], [-15, 45])

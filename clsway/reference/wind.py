@@ -40,16 +40,18 @@ def cone_local(a, b, cos_cone):
     return np.array([s * np.cos(phi), s * np.sin(phi), c], f32)
 
 
-def world_dir(slot, w, path_start, path_spacing, path_tangent, wind_dir, wind_arc):
+def world_dir(slot, w, follow, path_start, path_spacing, path_tangent, wind_dir, wind_arc):
     d = np.asarray(wind_dir[slot], f32)
+    if not follow:
+        return d
     t = path_tangent_at(wind_arc[slot], w, path_start, path_spacing, path_tangent)
     n1, n2 = frame_around(t)
     return (d[0] * n1 + d[1] * n2 + d[2] * t).astype(f32)
 
 
 def wind_emit(count, seed, segment, serial_base, step, slot_base, parent_base, children, parent_birth, dt, speed,
-              speed_jitter, cos_cone, width, segment_wind, segment_stage, segment_decay, path_start, path_spacing,
-              path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc, wind_unborn):
+              speed_jitter, cos_cone, width, segment_wind, segment_stage, segment_decay, segment_follow, path_start,
+              path_spacing, path_pos, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc, wind_unborn):
     birth, pos, dirs = np.array(wind_birth), np.array(wind_pos, f32), np.array(wind_dir, f32)
     speed0, arc, unborn = np.array(wind_speed0, f32), np.array(wind_arc, f32), np.array(wind_unborn)
     w, stage = int(segment_wind[segment]), int(segment_stage[segment])
@@ -77,7 +79,9 @@ def wind_emit(count, seed, segment, serial_base, step, slot_base, parent_base, c
             if birth[parent] != parent_birth:
                 unborn[2 * segment + 1] += 1
                 continue
-            axis = dirs[parent]
+            follow = segment_follow[segment]
+            axis = dirs[parent] if follow else world_dir(parent, w, segment_follow[segment - 1], path_start,
+                                                          path_spacing, path_tangent, dirs, arc)
             n1, n2 = frame_around(axis)
             pos[slot] = pos[parent]
             dirs[slot] = local[0] * n1 + local[1] * n2 + local[2] * axis
@@ -88,7 +92,7 @@ def wind_emit(count, seed, segment, serial_base, step, slot_base, parent_base, c
     return birth, pos, dirs, speed0, arc, unborn
 
 
-def wind_advance(count, step, dt, segment_wind, segment_decay, segment_life, slot_segment, path_start,
+def wind_advance(count, step, dt, segment_wind, segment_decay, segment_life, segment_follow, slot_segment, path_start,
                  path_spacing, path_tangent, wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc):
     birth, pos, arc = np.array(wind_birth), np.array(wind_pos, f32), np.array(wind_arc, f32)
     vel = np.zeros((count, 3), f32)
@@ -101,8 +105,10 @@ def wind_advance(count, step, dt, segment_wind, segment_decay, segment_life, slo
         if age >= segment_life[seg] or speed <= 0:
             birth[i] = -1
             continue
-        d = world_dir(i, segment_wind[seg], path_start, path_spacing, path_tangent, wind_dir, wind_arc)
+        follow = segment_follow[seg]
+        d = world_dir(i, segment_wind[seg], follow, path_start, path_spacing, path_tangent, wind_dir, wind_arc)
         vel[i] = speed * d
         pos[i] = pos[i] + f32(dt) * vel[i]
-        arc[i] += f32(dt) * speed * f32(wind_dir[i][2])
+        if follow:
+            arc[i] += f32(dt) * speed * f32(wind_dir[i][2])
     return birth, pos, arc, vel
