@@ -56,7 +56,7 @@ LEAF_PATHS = list(_leaves(VALID))
 @settings(max_examples=300, deadline=None)
 @given(st.sampled_from(LEAF_PATHS), values)
 @example(("time", "fps"), 1e308)  # found by this test: fps x substeps overflowed to inf, dt to 0
-@example(("leaves", "stiffness"), 1e308)
+@example(("forest", "count"), 1e308)
 def test_one_bad_value_in_the_default_scene_is_named(path, value):
     data = copy.deepcopy(VALID)
     node = data
