@@ -163,7 +163,8 @@ def reference_stage_seconds(sim: Simulation, sample: int = 4000) -> dict[str, tu
         out["wind_emit_advance"] = (t * S / count, f"advance of {count:,} slots, scaled to {S:,}")
         C = w.plan.cell_count
         t = _timed(lambda: ref_collide.collide_count(S, wm["slot_wind"], wm["space_lo"], wm["space_inv_edge"],
-                                                     wm["space_dims"], wm["space_cell_start"], hw["birth"], hw["pos"], C))
+                                                     wm["space_dims"], wm["space_cell_start"], wm["space_block_dims"],
+                                                     wm["space_block_start"], hw["birth"], hw["pos"], C, w.block_count))
         t += _timed(lambda: np.cumsum(np.zeros(C, np.int64)))
         out["collide_bin"] = (t, "")
         rows = min(P, 200)

@@ -111,10 +111,12 @@ def wind_advance(rt: Runtime, count, step, dt, segment_wind, segment_decay, segm
               wind_speed0, wind_arc, wind_vel)
 
 
-def collide_count(rt: Runtime, count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start, wind_birth,
-                  wind_pos, wind_cell, cell_count) -> None:
+def collide_count(rt: Runtime, count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start,
+                  space_block_dims, space_block_start, wind_birth, wind_pos, wind_cell, cell_count,
+                  block_occupied) -> None:
     rt.launch(rt.kernel("collide", "collide_count"), count, slot_wind, space_lo, space_inv_edge, space_dims,
-              space_cell_start, wind_birth, wind_pos, wind_cell, cell_count)
+              space_cell_start, space_block_dims, space_block_start, wind_birth, wind_pos, wind_cell, cell_count,
+              block_occupied)
 
 
 def collide_scan_blocks(rt: Runtime, count, cells, block_size, cell_count, block_sum) -> None:
@@ -132,11 +134,11 @@ def collide_scatter(rt: Runtime, count, wind_cell, cell_start, cell_count, cell_
 
 
 def collide_gather(rt: Runtime, count, winds, space_lo, space_inv_edge, space_dims, space_cell_start, wind_radius,
-                   wind_coupling, cell_start, cell_entry, wind_pos, wind_vel, particle_tree, tree_h, particle_pos,
-                   particle_vel, force_big) -> None:
+                   wind_coupling, space_block_dims, space_block_start, block_occupied, cell_start, cell_entry,
+                   wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel, force_big) -> None:
     rt.launch(rt.kernel("collide", "collide_gather"), count, np.int32(winds), space_lo, space_inv_edge, space_dims,
-              space_cell_start, wind_radius, wind_coupling, cell_start, cell_entry, wind_pos, wind_vel, particle_tree,
-              tree_h, particle_pos, particle_vel, force_big)
+              space_cell_start, wind_radius, wind_coupling, space_block_dims, space_block_start, block_occupied,
+              cell_start, cell_entry, wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel, force_big)
 
 
 def bench_copy(rt: Runtime, count, src, dst) -> None:

@@ -206,8 +206,12 @@ class Runtime:
     def zeros(self, nbytes: int) -> cl.Buffer:
         """A zero-filled buffer, filled on the device (no host array, no transfer)."""
         buffer = self.empty(nbytes)
-        cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.float32), 0, max(int(nbytes), 4))
+        self.fill_zero(buffer, nbytes)
         return buffer
+
+    def fill_zero(self, buffer: cl.Buffer, nbytes: int) -> None:
+        """Zero the first ``nbytes`` (a multiple of 4) of a buffer, on the device."""
+        cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.float32), 0, max(int(nbytes), 4))
 
     def copy(self, buffer: cl.Buffer, nbytes: int) -> cl.Buffer:
         """A new device buffer holding the first ``nbytes`` of ``buffer`` (copied on the device)."""

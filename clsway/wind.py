@@ -140,6 +140,7 @@ def collision_space(path: WindPath, a: float, b: float, tallest_box: float, lite
 # The wind field: pool layout, collision spaces and device state ------------------------------
 
 FORCE_QUANTUM = 65536.0  # kernels/collide.cl: F_big is summed in integer steps of 1/65536 m/s^2
+BLOCK_SHIFT = 2          # kernels/collide.cl: occupancy blocks of 4x4x4 cells
 TABLE_SPACING = 0.1      # m of arc between path table entries
 
 
@@ -183,6 +184,8 @@ class WindPlan:
     space_edge: np.ndarray      # (W,) float32 m
     space_dims: np.ndarray      # (W,3) int32
     space_cell_start: np.ndarray  # (W+1,) int32
+    space_block_dims: np.ndarray  # (W,3) int32 occupancy blocks (4x4x4 cells) along x, y, z
+    space_block_start: np.ndarray  # (W+1,) int32
     radius: np.ndarray          # (W,) float32 m
     coupling: np.ndarray        # (W,) float32 1/s
 
@@ -276,6 +279,8 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
         space_lo=np.array(lo, f32).reshape(-1, 3), space_hi=np.array(hi, f32).reshape(-1, 3),
         space_edge=np.array(edge, f32), space_dims=np.array(dims, i32).reshape(-1, 3),
         space_cell_start=np.array(cells, i32),
+        space_block_dims=(((np.array(dims, np.int64).reshape(-1, 3) - 1) >> BLOCK_SHIFT) + 1).astype(i32),
+        space_block_start=np.array([0] + list(np.cumsum([int(np.prod(((np.array(n) - 1) >> BLOCK_SHIFT) + 1)) for n in dims])), i32),
         radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))
 
 
@@ -299,7 +304,8 @@ class WindField:
             "path_start": p.path_start, "path_spacing": p.path_spacing, "path_pos": p.path_pos,
             "path_tangent": p.path_tangent, "space_lo": p.space_lo,
             "space_inv_edge": (1.0 / p.space_edge).astype(np.float32), "space_dims": p.space_dims,
-            "space_cell_start": p.space_cell_start, "radius": p.radius, "coupling": p.coupling,
+            "space_cell_start": p.space_cell_start, "space_block_dims": p.space_block_dims,
+            "space_block_start": p.space_block_start, "radius": p.radius, "coupling": p.coupling,
         }
         self.model = model
         self.dev = {k: rt.to_device(v) for k, v in model.items()}
@@ -312,6 +318,8 @@ class WindField:
         self.blocks = math.ceil(C / self.block_size)
         self.cell = rt.empty(N * 4)
         self.cell_count = rt.zeros(C * 4)
+        self.block_count = int(p.space_block_start[-1])
+        self.block_occupied = rt.zeros(self.block_count * 4)
         self.block_sum = rt.empty(self.blocks * 4)
         self.cell_start = rt.empty((C + 1) * 4)
         self.cell_entry = rt.empty(N * 4)
@@ -356,15 +364,18 @@ class WindField:
         (optional) is called after each part (stage timing)."""
         rt, d, p = self.rt, self.dev, self.plan
         N, C = p.slot_count, p.cell_count
+        rt.fill_zero(self.block_occupied, self.block_count * 4)
         ops.collide_count(rt, N, d["slot_wind"], d["space_lo"], d["space_inv_edge"], d["space_dims"],
-                          d["space_cell_start"], self.birth, self.pos, self.cell, self.cell_count)
+                          d["space_cell_start"], d["space_block_dims"], d["space_block_start"], self.birth, self.pos,
+                          self.cell, self.cell_count, self.block_occupied)
         ops.collide_scan_blocks(rt, self.blocks, C, self.block_size, self.cell_count, self.block_sum)
         ops.collide_scan_cells(rt, self.blocks, C, self.block_size, self.cell_count, self.block_sum, self.cell_start)
         ops.collide_scatter(rt, N, self.cell, self.cell_start, self.cell_count, self.cell_entry)
         if mark:
             mark("collide_bin")
         ops.collide_gather(rt, particle_count, len(self.specs), d["space_lo"], d["space_inv_edge"], d["space_dims"],
-                           d["space_cell_start"], d["radius"], d["coupling"], self.cell_start, self.cell_entry,
+                           d["space_cell_start"], d["radius"], d["coupling"], d["space_block_dims"],
+                           d["space_block_start"], self.block_occupied, self.cell_start, self.cell_entry,
                            self.pos, self.vel, particle_tree, tree_h, particle_pos, particle_vel, force_big)
         if mark:
             mark("collide_gather")

@@ -9,6 +9,9 @@
  * Wind particles outside every space are never binned; voxel particles outside test nothing.
  * The order of particles within a cell depends on the atomics, so the gather sums fixed-point
  * integers (quantum FORCE_QUANTUM): the sum, and so the run, is the same whatever that order.
+ * Cells are grouped in blocks of 4x4x4; counting marks the blocks that hold a wind particle, and
+ * a voxel particle whose neighbourhood touches no marked block tests nothing (most of a forest
+ * is far from the wind).
  *
  * Buffers (N wind slots, W winds, C cells over all winds, P voxel particles, T trees):
  *   slot_wind        (N,)    int32    wind of each slot
@@ -22,6 +25,9 @@
  *   wind_pos         (N,3)   float32  positions (m)
  *   wind_vel         (N,3)   float32  velocities (m/s)
  *   wind_cell        (N,)    int32    out of count: cell of each slot, -1 if not binned
+ *   space_block_dims (W,3)   int32    blocks (4x4x4 cells) along x, y, z
+ *   space_block_start (W,)   int32    first block of each wind's space
+ *   block_occupied   (Bk,)   int32    out of count (zeroed before it): 1 where a block holds a wind particle
  *   cell_count       (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
  *   block_sum        (B,)    int32    particles in each block of block_size cells
  *   cell_start       (C+1,)  int32    first entry of each cell; [C] = entries in all
@@ -35,6 +41,14 @@
 #include "common.h"
 
 #define FORCE_QUANTUM 65536.0f  /* clsway.wind.FORCE_QUANTUM: steps per m/s^2 */
+#define BLOCK_SHIFT 2            /* clsway.wind.BLOCK_SHIFT: blocks of 4x4x4 cells */
+
+inline int block_index(int3 c, int w, __global const int *space_block_dims, __global const int *space_block_start)
+{
+    const int3 b = c >> BLOCK_SHIFT;
+    const int3 n = vload3(w, space_block_dims);
+    return space_block_start[w] + (b.z * n.y + b.y) * n.x + b.x;
+}
 
 /* Cell (x, y, z) of point p in wind w's space; 0 when outside it. */
 inline int cell_of(float3 p, int w, __global const float *space_lo, __global const float *space_inv_edge,
@@ -53,10 +67,13 @@ __kernel void collide_count(const int count,
                             __global const float *space_inv_edge,
                             __global const int *space_dims,
                             __global const int *space_cell_start,
+                            __global const int *space_block_dims,
+                            __global const int *space_block_start,
                             __global const int *wind_birth,
                             __global const float *wind_pos,
                             __global int *wind_cell,
-                            __global int *cell_count)
+                            __global int *cell_count,
+                            __global int *block_occupied)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
@@ -70,6 +87,7 @@ __kernel void collide_count(const int count,
     const int cell = space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
     wind_cell[i] = cell;
     atomic_inc(&cell_count[cell]);
+    block_occupied[block_index(c, w, space_block_dims, space_block_start)] = 1;  /* every writer writes 1 */
 }
 
 /* count = blocks; each work-item sums block_size cells. */
@@ -133,6 +151,9 @@ __kernel void collide_gather(const int count,
                              __global const int *space_cell_start,
                              __global const float *wind_radius,
                              __global const float *wind_coupling,
+                             __global const int *space_block_dims,
+                             __global const int *space_block_start,
+                             __global const int *block_occupied,
                              __global const int *cell_start,
                              __global const int *cell_entry,
                              __global const float *wind_pos,
@@ -153,6 +174,14 @@ __kernel void collide_gather(const int count,
         int3 c;
         if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
         const int3 n = vload3(w, space_dims);
+        const int3 lo = max(c - 1, (int3)(0));
+        const int3 hi = min(c + 1, n - 1);
+        int any = 0;
+        for (int bz = lo.z >> BLOCK_SHIFT; bz <= hi.z >> BLOCK_SHIFT; ++bz)
+            for (int by = lo.y >> BLOCK_SHIFT; by <= hi.y >> BLOCK_SHIFT; ++by)
+                for (int bx = lo.x >> BLOCK_SHIFT; bx <= hi.x >> BLOCK_SHIFT; ++bx)
+                    any |= block_occupied[block_index((int3)(bx, by, bz) << BLOCK_SHIFT, w, space_block_dims, space_block_start)];
+        if (!any) continue;
         const float reach = wind_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = wind_coupling[w];

@@ -107,8 +107,11 @@ def collide_setup(rt, n_wind=3000, n_particles=4000, seed=2):
 def test_collide_matches_reference(rt):
     field, h = collide_setup(rt)
     m, N, C = field.model, field.plan.slot_count, field.plan.cell_count
-    wind_cell, count = ref_collide.collide_count(N, m["slot_wind"], m["space_lo"], m["space_inv_edge"], m["space_dims"],
-                                                 m["space_cell_start"], h["birth"], h["wind_pos"], C)
+    wind_cell, count, occupied = ref_collide.collide_count(N, m["slot_wind"], m["space_lo"], m["space_inv_edge"],
+                                                           m["space_dims"], m["space_cell_start"], m["space_block_dims"],
+                                                           m["space_block_start"], h["birth"], h["wind_pos"], C,
+                                                           field.block_count)
+    assert 0 < occupied.sum() < len(occupied)  # some blocks empty: the gather's skip is exercised
     start = ref_collide.collide_scan_cells(field.blocks, C, field.block_size, count, None)
     force = ref_collide.collide_gather(len(h["tree"]), 1, m["space_lo"], m["space_inv_edge"], m["space_dims"],
                                        m["space_cell_start"], m["radius"], m["coupling"], m["slot_wind"], h["birth"],
@@ -121,6 +124,7 @@ def test_collide_matches_reference(rt):
     field.collide(P, rt.to_device(h["tree"]), rt.to_device(h["tree_h"]), rt.to_device(h["particle_pos"]),
                   rt.to_device(h["particle_vel"]), dev_force)
     np.testing.assert_array_equal(rt.to_host(field.cell, (N,), np.int32), wind_cell)
+    np.testing.assert_array_equal(rt.to_host(field.block_occupied, (field.block_count,), np.int32), occupied)
     np.testing.assert_array_equal(rt.to_host(field.cell_start, (C + 1,), np.int32), start)
     np.testing.assert_array_equal(rt.to_host(field.cell_count, (C,), np.int32), 0)  # the scatter empties the counts
     entries = rt.to_host(field.cell_entry, (N,), np.int32)[: start[-1]]

@@ -18,15 +18,24 @@ def cell_of(p, w, space_lo, space_inv_edge, space_dims):
     return c, inside
 
 
-def collide_count(count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start, wind_birth, wind_pos,
-                  cell_total):
+BLOCK_SHIFT = 2
+
+
+def collide_count(count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start, space_block_dims,
+                  space_block_start, wind_birth, wind_pos, cell_total, block_total):
+    """Returns wind_cell (N,), cell_count (C,) and block_occupied (Bk,)."""
     w = np.asarray(slot_wind)[:count]
     c, inside = cell_of(np.asarray(wind_pos)[:count], w, space_lo, space_inv_edge, space_dims)
     inside &= np.asarray(wind_birth)[:count] >= 0
     n = np.asarray(space_dims)[w]
     cell = np.asarray(space_cell_start)[w] + (c[:, 2] * n[:, 1] + c[:, 1]) * n[:, 0] + c[:, 0]
     wind_cell = np.where(inside, cell, -1).astype(np.int32)
-    return wind_cell, np.bincount(wind_cell[inside], minlength=cell_total).astype(np.int32)
+    b = c >> BLOCK_SHIFT
+    nb = np.asarray(space_block_dims)[w]
+    block = np.asarray(space_block_start)[w] + (b[:, 2] * nb[:, 1] + b[:, 1]) * nb[:, 0] + b[:, 0]
+    occupied = np.zeros(block_total, np.int32)
+    occupied[block[inside]] = 1
+    return wind_cell, np.bincount(wind_cell[inside], minlength=cell_total).astype(np.int32), occupied
 
 
 def collide_scan_blocks(count, cells, block_size, cell_count):
