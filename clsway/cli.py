@@ -109,6 +109,9 @@ def info(scene, device, as_json):
                    f"{' x '.join(map(str, la['dims']))} voxels, {la['particles']:,} particles")
     click.echo(f"  forest: {stats['voxel_particles']:,} voxel particles, {stats['leaf_vertices']:,} leaf and "
                f"{stats['branch_vertices']:,} branch vertices; built in {stats['build_seconds']['total']} s")
+    mem = stats["device_memory_estimate"]
+    click.echo(f"  device memory: about {mem['total'] / 2**30:.2f} GiB of {mem['device'] / 2**30:.1f} GiB ("
+               + ", ".join(f"{k} {v / 2**30:.2f}" for k, v in mem.items() if k not in ("total", "device")) + ")")
     for w in stats.get("winds", []):
         size = " x ".join(f"{x:.0f}" for x in w["space_size"])
         click.echo(f"  wind {w['index']}: path {w['length']:.1f} m, pool {w['slots']:,} particles "
