@@ -249,7 +249,8 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
                 frame = cache.frame(f) if cache else None
                 image = preview_frame(frame_path(exr_pattern, f), exposure, paths,
                                       frame.wind_positions if frame is not None else None,
-                                      frame.wind_stage if frame is not None else None)
+                                      frame.wind_stage if frame is not None else None,
+                                      sky_intensity=scene_obj.render.sky_intensity)
                 if png_pattern:
                     write_png(frame_path(png_pattern, f), image)
                 yield image

@@ -254,7 +254,7 @@ class RenderSpec:
     sun_elevation: float = key(38.0, "deg", "Sun height above the horizon.", in_range(1.0, 90.0))
     sun_azimuth: float = key(135.0, "deg", "Sun direction about +Y, from +Z towards +X.", in_range(-360.0, 360.0))
     sun_intensity: float = key(3.0, "W/m^2", "Sun irradiance (white-ish, slightly warm).", non_negative)
-    sky_intensity: float = key(0.5, "", "Sky radiance (a blue-grey dome).", non_negative)
+    sky_intensity: float = key(0.5, "", "Sky brightness: a dome deep blue at the zenith, pale and hazy at the horizon (render/sky.py).", non_negative)
 
 
 @dataclass

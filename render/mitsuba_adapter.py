@@ -172,7 +172,7 @@ class MitsubaForest:
         el, az = math.radians(s.sun_elevation), math.radians(s.sun_azimuth)
         towards_sun = [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
         warm = np.array([1.0, 0.93, 0.82]) * s.sun_intensity
-        sky = np.array([0.55, 0.70, 1.0]) * s.sky_intensity
+        from .sky import latlong
         T = mi.ScalarTransform4f
         return {
             "type": "scene",
@@ -183,7 +183,7 @@ class MitsubaForest:
                        "sampler": {"type": "independent", "sample_count": 1}},
             "sun": {"type": "directional", "direction": [-x for x in towards_sun],
                     "irradiance": {"type": "rgb", "value": warm.tolist()}},
-            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": sky.tolist()}},
+            "sky": {"type": "envmap", "bitmap": mi.Bitmap(latlong(s.sky_intensity))},
             "ground": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2000.0),
                        "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(s.ground_color)}}},
             "leaves": self.leaf_mesh, "bark": self.bark_mesh,

@@ -17,17 +17,17 @@ import numpy as np
 
 from ..cache import atomic_write_bytes, publish
 from .exr import ExrError, read_exr
+from .sky import radiance as sky_radiance
+from .sky import view_up
 
 STAGE_COLOURS = np.array([[0.2, 0.55, 1.0], [1.0, 0.6, 0.1], [0.3, 0.9, 0.3], [0.95, 0.2, 0.2]])
 PATH_COLOUR = np.array([0.2, 1.0, 1.0])
-SKY = np.array([0.55, 0.70, 1.0]) * 0.5  # the renderer's sky radiance, behind alpha-0 pixels
-
-
-def tonemap(rgba: np.ndarray, exposure: float = 0.0) -> np.ndarray:
-    """Linear RGBA (over the renderer's sky where alpha < 1) -> sRGB float (H, W, 3) in [0, 1]."""
+def tonemap(rgba: np.ndarray, exposure: float = 0.0, sky=None) -> np.ndarray:
+    """Linear RGBA -> sRGB float (H, W, 3) in [0, 1]; ``sky`` (H, W, 3) linear radiance is
+    composited behind alpha."""
     rgb = rgba[..., :3].astype(np.float64) * 2.0 ** exposure
-    if rgba.shape[-1] > 3:
-        rgb = rgb + (1.0 - rgba[..., 3:4]) * SKY * 2.0 ** exposure
+    if rgba.shape[-1] > 3 and sky is not None:
+        rgb = rgb + (1.0 - rgba[..., 3:4]) * sky * 2.0 ** exposure
     rgb = rgb / (1.0 + 0.15 * rgb)  # a gentle shoulder: sun-lit highlights keep colour
     rgb = np.clip(rgb, 0.0, 1.0)
     return np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
@@ -83,14 +83,20 @@ def write_png(path, image: np.ndarray) -> None:
     atomic_write_bytes(Path(path), data)
 
 
-def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None, wind_stage=None) -> np.ndarray:
-    """sRGB float image (H, W, 3) of one rendered EXR, with the wind drawn over it on request."""
+def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None, wind_stage=None,
+                  sky_intensity: float = 0.5) -> np.ndarray:
+    """sRGB float image (H, W, 3) of one rendered EXR over the renderer's sky, with the wind drawn
+    over it on request."""
     channels, header = read_exr(exr_path)
     try:
         rgba = np.stack([channels[c] for c in "RGBA"], -1).astype(np.float32)
     except KeyError:
         raise ExrError(f"{exr_path}: no R, G, B, A channels: not a clsway render") from None
-    image = tonemap(rgba, exposure)
+    sky = None
+    if header.get("worldToNDC") is not None:
+        h, w = rgba.shape[:2]
+        sky = sky_radiance(view_up(header["worldToNDC"], w, h), sky_intensity)
+    image = tonemap(rgba, exposure, sky)
     if paths or wind_positions is not None:
         m = header.get("worldToNDC")
         if m is None:
