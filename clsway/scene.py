@@ -217,6 +217,8 @@ class WindSpec:
     coupling: float = key(0.05, "1/s", "c of SPEC §6.2: a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
     a: float = key(2.0, "", "Eq. 6: the collision space widens the path's x and z extent by extent / a on each side.", positive)
     b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
+    gust: float = key(0.0, "", "[beyond] Gusts: the birth speed of stage 1 varies in time by this fraction (RMS) of `speed`, a smooth random signal (power falling as 1/f^2 around `gust_period`), so that trees sway about their lean; 0: the paper's steady wind.", in_range(0.0, 0.9))
+    gust_period: float = key(4.0, "s", "Typical period of the gusts.", positive_up_to(600.0))
     start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
     capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least_up_to(0, 1 << 30))
     stages: list[WindStageSpec] = key(_paper_stages(), "", check=lambda v: None if v else "needs at least one stage, got none", doc="Emission stages, `[[wind.stages]]` tables (default: the paper's three, 200 births a frame, then splits of 2 and 1).")

@@ -284,6 +284,23 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
         radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))
 
 
+def gust_factor(t: np.ndarray, gust: float, period: float, seed: int, wind: int) -> np.ndarray:
+    """The speed multiplier of stage-1 births at times t (s): 1 + gust * s(t), with s a sum of 24
+    sinusoids, frequencies log-spaced over [1/(4 period), 4/period], amplitudes falling as 1/f
+    (power as 1/f^2), random phases from (seed, wind), unit RMS; clipped at 0.1. A pure
+    function of time: split ranges and resumed runs see the same gusts."""
+    t = np.asarray(t, np.float64)
+    if gust <= 0:
+        return np.ones_like(t)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x6775, int(wind)])
+    f = np.geomspace(0.25 / period, 4.0 / period, 24)
+    amp = 1.0 / f
+    amp *= np.sqrt(2.0 / np.sum(amp ** 2))  # unit RMS
+    phase = rng.uniform(0, 2 * np.pi, len(f))
+    signal = np.sum(amp[:, None] * np.sin(2 * np.pi * f[:, None] * t.ravel()[None, :] + phase[:, None]), axis=0)
+    return np.maximum(1.0 + gust * signal.reshape(t.shape), 0.1)
+
+
 class WindField:
     """The winds of a scene on the device: ``emit_and_advance(step)`` (births, splits, motion,
     ageing, deaths) then ``collide(...)`` (binning and the F_big gather), once per step."""
@@ -341,9 +358,12 @@ class WindField:
                 parent = p.segments[k - 1]
                 parent_base = parent.offset + (batch % parent.batches) * parent.batch_size
                 parent_birth = step - (seg.delay - parent.delay)
+            gust = 1.0
+            if seg.stage == 0 and spec.gust > 0:  # later stages inherit their parent's speed
+                gust = float(gust_factor(np.array(step * self.dt), spec.gust, spec.gust_period, self.seed, seg.wind))
             out.append((seg.batch_size, self.seed, k, (batch * seg.batch_size) & 0xFFFFFFFF, step, slot_base,
-                        parent_base, seg.children, parent_birth, self.dt, spec.speed, spec.speed_jitter, seg.cos_cone,
-                        spec.width if seg.stage == 0 else 0.0))
+                        parent_base, seg.children, parent_birth, self.dt, spec.speed * gust, spec.speed_jitter * gust,
+                        seg.cos_cone, spec.width if seg.stage == 0 else 0.0))
         return out
 
     def emit_and_advance(self, step: int) -> None:

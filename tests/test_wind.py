@@ -281,3 +281,25 @@ def test_paper_fidelity_reads_eq_6_literally():
     lo, hi = collision_space(straight, a=2.0, b=1.0, tallest_box=14.0, literal=True)
     assert hi[2] - lo[2] == 0.0  # as written: no depth for a path along x
     np.testing.assert_allclose([lo[0], hi[0]], [-15, 45])
+
+
+def test_gusts_vary_the_birth_speed_smoothly_and_deterministically(rt):
+    from clsway.wind import gust_factor
+    t = np.arange(0, 600, 1 / 24)
+    g = gust_factor(t, 0.3, 4.0, seed=1, wind=0)
+    assert abs(np.std(g) - 0.3) < 0.05 and abs(np.mean(g) - 1) < 0.05 and g.min() >= 0.1
+    assert np.array_equal(g, gust_factor(t, 0.3, 4.0, seed=1, wind=0))        # a function of time
+    assert not np.array_equal(g, gust_factor(t, 0.3, 4.0, seed=1, wind=1))    # each wind its own
+    assert np.abs(np.diff(g)).max() < 0.1                                     # smooth from frame to frame
+    assert np.array_equal(gust_factor(t, 0.0, 4.0, 1, 0), np.ones_like(t))
+    # in the pool: stage-1 birth speeds follow the gusts; without gusts they stay in [v0, v0 + jitter]
+    for gust in (0.0, 0.4):
+        spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)], gust=gust, stages=[WindStageSpec(births=20, lifetime=8.0)])
+        field = make_field(rt, [spec])
+        field.warm_up()
+        h = field.state()
+        v0 = h["speed0"][h["birth"] >= 0]
+        if gust == 0:
+            assert v0.min() >= 6.0 and v0.max() <= 7.0
+        else:
+            assert v0.min() < 5.0 or v0.max() > 8.0
