@@ -79,10 +79,6 @@ def in_range(lo, hi):
     return check
 
 
-def all_non_negative(v):
-    return None if all(x >= 0 for x in v) else f"must be >= 0, got {_show(v)}"
-
-
 def frame_range(v):
     try:
         _frames.parse_frames(v)

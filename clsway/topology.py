@@ -42,5 +42,3 @@ class Frame:
     wind_stage: np.ndarray | None = None           # (W,) int32, 1 = born on the path
     wind_speed: np.ndarray | None = None           # (W,) float32 m/s
     particle_wind_force: np.ndarray | None = None  # (P,) float32 |F_big| per voxel particle (m/s^2)
-
-    WIND_ARRAYS = ("wind_positions", "wind_stage", "wind_speed", "particle_wind_force")
