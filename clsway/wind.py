@@ -411,8 +411,10 @@ class WindField:
     def snapshot(self) -> dict:
         """Live wind particles, slot order: positions (W,3) m, stage (W,) int32 (1-based), speed (W,)
         m/s, wind (W,) int32; and per-segment drop counts since the start."""
-        h = self.state()
-        alive = h["birth"] >= 0
-        return {"positions": h["pos"][alive], "stage": self.slot_stage[alive] + 1, "wind": self.slot_wind[alive],
-                "speed": np.linalg.norm(h["vel"][alive], axis=1).astype(np.float32),
-                "dropped": int(h["unborn"][0::2].sum()), "orphaned": int(h["unborn"][1::2].sum())}
+        rt, N = self.rt, self.plan.slot_count  # only what a frame hands out: not dir, speed0, arc
+        alive = rt.to_host(self.birth, (max(N, 1),), np.int32)[:N] >= 0
+        pos, vel = rt.to_host(self.pos, (N, 3), np.float32), rt.to_host(self.vel, (N, 3), np.float32)
+        unborn = rt.to_host(self.unborn, (len(self.plan.segments) * 2,), np.int32)
+        return {"positions": pos[alive], "stage": self.slot_stage[alive] + 1, "wind": self.slot_wind[alive],
+                "speed": np.linalg.norm(vel[alive], axis=1).astype(np.float32),
+                "dropped": int(unborn[0::2].sum()), "orphaned": int(unborn[1::2].sum())}
