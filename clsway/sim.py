@@ -102,11 +102,11 @@ class Simulation:
         t2 = time.perf_counter()
         self.tree_scale = self.forest.tree_scale.astype(np.float32)
         self.tree_h = np.array([self.lattices[k].h for k in self.forest.tree_template], np.float32) * self.tree_scale
+        self.tree_box = self._tree_boxes()  # (lo, hi) (T,3) world boxes of the lattices
         self.wind_plan = None
         if scene.wind:
-            lo, hi = self._tree_boxes()
             self.wind_plan = plan_winds(scene.wind, scene.dt, scene.time.substeps, round(scene.time.preroll / scene.dt),
-                                        lo, hi, self.tree_h, str(scene.source) if scene.source else "<python scene>",
+                                        *self.tree_box, self.tree_h, str(scene.source) if scene.source else "<python scene>",
                                         paper=self.paper)
         self.memory_estimate = self._check_memory()
         self._build_model()
@@ -505,7 +505,7 @@ class Simulation:
         p = self.wind_plan
         if p is None:
             return []
-        lo, hi = self._tree_boxes()
+        lo, hi = self.tree_box
         out = []
         for w, path in enumerate(p.paths):
             inside = np.all((hi >= p.space_lo[w]) & (lo <= p.space_hi[w]), axis=1)
