@@ -162,11 +162,14 @@ def reference_stage_seconds(sim: Simulation, sample: int = 4000) -> dict[str, tu
                                                  hw["speed0"][:count], hw["arc"][:count]))
         out["wind_emit_advance"] = (t * S / count, f"advance of {count:,} slots, scaled to {S:,}")
         C = w.plan.cell_count
-        t = _timed(lambda: ref_collide.collide_count(S, wm["slot_wind"], wm["space_lo"], wm["space_inv_edge"],
-                                                     wm["space_dims"], wm["space_cell_start"], wm["space_block_dims"],
-                                                     wm["space_block_start"], hw["birth"], hw["pos"], C, w.block_count))
-        t += _timed(lambda: np.cumsum(np.zeros(C, np.int64)))
-        out["collide_bin"] = (t, "")
+        def bin_reference():  # the four binning stages, in the order the step runs them
+            cell, count, _ = ref_collide.collide_count(S, wm["slot_wind"], wm["space_lo"], wm["space_inv_edge"],
+                                                       wm["space_dims"], wm["space_cell_start"], wm["space_block_dims"],
+                                                       wm["space_block_start"], hw["birth"], hw["pos"], C, w.block_count)
+            block_sum = ref_collide.collide_scan_blocks(w.blocks, C, w.block_size, count)
+            start = ref_collide.collide_scan_cells(w.blocks, C, w.block_size, count, block_sum)
+            ref_collide.collide_scatter(S, cell, start, count)
+        out["collide_bin"] = (_timed(bin_reference), "")
         rows = min(P, 200)
         pick = np.random.default_rng(0).choice(P, rows, replace=False)
         t = _timed(lambda: ref_collide.collide_gather(rows, len(w.specs), wm["space_lo"], wm["space_inv_edge"],
