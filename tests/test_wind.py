@@ -174,16 +174,32 @@ def test_paper_emission_runs_300_frames_within_the_pool(rt):
 
 
 def test_a_small_pool_drops_and_counts_births(rt):
+    """With a capacity below the need, each stage's ring holds fewer batches: a batch whose ring
+    slot is still alive is dropped whole and counted. Stage 1's live and dropped counts match a
+    host model of the ring exactly; every stage stays within its slots; orphaned splits are counted."""
     spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)], capacity=20000)
     field = make_field(rt, [spec])
     assert field.plan.slot_count <= 20000
     field.warm_up()
     for step in range(96):
         field.emit_and_advance(step)
-    snap = field.snapshot()
-    assert snap["dropped"] > 0 and len(snap["positions"]) <= 20000
-    # every particle the pool holds is one that was born: alive count + dropped + died = births asked
-    assert np.all(np.isfinite(snap["positions"]))
+    snap, h = field.snapshot(), field.state()
+    seg = field.plan.segments[0]
+    last = field.plan.warmup_steps + 95           # wind steps 0..last ran
+    occupant = [None] * seg.batches                # birth step of each ring slot's batch
+    alive_model = dropped_model = 0
+    for b in range(last // 4 + 1):                 # stage-1 batch b is born at wind step 4b
+        t, r = 4 * b, b % seg.batches
+        if occupant[r] is not None and t < occupant[r] + seg.life + 1:  # still alive when births run
+            dropped_model += seg.batch_size
+        else:
+            occupant[r] = t
+    alive_model = sum(seg.batch_size for t in occupant if t is not None and last - t < seg.life)
+    counts = np.bincount(snap["stage"], minlength=4)[1:]
+    assert counts[0] == alive_model and h["unborn"][0] == dropped_model > 0
+    for k, sg in enumerate(field.plan.segments):
+        assert counts[k] <= sg.slots
+    assert snap["orphaned"] > 0 and snap["dropped"] == h["unborn"][0::2].sum()
 
 
 def test_stage_one_follows_a_curved_path(rt):
