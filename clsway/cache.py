@@ -90,7 +90,9 @@ def frame_name(index: int) -> str:
 class CacheWriter:
     """Writes one simulation's frames into ``directory``; refuses a folder holding another scene's cache."""
 
-    def __init__(self, directory, scene_hash: str, scene_name: str, info: dict):
+    def __init__(self, directory, scene_hash: str, scene_name: str, info: dict | None = None):
+        """``info``: counts and rates for a new manifest (also accepted by ``write_topology``, so that
+        a job can open the folder, see what is done, and only then build its simulation)."""
         self.dir = Path(directory)
         self.manifest_path = self.dir / "manifest.json"
         self.scene_hash = scene_hash
@@ -103,14 +105,12 @@ class CacheWriter:
         else:
             self.manifest = {"format": FORMAT, "version": FORMAT_VERSION, "clsway": __version__,
                              "scene_hash": scene_hash, "scene_name": scene_name, "frames": [],
-                             "encoding": "positions: int16 offsets from the rest pose x per-array quantum (m)", **info}
-        try:
-            (self.dir / "frames").mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CacheError(f"{self.dir}: cannot create the cache folder: {exc}") from None
+                             "encoding": "positions: int16 offsets from the rest pose x per-array quantum (m)", **(info or {})}
 
-    def write_topology(self, topology: Topology) -> None:
+    def write_topology(self, topology: Topology, info: dict | None = None) -> None:
         self._rest = {"leaf": topology.leaf_rest_positions, "branch": topology.branch_rest_positions}
+        for k, v in (info or {}).items():
+            self.manifest.setdefault(k, v)
         path = self.dir / "topology.npz"
         if path.exists() and self.manifest.get("topology_written"):
             return

@@ -74,16 +74,16 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
         scene = load_scene(scene)
     frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else scene.frame_list)
     frame_list = sorted(set(int(f) for f in frame_list))
-    sim = Simulation(scene, device=device)
     scene_hash = scene.hash()
-    writer = CacheWriter(out_dir, scene_hash, scene.scene.name,
-                         {"fps": scene.time.fps, "substeps": scene.time.substeps, "trees": sim.forest.tree_count,
-                          "leaf_vertices": sim.leaf_vertex_count, "branch_vertices": sim.branch_vertex_count})
-    writer.write_topology(sim.topology)
+    writer = CacheWriter(out_dir, scene_hash, scene.scene.name)  # refuses another scene's folder, before any build
     done = set(writer.manifest["frames"])
     todo = [f for f in frame_list if f not in done]
-    if not todo:
+    if not todo:  # e.g. `clsway run` again with new render keys: nothing to build
         return open_cache(out_dir)
+    sim = Simulation(scene, device=device)
+    writer.write_topology(sim.topology, {"fps": scene.time.fps, "substeps": scene.time.substeps,
+                                         "trees": sim.forest.tree_count, "leaf_vertices": sim.leaf_vertex_count,
+                                         "branch_vertices": sim.branch_vertex_count})
     resume = _latest_checkpoint(out_dir, scene_hash, sim.rt.description, todo[0]) if checkpoint_every else None
     if resume is not None:
         sim.restore(resume[1])

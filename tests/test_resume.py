@@ -86,3 +86,21 @@ def test_checkpoint_restore_continues_bit_for_bit(tmp_path):
     again = [f.leaf_positions.copy() for f in three.run(range(4, 7))]
     for x, y in zip(frames[3:], again):
         assert np.array_equal(x, y)
+
+
+def test_a_complete_cache_is_not_simulated_again(tmp_path, monkeypatch):
+    """`clsway run` again (say with new render keys) finds every frame there and builds nothing."""
+    scene = clsway.load_scene(_scene_file(tmp_path))
+    clsway.simulate(scene, tmp_path / "c", frames="1-2", progress=False)
+    from clsway import jobs
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the simulation was built although every frame is cached")
+    monkeypatch.setattr(jobs, "Simulation", refuse)
+    assert clsway.simulate(scene, tmp_path / "c", frames="1-2", progress=False).frames == [1, 2]
+
+
+def _scene_file(tmp_path):
+    path = tmp_path / "resume.toml"
+    path.write_text(SCENE)
+    return path

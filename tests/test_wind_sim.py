@@ -52,7 +52,7 @@ def test_frames_hand_out_the_wind(windy_run, tmp_path):
     assert force[tree == 0].max() > 1.0 and force[tree == 1].max() == 0.0  # 14 m away: no hit
     assert f.stats["wind_hit_particles"] == np.count_nonzero(force)
     # through the cache, unchanged
-    writer = clsway.cache.CacheWriter(tmp_path, "h", "t", {})
+    writer = clsway.cache.CacheWriter(tmp_path, "h", "t")
     writer.write_topology(sim.topology)
     writer.write_frame(f)
     back = clsway.open_cache(tmp_path).frame(f.index)
