@@ -20,7 +20,7 @@ def _checkpoint_path(out_dir, frame: int) -> Path:
 
 
 def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
-    """(frame, arrays) of the newest readable checkpoint of this scene on this device at a frame
+    """(frame, arrays, path) of the newest readable checkpoint of this scene on this device at a frame
     before ``before``, or None."""
     folder = Path(out_dir) / CHECKPOINTS
     if not folder.is_dir():
@@ -39,7 +39,7 @@ def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
                 meta = json.loads(z["meta"].tobytes().decode())
                 if meta.get("scene_hash") != scene_hash or meta.get("device") != device:
                     continue
-                return frame, {k: z[k] for k in z.files if k != "meta"}
+                return frame, {k: z[k] for k in z.files if k != "meta"}, path
         except (OSError, ValueError, KeyError):
             continue  # a checkpoint is only ever written whole; anything unreadable is not ours
     return None
@@ -86,8 +86,12 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
                                          "branch_vertices": sim.branch_vertex_count})
     resume = _latest_checkpoint(out_dir, scene_hash, sim.rt.description, todo[0]) if checkpoint_every else None
     if resume is not None:
-        sim.restore(resume[1])
-        todo = [f for f in todo if f > resume[0]]
+        frame, arrays, path = resume
+        try:
+            sim.restore(arrays)
+        except (ValueError, KeyError) as exc:  # e.g. left by another build of clsway with the same scene
+            raise CacheError(f"{path}: checkpoint does not fit this simulation ({exc}); delete it to start over") from None
+        todo = [f for f in todo if f > frame]
     else:
         sim.preroll()  # before the bar starts, so that its time-left estimate is about frames
     bar = Progress(len(todo), enabled=progress)

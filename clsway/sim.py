@@ -294,13 +294,18 @@ class Simulation:
         return arrays
 
     def restore(self, arrays: dict) -> None:
-        """Continue from a :meth:`checkpoint` of the same scene: the run goes on bit for bit."""
-        for name, (buf, shape, dtype) in self._state_buffers().items():
+        """Continue from a :meth:`checkpoint` of the same scene: the run goes on bit for bit.
+        Raises ValueError, before writing anything, when a buffer is missing or has another shape."""
+        buffers = self._state_buffers()
+        for name, (buf, shape, dtype) in buffers.items():
             if name not in arrays:
                 raise ValueError(f"checkpoint has no {name!r}")
+            if np.shape(arrays[name]) != tuple(shape):
+                raise ValueError(f"checkpoint {name!r} has shape {np.shape(arrays[name])}, this scene needs {tuple(shape)}")
+        if "counters" not in arrays:
+            raise ValueError("checkpoint has no 'counters'")
+        for name, (buf, shape, dtype) in buffers.items():
             a = np.ascontiguousarray(arrays[name], dtype)
-            if a.shape != tuple(shape):
-                raise ValueError(f"checkpoint {name!r} has shape {a.shape}, this scene needs {tuple(shape)}")
             if a.nbytes:
                 self.rt.to_device_into(a, buf)
         self.rt.queue.finish()

@@ -47,7 +47,7 @@ def _frames(out):
         return []
 
 
-def test_kill_9_then_rerun_gives_the_same_cache(tmp_path):
+def test_kill_9_then_rerun_gives_the_same_cache(tmp_path, monkeypatch):
     scene = tmp_path / "resume.toml"
     scene.write_text(SCENE)
     env = dict(os.environ)
@@ -62,7 +62,13 @@ def test_kill_9_then_rerun_gives_the_same_cache(tmp_path):
     written = _frames(killed)
     assert 10 <= len(written) < 40, f"the kill landed outside the run ({len(written)} frames)"
     assert list((killed / "checkpoints").glob("state.*.npz"))
-    assert subprocess.run(_cmd(scene, killed), env=env, timeout=600).returncode == 0
+    # the rerun, in-process so that it can show it resumed from the checkpoint
+    restored = []
+    restore = clsway.Simulation.restore
+    monkeypatch.setattr(clsway.Simulation, "restore", lambda self, arrays: (restored.append(True), restore(self, arrays)))
+    clsway.simulate(clsway.load_scene(scene), killed, progress=False, checkpoint_every=4)
+    monkeypatch.undo()
+    assert restored == [True]
     a, b = clsway.open_cache(whole), clsway.open_cache(killed)
     assert a.frames == b.frames == list(range(1, 41))
     for f in a.frames:
@@ -104,3 +110,20 @@ def _scene_file(tmp_path):
     path = tmp_path / "resume.toml"
     path.write_text(SCENE)
     return path
+
+
+def test_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
+    scene = clsway.load_scene(_scene_file(tmp_path))
+    out = tmp_path / "c"
+    clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
+    (ckpt,) = (out / "checkpoints").glob("state.*.npz")
+    with np.load(ckpt) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["leaf_pos"] = arrays["leaf_pos"][:-1]  # as if written by another build
+    np.savez(ckpt, **arrays)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["frames"] = [1, 2, 3, 4]  # 5 and 6 missing: resume from the checkpoint at 4
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    import pytest
+    with pytest.raises(clsway.CacheError, match=r"state\.\d{4}\.npz: checkpoint does not fit .*leaf_pos.*delete it"):
+        clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
