@@ -11,6 +11,7 @@ import click
 from . import __version__
 from .cache import CacheError
 from .frames import parse_frames
+from .render.exr import COMPRESSIONS
 from .runtime import DeviceError
 from .scene import SceneError, reference_markdown
 from .sim import SimulationError
@@ -145,7 +146,7 @@ def render_options(f):
         click.option("--resolution", default=None, help="WIDTHxHEIGHT (default: render.resolution)."),
         click.option("--float", "full_float", is_flag=True, help="Write RGBA and AOVs as 32-bit float (default: half; Z is always float)."),
         click.option("--aovs", default=None, help="Comma list of Z,N,albedo,tree,wind, or none (default: render.aovs)."),
-        click.option("--compression", default="zip", type=click.Choice(["zip", "zips", "piz", "none", "dwaa", "dwab", "zstd"]), help="EXR compression."),
+        click.option("--compression", default="zip", type=click.Choice(list(COMPRESSIONS)), help="EXR compression."),
         click.option("--skip-existing", is_flag=True, help="Keep frames whose EXR is already complete (resume a render)."),
         click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm, else scalar)."),
         click.option("--quiet", is_flag=True, help="No progress output."),

@@ -231,7 +231,7 @@ def _resolution(v):
 AOVS = ("Z", "N", "albedo", "tree", "wind")
 
 
-def _aovs(v):
+def check_aovs(v):
     bad = [a for a in v if a not in AOVS]
     return f"unknown AOV {bad[0]!r}{_did_you_mean(bad[0], AOVS)}; choose from {', '.join(AOVS)}" if bad else None
 
@@ -241,7 +241,7 @@ class RenderSpec:
     resolution: tuple[int, int] = key([960, 540], "pixels", "Image `[width, height]` (`clsway render --resolution` overrides).", _resolution)
     spp: int = key(32, "samples", "Samples per pixel of the beauty pass (`--spp` overrides).", at_least(1))
     max_depth: int = key(6, "bounces", "Longest light path of the path tracer.", at_least(1))
-    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15).", _aovs)
+    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15).", check_aovs)
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
     leaf_copies: int = key(4, "", "[beyond] Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)

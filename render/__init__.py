@@ -19,9 +19,9 @@ import numpy as np
 from .. import __version__
 from ..cache import Cache, CacheError, open_cache
 from ..frames import Progress, parse_frames
-from ..scene import AOVS, Scene, SceneError, load_scene
+from ..scene import Scene, SceneError, check_aovs, load_scene
 from .camera import CameraPose, pose_at
-from .exr import ExrError, frame_path, is_complete, read_exr, write_exr
+from .exr import COMPRESSIONS, ExrError, frame_path, is_complete, read_exr, write_exr
 from .foliage import Foliage
 
 __all__ = ["CameraPose", "ExrError", "RenderStats", "frame_path", "read_exr", "render_sequence", "frame_seed",
@@ -107,11 +107,13 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     cache = cache if isinstance(cache, Cache) else open_cache(cache)
-    if cache.scene_hash != scene.hash():
+    scene_hash, render_hash = scene.hash(), scene.hash(render=True)
+    if cache.scene_hash != scene_hash:
         raise CacheError(f"{cache.dir}: this cache was simulated from another scene (hash {cache.scene_hash}, "
-                         f"the scene's is {scene.hash()}); simulate it again or pass the scene it came from")
+                         f"the scene's is {scene_hash}); simulate it again or pass the scene it came from")
     frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else cache.frames)
-    missing = [f for f in frame_list if f not in set(cache.frames)]
+    cached = set(cache.frames)
+    missing = [f for f in frame_list if f not in cached]
     if missing:
         raise CacheError(f"{cache.dir}: frames {missing[:5]}{'...' if len(missing) > 5 else ''} are not in the cache "
                          f"({len(cache.frames)} frames: {cache.frames[0] if cache.frames else '-'}"
@@ -121,11 +123,10 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     width, height = resolution or spec.resolution
     spp = spp or spec.spp
     aovs = list(spec.aovs if aovs is None else aovs)
-    for a in aovs:
-        if a not in AOVS:
-            raise SceneError(f"--aovs: unknown AOV {a!r}; choose from {', '.join(AOVS)}")
-    if compression not in ("zip", "zips", "piz", "none", "dwaa", "dwab", "zstd"):
-        raise SceneError(f"--compression: {compression!r} is not one of zip, zips, piz, none, dwaa, dwab, zstd")
+    if problem := check_aovs(tuple(aovs)):
+        raise SceneError(f"--aovs: {problem}")
+    if compression not in COMPRESSIONS:
+        raise SceneError(f"--compression: {compression!r} is not one of {', '.join(COMPRESSIONS)}")
     todo = [f for f in frame_list if not (skip_existing and is_complete(frame_path(output, f)))]
     stats = RenderStats()
     if skip_existing and len(todo) < len(frame_list):
@@ -141,7 +142,9 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     forest = adapter.MitsubaForest(topology, spec, width, height, stats.variant, foliage)
     stats.triangles = forest.triangles
     stats.build_seconds = round(time.perf_counter() - started, 3)
-    points = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
+    # the automatic camera only reads the forest's extent: its two corners stand for every vertex
+    rest = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
+    points = np.stack([rest.min(0), rest.max(0)])
     software = f"clsway {__version__} ({adapter.versions()}, {stats.variant})"
     bar = Progress(len(todo), enabled=progress)
     try:
@@ -162,8 +165,8 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
                 compose_channels(beauty, {"coverage": beauty[..., 3]}, None, pose, [], half)
             attributes = {
                 "software": software, "clsway/frame": int(index), "clsway/spp": int(spp), "clsway/seed": int(seed),
-                "clsway/scene": scene.scene.name, "clsway/scene_hash": scene.hash(),
-                "clsway/render_hash": scene.hash(render=True), "clsway/fps": float(scene.time.fps),
+                "clsway/scene": scene.scene.name, "clsway/scene_hash": scene_hash,
+                "clsway/render_hash": render_hash, "clsway/fps": float(scene.time.fps),
                 "clsway/fov": float(pose.fov), "clsway/variant": stats.variant,
                 "worldToCamera": pose.world_to_camera().astype(np.float32),
                 "worldToNDC": pose.world_to_ndc(width, height).astype(np.float32),

@@ -127,15 +127,16 @@ class MitsubaForest:
         self.scalar = variant.startswith("scalar")
         _register_aov_integrator(mi, dr)
         leaf_tree = foliage.replicate(topology.leaf_vertex_tree.astype(np.float32) + 1)
-        self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions),
-                                    foliage.triangles(topology.leaf_triangles), self._leaf_bsdf(), leaf_tree)
+        leaf_triangles = foliage.triangles(topology.leaf_triangles)
+        self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions), leaf_triangles,
+                                    self._leaf_bsdf(), leaf_tree)
         self.bark_mesh = self._mesh("bark", topology.branch_rest_positions, topology.branch_triangles, self._bark_bsdf(),
                                     topology.branch_vertex_tree.astype(np.float32) + 1)
         self.scene = mi.load_dict(self._scene_dict())
         self.params = mi.traverse(self.scene)
         self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
         self.aov = mi.load_dict({"type": "clsway_aov"})
-        self.triangles = len(topology.branch_triangles) + len(foliage.triangles(topology.leaf_triangles))
+        self.triangles = len(topology.branch_triangles) + len(leaf_triangles)
 
     # construction -------------------------------------------------------------------------
     def _array(self, values, kind):
