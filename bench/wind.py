@@ -34,9 +34,9 @@ def corridor(frames: int, plot: str | None):
     distance = np.linalg.norm(xyz - path.position(path.closest(xyz)), axis=1)
     series, started = [], time.perf_counter()
     for frame in sim.run(range(1, frames + 1)):
-        d2 = ((frame.leaf_positions - rest) ** 2).sum(1)
-        square += np.bincount(tree, d2) / per_tree
-        series.append(np.sqrt(np.bincount(tree, d2) / per_tree))
+        mean_square = np.bincount(tree, ((frame.leaf_positions - rest) ** 2).sum(1)) / per_tree
+        square += mean_square
+        series.append(np.sqrt(mean_square))
     seconds = time.perf_counter() - started
     rms = np.sqrt(square / frames)
     on = distance < 3.0

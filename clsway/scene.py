@@ -192,13 +192,8 @@ def _paper_stages():
 
 
 def _points(v):
-    if any(abs(x) > 1e5 for p in v for x in p):
-        return "coordinates must be within 100 km of the origin"
-    if len(v) < 2:
-        return f"a wind path needs at least 2 points, got {len(v)}"
-    if all(p == v[0] for p in v):
-        return "a wind path has zero length: all its points coincide"
-    return None
+    # point count and length are WindPath's own checks, run by Scene.validate
+    return "coordinates must be within 100 km of the origin" if any(abs(x) > 1e5 for p in v for x in p) else None
 
 
 @dataclass

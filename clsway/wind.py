@@ -309,8 +309,8 @@ class WindField:
         self.rt, self.plan, self.specs, self.seed, self.dt = rt, plan, winds, int(seed), float(dt)
         p, N = plan, plan.slot_count
         self.slot_segment = np.concatenate([np.full(s.slots, k, np.int32) for k, s in enumerate(p.segments)])
-        self.slot_wind = np.array([p.segments[k].wind for k in self.slot_segment], np.int32)
-        self.slot_stage = np.array([p.segments[k].stage for k in self.slot_segment], np.int32)
+        self.slot_wind = np.array([s.wind for s in p.segments], np.int32)[self.slot_segment]
+        self.slot_stage = np.array([s.stage for s in p.segments], np.int32)[self.slot_segment]
         model = {
             "segment_wind": np.array([s.wind for s in p.segments], np.int32),
             "segment_stage": np.array([s.stage for s in p.segments], np.int32),

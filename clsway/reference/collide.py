@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-FORCE_QUANTUM = np.float32(65536.0)
+from ..wind import BLOCK_SHIFT, FORCE_QUANTUM
+
+QUANTUM = np.float32(FORCE_QUANTUM)
 f32 = np.float32
 
 
@@ -16,9 +18,6 @@ def cell_of(p, w, space_lo, space_inv_edge, space_dims):
         c = np.floor(np.nan_to_num(u, nan=-1.0)).astype(np.int64)
     inside = np.all(u >= 0, axis=1) & np.all(c < np.asarray(space_dims)[w], axis=1)
     return c, inside
-
-
-BLOCK_SHIFT = 2
 
 
 def collide_count(count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start, space_block_dims,
@@ -75,5 +74,5 @@ def collide_gather(count, winds, space_lo, space_inv_edge, space_dims, space_cel
             d2 = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]).astype(f32) + r[:, 2] * r[:, 2]
             hits = mine[d2 < reach[i] * reach[i]]
             dv = (f32(wind_coupling[w]) * (wv[hits] - v[i])).astype(f32)
-            total[i] += np.rint((dv * FORCE_QUANTUM).astype(f32)).astype(np.int64).sum(0)
-    return (total.astype(f32) * f32(1.0 / 65536.0)).astype(f32)
+            total[i] += np.rint((dv * QUANTUM).astype(f32)).astype(np.int64).sum(0)
+    return (total.astype(f32) * f32(1.0 / FORCE_QUANTUM)).astype(f32)
