@@ -100,19 +100,22 @@ def reference_stage_seconds(sim: Simulation, sample: int = 4000) -> dict[str, tu
     P, B, N, V = sim.particle_count, sim.bones.count, sim.leaf_vertex_count, sim.branch_vertex_count
     dt, paper = s.dt, sim.paper
     out: dict[str, tuple[float, str]] = {}
-    K = sim.noise.filter.sections
-    state = h(sim.noise.d_state, P * 3 * (K + 1), 0).reshape(P, 3, K + 1)
-    key, tree = h(sim.noise.d_key, P, 0, np.uint32), h(sim.noise.d_tree, P, 0, np.int32)
-    f = sim.noise.filter
-    out["noise_advance"] = (_timed(lambda: ref_noise.noise_advance(sim.noise.seed, 0, sim.step_count, f.gain, key, tree,
-                                                                   f.zero, f.pole, state)), "")
+    def noise_reference(bank, stream_base):  # what one NoiseBank.advance does
+        K = bank.filter.sections
+        state = h(bank.d_state, bank.count * 3 * (K + 1), 0).reshape(bank.count, 3, K + 1)
+        key, tree = h(bank.d_key, bank.count, 0, np.uint32), h(bank.d_tree, bank.count, 0, np.int32)
+        f = bank.filter
+        return _timed(lambda: ref_noise.noise_advance(bank.seed, stream_base, sim.step_count, f.gain, key, tree,
+                                                      f.zero, f.pole, state))
+    out["noise_advance"] = (noise_reference(sim.noise, 0) + (noise_reference(sim.gust, 2) if sim.gust else 0.0), "")
     pos, vel, rest = h(sim.particle_pos[0], P), h(sim.particle_vel[0], P), h(sim.particle_rest, P)
-    noise = h(sim.noise.d_value, P)
-    zeros = np.zeros((P, 3), np.float32)
+    noise, force_big = h(sim.noise.d_value, P), h(sim.force_big, P)
+    gust = h(sim.gust.d_value, sim.gust.count) if sim.gust else None
     out["lattice_integrate"] = (_timed(lambda: ref_lattice.lattice_integrate(
-        dt, s.lattice.k_link, s.lattice.k_tether, s.lattice.damping, s.noise.amplitude, 0.0, m["particles.tree"],
-        m["particles.start"], m["particles.template_start"], m["neighbors"], m["pinned"], rest, noise, None, None, None,
-        None, zeros, pos, vel)), "gusts off in the reference")
+        dt, s.lattice.k_link, 0.0 if paper else s.lattice.k_tether, s.lattice.damping, s.noise.amplitude,
+        s.noise.gust_amplitude, m["particles.tree"], m["particles.start"], m["particles.template_start"],
+        m["neighbors"], m["pinned"], rest, noise, m["gusts.start"], m["gust_node"], m["gust_weight"], gust, force_big,
+        pos, vel)), "")
     accel = h(sim.particle_accel, P)
     tail0, head0 = h(sim.bone_rest_tail, B), h(sim.bone_rest_head, B)
     tips, tip_vel = h(sim.tip_pos, B), h(sim.tip_vel, B)
@@ -160,7 +163,15 @@ def reference_stage_seconds(sim: Simulation, sample: int = 4000) -> dict[str, tu
                                                  wm["path_start"], wm["path_spacing"], wm["path_tangent"],
                                                  hw["birth"][:count], hw["pos"][:count], hw["dir"][:count],
                                                  hw["speed0"][:count], hw["arc"][:count]))
-        out["wind_emit_advance"] = (t * S / count, f"advance of {count:,} slots, scaled to {S:,}")
+        # births and splits: every launch of the next frame's steps, on the host state, per step
+        step0 = sim.step_count + w.plan.warmup_steps
+        buffers = [wm[k] for k in ("segment_wind", "segment_stage", "segment_decay", "segment_follow", "path_start",
+                                   "path_spacing", "path_pos", "path_tangent")]
+        state = [hw[k] for k in ("birth", "pos", "dir", "speed0", "arc", "unborn")]
+        emit = sum(_timed(lambda: ref_wind.wind_emit(*args, *buffers, *state))
+                   for step in range(step0, step0 + s.time.substeps) for args in w.emit_batches(step))
+        out["wind_emit_advance"] = (t * S / count + emit / s.time.substeps,
+                                    f"advance of {count:,} slots scaled to {S:,}, plus one frame's births per step")
         C = w.plan.cell_count
         def bin_reference():  # the four binning stages, in the order the step runs them
             cell, count, _ = ref_collide.collide_count(S, wm["slot_wind"], wm["space_lo"], wm["space_inv_edge"],

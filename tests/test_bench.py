@@ -15,6 +15,8 @@ preroll = 0.0
 preset = "conifer"
 [forest]
 count = 1
+[noise]
+gust_amplitude = 1.0
 [[wind]]
 points = [[-8, 5, 0], [8, 5, 0]]
 [[wind.stages]]
