@@ -103,4 +103,7 @@ def test_the_watchdog_keeps_every_good_frame(scene_file, tmp_path):
         mp.undo()
     assert result.exit_code == 1 and "frame 3" in result.output and "leaves" in result.output
     cache = clsway.open_cache(out)
-    assert cache.frames == [1, 2] and np.isfinite(cache.frame(2).leaf_positions).all()
+    clean = clsway.simulate(clsway.load_scene(scene_file), tmp_path / "clean", frames="1-2", progress=False)
+    assert cache.frames == [1, 2]
+    for f in (1, 2):  # the good frames are whole: what an unpoisoned run writes
+        assert np.array_equal(cache.frame(f).leaf_positions, clean.frame(f).leaf_positions)

@@ -105,8 +105,9 @@ def test_stable_over_the_papers_whole_spring_range(k_petiole, k_tip, d_petiole, 
                          leaves=clsway.LeafSpec(k_petiole=k_petiole, k_tip=k_tip, d_petiole=d_petiole, d_tip=d_tip),
                          noise=clsway.NoiseSpec(amplitude=8.0)).validate()
     s = clsway.Simulation(scene)
-    last = list(s.run(range(1, 49)))[-1]
-    assert last.stats["nan_count"] == 0 and last.stats["max_speed_leaves"] < 20
+    frames = list(s.run(range(1, 49)))  # all yielded: no NaN (the watchdog would have raised)
+    last = frames[-1]
+    assert max(f.stats["max_speed_leaves"] for f in frames) < 20
     gap = np.linalg.norm(last.leaf_positions - s.topology.leaf_rest_positions, axis=1)
     assert np.percentile(gap, 99) < 0.5
 

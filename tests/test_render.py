@@ -66,7 +66,13 @@ def test_exrs_open_in_an_independent_reader(rendered):
         n = np.stack([channels[f"N.{c}"].astype(float) for c in "XYZ"], -1)
         hit = seen & (z != clsway.render.BACKGROUND_Z)
         assert np.allclose(np.linalg.norm(n[hit], axis=-1), 1, atol=0.02)
-        assert 0 <= channels["wind.matte"].astype(float).min() and channels["wind.matte"].astype(float).max() <= 1
+        matte = channels["wind.matte"].astype(float)
+        assert cache.frame(f).stats["wind_hit_particles"] > 0
+        # the wind shows, and never on pixels that saw only ground (their albedo is the ground's;
+        # tree.id is not the test: its one sample misses twigs the AOV pass's two samples hit)
+        ground = np.all([np.abs(channels[f"albedo.{c}"].astype(float) - g) < 2e-3
+                         for c, g in zip("RGB", scene.render.ground_color)], axis=0)
+        assert ground.sum() > 100 and 0 < matte.max() <= 1 and np.all(matte[ground] == 0)
         rgb = np.stack([channels[c].astype(float) for c in "RGB"], -1)
         assert np.isfinite(rgb).all() and rgb.max() > 0.01
 

@@ -57,7 +57,6 @@ def test_without_noise_the_forest_stays_at_rest(small_scene):
         np.testing.assert_allclose(f.branch_positions, sim.topology.branch_rest_positions, atol=2e-5)
         np.testing.assert_array_equal(f.voxel_positions, sim.rt.to_host(sim.particle_rest, (sim.particle_count, 3), np.float32))
         assert f.voxel_positions.shape == (sim.particle_count, 3)
-        assert f.stats["nan_count"] == 0
 
 
 def test_noise_moves_the_forest_and_voxels_on_request(sim):

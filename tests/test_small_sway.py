@@ -23,9 +23,11 @@ def test_stable_and_moving(run):
     rest = sim.topology.leaf_rest_positions
     # The paper's F = a/R is unbounded as R -> 0 and tears leaves off (its own report): fast, but
     # within the watchdog's limit; the improved fidelity's clamp keeps leaves slow.
-    limit = 5.0 if fidelity == "improved" else clsway.Simulation.SPEED_LIMIT
+    # (every frame was yielded, so the watchdog saw no NaN and nothing over SPEED_LIMIT; these
+    # bounds are tighter: measured maxima are 0.65 m/s improved and 6.8 m/s paper)
+    limit = 5.0 if fidelity == "improved" else 0.5 * clsway.Simulation.SPEED_LIMIT
     for f in frames:
-        assert f.stats["nan_count"] == 0 and f.stats["max_speed_leaves"] < limit
+        assert f.stats["max_speed_leaves"] < limit
     d = np.linalg.norm(frames[-1].leaf_positions - rest, axis=1)
     assert np.sqrt((d ** 2).mean()) > 5e-4  # it sways
 

@@ -314,8 +314,9 @@ def test_gusts_vary_the_birth_speed_smoothly_and_deterministically(rt):
         field = make_field(rt, [spec])
         field.warm_up()
         h = field.state()
-        v0 = h["speed0"][h["birth"] >= 0]
-        if gust == 0:
-            assert v0.min() >= 6.0 and v0.max() <= 7.0
-        else:
-            assert v0.min() < 5.0 or v0.max() > 8.0
+        alive = h["birth"] >= 0
+        factor = gust_factor(h["birth"][alive] * DT, gust, spec.gust_period, 5, 0)  # make_field's seed, wind 0
+        v0 = h["speed0"][alive] / factor  # the gust scales speed and jitter alike: back to 6 + U(0, 1)
+        assert v0.min() >= 6.0 - 1e-4 and v0.max() <= 7.0 + 1e-4
+        if gust:
+            assert h["speed0"][alive].std() > 0.2 * 6.0  # and the gusts are really there

@@ -45,7 +45,8 @@ def test_frames_hand_out_the_wind(windy_run, tmp_path):
     assert f.wind_positions.dtype == np.float32 and f.wind_positions.shape[1] == 3
     assert f.wind_stage.dtype == np.int32 and set(np.unique(f.wind_stage)) == {1, 2}
     assert f.wind_speed.dtype == np.float32 and len(f.wind_speed) == len(f.wind_positions)
-    assert 5.0 < np.median(f.wind_speed[f.wind_stage == 1]) < 7.0  # speed 6 + U(0, 1), no decay
+    stage1 = f.wind_speed[f.wind_stage == 1]
+    assert stage1.min() >= 6.0 - 1e-4 and stage1.max() <= 7.0 + 1e-4  # speed 6 + U(0, 1), no decay
     force = f.particle_wind_force
     assert force.shape == (sim.particle_count,) and force.dtype == np.float32
     tree = sim.particles.element_tree
