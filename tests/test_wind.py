@@ -145,15 +145,31 @@ def test_scan_blocks_match_reference(rt):
 
 
 def test_gather_is_the_same_whatever_the_order_within_cells(rt):
+    """The atomics fill each cell in any order; the fixed-point gather must not care: shuffle
+    the entries inside every cell and gather again, bit for bit."""
     field, h = collide_setup(rt)
-    P = len(h["tree"])
-    outs = []
-    for _ in range(3):
-        force = rt.zeros(P * 12)
-        field.collide(P, rt.to_device(h["tree"]), rt.to_device(h["tree_h"]), rt.to_device(h["particle_pos"]),
-                      rt.to_device(h["particle_vel"]), force)
-        outs.append(rt.to_host(force, (P, 3), np.float32))
-    assert all(np.array_equal(outs[0], o) for o in outs[1:])
+    P, N, C = len(h["tree"]), field.plan.slot_count, field.plan.cell_count
+    args = (rt.to_device(h["tree"]), rt.to_device(h["tree_h"]), rt.to_device(h["particle_pos"]),
+            rt.to_device(h["particle_vel"]))
+    force = rt.zeros(P * 12)
+    field.collide(P, *args, force)
+    first = rt.to_host(force, (P, 3), np.float32)
+    start = rt.to_host(field.cell_start, (C + 1,), np.int32)
+    entry = rt.to_host(field.cell_entry, (N,), np.int32)
+    rng = np.random.default_rng(3)
+    shuffled = entry.copy()
+    crowded = np.flatnonzero(np.diff(start) > 1)
+    assert len(crowded) > 50
+    for c in crowded:
+        shuffled[start[c]:start[c + 1]] = rng.permutation(entry[start[c]:start[c + 1]])
+    assert not np.array_equal(shuffled, entry)
+    rt.to_device_into(shuffled, field.cell_entry)
+    d = field.dev
+    again = rt.zeros(P * 12)
+    ops.collide_gather(rt, P, 1, d["space_lo"], d["space_inv_edge"], d["space_dims"], d["space_cell_start"], d["radius"],
+                       d["coupling"], d["space_block_dims"], d["space_block_start"], field.block_occupied,
+                       field.cell_start, field.cell_entry, field.pos, field.vel, *args, again)
+    np.testing.assert_array_equal(rt.to_host(again, (P, 3), np.float32), first)
 
 
 def test_paper_emission_runs_300_frames_within_the_pool(rt):
