@@ -12,6 +12,7 @@ killed run leaves either the old file or the new one, never half of one.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -52,29 +53,32 @@ def _umask() -> int:
     return mask
 
 
-def publish(tmp: str, path: Path) -> None:
-    """Give a finished temporary file the usual permissions (mkstemp makes it 0600) and move it
-    into place atomically."""
-    os.chmod(tmp, 0o666 & ~_umask())
-    os.replace(tmp, path)
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
+@contextlib.contextmanager
+def atomic_output(path, suffix: str = ".tmp"):
+    """Yield the name of a temporary file beside ``path`` for the caller to write; on success it
+    is fsynced, given the usual permissions (mkstemp makes it 0600) and renamed onto ``path``;
+    on any failure it is removed. A killed writer leaves the old file or the new one, never half."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
+        yield tmp
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        publish(tmp, path)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
 
 
 def _npz_bytes(arrays: dict) -> bytes:

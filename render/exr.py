@@ -3,14 +3,12 @@ atomically (a temporary file in the same folder, fsync, rename: a killed render 
 frame or the new one, never half of one)."""
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ..cache import publish
+from ..cache import atomic_output
 
 COMPRESSIONS = ("zip", "zips", "piz", "none", "dwaa", "dwab", "zstd")
 
@@ -42,25 +40,11 @@ def write_exr(path, channels: dict[str, np.ndarray], attributes: dict, compressi
              "zstd": getattr(OpenEXR, "ZSTD_COMPRESSION", OpenEXR.ZIP_COMPRESSION)}
     header = {"compression": codes[compression], "type": OpenEXR.scanlineimage, **attributes}
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.exr", dir=path.parent)
-        os.close(fd)
-    except OSError as exc:
-        raise ExrError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    try:
-        with OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}) as f:
-            f.write(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        publish(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, (OSError, RuntimeError)):
-            raise ExrError(f"{path}: cannot write: {exc}") from None
-        raise
+        with atomic_output(path, ".tmp.exr") as tmp:
+            with OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}) as f:
+                f.write(tmp)
+    except (OSError, RuntimeError) as exc:
+        raise ExrError(f"{path}: cannot write: {getattr(exc, 'strerror', None) or exc}") from None
 
 
 def read_exr(path) -> tuple[dict[str, np.ndarray], dict]:

@@ -7,15 +7,13 @@ pixels whatever camera rendered them.
 """
 from __future__ import annotations
 
-import os
 import struct
-import tempfile
 import zlib
 from pathlib import Path
 
 import numpy as np
 
-from ..cache import atomic_write_bytes, publish
+from ..cache import atomic_output, atomic_write_bytes
 from .exr import ExrError, read_exr
 from .sky import radiance as sky_radiance
 from .sky import view_up
@@ -107,29 +105,20 @@ def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None
 
 def write_mp4(path, images, fps: float) -> None:
     """H.264 MP4 of sRGB float images (even sizes: a trailing odd row/column is dropped),
-    written to a temporary file and renamed."""
+    written atomically."""
     import imageio_ffmpeg
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mp4", dir=path.parent)
-    os.close(fd)
-    writer = None
-    try:
-        for image in images:
-            rgb = to_bytes(image)
-            rgb = rgb[: rgb.shape[0] // 2 * 2, : rgb.shape[1] // 2 * 2]
-            if writer is None:
-                writer = imageio_ffmpeg.write_frames(tmp, (rgb.shape[1], rgb.shape[0]), fps=fps, codec="libx264",
-                                                     pix_fmt_out="yuv420p", macro_block_size=2, quality=8,
-                                                     ffmpeg_log_level="error")
-                writer.send(None)
-            writer.send(np.ascontiguousarray(rgb))
-        if writer is not None:
-            writer.close()
-            writer = None
-        publish(tmp, path)
-    finally:
-        if writer is not None:
-            writer.close()
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_output(path, ".mp4") as tmp:
+        writer = None
+        try:
+            for image in images:
+                rgb = to_bytes(image)
+                rgb = rgb[: rgb.shape[0] // 2 * 2, : rgb.shape[1] // 2 * 2]
+                if writer is None:
+                    writer = imageio_ffmpeg.write_frames(tmp, (rgb.shape[1], rgb.shape[0]), fps=fps, codec="libx264",
+                                                         pix_fmt_out="yuv420p", macro_block_size=2, quality=8,
+                                                         ffmpeg_log_level="error")
+                    writer.send(None)
+                writer.send(np.ascontiguousarray(rgb))
+        finally:
+            if writer is not None:
+                writer.close()
