@@ -81,7 +81,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         f.write(data)
 
 
-def _npz_bytes(arrays: dict) -> bytes:
+def npz_bytes(arrays: dict) -> bytes:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
@@ -118,7 +118,7 @@ class CacheWriter:
         path = self.dir / "topology.npz"
         if path.exists() and self.manifest.get("topology_written"):
             return
-        self._write(path, _npz_bytes(topology.arrays()))
+        self._write(path, npz_bytes(topology.arrays()))
         self.manifest["topology_written"] = True
         self._write_manifest()
 
@@ -140,7 +140,7 @@ class CacheWriter:
             hit = np.flatnonzero(force)
             arrays["wind_force_count"] = np.array(len(force), np.int64)
             arrays["wind_force_index"], arrays["wind_force_value"] = hit.astype(np.int32), force[hit].astype(np.float32)
-        self._write(self.dir / "frames" / frame_name(frame.index), _npz_bytes(arrays))
+        self._write(self.dir / "frames" / frame_name(frame.index), npz_bytes(arrays))
         frames = set(self.manifest["frames"])
         frames.add(int(frame.index))
         self.manifest["frames"] = sorted(frames)

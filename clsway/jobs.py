@@ -1,13 +1,12 @@
 """Batch jobs as library calls: everything the CLI does, a Python user can do."""
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
-from .cache import Cache, CacheError, CacheWriter, atomic_write_bytes, open_cache
+from .cache import Cache, CacheError, CacheWriter, atomic_write_bytes, npz_bytes, open_cache
 from .frames import Progress, parse_frames
 from .scene import Scene, load_scene
 from .sim import Simulation
@@ -49,11 +48,9 @@ def _write_checkpoint(out_dir, sim: Simulation, scene_hash: str) -> None:
     arrays = sim.checkpoint()
     meta = {"scene_hash": scene_hash, "device": sim.rt.description, "frame": sim.frame_time}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
     path = _checkpoint_path(out_dir, sim.frame_time)
     try:
-        atomic_write_bytes(path, buffer.getvalue())
+        atomic_write_bytes(path, npz_bytes(arrays))
     except OSError as exc:
         raise CacheError(f"{path}: cannot write the checkpoint: {exc.strerror or exc}") from None
     for old in path.parent.glob("state.*.npz"):  # keep the newest only: they are big
