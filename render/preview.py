@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cache import atomic_output, atomic_write_bytes
+from .camera import project
 from .exr import ExrError, read_exr
 from .sky import radiance as sky_radiance
 from .sky import view_up
@@ -29,13 +30,6 @@ def tonemap(rgba: np.ndarray, exposure: float = 0.0, sky=None) -> np.ndarray:
     rgb = rgb / (1.0 + 0.15 * rgb)  # a gentle shoulder: sun-lit highlights keep colour
     rgb = np.clip(rgb, 0.0, 1.0)
     return np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
-
-
-def project(points: np.ndarray, world_to_ndc: np.ndarray, width: int, height: int):
-    p = np.c_[np.asarray(points, np.float64), np.ones(len(points))] @ np.asarray(world_to_ndc, np.float64).T
-    front = p[:, 3] > 1e-6
-    ndc = p[:, :2] / np.where(front, p[:, 3], 1.0)[:, None]
-    return np.column_stack([(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]), front
 
 
 def _splat(image: np.ndarray, xy: np.ndarray, colour, radius: int = 1, opacity: float = 0.8) -> None:

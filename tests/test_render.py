@@ -86,7 +86,7 @@ def test_variant_is_logged_with_its_reason(rendered):
 def test_the_tree_matte_is_where_the_camera_sees_the_tree(rendered):
     scene, folder, cache, _, _ = rendered
     header, channels = exr_reader.read(folder / "exr" / "tiny.0001.exr")
-    from clsway.render.preview import project
+    from clsway.render.camera import project
     top = cache.topology
     xy, front = project(top.branch_rest_positions, header["worldToNDC"], W, H)
     inside = front & (xy[:, 0] >= 0) & (xy[:, 0] < W) & (xy[:, 1] >= 0) & (xy[:, 1] < H)
