@@ -43,6 +43,12 @@
 #define FORCE_QUANTUM 65536.0f  /* clsway.wind.FORCE_QUANTUM: steps per m/s^2 */
 #define BLOCK_SHIFT 2            /* clsway.wind.BLOCK_SHIFT: blocks of 4x4x4 cells */
 
+inline int cell_index(int3 c, int w, __global const int *space_dims, __global const int *space_cell_start)
+{
+    const int3 n = vload3(w, space_dims);
+    return space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
+}
+
 inline int block_index(int3 c, int w, __global const int *space_block_dims, __global const int *space_block_start)
 {
     const int3 b = c >> BLOCK_SHIFT;
@@ -83,8 +89,7 @@ __kernel void collide_count(const int count,
         wind_cell[i] = -1;
         return;
     }
-    const int3 n = vload3(w, space_dims);
-    const int cell = space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
+    const int cell = cell_index(c, w, space_dims, space_cell_start);
     wind_cell[i] = cell;
     atomic_inc(&cell_count[cell]);
     block_occupied[block_index(c, w, space_block_dims, space_block_start)] = 1;  /* every writer writes 1 */
@@ -185,10 +190,10 @@ __kernel void collide_gather(const int count,
         const float reach = wind_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = wind_coupling[w];
-        for (int z = max(c.z - 1, 0); z <= min(c.z + 1, n.z - 1); ++z)
-            for (int y = max(c.y - 1, 0); y <= min(c.y + 1, n.y - 1); ++y)
-                for (int xx = max(c.x - 1, 0); xx <= min(c.x + 1, n.x - 1); ++xx) {
-                    const int cell = space_cell_start[w] + (z * n.y + y) * n.x + xx;
+        for (int z = lo.z; z <= hi.z; ++z)
+            for (int y = lo.y; y <= hi.y; ++y)
+                for (int xx = lo.x; xx <= hi.x; ++xx) {
+                    const int cell = cell_index((int3)(xx, y, z), w, space_dims, space_cell_start);
                     for (int e = cell_start[cell]; e < cell_start[cell + 1]; ++e) {
                         const int p = cell_entry[e];
                         const float3 r = vload3(p, wind_pos) - x;
