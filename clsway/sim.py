@@ -72,10 +72,11 @@ def _vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return start, other[order].astype(np.int32), weight.astype(np.float32)
 
 
-def leaf_substeps(template, spec, dt: float) -> int:
+def leaf_substeps(template, spec, dt: float, springs=None) -> int:
     """Leaf substeps that keep every leaf spring, damper and tie stable: omega_max * dt_leaf <= 1
-    (Gershgorin bound on the stiffness: twice a vertex's summed k) and summed D * dt_leaf <= 0.5."""
-    start, _, weight = _vertex_springs(template)
+    (Gershgorin bound on the stiffness: twice a vertex's summed k) and summed D * dt_leaf <= 0.5.
+    ``springs``: the template's ``_vertex_springs`` when already built."""
+    start, _, weight = springs if springs is not None else _vertex_springs(template)
     k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * weight)
     d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * weight)
     owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
@@ -168,7 +169,7 @@ class Simulation:
         d["spring_weight"] = cat([s[2] for s in springs], np.float32)
         self.model = d  # every static array, on the host first (the references are fed these in tests)
         self.dev = {k: rt.to_device(v) for k, v in d.items()}
-        self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt) for t in tpl)
+        self.leaf_substeps = max(leaf_substeps(t, self.scene.leaves, self.scene.dt, sp) for t, sp in zip(tpl, springs))
         # World rest poses, expanded from the templates on the device.
         self.particle_rest = self._place("particles", [la.particle_rest for la in lat])
         self.branch_rest = self._place("branch_vertices", [t.branch_vertex_rest for t in tpl])
