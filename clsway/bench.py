@@ -23,9 +23,6 @@ from .reference import wind as ref_wind
 from .scene import Scene
 from .sim import Simulation
 
-STAGES = ["noise_advance", "wind_emit_advance", "collide_bin", "collide_gather", "lattice_integrate", "branches_drive",
-          "branches_solve", "branches_skin", "leaves_drive", "leaves_integrate"]
-
 
 def bandwidth(rt, megabytes: int = 256, repeats: int = 5) -> float:
     """Device memory bandwidth (GB/s: bytes read + written per second) of a streaming copy."""
@@ -220,10 +217,7 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
         ref = reference_stage_seconds(sim) if numpy and i == 0 else {}
         sizes, items = stage_bytes(sim), stage_items(sim)
         rows = []
-        for stage in STAGES:
-            if stage not in dev:
-                continue
-            seconds = dev[stage]
+        for stage, seconds in dev.items():  # in the order Simulation.step marked them
             row = {"stage": stage, "ms_per_step": round(1000 * seconds, 3), "items": items.get(stage, 0),
                    "items_per_s": round(items.get(stage, 0) / seconds) if seconds > 0 else None,
                    "bytes_per_step": sizes.get(stage, 0),
