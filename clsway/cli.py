@@ -219,6 +219,7 @@ def run(scene, cache_dir, device, checkpoint_every, **options):
 def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_wind, exposure):
     """Tone-mapped PNGs and an MP4 of rendered frames, with the wind drawn over them on request."""
     from .render import ExrError, frame_path
+    from .render.exr import existing_frames
     from .render.preview import preview_frame, write_mp4, write_png
     from .scene import load_scene
     from .wind import WindPath
@@ -235,7 +236,7 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
     if not png_pattern and not mp4_path:
         _fail("preview: give --png PATTERN and/or --mp4 FILE", 2)
     if frame_list is None:
-        frame_list = _existing_frames(exr_pattern)
+        frame_list = existing_frames(exr_pattern)
     if not frame_list:
         _fail(f"preview: no EXR matches {exr_pattern}", 1)
     if show_wind and not cache_dir:
@@ -300,24 +301,6 @@ def bench(scene, trees, steps, no_numpy, device, as_json):
     except DeviceError as exc:
         _fail(str(exc), 1)
     click.echo(json.dumps(results) if as_json else benchmark.format_table(results))
-
-
-def _existing_frames(pattern: str) -> list[int]:
-    """Frame numbers of the files that exist for a pattern: one listing of its folder (a run of
-    # in the file name), else a check per candidate number (printf patterns)."""
-    import re
-    from pathlib import Path
-
-    from .render import frame_path
-    path = Path(pattern)
-    runs = re.findall(r"#+", path.name)
-    if len(runs) != 1 or "#" in str(path.parent):
-        return [f for f in range(0, 100000) if frame_path(pattern, f).is_file()]
-    head, tail = path.name.split(runs[0])
-    found = re.compile(re.escape(head) + r"(\d+)" + re.escape(tail) + "$")
-    listed = path.parent.iterdir() if path.parent.is_dir() else []
-    frames = {int(m.group(1)) for p in listed if (m := found.match(p.name))}
-    return sorted(f for f in frames if frame_path(pattern, f).is_file())  # same padding as written
 
 
 @main.command()

@@ -30,6 +30,20 @@ def frame_path(pattern: str, frame: int) -> Path:
     return Path(pattern.replace(runs[0], f"{frame:0{len(runs[0])}d}"))
 
 
+def existing_frames(pattern: str) -> list[int]:
+    """Frame numbers of the files that exist for a pattern: one listing of its folder (a run of
+    # in the file name), else a check per candidate number (printf patterns)."""
+    path = Path(pattern)
+    runs = re.findall(r"#+", path.name)
+    if len(runs) != 1 or "#" in str(path.parent):
+        return [f for f in range(0, 100000) if frame_path(pattern, f).is_file()]
+    head, tail = path.name.split(runs[0])
+    found = re.compile(re.escape(head) + r"(\d+)" + re.escape(tail) + "$")
+    listed = path.parent.iterdir() if path.parent.is_dir() else []
+    frames = {int(m.group(1)) for p in listed if (m := found.match(p.name))}
+    return sorted(f for f in frames if frame_path(pattern, f).is_file())  # same padding as written
+
+
 def write_exr(path, channels: dict[str, np.ndarray], attributes: dict, compression: str = "zip") -> None:
     """Write ``channels`` ((H, W) arrays; float16 -> half, float32 -> float) and header
     ``attributes`` (int, float, str, (4,4) float32 matrix) to ``path`` atomically."""

@@ -166,6 +166,15 @@ def test_render_keys_do_not_change_the_cache_hash():
     assert a.hash() == b.hash() and a.hash(render=True) != b.hash(render=True)
 
 
+def test_existing_frames_are_found_by_their_pattern(tmp_path):
+    from clsway.render.exr import existing_frames
+    for name in ("a.0001.exr", "a.0012.exr", "a.01.exr", "b.0003.exr", "a.0007.exr.tmp"):
+        (tmp_path / name).write_bytes(b"")
+    assert existing_frames(str(tmp_path / "a.####.exr")) == [1, 12]
+    assert existing_frames(str(tmp_path / "a.%04d.exr")) == [1, 12]
+    assert existing_frames(str(tmp_path / "none" / "a.####.exr")) == []
+
+
 def test_frame_path_padding():
     assert str(frame_path("out/f.####.exr", 7)) == "out/f.0007.exr"
     assert str(frame_path("out/f.%05d.exr", 7)) == "out/f.00007.exr"
