@@ -92,18 +92,17 @@ def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
 
     def frames():
         sim = clsway.Simulation(scene)
-        out = [(f.leaf_positions.copy(), f.branch_positions.copy(), f.stats["wind_hit_particles"]) for f in sim.run([1, 2, 3])]
-        assert out[-1][2] > 0  # the wind reaches the tree
-        return [o[:2] for o in out]
+        out = [(f.leaf_positions.copy(), f.branch_positions.copy(), f.particle_wind_force.copy()) for f in sim.run([1, 2, 3])]
+        assert out[-1][2].any()  # the wind reaches the tree
+        return out
 
     a, b = frames(), frames()
     from clsway.runtime import Runtime
     launch = Runtime.launch
     monkeypatch.setattr(Runtime, "launch", lambda self, k, n, *args, local_size=64: launch(self, k, n, *args, local_size=1 if local_size == 1 else 16))
     c = frames()
-    for (la, ba), (lb, bb), (lc, bc) in zip(a, b, c):
-        np.testing.assert_array_equal(la, lb)
-        np.testing.assert_array_equal(ba, bb)
-        np.testing.assert_array_equal(la, lc)
-        np.testing.assert_array_equal(ba, bc)
+    for run_a, run_b, run_c in zip(a, b, c):  # leaves, branches, |F_big|
+        for x, y, z in zip(run_a, run_b, run_c):
+            np.testing.assert_array_equal(x, y)
+            np.testing.assert_array_equal(x, z)
     assert not np.array_equal(a[0][0], a[2][0])  # and it moves

@@ -73,11 +73,3 @@ def test_coupling_zero_equals_no_wind_bit_for_bit():
         runs.append([(f.leaf_positions.copy(), f.branch_positions.copy()) for f in sim.run([1, 2])])
     for (leaf_a, branch_a), (leaf_b, branch_b) in zip(*runs):
         assert np.array_equal(leaf_a, leaf_b) and np.array_equal(branch_a, branch_b)
-
-
-def test_wind_run_is_bit_identical_across_runs():
-    outs = []
-    for _ in range(2):
-        sim = clsway.Simulation(two_conifers(preroll=0.1))
-        outs.append([(f.leaf_positions.copy(), f.particle_wind_force.copy()) for f in sim.run([2])])
-    assert np.array_equal(outs[0][0][0], outs[1][0][0]) and np.array_equal(outs[0][0][1], outs[1][0][1])
