@@ -12,16 +12,15 @@ killed run leaves either the old file or the new one, never half of one.
 """
 from __future__ import annotations
 
-import contextlib
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+from .atomic import atomic_write_bytes
+from .errors import CacheError
 from .topology import Frame, Topology
 
 FORMAT = "clsway-cache"
@@ -41,44 +40,6 @@ def encode_positions(positions: np.ndarray, rest: np.ndarray) -> tuple[np.ndarra
 
 def decode_positions(q: np.ndarray, quantum, rest: np.ndarray) -> np.ndarray:
     return (rest.astype(np.float64) + q.astype(np.float64) * float(quantum)).astype(np.float32)
-
-
-class CacheError(RuntimeError):
-    """A cache folder that cannot be read or written; the message names the file."""
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_output(path, suffix: str = ".tmp"):
-    """Yield the name of a temporary file beside ``path`` for the caller to write; on success it
-    is fsynced, given the usual permissions (mkstemp makes it 0600) and renamed onto ``path``;
-    on any failure it is removed. A killed writer leaves the old file or the new one, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        yield tmp
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    with atomic_output(path) as tmp, open(tmp, "wb") as f:
-        f.write(data)
 
 
 def npz_bytes(arrays: dict) -> bytes:

@@ -12,17 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import Scene, SceneError
+from .errors import SceneError
+from .scene import Scene
 from .trees import TreeTemplate, generate
 
 
 @dataclass
 class Forest:
     templates: list[TreeTemplate]
-    template_species: np.ndarray   # (K,) int32 species index of each template
     tree_template: np.ndarray      # (T,) int32 template of each tree
     tree_position: np.ndarray      # (T,3) float32 m, trunk base in the world
-    tree_yaw: np.ndarray           # (T,) float32 rad, turn about +Y
     tree_scale: np.ndarray         # (T,) float32 uniform scale
     tree_transform: np.ndarray     # (T,12) float32 row-major 3x4: template frame -> world
 
@@ -133,5 +132,5 @@ def build_forest(scene: Scene) -> Forest:
     yaw = rng.uniform(0, 2 * math.pi, spec.count) if spec.random_yaw else np.zeros(spec.count)
     scale = 1.0 + rng.uniform(-spec.scale_variation, spec.scale_variation, spec.count)
     position = np.column_stack([xz[:, 0], np.zeros(spec.count), xz[:, 1]])
-    return Forest(templates, np.array(species, np.int32), tree_template, position.astype(np.float32),
-                  yaw.astype(np.float32), scale.astype(np.float32), transforms(position, yaw, scale))
+    return Forest(templates, tree_template, position.astype(np.float32), scale.astype(np.float32),
+                  transforms(position, yaw, scale))

@@ -5,6 +5,8 @@ import re
 import sys
 import time
 
+from .errors import FrameRangeError
+
 _ITEM = re.compile(r"^(\d+)(?:-(\d+)(?:x(\d+))?)?$")
 
 
@@ -17,20 +19,20 @@ def parse_frames(text) -> list[int]:
     if isinstance(text, int) and not isinstance(text, bool):
         text = str(text)
     if not isinstance(text, str) or not text.strip():
-        raise ValueError(f"frame range must be a non-empty string like '1-48', got {text!r}")
+        raise FrameRangeError(f"frame range must be a non-empty string like '1-48', got {text!r}")
     frames: set[int] = set()
     for part in text.split(","):
         item = part.strip()
         match = _ITEM.match(item)
         if not match:
-            raise ValueError(f"frame range {text!r}: {item!r} is not of the form A, A-B or A-BxS (A, B, S whole numbers >= 0)")
+            raise FrameRangeError(f"frame range {text!r}: {item!r} is not of the form A, A-B or A-BxS (A, B, S whole numbers >= 0)")
         start = int(match[1])
         end = int(match[2]) if match[2] is not None else start
         step = int(match[3]) if match[3] is not None else 1
         if end < start:
-            raise ValueError(f"frame range {text!r}: {item!r} ends before it starts")
+            raise FrameRangeError(f"frame range {text!r}: {item!r} ends before it starts")
         if step < 1:
-            raise ValueError(f"frame range {text!r}: {item!r} has step {step}; it must be >= 1")
+            raise FrameRangeError(f"frame range {text!r}: {item!r} has step {step}; it must be >= 1")
         frames.update(range(start, end + 1, step))
     return sorted(frames)
 

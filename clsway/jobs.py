@@ -6,10 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import Cache, CacheError, CacheWriter, atomic_write_bytes, npz_bytes, open_cache
+from .atomic import atomic_write_bytes
+from .cache import Cache, CacheWriter, npz_bytes, open_cache
+from .errors import CacheError
 from .frames import Progress, parse_frames
 from .scene import Scene, load_scene
-from .sim import Simulation
+from .sim import CHECKPOINT_VERSION, Simulation
 
 CHECKPOINTS = "checkpoints"
 
@@ -19,8 +21,9 @@ def _checkpoint_path(out_dir, frame: int) -> Path:
 
 
 def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
-    """(frame, arrays, path) of the newest readable checkpoint of this scene on this device at a frame
-    before ``before``, or None."""
+    """(frame, arrays, path) of the newest readable checkpoint of this scene on this device, of this
+    checkpoint version, at a frame before ``before``, or None (older versions are not ours to read:
+    the run starts over and gives the same frames)."""
     folder = Path(out_dir) / CHECKPOINTS
     if not folder.is_dir():
         return None
@@ -36,7 +39,8 @@ def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
         try:
             with np.load(path) as z:
                 meta = json.loads(z["meta"].tobytes().decode())
-                if meta.get("scene_hash") != scene_hash or meta.get("device") != device:
+                if (meta.get("scene_hash") != scene_hash or meta.get("device") != device
+                        or meta.get("version") != CHECKPOINT_VERSION):
                     continue
                 return frame, {k: z[k] for k in z.files if k != "meta"}, path
         except (OSError, ValueError, KeyError):
@@ -46,7 +50,8 @@ def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
 
 def _write_checkpoint(out_dir, sim: Simulation, scene_hash: str) -> None:
     arrays = sim.checkpoint()
-    meta = {"scene_hash": scene_hash, "device": sim.rt.description, "frame": sim.frame_time}
+    meta = {"scene_hash": scene_hash, "device": sim.backend.description, "frame": sim.frame_time,
+            "version": CHECKPOINT_VERSION}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     path = _checkpoint_path(out_dir, sim.frame_time)
     try:
@@ -79,9 +84,9 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
         return open_cache(out_dir)
     sim = Simulation(scene, device=device)
     writer.write_topology(sim.topology, {"fps": scene.time.fps, "substeps": scene.time.substeps,
-                                         "trees": sim.forest.tree_count, "leaf_vertices": sim.leaf_vertex_count,
-                                         "branch_vertices": sim.branch_vertex_count})
-    resume = _latest_checkpoint(out_dir, scene_hash, sim.rt.description, todo[0]) if checkpoint_every else None
+                                         "trees": sim.dims["trees"], "leaf_vertices": sim.dims["leaf_vertices"],
+                                         "branch_vertices": sim.dims["branch_vertices"]})
+    resume = _latest_checkpoint(out_dir, scene_hash, sim.backend.description, todo[0]) if checkpoint_every else None
     if resume is not None:
         frame, arrays, path = resume
         try:
@@ -104,3 +109,32 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     finally:
         bar.close()
     return open_cache(out_dir)
+
+
+def info(scene: Scene | str | Path, device=None) -> dict:
+    """Build the scene (no simulation) and return its statistics: what ``clsway info`` prints."""
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    return Simulation(scene, device=device).stats
+
+
+def info_text(stats: dict) -> str:
+    """The statistics of :func:`info` as the lines ``clsway info`` prints."""
+    lines = [f"{stats['trees']} trees on {stats['device']} ({stats['fidelity']} fidelity), "
+             f"step {stats['dt'] * 1000:.2f} ms, {stats['leaf_substeps']} leaf substeps"]
+    for t in stats["templates"]:
+        la = t["lattice"]
+        lines.append(f"  {t['name']}: {t['branch_polygons']:,} branch / {t['leaf_polygons']:,} leaf polygons, "
+                     f"{t['leaves']:,} leaves, {t['bones']:,} bones; lattice h {la['h']:.3f} m, "
+                     f"{' x '.join(map(str, la['dims']))} voxels, {la['particles']:,} particles")
+    lines.append(f"  forest: {stats['voxel_particles']:,} voxel particles, {stats['leaf_vertices']:,} leaf and "
+                 f"{stats['branch_vertices']:,} branch vertices; built in {stats['build_seconds']['total']} s")
+    mem = stats["device_memory_estimate"]
+    lines.append(f"  device memory: about {mem['total'] / 2**30:.2f} GiB of {mem['device'] / 2**30:.1f} GiB ("
+                 + ", ".join(f"{k} {v / 2**30:.2f}" for k, v in mem.items() if k not in ("total", "device")) + ")")
+    for w in stats.get("winds", []):
+        size = " x ".join(f"{x:.0f}" for x in w["space_size"])
+        lines.append(f"  wind {w['index']}: path {w['length']:.1f} m, pool {w['slots']:,} particles "
+                     f"(steady state needs {w['needed']:,}), collision space {size} m in {w['cells']:,} cells of "
+                     f"{w['cell_edge']:.2f} m, {w['trees_inside']} trees inside")
+    return "\n".join(lines)

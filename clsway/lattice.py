@@ -1,4 +1,4 @@
-"""Voxel lattices (SPEC §3): a box around each tree template, cut into leaf-sized voxels, with a
+"""Voxel lattices (paper section 2.2): a box around each tree template, cut into leaf-sized voxels, with a
 voxel particle at every corner of the voxels that hold geometry plus a shell around them.
 
 A lattice is built once per template, in the template's frame, and shared by every tree of that
@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .constants import NEIGHBOR_COUNT
 from .trees import TreeTemplate
 
 # The 26 neighbours: 6 face, 12 edge, 8 body-diagonal, in this fixed order.
 NEIGHBOR_OFFSETS = np.array(sorted((o for o in itertools.product((-1, 0, 1), repeat=3) if any(o)),
                                    key=lambda o: (sum(map(abs, o)), o)), np.int32)
+assert len(NEIGHBOR_OFFSETS) == NEIGHBOR_COUNT
 NEIGHBOR_REST = np.sqrt((NEIGHBOR_OFFSETS ** 2).sum(1)).astype(np.float32)  # in units of h
 
 
@@ -30,11 +32,9 @@ class Lattice:
     particle_rest: np.ndarray        # (P,3) float32 m, rest position
     particle_neighbors: np.ndarray   # (P,26) int32 particle index per NEIGHBOR_OFFSETS, -1 where absent
     particle_pinned: np.ndarray      # (P,) uint8 1 for the bottom layer (the trunk base)
-    leaf_vertex_particle: np.ndarray  # (Vl,) int32 nearest voxel particle of the containing voxel
-    leaf_vertex_voxel: np.ndarray     # (Vl,3) int32 containing voxel
+    leaf_vertex_particle: np.ndarray  # (Vl,) int32 nearest corner of the voxel holding the vertex
     leaf_vertex_R: np.ndarray         # (Vl,) float32 m, rest distance to that particle
-    bone_tip_particle: np.ndarray     # (B,) int32
-    bone_tip_voxel: np.ndarray        # (B,3) int32
+    bone_tip_particle: np.ndarray     # (B,) int32 likewise for each bone tip (end effector)
     bone_tip_R: np.ndarray            # (B,) float32 m
 
     @property
@@ -57,12 +57,17 @@ def _bone_samples(template: TreeTemplate, h: float) -> np.ndarray:
     return head[bone] + (tail - head)[bone] * t[:, None]
 
 
+class LatticeError(ValueError):
+    """A lattice that cannot be built: a voxel size of zero, or more voxels than the noise key can number."""
+
+
 def corner_key(ijk_geo: np.ndarray) -> np.ndarray:
     """Pack corner indices relative to the geometry's box (x, z in [-1024, 1023], y in [0, 1023])
     into one uint32: the noise key of a corner, the same however the lattice is thinned."""
     x, y, z = (ijk_geo[:, k].astype(np.int64) for k in range(3))
     if len(x) and (x.min() < -1024 or x.max() > 1023 or z.min() < -1024 or z.max() > 1023 or y.min() < 0 or y.max() > 1023):
-        raise ValueError("lattice too large for the noise key: at most 2048 x 1024 x 2048 voxels; raise lattice.voxel_size")
+        raise LatticeError("the lattice is too large for the noise key: at most 2048 x 1024 x 2048 voxels "
+                              "(x, y, z); raise lattice.voxel_size")
     return (((x + 1024) << 21) | ((z + 1024) << 10) | y).astype(np.uint32)
 
 
@@ -101,7 +106,7 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     """``fill``: radius (voxels) of the closing that makes the crown solid (0: geometry only)."""
     h = float(voxel_size or template.leaf_length_median)
     if not h > 0:
-        raise ValueError(f"tree template {template.name!r}: voxel size must be > 0, got {h}")
+        raise LatticeError(f"tree template {template.name!r}: voxel size must be > 0, got {h}")
     registered = np.concatenate([template.leaf_vertex_rest, template.bone_tail]).astype(np.float64)
     occupying = np.concatenate([registered, _bone_samples(template, h)])
     lo = occupying.min(0)
@@ -133,17 +138,16 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
         if np.any(particle < 0):
             raise AssertionError("a registered point's voxel has no particle")  # construction guarantees it
         R = np.linalg.norm(points - (origin + nearest * h), axis=1)
-        return particle.astype(np.int32), voxel.astype(np.int32), R.astype(np.float32)
+        return particle.astype(np.int32), R.astype(np.float32)
 
-    leaf_p, leaf_v, leaf_R = register(template.leaf_vertex_rest.astype(np.float64))
-    tip_p, tip_v, tip_R = register(template.bone_tail.astype(np.float64))
+    leaf_p, leaf_R = register(template.leaf_vertex_rest.astype(np.float64))
+    tip_p, tip_R = register(template.bone_tail.astype(np.float64))
     return Lattice(
         h=h, origin=origin.astype(np.float32), dims=tuple(int(d) for d in dims), voxel_count=int(occupied.sum()),
         particle_ijk=particle_ijk, particle_key=corner_key(particle_ijk - np.array([shell, 0, shell])),
         particle_rest=(origin + particle_ijk * h).astype(np.float32),
         particle_neighbors=neighbors, particle_pinned=(particle_ijk[:, 1] == 0).astype(np.uint8),
-        leaf_vertex_particle=leaf_p, leaf_vertex_voxel=leaf_v, leaf_vertex_R=leaf_R,
-        bone_tip_particle=tip_p, bone_tip_voxel=tip_v, bone_tip_R=tip_R,
+        leaf_vertex_particle=leaf_p, leaf_vertex_R=leaf_R, bone_tip_particle=tip_p, bone_tip_R=tip_R,
     )
 
 
@@ -152,13 +156,12 @@ def box_lattice(nx: int, ny: int, nz: int, h: float = 1.0) -> Lattice:
     ijk = np.argwhere(np.ones((nx + 1, ny + 1, nz + 1), bool)).astype(np.int32)
     index = -np.ones((nx + 1, ny + 1, nz + 1), np.int32)
     index[tuple(ijk.T)] = np.arange(len(ijk), dtype=np.int32)
-    empty_i, empty_v, empty_f = np.zeros(0, np.int32), np.zeros((0, 3), np.int32), np.zeros(0, np.float32)
+    empty_i, empty_f = np.zeros(0, np.int32), np.zeros(0, np.float32)
     return Lattice(h=float(h), origin=np.zeros(3, np.float32), dims=(nx, ny, nz), voxel_count=nx * ny * nz,
                    particle_ijk=ijk, particle_key=corner_key(ijk), particle_rest=(ijk * h).astype(np.float32),
                    particle_neighbors=neighbor_table(ijk, index),
                    particle_pinned=(ijk[:, 1] == 0).astype(np.uint8),
-                   leaf_vertex_particle=empty_i, leaf_vertex_voxel=empty_v, leaf_vertex_R=empty_f,
-                   bone_tip_particle=empty_i, bone_tip_voxel=empty_v, bone_tip_R=empty_f)
+                   leaf_vertex_particle=empty_i, leaf_vertex_R=empty_f, bone_tip_particle=empty_i, bone_tip_R=empty_f)
 
 
 def gust_grid(lattice: Lattice, spacing: float) -> tuple[np.ndarray, np.ndarray, int]:

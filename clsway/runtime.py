@@ -1,7 +1,8 @@
-"""OpenCL device choice, program build and kernel cache.
+"""OpenCL: device choice, program build and kernel cache, and the OpenCL backend.
 
-This is the only module that knows pyopencl's context/queue details. Everything else asks
-for a :class:`Runtime` with :func:`get_runtime` and calls kernels through ``clsway.ops``.
+This is the only module that imports pyopencl. Everything else asks for a :class:`Runtime` (an
+:class:`clsway.backend.Backend`) with :func:`get_runtime` and launches kernels through the stage
+modules (:mod:`clsway.stages`), which bind arguments by name.
 
 Device choice, first match wins:
   1. the ``device=`` argument (a ``'platform[:device]'`` string or a ``pyopencl.Device``);
@@ -28,27 +29,12 @@ os.environ.setdefault(
 import numpy as np  # noqa: E402
 import pyopencl as cl  # noqa: E402
 
+from .backend import Backend  # noqa: E402
+from .constants import kernel_defines  # noqa: E402
+from .errors import DeviceError  # noqa: E402
+from .kernel_source import kernel_dir  # noqa: E402
+
 BUILD_OPTIONS = ("-cl-std=CL1.2",)
-
-
-class DeviceError(RuntimeError):
-    """No usable OpenCL device, or the one asked for does not exist."""
-
-
-def kernel_dir() -> Path:
-    """The folder holding the ``.cl`` sources: ``CLSWAY_KERNEL_DIR`` when set (kernel
-    development, and the test that checks Oclgrind catches a bad access), else inside the
-    package when installed from a wheel, else beside it in a source checkout."""
-    override = os.environ.get("CLSWAY_KERNEL_DIR")
-    if override:
-        if not (Path(override) / "common.h").is_file():
-            raise DeviceError(f"CLSWAY_KERNEL_DIR={override}: no common.h there")
-        return Path(override)
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "kernels", here.parent / "kernels"):
-        if (candidate / "common.h").is_file():
-            return candidate
-    raise DeviceError(f"kernel sources not found next to {here} (looked for kernels/common.h)")
 
 
 @dataclass(frozen=True)
@@ -148,19 +134,28 @@ def _safe_devices(platform) -> list:
         return []
 
 
-class Runtime:
-    """One context and in-order queue on one device, with its programs and kernels cached.
+def _padded(nbytes: int) -> int:
+    """Buffer sizes in whole 4-byte words (fills write words), never empty."""
+    return max((nbytes + 3) // 4 * 4, 4)
 
-    Build each program once per context: ``kernel('forest', 'forest_place')`` compiles
-    ``kernels/forest.cl`` with ``-cl-std=CL1.2 -I kernels/`` the first time, and hands out the
+
+class Runtime(Backend):
+    """One context and in-order queue on one device, with its programs and kernels cached: the
+    OpenCL backend.
+
+    ``kernel('forest', 'forest_place')`` compiles ``kernels/forest.cl`` with ``-cl-std=CL1.2
+    -I kernels/`` and the shared constants as ``-D`` defines the first time, and hands out the
     same kernel object afterwards (pyopencl makes a new one on every attribute lookup).
     """
 
+    name = "opencl"
+
     def __init__(self, device: cl.Device):
+        super().__init__()
         self.device = device
         self.context = cl.Context([device])
         self.queue = cl.CommandQueue(self.context)
-        self._programs: dict[tuple, cl.Program] = {}
+        self._programs: dict[str, cl.Program] = {}
         self._kernels: dict[tuple, cl.Kernel] = {}
         self._lock = threading.Lock()
 
@@ -172,76 +167,73 @@ class Runtime:
     def description(self) -> str:
         return f"{self.device.platform.name.strip()} / {self.device.name.strip()}"
 
-    def program(self, stage: str, defines: tuple = ()) -> cl.Program:
-        key = (stage, defines)
+    def program(self, stage: str) -> cl.Program:
         with self._lock:
-            if key not in self._programs:
+            if stage not in self._programs:
                 folder = kernel_dir()
                 path = folder / f"{stage}.cl"
                 source = path.read_text()
-                options = [*BUILD_OPTIONS, "-I", str(folder), *(f"-D{d}" for d in defines)]
+                options = [*BUILD_OPTIONS, "-I", str(folder), *(f"-D{d}" for d in kernel_defines())]
                 try:
-                    self._programs[key] = cl.Program(self.context, source).build(options=options)
+                    self._programs[stage] = cl.Program(self.context, source).build(options=options)
                 except cl.RuntimeError as exc:
                     raise DeviceError(f"building {path} for {self.description} failed:\n{exc}") from exc
-            return self._programs[key]
+            return self._programs[stage]
 
-    def kernel(self, stage: str, name: str, defines: tuple = ()) -> cl.Kernel:
-        key = (stage, name, defines)
+    def kernel(self, stage: str, name: str) -> cl.Kernel:
+        key = (stage, name)
         if key not in self._kernels:
-            program = self.program(stage, defines)
+            program = self.program(stage)
             with self._lock:
                 self._kernels[key] = cl.Kernel(program, name)
         return self._kernels[key]
 
-    # Buffers -----------------------------------------------------------------------------
-    def to_device(self, array: np.ndarray) -> cl.Buffer:
+    # Backend: buffers ---------------------------------------------------------------------
+    def zeros(self, shape, dtype) -> cl.Buffer:
+        """A zero-filled buffer, filled on the device (no host array, no transfer)."""
+        size = _padded(int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize)
+        buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=size)
+        cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.uint32), 0, size)
+        return buffer
+
+    def upload(self, array: np.ndarray) -> cl.Buffer:
         array = np.ascontiguousarray(array)
         flags = cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR
         return cl.Buffer(self.context, flags, size=max(array.nbytes, 4), hostbuf=array if array.nbytes else np.zeros(1, np.int32))
 
-    def empty(self, nbytes: int) -> cl.Buffer:
-        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
-
-    def zeros(self, nbytes: int) -> cl.Buffer:
-        """A zero-filled buffer, filled on the device (no host array, no transfer)."""
-        buffer = self.empty(nbytes)
-        self.fill_zero(buffer, nbytes)
-        return buffer
-
-    def fill_zero(self, buffer: cl.Buffer, nbytes: int) -> None:
-        """Zero the first ``nbytes`` (a multiple of 4) of a buffer, on the device."""
-        cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.float32), 0, max(int(nbytes), 4))
-
-    def copy(self, buffer: cl.Buffer, nbytes: int) -> cl.Buffer:
-        """A new device buffer holding the first ``nbytes`` of ``buffer`` (copied on the device)."""
-        out = self.empty(nbytes)
+    def copy(self, buffer: cl.Buffer, shape, dtype) -> cl.Buffer:
+        """A new device buffer holding the first (shape, dtype) bytes of ``buffer``, copied on the device."""
+        nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+        out = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=_padded(nbytes))
         if nbytes:
-            cl.enqueue_copy(self.queue, out, buffer, byte_count=int(nbytes))
+            cl.enqueue_copy(self.queue, out, buffer, byte_count=nbytes)
         return out
 
-    def to_device_into(self, array: np.ndarray, buffer: cl.Buffer) -> None:
-        """Overwrite the start of an existing device buffer with ``array`` (blocking)."""
+    def download(self, buffer: cl.Buffer, shape, dtype) -> np.ndarray:
+        out = np.empty(shape, dtype)
+        if out.nbytes:
+            cl.enqueue_copy(self.queue, out, buffer, is_blocking=True)
+        return out
+
+    def write(self, buffer: cl.Buffer, array: np.ndarray) -> None:
         array = np.ascontiguousarray(array)
         if array.nbytes:
             cl.enqueue_copy(self.queue, buffer, array, is_blocking=True)
 
-    def to_host(self, buffer: cl.Buffer, shape, dtype) -> np.ndarray:
-        out = np.empty(shape, dtype)
-        self.to_host_into(buffer, out)
-        return out
+    def fill_zero(self, buffer: cl.Buffer) -> None:
+        cl.enqueue_fill_buffer(self.queue, buffer, np.zeros(1, np.uint32), 0, buffer.size)
 
-    def to_host_into(self, buffer: cl.Buffer, out: np.ndarray, wait: bool = True) -> None:
-        """Copy into an existing contiguous host array; ``wait=False`` returns at once (the copy
-        is done when the queue is finished)."""
-        if out.nbytes:
-            cl.enqueue_copy(self.queue, out, buffer, is_blocking=wait)
+    def finish(self) -> None:
+        self.queue.finish()
 
-    def launch(self, kernel: cl.Kernel, count: int, *args, local_size: int = 64) -> None:
+    # Backend: kernels ---------------------------------------------------------------------
+    def run(self, sig, count: int, values: dict, local_size: int) -> None:
         """One work-item per element, global size rounded up (no non-uniform groups on PoCL):
         every kernel guards ``if (i >= count) return;``."""
-        if count <= 0:
-            return
+        self.enqueue(self.kernel(sig.stage, sig.name), count, *(values[p.name] for p in sig.params),
+                     local_size=local_size)
+
+    def enqueue(self, kernel: cl.Kernel, count: int, *args, local_size: int = 64) -> None:
         global_size = ((count + local_size - 1) // local_size) * local_size
         kernel(self.queue, (global_size,), (local_size,), np.int32(count), *args)
 
@@ -260,6 +252,17 @@ def get_runtime(device=None) -> Runtime:
         if key not in _runtimes:
             _runtimes[key] = Runtime(chosen)
         return _runtimes[key]
+
+
+def describe_devices() -> list[str]:
+    """One line per device, ``*`` marking the one clsway would pick (``clsway devices``)."""
+    infos, chosen = list_devices(), select_device()
+    lines = []
+    for d in infos:
+        mark = "*" if d.name == chosen.name.strip() and d.platform == chosen.platform.name.strip() else " "
+        lines.append(f"{mark} {d.spec:5s} {d.platform} | {d.name} | {d.kind} | {d.compute_units} CU | {d.global_mem_mb} MiB")
+    lines.append("(* = default; choose with --device or CLSWAY_DEVICE='platform[:device]'; --device numpy: the NumPy reference)")
+    return lines
 
 
 def all_runtimes() -> list[Runtime]:

@@ -20,11 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import frames as _frames
-from .wind import WindPath
-
-
-class SceneError(ValueError):
-    """A scene that cannot be used; the message names the file, the key and the problem."""
+from .errors import SceneError
+from .path import WindPath
 
 
 def key(default, unit: str, doc: str, check=None, choices=None):
@@ -95,7 +92,7 @@ def _show(v):
 class SceneInfo:
     name: str = key("untitled", "", "Name written into caches and EXR headers.")
     seed: int = key(0, "", "Master seed; every random stream (trees, placement, noise, wind) derives from it.")
-    fidelity: str = key("improved", "", "`improved` applies every [beyond] fix of SPEC.md; `paper` reproduces the paper as written.",
+    fidelity: str = key("improved", "", "`improved` applies the fixes of docs/method.md (\"Departures\") for the artifacts the paper reports; `paper` switches them off.",
                         choices=("improved", "paper"))
 
 
@@ -140,7 +137,7 @@ class LatticeSpec:
     shell: int = key(1, "voxels", "Empty voxels kept around the occupied ones.", at_least(0))
     fill: int = key(0, "voxels", "Radius of the closing that fills the crown's inside with particles (gaps up to twice this are filled), so that inner particles, and the leaves on them, are calmer than outer ones (paper §3.2); 0: only voxels holding geometry.", at_least(0))
     k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
-    k_tether: float = key(10.0, "1/s^2", "[beyond] Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Fidelity `paper`: 0.", non_negative)
+    k_tether: float = key(10.0, "1/s^2", "Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Improved fidelity only (`paper`: 0).", non_negative)
     damping: float = key(1.5, "1/s", "Velocity damping of the voxel particles.", non_negative)
 
 
@@ -152,13 +149,13 @@ class LeafSpec:
     k_tip: float = key(0.01, "", "Relative spring stiffness at the tip row; falls linearly from the petiole.", positive_up_to(100.0))
     d_petiole: float = key(1.0, "", "Relative damper coefficient at the petiole row (paper: 0.01-1).", non_negative_up_to(100.0))
     d_tip: float = key(0.01, "", "Relative damper coefficient at the tip row.", non_negative_up_to(100.0))
-    r_min: float = key(0.25, "voxel edges", "[beyond] F = a_vp / R with R clamped below at r_min (the paper tears leaves at small R). Fidelity `paper`: F = 0 at R = 0.", positive)
-    tie: float = key(2.0, "", "[beyond] Petiole-to-twig tie stiffness, in units of the petiole springs' (the stiffest spring). Fidelity `paper`: no tie.", positive_up_to(100.0))
+    r_min: float = key(0.25, "voxel edges", "F = a_vp / R with R clamped below at r_min (the paper tears leaves at small R). Improved fidelity only (`paper`: F = 0 at R = 0).", positive)
+    tie: float = key(2.0, "", "Petiole-to-twig tie stiffness, in units of the petiole springs' (the stiffest spring). Improved fidelity only (`paper`: no tie).", positive_up_to(100.0))
 
 
 @dataclass
 class BoneSpec:
-    return_rate: float = key(3.0, "1/s", "[beyond] Spring of every bone tip (end effector) towards its rest position moved by its voxel particle's displacement: the tree deforms with its box (paper Fig. 10) and returns to rest with it. Fidelity `paper`: 0.", non_negative)
+    return_rate: float = key(3.0, "1/s", "Spring of every bone tip (end effector) towards its rest position moved by its voxel particle's displacement: the tree deforms with its box (paper Fig. 10) and returns to rest with it. Improved fidelity only (`paper`: 0).", non_negative)
     damping: float = key(2.0, "1/s", "Velocity damping of the bone tips (end effectors).", non_negative)
 
 
@@ -203,12 +200,12 @@ class WindSpec:
                     choices=("catmull-rom", "linear"))
     speed: float = key(6.0, "m/s", "Speed v0 of a stage-1 particle at birth (paper: 0.25 scene units a frame).", positive_up_to(500.0))
     speed_jitter: float = key(1.0, "m/s", "Random addition to the birth speed, uniform in [0, this].", non_negative_up_to(500.0))
-    width: float = key(1.0, "m", "[beyond] Diameter of the disc, across the path's start, over which stage-1 particles are born (0: the paper's point source).", non_negative)
+    width: float = key(1.0, "m", "Diameter of the disc, across the path's start, over which stage-1 particles are born (0: the paper's point source).", non_negative)
     radius: float = key(0.4, "m", "Wind particle radius: it hits a voxel particle (radius half a voxel edge) when their centres are closer than the sum of the radii.", positive)
-    coupling: float = key(0.05, "1/s", "c of SPEC §6.2: a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
+    coupling: float = key(0.05, "1/s", "Coupling c of eq. 5 (docs/method.md): a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
     a: float = key(2.0, "", "Eq. 6: the collision space widens the path's x and z extent by extent / a on each side.", positive)
     b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
-    gust: float = key(0.0, "", "[beyond] Gusts: the birth speed of stage 1 varies in time by this fraction (RMS) of `speed`, a smooth random signal (power falling as 1/f^2 around `gust_period`), so that trees sway about their lean; 0: the paper's steady wind.", in_range(0.0, 0.9))
+    gust: float = key(0.0, "", "Gusts: the birth speed of stage 1 varies in time by this fraction (RMS) of `speed`, a smooth random signal (power falling as 1/f^2 around `gust_period`), so that trees sway about their lean; 0: the paper's steady wind.", in_range(0.0, 0.9))
     gust_period: float = key(4.0, "s", "Typical period of the gusts.", positive_up_to(600.0))
     start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
     capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least_up_to(0, 1 << 30))
@@ -238,7 +235,7 @@ class RenderSpec:
     max_depth: int = key(6, "bounces", "Longest light path of the path tracer.", at_least(1))
     aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15).", check_aovs)
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
-    leaf_copies: int = key(4, "", "[beyond] Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
+    leaf_copies: int = key(4, "", "Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)
     leaf_color: tuple[float, float, float] = key([0.16, 0.30, 0.07], "linear RGB", "Leaf base colour.", _unit_colour)
     leaf_translucency: float = key(0.45, "", "Share of the light a leaf lets through (diffuse transmission).", in_range(0.0, 1.0))

@@ -1,49 +1,57 @@
-/* Stage "branches" (SPEC §4 step 4): bone tips (end effectors) driven by their voxel particle,
- * IK over each tree's bones, SSD skinning of the branch vertices. A child bone's head rides on its
- * parent (the parent's transform applied to the child's rest head); in the backward pass only a
- * stem's continuing segment (head at the parent's tail) pulls on the parent's tail.
+/* Stage "branches" (paper section 2.3, step 4): bone tips (end effectors) driven by their voxel
+ * particle, IK over each tree's bones, SSD skinning of the branch vertices. A child bone's head
+ * rides on its parent (the parent's transform applied to the child's rest head); in the backward
+ * pass only a stem's continuing segment (head at the parent's tail) pulls on the parent's tail.
  *
  * Buffers (B bones over the forest, T trees, Bt template bones over all templates, Nb branch
- * vertices, P particles):
- *   bone_tree                (B,)    int32    tree of each bone
- *   tree_bone_start          (T+1,)  int32    first bone of each tree (and the total)
- *   tree_template_bone_start (T,)    int32    first template bone of the tree's template
- *   tree_particle_start      (T,)    int32    first particle of each tree
- *   tree_scale               (T,)    float32  uniform scale of each tree
- *   tree_h                   (T,)    float32  voxel edge of each tree (m)
- *   template_bone_parent     (Bt,)   int32    template-local parent bone, -1 for the root
- *   template_tip_particle    (Bt,)   int32    template-local voxel particle each tip is registered to
- *   template_tip_R           (Bt,)   float32  rest distance to it (m, template frame)
- *   bone_rest_head/tail      (B,3)   float32  world rest pose (m)
- *   particle_accel           (P,3)   float32  a_vp this step (m/s^2)
- *   particle_pos, particle_rest (P,3) float32 voxel particles now and at rest (m)
- *   tip_home                 (B,3)   float32  out (drive) / in (solve): rest tip moved by its particle's displacement
- *   tip_pos, tip_vel         (B,3)   float32  in/out: effector state (m, m/s)
- *   tip_target               (B,3)   float32  scratch: predicted tip / IK tail target
- *   bone_sum                 (B,4)   float32  scratch: sum and count of children's heads
- *   bone_head                (B,3)   float32  out: solved heads (m)
- *   bone_matrix              (B,12)  float32  out: row-major 3x4 SSD transform, rest world -> now
- * Scalars: dt (s); r_min (units of h; <= 0: the paper's F = 0 at R = 0); damping (1/s);
- *          return_rate (1/s: each tip target is pulled towards its home, the rest tip moved by its
- *          voxel particle's displacement, so that the tree deforms with its box (paper Fig. 10) and
- *          returns to rest when the box does; 0 for none. A parent-relative angular spring was
- *          tried and is unstable here: IK keeps children's tips where they were while their heads
- *          ride on the returning parents, and the crown's short bones over-rotate); keep_length (1: IK keeps bone lengths; 0: bones stretch, as in the paper).
+ * vertices, Nbt template branch vertices, P particles):
+ *   bone_tree                  (B,)     int32    tree of each bone
+ *   tree_bone_start            (T+1,)   int32    first bone of each tree (and the total)
+ *   tree_template_bone_start   (T,)     int32    first template bone of the tree's template
+ *   tree_particle_start        (T+1,)   int32    first particle of each tree
+ *   tree_scale                 (T,)     float32  uniform scale of each tree
+ *   tree_h                     (T,)     float32  voxel edge of each tree (m)
+ *   template_bone_parent       (Bt,)    int32    template-local parent bone, -1 for the root
+ *   template_bone_tip_particle (Bt,)    int32    template-local voxel particle each tip is registered to
+ *   template_bone_tip_R        (Bt,)    float32  rest distance to it (m, template frame)
+ *   bone_rest_head/tail        (B,3)    float32  world rest pose (m)
+ *   particle_accel             (P,3)    float32  a_vp this step (m/s^2)
+ *   particle_pos, particle_rest (P,3)   float32  voxel particles now and at rest (m)
+ *   tip_home                   (B,3)    float32  out (drive) / in (solve): rest tip moved by its particle's displacement
+ *   tip_pos, tip_vel           (B,3)    float32  in/out: effector state (m, m/s)
+ *   tip_target                 (B,3)    float32  out (drive) / in-out (solve): predicted tip, then IK tail target
+ *   bone_sum                   (B,4)    float32  scratch: sum and count of children's heads
+ *   bone_head                  (B,3)    float32  in/out: solved heads (m)
+ *   bone_matrix_next           (B,12)   float32  out of solve: row-major 3x4 SSD transform, rest world -> now
+ *   bone_matrix                (B,12)   float32  in to skin: this step's transforms
+ *   branch_vertex_tree         (Nb,)    int32    tree of each branch vertex
+ *   tree_branch_vertex_start   (T+1,)   int32    first branch vertex of each tree
+ *   tree_template_branch_vertex_start (T,) int32 first template branch vertex of the tree's template
+ *   template_branch_vertex_bones   (Nbt,4) int32   template-local bones of each vertex
+ *   template_branch_vertex_weights (Nbt,4) float32 their skin weights (rows sum to 1)
+ *   branch_vertex_rest, branch_vertex_pos (Nb,3) float32  world rest pose / out: skinned now (m)
+ * Scalars: dt (s); drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); bone_damping (1/s);
+ *          bone_return_rate (1/s: each tip target is pulled towards its home, the rest tip moved
+ *          by its voxel particle's displacement, so that the tree deforms with its box (paper
+ *          Fig. 10) and returns to rest when the box does; 0 for none. A parent-relative angular
+ *          spring was tried and is unstable here: IK keeps children's tips where they were while
+ *          their heads ride on the returning parents, and the crown's short bones over-rotate);
+ *          bone_keep_length (1: IK keeps bone lengths; 0: bones stretch, as in the paper).
  */
 #include "common.h"
 
 __kernel void branches_drive(const int count,
                              const float dt,
-                             const float r_min,
-                             const float damping,
+                             const float drive_r_min,
+                             const float bone_damping,
                              __global const int *bone_tree,
                              __global const int *tree_bone_start,
                              __global const int *tree_template_bone_start,
                              __global const int *tree_particle_start,
                              __global const float *tree_scale,
                              __global const float *tree_h,
-                             __global const int *template_tip_particle,
-                             __global const float *template_tip_R,
+                             __global const int *template_bone_tip_particle,
+                             __global const float *template_bone_tip_R,
                              __global const float *particle_accel,
                              __global const float *particle_pos,
                              __global const float *particle_rest,
@@ -57,12 +65,12 @@ __kernel void branches_drive(const int count,
     if (b >= count) return;
     const int tree = bone_tree[b];
     const int t = template_index(b, tree, tree_bone_start, tree_template_bone_start);
-    const int p = tree_particle_start[tree] + template_tip_particle[t];
+    const int p = tree_particle_start[tree] + template_bone_tip_particle[t];
     const float3 a = vload3(p, particle_accel);
     vstore3(vload3(b, bone_rest_tail) + (vload3(p, particle_pos) - vload3(p, particle_rest)), b, tip_home);
-    const float gain = drive_gain(template_tip_R[t] * tree_scale[tree], tree_h[tree], r_min);
+    const float gain = drive_gain(template_bone_tip_R[t] * tree_scale[tree], tree_h[tree], drive_r_min);
     float3 v = vload3(b, tip_vel);
-    v = v + dt * (gain * a - damping * v);
+    v = v + dt * (gain * a - bone_damping * v);
     vstore3(v, b, tip_vel);
     vstore3(vload3(b, tip_pos) + dt * v, b, tip_target);
 }
@@ -104,8 +112,8 @@ inline void mat3_mul(const float *a, const float *b, float *out)
  * parents before children: placement), the angular spring, and the SSD matrices. */
 __kernel void branches_solve(const int count,
                              const float dt,
-                             const float return_rate,
-                             const int keep_length,
+                             const float bone_return_rate,
+                             const int bone_keep_length,
                              __global const int *tree_bone_start,
                              __global const int *tree_template_bone_start,
                              __global const int *template_bone_parent,
@@ -117,13 +125,13 @@ __kernel void branches_solve(const int count,
                              __global float *tip_pos,
                              __global float *tip_vel,
                              __global float *bone_head,
-                             __global float *bone_matrix)
+                             __global float *bone_matrix_next)
 {
     const int tree = get_global_id(0);
     if (tree >= count) return;
     const int first = tree_bone_start[tree], last = tree_bone_start[tree + 1];
     const int tfirst = tree_template_bone_start[tree];
-    const float relax = 1.0f - exp(-return_rate * dt);
+    const float relax = 1.0f - exp(-bone_return_rate * dt);
     for (int b = first; b < last; ++b) {
         vstore4((float4)(0.0f), b, bone_sum);
         if (relax > 0.0f) {
@@ -131,7 +139,7 @@ __kernel void branches_solve(const int count,
             vstore3(target + relax * (vload3(b, tip_home) - target), b, tip_target);
         }
     }
-    if (keep_length) {
+    if (bone_keep_length) {
         /* Backward: a bone's tail target is the mean of its own effector's and its children's heads. */
         for (int b = last - 1; b >= first; --b) {
             const float4 s = vload4(b, bone_sum);
@@ -159,12 +167,12 @@ __kernel void branches_solve(const int count,
         const float3 dir0 = (tail0 - head0) / len0;
         const int pb = first + parent;
         /* A child's head is where its parent now carries the child's rest head. */
-        const float3 head = parent < 0 ? head0 : affine_apply(bone_matrix + 12 * pb, head0);
+        const float3 head = parent < 0 ? head0 : affine_apply(bone_matrix_next + 12 * pb, head0);
         const float3 target = vload3(b, tip_target);
         float3 dir = target - head;
         float len = length(dir);
         dir = len > 0.0f ? dir / len : dir0;
-        if (keep_length) len = len0;
+        if (bone_keep_length) len = len0;
         const float3 tail = head + len * dir;
         /* SSD transform: v' = head + R S (v - head0), S stretching along dir0 by len/len0. */
         float rot[9];
@@ -177,13 +185,13 @@ __kernel void branches_solve(const int count,
         mat3_mul(rot, stretch, m);
         const float3 moved = head - mat3_apply(m, head0);
         for (int k = 0; k < 3; ++k) {
-            bone_matrix[12 * b + 4 * k] = m[3 * k];
-            bone_matrix[12 * b + 4 * k + 1] = m[3 * k + 1];
-            bone_matrix[12 * b + 4 * k + 2] = m[3 * k + 2];
+            bone_matrix_next[12 * b + 4 * k] = m[3 * k];
+            bone_matrix_next[12 * b + 4 * k + 1] = m[3 * k + 1];
+            bone_matrix_next[12 * b + 4 * k + 2] = m[3 * k + 2];
         }
-        bone_matrix[12 * b + 3] = moved.x;
-        bone_matrix[12 * b + 7] = moved.y;
-        bone_matrix[12 * b + 11] = moved.z;
+        bone_matrix_next[12 * b + 3] = moved.x;
+        bone_matrix_next[12 * b + 7] = moved.y;
+        bone_matrix_next[12 * b + 11] = moved.z;
         /* The effector follows its solved tail; its velocity is what the solve made of it. */
         vstore3((tail - vload3(b, tip_pos)) / dt, b, tip_vel);
         vstore3(tail, b, tip_pos);
@@ -193,27 +201,27 @@ __kernel void branches_solve(const int count,
 
 /* SSD (linear blend skinning): v' = sum_k w_k M_{b_k} v, one work-item per branch vertex. */
 __kernel void branches_skin(const int count,
-                            __global const int *vertex_tree,
-                            __global const int *tree_vertex_start,
-                            __global const int *tree_template_vertex_start,
+                            __global const int *branch_vertex_tree,
+                            __global const int *tree_branch_vertex_start,
+                            __global const int *tree_template_branch_vertex_start,
                             __global const int *tree_bone_start,
-                            __global const int *template_vertex_bones,
-                            __global const float *template_vertex_weights,
+                            __global const int *template_branch_vertex_bones,
+                            __global const float *template_branch_vertex_weights,
                             __global const float *bone_matrix,
-                            __global const float *vertex_rest,
-                            __global float *vertex_pos)
+                            __global const float *branch_vertex_rest,
+                            __global float *branch_vertex_pos)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    const int tree = vertex_tree[i];
-    const int t = template_index(i, tree, tree_vertex_start, tree_template_vertex_start);
-    const float3 p = vload3(i, vertex_rest);
+    const int tree = branch_vertex_tree[i];
+    const int t = template_index(i, tree, tree_branch_vertex_start, tree_template_branch_vertex_start);
+    const float3 p = vload3(i, branch_vertex_rest);
     float3 out = (float3)(0.0f);
-    for (int k = 0; k < 4; ++k) {
-        const float w = template_vertex_weights[4 * t + k];
+    for (int k = 0; k < SKIN_BONES; ++k) {
+        const float w = template_branch_vertex_weights[SKIN_BONES * t + k];
         if (w == 0.0f) continue;
-        const int b = tree_bone_start[tree] + template_vertex_bones[4 * t + k];
+        const int b = tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k];
         out += w * affine_apply(bone_matrix + 12 * b, p);
     }
-    vstore3(out, i, vertex_pos);
+    vstore3(out, i, branch_vertex_pos);
 }

@@ -1,4 +1,4 @@
-/* Stage "collide": wind particles against voxel particles (SPEC §6.2, paper eqs. 5-6).
+/* Stage "collide": wind particles against voxel particles (paper eqs. 5-6, docs/method.md).
  *
  * Each wind has a collision space (eq. 6) cut into cubic cells of edge >= the largest sum of
  * radii, so every hit lies in the 3x3x3 cells around a voxel particle. Every step: live wind
@@ -8,40 +8,39 @@
  *     F_big = sum over hits p of c (v_p - v_vp)   (= sum of dv_p / dt, dv_p = c dt (v_p - v_vp))
  * Wind particles outside every space are never binned; voxel particles outside test nothing.
  * The order of particles within a cell depends on the atomics, so the gather sums fixed-point
- * integers (quantum FORCE_QUANTUM): the sum, and so the run, is the same whatever that order.
- * Cells are grouped in blocks of 4x4x4; counting marks the blocks that hold a wind particle, and
- * a voxel particle whose neighbourhood touches no marked block tests nothing (most of a forest
- * is far from the wind).
+ * integers (steps of 1/FORCE_QUANTUM m/s^2): the sum, and so the run, is the same whatever that
+ * order. Cells are grouped in blocks of 2^BLOCK_SHIFT cells a side; counting marks the blocks
+ * that hold a wind particle, and a voxel particle whose neighbourhood touches no marked block
+ * tests nothing (most of a forest is far from the wind).
  *
- * Buffers (N wind slots, W winds, C cells over all winds, P voxel particles, T trees):
- *   slot_wind        (N,)    int32    wind of each slot
- *   space_lo         (W,3)   float32  collision space corner (m)
- *   space_inv_edge   (W,)    float32  1 / cell edge (1/m)
- *   space_dims       (W,3)   int32    cells along x, y, z
- *   space_cell_start (W,)    int32    first cell of each wind's space
- *   wind_radius      (W,)    float32  wind particle radius (m)
- *   wind_coupling    (W,)    float32  c (1/s)
- *   wind_birth       (N,)    int32    birth step, -1 when dead
- *   wind_pos         (N,3)   float32  positions (m)
- *   wind_vel         (N,3)   float32  velocities (m/s)
- *   wind_cell        (N,)    int32    out of count: cell of each slot, -1 if not binned
- *   space_block_dims (W,3)   int32    blocks (4x4x4 cells) along x, y, z
- *   space_block_start (W,)   int32    first block of each wind's space
- *   block_occupied   (Bk,)   int32    out of count (zeroed before it): 1 where a block holds a wind particle
- *   cell_count       (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
- *   block_sum        (B,)    int32    particles in each block of block_size cells
- *   cell_start       (C+1,)  int32    first entry of each cell; [C] = entries in all
- *   cell_entry       (N,)    int32    slots, grouped by cell
- *   particle_tree    (P,)    int32    tree of each voxel particle
- *   tree_h           (T,)    float32  voxel edge of each tree (m); a voxel particle's radius is h/2
- *   particle_pos     (P,3)   float32  voxel particle positions (m)
- *   particle_vel     (P,3)   float32  voxel particle velocities (m/s)
- *   force_big        (P,3)   float32  out: F_big per unit mass (m/s^2)
+ * Buffers (N wind slots, W winds (paths), C cells over all winds, Bk occupancy blocks, Sb scan
+ * blocks, P voxel particles, T trees):
+ *   wind_path         (N,)    int32    wind of each slot
+ *   space_lo          (W,3)   float32  collision space corner (m)
+ *   space_inv_edge    (W,)    float32  1 / cell edge (1/m)
+ *   space_dims        (W,3)   int32    cells along x, y, z
+ *   space_cell_start  (W+1,)  int32    first cell of each wind's space
+ *   space_block_dims  (W,3)   int32    occupancy blocks along x, y, z
+ *   space_block_start (W+1,)  int32    first block of each wind's space
+ *   path_radius       (W,)    float32  wind particle radius (m)
+ *   path_coupling     (W,)    float32  c (1/s)
+ *   wind_birth        (N,)    int32    birth step, -1 when dead
+ *   wind_pos          (N,3)   float32  positions (m)
+ *   wind_vel          (N,3)   float32  velocities (m/s)
+ *   wind_cell         (N,)    int32    out of count: cell of each slot, -1 if not binned
+ *   block_occupied    (Bk,)   int32    out of count (zeroed before it): 1 where a block holds a wind particle
+ *   cell_count        (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
+ *   scan_block_sum    (Sb,)   int32    particles in each scan block of scan_block_size cells
+ *   cell_start        (C+1,)  int32    first entry of each cell; [C] = entries in all
+ *   cell_entry        (N,)    int32    slots, grouped by cell
+ *   particle_tree     (P,)    int32    tree of each voxel particle
+ *   tree_h            (T,)    float32  voxel edge of each tree (m); a voxel particle's radius is h/2
+ *   particle_pos      (P,3)   float32  voxel particle positions (m)
+ *   particle_vel      (P,3)   float32  voxel particle velocities (m/s)
+ *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
+ * Scalars: cell_total (C), scan_block_size, path_count (W).
  */
 #include "common.h"
-
-#define FORCE_QUANTUM 65536.0f  /* clsway.wind.FORCE_QUANTUM: steps per m/s^2 */
-#define BLOCK_SHIFT 2            /* clsway.wind.BLOCK_SHIFT: blocks of 4x4x4 cells */
 
 inline int cell_index(int3 c, int w, __global const int *space_dims, __global const int *space_cell_start)
 {
@@ -68,7 +67,7 @@ inline int cell_of(float3 p, int w, __global const float *space_lo, __global con
 }
 
 __kernel void collide_count(const int count,
-                            __global const int *slot_wind,
+                            __global const int *wind_path,
                             __global const float *space_lo,
                             __global const float *space_inv_edge,
                             __global const int *space_dims,
@@ -83,7 +82,7 @@ __kernel void collide_count(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    const int w = slot_wind[i];
+    const int w = wind_path[i];
     int3 c;
     if (wind_birth[i] < 0 || !cell_of(vload3(i, wind_pos), w, space_lo, space_inv_edge, space_dims, &c)) {
         wind_cell[i] = -1;
@@ -97,37 +96,37 @@ __kernel void collide_count(const int count,
 
 /* count = blocks; each work-item sums block_size cells. */
 __kernel void collide_scan_blocks(const int count,
-                                  const int cells,
-                                  const int block_size,
+                                  const int cell_total,
+                                  const int scan_block_size,
                                   __global const int *cell_count,
-                                  __global int *block_sum)
+                                  __global int *scan_block_sum)
 {
     const int b = get_global_id(0);
     if (b >= count) return;
-    const int end = min(cells, (b + 1) * block_size);
+    const int end = min(cell_total, (b + 1) * scan_block_size);
     int sum = 0;
-    for (int c = b * block_size; c < end; ++c) sum += cell_count[c];
-    block_sum[b] = sum;
+    for (int c = b * scan_block_size; c < end; ++c) sum += cell_count[c];
+    scan_block_sum[b] = sum;
 }
 
 /* count = blocks; each work-item adds up the blocks before its own, then writes its cells' starts. */
 __kernel void collide_scan_cells(const int count,
-                                 const int cells,
-                                 const int block_size,
+                                 const int cell_total,
+                                 const int scan_block_size,
                                  __global const int *cell_count,
-                                 __global const int *block_sum,
+                                 __global const int *scan_block_sum,
                                  __global int *cell_start)
 {
     const int b = get_global_id(0);
     if (b >= count) return;
     int run = 0;
-    for (int k = 0; k < b; ++k) run += block_sum[k];
-    const int end = min(cells, (b + 1) * block_size);
-    for (int c = b * block_size; c < end; ++c) {
+    for (int k = 0; k < b; ++k) run += scan_block_sum[k];
+    const int end = min(cell_total, (b + 1) * scan_block_size);
+    for (int c = b * scan_block_size; c < end; ++c) {
         cell_start[c] = run;
         run += cell_count[c];
     }
-    if (b == count - 1) cell_start[cells] = run;
+    if (b == count - 1) cell_start[cell_total] = run;
 }
 
 __kernel void collide_scatter(const int count,
@@ -149,13 +148,13 @@ inline long quantize(float x)
 }
 
 __kernel void collide_gather(const int count,
-                             const int winds,
+                             const int path_count,
                              __global const float *space_lo,
                              __global const float *space_inv_edge,
                              __global const int *space_dims,
                              __global const int *space_cell_start,
-                             __global const float *wind_radius,
-                             __global const float *wind_coupling,
+                             __global const float *path_radius,
+                             __global const float *path_coupling,
                              __global const int *space_block_dims,
                              __global const int *space_block_start,
                              __global const int *block_occupied,
@@ -167,7 +166,7 @@ __kernel void collide_gather(const int count,
                              __global const float *tree_h,
                              __global const float *particle_pos,
                              __global const float *particle_vel,
-                             __global float *force_big)
+                             __global float *particle_force_big)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
@@ -175,7 +174,7 @@ __kernel void collide_gather(const int count,
     const float3 v = vload3(i, particle_vel);
     const float r_particle = 0.5f * tree_h[particle_tree[i]];
     long fx = 0, fy = 0, fz = 0;
-    for (int w = 0; w < winds; ++w) {
+    for (int w = 0; w < path_count; ++w) {
         int3 c;
         if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
         const int3 n = vload3(w, space_dims);
@@ -187,9 +186,9 @@ __kernel void collide_gather(const int count,
                 for (int bx = lo.x >> BLOCK_SHIFT; bx <= hi.x >> BLOCK_SHIFT; ++bx)
                     any |= block_occupied[block_index((int3)(bx, by, bz) << BLOCK_SHIFT, w, space_block_dims, space_block_start)];
         if (!any) continue;
-        const float reach = wind_radius[w] + r_particle;
+        const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
-        const float coupling = wind_coupling[w];
+        const float coupling = path_coupling[w];
         for (int z = lo.z; z <= hi.z; ++z)
             for (int y = lo.y; y <= hi.y; ++y)
                 for (int xx = lo.x; xx <= hi.x; ++xx) {
@@ -205,5 +204,5 @@ __kernel void collide_gather(const int count,
                     }
                 }
     }
-    vstore3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, force_big);
+    vstore3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, particle_force_big);
 }

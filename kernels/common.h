@@ -2,10 +2,19 @@
  *
  * Conventions: positions and vectors are packed float triples (vload3/vstore3 on float*),
  * metres and seconds; indices are int32; every kernel takes the element count first and
- * guards `if (i >= count) return;` because the host rounds the global size up.
+ * guards `if (i >= count) return;` because the host rounds the global size up. Parameters are
+ * named after the host's declared fields (clsway/model.py), which bind to them by name; inputs
+ * (const) come before outputs. A parameter X_next is the back buffer of a double-buffered X.
+ *
+ * Constants shared with Python come from clsway/constants.py as -D defines.
  */
 #ifndef CLSWAY_COMMON_H
 #define CLSWAY_COMMON_H
+
+#if !defined(FORCE_QUANTUM) || !defined(BLOCK_SHIFT) || !defined(STATE_RANK) || !defined(NEIGHBOR_COUNT) || \
+    !defined(GUST_CORNERS) || !defined(SKIN_BONES) || !defined(NOISE_KEY) || !defined(NOISE_INIT_KEY) || !defined(WIND_KEY)
+#error "build with the -D defines of clsway.constants.kernel_defines()"
+#endif
 
 /* Bitwise agreement with the NumPy references needs unfused multiply-adds. */
 #pragma OPENCL FP_CONTRACT OFF

@@ -1,48 +1,53 @@
-/* Stage "leaves" (SPEC §4 steps 1-3): each leaf vertex feels F = a_vp / R from its voxel
+/* Stage "leaves" (paper section 2.3, steps 1-3): each leaf vertex feels F = a_vp / R from its voxel
  * particle (R in voxel edges); per leaf only the vertex with the largest |F| keeps it (the
  * driver); every vertex moves by the leaf's weighted mass-spring model (paper eq. 1) plus, in the
  * improved fidelity, the petiole row's tie to its twig (the stiffest spring, rest length 0, to
  * where the twig's bone carries the vertex's rest position). Semi-implicit Euler, in
- * `substeps` leaf substeps per simulation step.
+ * leaf substeps of leaf_dt per simulation step dt.
  *
  * Buffers (L leaves and N leaf vertices over the forest; Lt, Nt, Et over all templates; T trees):
- *   leaf_tree                   (L,)     int32    tree of each leaf
- *   tree_leaf_start             (T,)     int32    first leaf of each tree
- *   tree_template_leaf_start    (T,)     int32    first template leaf of the tree's template
- *   template_leaf_vertex_start  (Lt+1,)  int32    first vertex of each template leaf, in the concatenated template vertex arrays
- *   template_leaf_bone          (Lt,)    int32    template-local bone each leaf grows on
- *   vertex_tree                 (N,)     int32    tree of each leaf vertex
- *   tree_vertex_start           (T,)     int32    first leaf vertex of each tree
- *   tree_template_vertex_start  (T,)     int32    first template leaf vertex of the tree's template
- *   template_vertex_particle    (Nt,)    int32    template-local voxel particle of each vertex
- *   template_vertex_R           (Nt,)    float32  rest distance to it (m, template frame)
- *   template_vertex_leaf        (Nt,)    int32    template-local leaf of each vertex
- *   template_vertex_petiole     (Nt,)    uint8    1 on the petiole row
- *   template_spring_start       (Nt+1,)  int32    springs of each vertex, into the arrays below
- *   template_spring_other       (Et,)    int32    template-local vertex at the other end
- *   template_spring_weight      (Et,)    float32  weight w: k = k0 (k_tip + (k_petiole - k_tip) w), D likewise
- *   tree_particle_start, tree_bone_start (T,) int32;  tree_scale, tree_h (T,) float32
- *   particle_accel              (P,3)    float32  a_vp this step (m/s^2)
- *   bone_matrix_prev, bone_matrix (B,12) float32  SSD transforms at the start and end of the step
- *   vertex_rest                 (N,3)    float32  world rest positions (m); a spring's rest length is the
- *                                                 distance of its ends here, in the same float32 arithmetic
- *                                                 as the current length, so that rest is an exact equilibrium
- *   leaf_driver                 (L,)     int32    out (drive) / in (integrate): forest index of the driver vertex, -1 none
- *   leaf_drive                  (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
- *   pos_in, vel_in / pos_out, vel_out (N,3) float32  leaf vertex state before / after the substep
+ *   leaf_tree                        (L,)     int32    tree of each leaf
+ *   tree_leaf_start                  (T+1,)   int32    first leaf of each tree
+ *   tree_template_leaf_start         (T,)     int32    first template leaf of the tree's template
+ *   template_leaf_vertex_start       (Lt+1,)  int32    first vertex of each template leaf, in the concatenated template vertex arrays
+ *   template_leaf_bone               (Lt,)    int32    template-local bone each leaf grows on
+ *   leaf_vertex_tree                 (N,)     int32    tree of each leaf vertex
+ *   tree_leaf_vertex_start           (T+1,)   int32    first leaf vertex of each tree
+ *   tree_template_leaf_vertex_start  (T,)     int32    first template leaf vertex of the tree's template
+ *   template_leaf_vertex_particle    (Nt,)    int32    template-local voxel particle of each vertex
+ *   template_leaf_vertex_R           (Nt,)    float32  rest distance to it (m, template frame)
+ *   template_leaf_vertex_leaf        (Nt,)    int32    template-local leaf of each vertex
+ *   template_leaf_vertex_petiole     (Nt,)    uint8    1 on the petiole row
+ *   template_spring_start            (Nt+1,)  int32    springs of each vertex, into the arrays below
+ *   template_spring_other            (Et,)    int32    template-local vertex at the other end
+ *   template_spring_weight           (Et,)    float32  weight w: k = k0 (k_tip + (k_petiole - k_tip) w), D likewise
+ *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
+ *   particle_accel                   (P,3)    float32  a_vp this step (m/s^2)
+ *   bone_matrix_prev, bone_matrix    (B,12)   float32  SSD transforms at the start and end of the step
+ *   leaf_vertex_rest                 (N,3)    float32  world rest positions (m); a spring's rest length is the
+ *                                                      distance of its ends here, in the same float32 arithmetic
+ *                                                      as the current length, so that rest is an exact equilibrium
+ *   leaf_driver                      (L,)     int32    out (drive) / in (integrate): forest index of the driver vertex, -1 none
+ *   leaf_drive                       (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
+ *   leaf_vertex_pos, leaf_vertex_vel (N,3)    float32  state before the substep (m, m/s)
+ *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it
+ * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_dt (s, one substep);
+ *          leaf_alpha (how far through the step the substep ends, for the tie's moving target);
+ *          dt (s, the simulation step); leaf_k0 (1/s^2), leaf_d0 (1/s) and the relative weights
+ *          leaf_k_petiole, leaf_k_tip, leaf_d_petiole, leaf_d_tip; leaf_tie (0: no petiole tie).
  */
 #include "common.h"
 
 __kernel void leaves_drive(const int count,
-                           const float r_min,
+                           const float drive_r_min,
                            __global const int *leaf_tree,
                            __global const int *tree_leaf_start,
                            __global const int *tree_template_leaf_start,
                            __global const int *template_leaf_vertex_start,
-                           __global const int *tree_vertex_start,
-                           __global const int *tree_template_vertex_start,
-                           __global const int *template_vertex_particle,
-                           __global const float *template_vertex_R,
+                           __global const int *tree_leaf_vertex_start,
+                           __global const int *tree_template_leaf_vertex_start,
+                           __global const int *template_leaf_vertex_particle,
+                           __global const float *template_leaf_vertex_R,
                            __global const int *tree_particle_start,
                            __global const float *tree_scale,
                            __global const float *tree_h,
@@ -54,7 +59,7 @@ __kernel void leaves_drive(const int count,
     if (l >= count) return;
     const int tree = leaf_tree[l];
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
-    const int vbase = tree_template_vertex_start[tree];
+    const int vbase = tree_template_leaf_vertex_start[tree];
     const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
     const int pbase = tree_particle_start[tree];
     const float h = tree_h[tree], scale = tree_scale[tree];
@@ -62,79 +67,79 @@ __kernel void leaves_drive(const int count,
     float best_norm = 0.0f;
     float3 best_force = (float3)(0.0f);
     for (int v = a; v < b; ++v) {
-        const float3 acc = vload3(pbase + template_vertex_particle[v], particle_accel);
-        const float3 f = drive_gain(template_vertex_R[v] * scale, h, r_min) * acc;
+        const float3 acc = vload3(pbase + template_leaf_vertex_particle[v], particle_accel);
+        const float3 f = drive_gain(template_leaf_vertex_R[v] * scale, h, drive_r_min) * acc;
         const float n = dot(f, f);
         if (n > best_norm) { best_norm = n; best = v - vbase; best_force = f; }
     }
-    leaf_driver[l] = best < 0 ? -1 : tree_vertex_start[tree] + best;
+    leaf_driver[l] = best < 0 ? -1 : tree_leaf_vertex_start[tree] + best;
     vstore3(best_force, l, leaf_drive);
 }
 
 __kernel void leaves_integrate(const int count,
+                               const float leaf_dt,
+                               const float leaf_alpha,
                                const float dt,
-                               const float alpha,
-                               const float step_dt,
-                               const float k0,
-                               const float k_petiole,
-                               const float k_tip,
-                               const float d0,
-                               const float d_petiole,
-                               const float d_tip,
-                               const float tie,
-                               __global const int *vertex_tree,
-                               __global const int *tree_vertex_start,
-                               __global const int *tree_template_vertex_start,
+                               const float leaf_k0,
+                               const float leaf_k_petiole,
+                               const float leaf_k_tip,
+                               const float leaf_d0,
+                               const float leaf_d_petiole,
+                               const float leaf_d_tip,
+                               const float leaf_tie,
+                               __global const int *leaf_vertex_tree,
+                               __global const int *tree_leaf_vertex_start,
+                               __global const int *tree_template_leaf_vertex_start,
                                __global const int *tree_leaf_start,
                                __global const int *tree_template_leaf_start,
                                __global const int *tree_bone_start,
-                               __global const int *template_vertex_leaf,
-                               __global const uchar *template_vertex_petiole,
+                               __global const int *template_leaf_vertex_leaf,
+                               __global const uchar *template_leaf_vertex_petiole,
                                __global const int *template_leaf_bone,
                                __global const int *template_spring_start,
                                __global const int *template_spring_other,
                                __global const float *template_spring_weight,
                                __global const float *bone_matrix_prev,
                                __global const float *bone_matrix,
-                               __global const float *vertex_rest,
+                               __global const float *leaf_vertex_rest,
                                __global const int *leaf_driver,
                                __global const float *leaf_drive,
-                               __global const float *pos_in,
-                               __global const float *vel_in,
-                               __global float *pos_out,
-                               __global float *vel_out)
+                               __global const float *leaf_vertex_pos,
+                               __global const float *leaf_vertex_vel,
+                               __global float *leaf_vertex_pos_next,
+                               __global float *leaf_vertex_vel_next)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    const int tree = vertex_tree[i];
-    const int t = template_index(i, tree, tree_vertex_start, tree_template_vertex_start);
-    const int vstart = tree_vertex_start[tree];
-    const float3 x = vload3(i, pos_in);
-    const float3 rest_i = vload3(i, vertex_rest);
-    const float3 v = vload3(i, vel_in);
+    const int tree = leaf_vertex_tree[i];
+    const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int vstart = tree_leaf_vertex_start[tree];
+    const float3 x = vload3(i, leaf_vertex_pos);
+    const float3 rest_i = vload3(i, leaf_vertex_rest);
+    const float3 v = vload3(i, leaf_vertex_vel);
     float3 f = (float3)(0.0f);
     for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
         const int j = vstart + template_spring_other[e];
         const float w = template_spring_weight[e];
-        const float k = k0 * (k_tip + (k_petiole - k_tip) * w);
-        const float damp = d0 * (d_tip + (d_petiole - d_tip) * w);
-        const float3 r = x - vload3(j, pos_in);
+        const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
+        const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
+        const float3 r = x - vload3(j, leaf_vertex_pos);
         const float d = length(r);
-        const float rest = length(rest_i - vload3(j, vertex_rest));
+        const float rest = length(rest_i - vload3(j, leaf_vertex_rest));
         if (d > 0.0f) f -= k * (1.0f - rest / d) * r;
-        f -= damp * (v - vload3(j, vel_in));
+        f -= damp * (v - vload3(j, leaf_vertex_vel));
     }
-    const int leaf = tree_leaf_start[tree] + template_vertex_leaf[t];
+    const int leaf = tree_leaf_start[tree] + template_leaf_vertex_leaf[t];
     if (leaf_driver[leaf] == i) f += vload3(leaf, leaf_drive);
-    if (tie > 0.0f && template_vertex_petiole[t]) {
-        const int tleaf = tree_template_leaf_start[tree] + template_vertex_leaf[t];
+    if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
+        const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
         const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
         const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest_i);
         const float3 after = affine_apply(bone_matrix + 12 * bone, rest_i);
-        const float3 target = before + alpha * (after - before);
-        f -= tie * k0 * k_petiole * (x - target) + d0 * d_petiole * (v - (after - before) / step_dt);
+        const float3 target = before + leaf_alpha * (after - before);
+        f -= leaf_tie * leaf_k0 * leaf_k_petiole * (x - target) + leaf_d0 * leaf_d_petiole * (v - (after - before) / dt);
     }
-    const float3 v_new = v + dt * f;
-    vstore3(x + dt * v_new, i, pos_out);
-    vstore3(v_new, i, vel_out);
+    const float3 v_new = v + leaf_dt * f;
+    vstore3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
+    vstore3(v_new, i, leaf_vertex_vel_next);
 }

@@ -1,4 +1,4 @@
-/* Stage "wind": wind particles (SPEC §6.1) born at a path's start, split in stages, advanced,
+/* Stage "wind": wind particles (paper section 4) born at a path's start, split in stages, advanced,
  * aged and killed. They are never deflected by trees.
  *
  * The pool is one array of slots cut into segments, one per (wind, stage). Every particle of a
@@ -10,17 +10,17 @@
  * A particle of a following segment keeps a fixed direction in the path's local frame
  * (N1, N2, T) at its arc length, and advances that arc length by speed * dir.T * dt, so a curved
  * path curves the wind; past the path's end the frame is the end's and the wind flies on
- * straight. Improved fidelity: every stage follows [beyond: SPEC lets later stages fly
- * straight, which on a curved path sends them off the drawn wind]; paper fidelity: stage 1
- * follows, later stages fly straight in world space from where they split.
+ * straight. Improved fidelity: every stage follows (later stages flying straight leave a curved
+ * path's wind); paper fidelity: stage 1 follows, later stages fly straight in world space from
+ * where they split.
  *
- * Buffers (N slots, S segments, W winds, M path table entries over all winds):
- *   segment_wind        (S,)    int32    wind of each segment
+ * Buffers (N slots, S segments, W winds (paths), M path table entries over all winds):
+ *   segment_path        (S,)    int32    wind of each segment
  *   segment_stage       (S,)    int32    stage of each segment, 0 = stage 1
  *   segment_decay       (S,)    float32  linear speed loss (m/s^2)
  *   segment_life        (S,)    int32    lifetime (steps)
  *   segment_follow      (S,)    int32    1: directions in the path frame; 0: in world space
- *   slot_segment        (N,)    int32    segment of each slot
+ *   wind_segment        (N,)    int32    segment of each slot
  *   path_start          (W+1,)  int32    first table entry of each wind's path
  *   path_spacing        (W,)    float32  arc length between table entries (m)
  *   path_pos            (M,3)   float32  path positions every path_spacing (m)
@@ -31,14 +31,14 @@
  *   wind_speed0         (N,)    float32  in/out: speed at birth (m/s)
  *   wind_arc            (N,)    float32  in/out: arc length along the path (m)
  *   wind_vel            (N,3)   float32  out: velocity this step (m/s), 0 when dead
- *   wind_unborn         (2S,)   int32    in/out: per segment, births dropped because the slot was
- *                                        alive [2s], and splits whose parent was gone [2s+1]
- * Random numbers: Philox4x32-10 keyed (seed, "wind"), counter (birth serial, segment, 0|1, 0).
+ *   segment_unborn      (S,2)   int32    in/out: per segment, births dropped because the slot was
+ *                                        alive [s,0], and splits whose parent was gone [s,1]
+ * Scalars: seed; wind_step (the wind's own step count, which starts before the simulation's by
+ *          the warm-up); dt (s); emit_*: one batch of births (see wind_emit).
+ * Random numbers: Philox4x32-10 keyed (seed, WIND_KEY), counter (birth serial, segment, 0|1, 0).
  */
 #include "common.h"
 #include <pyopencl-random123/philox.cl>
-
-#define WIND_KEY 0x77696E64u
 
 /* Unit tangent of wind w's path at arc length s (linear in the table, clamped at the ends). */
 inline float3 path_tangent_at(float s, int w, __global const int *path_start, __global const float *path_spacing,
@@ -95,19 +95,19 @@ inline float3 world_dir(int slot, int w, int follow, __global const int *path_st
  * its path-frame direction turned by the stage's cone. */
 __kernel void wind_emit(const int count,
                         const uint seed,
-                        const int segment,
-                        const uint serial_base,
-                        const int step,
-                        const int slot_base,
-                        const int parent_base,
-                        const int children,
-                        const int parent_birth,
+                        const int emit_segment,
+                        const uint emit_serial_base,
+                        const int wind_step,
+                        const int emit_slot_base,
+                        const int emit_parent_base,
+                        const int emit_children,
+                        const int emit_parent_birth,
                         const float dt,
-                        const float speed,
-                        const float speed_jitter,
-                        const float cos_cone,
-                        const float width,
-                        __global const int *segment_wind,
+                        const float emit_speed,
+                        const float emit_speed_jitter,
+                        const float emit_cos_cone,
+                        const float emit_width,
+                        __global const int *segment_path,
                         __global const int *segment_stage,
                         __global const float *segment_decay,
                         __global const int *segment_follow,
@@ -120,83 +120,83 @@ __kernel void wind_emit(const int count,
                         __global float *wind_dir,
                         __global float *wind_speed0,
                         __global float *wind_arc,
-                        __global int *wind_unborn)
+                        __global int *segment_unborn)
 {
     const int j = get_global_id(0);
     if (j >= count) return;
-    const int slot = slot_base + j;
-    const int w = segment_wind[segment];
-    const int stage = segment_stage[segment];
+    const int slot = emit_slot_base + j;
+    const int w = segment_path[emit_segment];
+    const int stage = segment_stage[emit_segment];
     if (wind_birth[slot] >= 0) {
-        atomic_inc(&wind_unborn[2 * segment]);
+        atomic_inc(&segment_unborn[2 * emit_segment]);
         return;
     }
     philox4x32_key_t key = {{seed, WIND_KEY}};
-    philox4x32_ctr_t c0 = {{serial_base + (uint)j, (uint)segment, 0u, 0u}};
-    philox4x32_ctr_t c1 = {{serial_base + (uint)j, (uint)segment, 1u, 0u}};
+    philox4x32_ctr_t c0 = {{emit_serial_base + (uint)j, (uint)emit_segment, 0u, 0u}};
+    philox4x32_ctr_t c1 = {{emit_serial_base + (uint)j, (uint)emit_segment, 1u, 0u}};
     const philox4x32_ctr_t r0 = philox4x32(c0, key);
     const philox4x32_ctr_t r1 = philox4x32(c1, key);
-    const float3 turn = cone_local(r0.v[0], r0.v[1], cos_cone);
+    const float3 turn = cone_local(r0.v[0], r0.v[1], emit_cos_cone);
     if (stage == 0) {
         const float3 t = vload3(path_start[w], path_tangent);
         float3 n1, n2;
         frame_around(t, &n1, &n2);
-        const float r = 0.5f * width * sqrt(uniform01(r0.v[3]));
+        const float r = 0.5f * emit_width * sqrt(uniform01(r0.v[3]));
         const float psi = 6.283185307179586f * uniform01(r1.v[0]);
         vstore3(vload3(path_start[w], path_pos) + r * cos(psi) * n1 + r * sin(psi) * n2, slot, wind_pos);
         vstore3(turn, slot, wind_dir);
-        wind_speed0[slot] = speed + speed_jitter * uniform01(r0.v[2]);
+        wind_speed0[slot] = emit_speed + emit_speed_jitter * uniform01(r0.v[2]);
         wind_arc[slot] = 0.0f;
     } else {
-        const int parent = parent_base + j / children;
-        if (wind_birth[parent] != parent_birth) {
-            atomic_inc(&wind_unborn[2 * segment + 1]);
+        const int parent = emit_parent_base + j / emit_children;
+        if (wind_birth[parent] != emit_parent_birth) {
+            atomic_inc(&segment_unborn[2 * emit_segment + 1]);
             return;
         }
         /* turned about the parent's direction, in the child's own frame kind */
-        const int follow = segment_follow[segment];
+        const int follow = segment_follow[emit_segment];
         const float3 axis = follow ? vload3(parent, wind_dir)
-                                   : world_dir(parent, w, segment_follow[segment - 1], path_start, path_spacing,
+                                   : world_dir(parent, w, segment_follow[emit_segment - 1], path_start, path_spacing,
                                                path_tangent, wind_dir, wind_arc);
         float3 n1, n2;
         frame_around(axis, &n1, &n2);
         vstore3(vload3(parent, wind_pos), slot, wind_pos);
         vstore3(turn.x * n1 + turn.y * n2 + turn.z * axis, slot, wind_dir);
-        const float age = (float)(step - parent_birth) * dt;
-        wind_speed0[slot] = fmax(wind_speed0[parent] - segment_decay[segment - 1] * age, 0.0f);
+        const float age = (float)(wind_step - emit_parent_birth) * dt;
+        wind_speed0[slot] = fmax(wind_speed0[parent] - segment_decay[emit_segment - 1] * age, 0.0f);
         wind_arc[slot] = wind_arc[parent];
     }
-    wind_birth[slot] = step;
+    wind_birth[slot] = wind_step;
 }
 
 /* Every slot: a particle past its lifetime or out of speed dies; a live one moves one step. */
 __kernel void wind_advance(const int count,
-                           const int step,
+                           const int wind_step,
                            const float dt,
-                           __global const int *segment_wind,
+                           __global const int *segment_path,
                            __global const float *segment_decay,
                            __global const int *segment_life,
                            __global const int *segment_follow,
-                           __global const int *slot_segment,
+                           __global const int *wind_segment,
                            __global const int *path_start,
                            __global const float *path_spacing,
                            __global const float *path_tangent,
-                           __global int *wind_birth,
-                           __global float *wind_pos,
                            __global const float *wind_dir,
                            __global const float *wind_speed0,
+                           __global int *wind_birth,
+                           __global float *wind_pos,
                            __global float *wind_arc,
                            __global float *wind_vel)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
     const int birth = wind_birth[i];
-    const int seg = slot_segment[i];
+    const int seg = wind_segment[i];
     if (birth < 0) {
         vstore3((float3)(0.0f), i, wind_vel);
         return;
     }
-    const int age = step - birth;
+    const int age = wind_step - birth;
     const float speed = wind_speed0[i] - segment_decay[seg] * ((float)age * dt);
     if (age >= segment_life[seg] || speed <= 0.0f) {
         wind_birth[i] = -1;
@@ -204,7 +204,7 @@ __kernel void wind_advance(const int count,
         return;
     }
     const int follow = segment_follow[seg];
-    const float3 dir = world_dir(i, segment_wind[seg], follow, path_start, path_spacing, path_tangent, wind_dir, wind_arc);
+    const float3 dir = world_dir(i, segment_path[seg], follow, path_start, path_spacing, path_tangent, wind_dir, wind_arc);
     const float3 vel = speed * dir;
     vstore3(vload3(i, wind_pos) + dt * vel, i, wind_pos);
     if (follow) wind_arc[i] += dt * speed * vload3(i, wind_dir).z;

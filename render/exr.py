@@ -8,13 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import atomic_output
+from ..atomic import atomic_output
+from ..errors import ExrError, PatternError
 
 COMPRESSIONS = ("zip", "zips", "piz", "none", "dwaa", "dwab", "zstd")
-
-
-class ExrError(RuntimeError):
-    """An EXR that cannot be written or read; names the file."""
 
 
 def frame_path(pattern: str, frame: int) -> Path:
@@ -23,10 +20,10 @@ def frame_path(pattern: str, frame: int) -> Path:
         try:
             return Path(pattern % frame)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"output pattern {pattern!r}: {exc}") from None
+            raise PatternError(f"output pattern {pattern!r}: {exc}") from None
     runs = re.findall(r"#+", pattern)
     if len(runs) != 1:
-        raise ValueError(f"output pattern {pattern!r} needs one run of # (e.g. out/forest.####.exr) for the frame number")
+        raise PatternError(f"output pattern {pattern!r} needs one run of # (e.g. out/forest.####.exr) for the frame number")
     return Path(pattern.replace(runs[0], f"{frame:0{len(runs[0])}d}"))
 
 

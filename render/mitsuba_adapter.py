@@ -7,20 +7,22 @@ instanced. The forest is two flat meshes, all leaves and all bark, whose vertex 
 written in place each frame; the ground, sun and sky never change; the camera moves through its
 parameters (no rebuild). Update cost is then one BVH build over the forest's triangles.
 
-Two integrators render the same scene: ``path`` for the beauty pass, and a small Python
-integrator for the AOVs (Mitsuba 3.9.1's ``aov`` integrator renders its nested integrator twice
-and has no per-object mattes), which returns coverage, hit distance, shading normal, diffuse
-albedo, and the mesh attributes ``vertex_tree`` and ``vertex_wind``. The film's reconstruction
-filter is a box, so that the one-sample ID pass gives whole tree indices.
+Two integrators render the same scene: ``path`` for the beauty pass, and the small Python
+integrator of :mod:`.mitsuba_aov` for the AOVs. The film's reconstruction filter is a box, so
+that the one-sample ID pass gives whole tree indices. This module and :mod:`.mitsuba_aov` are
+the only ones that import Mitsuba.
 """
 from __future__ import annotations
 
 import glob
+import importlib
 import math
 import os
 import re
 
 import numpy as np
+
+from ..errors import RenderSetupError
 
 LLVM_SEARCH = [
     "/usr/lib/x86_64-linux-gnu/libLLVM.so.{v}*", "/usr/lib/x86_64-linux-gnu/libLLVM-{v}.so*",
@@ -74,44 +76,6 @@ def choose_variant(requested: str | None = None) -> tuple[str, str]:
     return "scalar_rgb", why
 
 
-class RenderSetupError(RuntimeError):
-    """Mitsuba cannot be set up as asked (variant, library)."""
-
-
-AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree"]
-
-
-def _register_aov_integrator(mi, dr):
-    class ClswayAov(mi.SamplingIntegrator):
-        """Coverage, hit distance, normal, albedo and the forest's mesh attributes, first hit only."""
-
-        def __init__(self, props):
-            super().__init__(props)
-
-        def sample(self, scene, sampler, ray, medium=None, active=True):
-            si = scene.ray_intersect(ray, active)
-            hit = si.is_valid()
-            one = dr.select(hit, 1.0, 0.0)
-            n = si.sh_frame.n
-            bsdf = si.bsdf(ray)
-            albedo = bsdf.eval_diffuse_reflectance(si, hit)
-            forest = hit & si.shape.has_attribute("vertex_tree")
-            tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
-            wind = dr.select(forest, si.shape.eval_attribute_1("vertex_wind", si, forest), 0.0)
-            t = dr.select(hit, si.t, 0.0)
-            aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
-                    wind, tree]
-            return mi.Spectrum(0.0), hit, aovs
-
-        def aov_names(self):
-            return AOV_CHANNELS
-
-        def to_string(self):
-            return "ClswayAov[]"
-
-    mi.register_integrator("clsway_aov", lambda props: ClswayAov(props))
-
-
 class MitsubaForest:
     """``MitsubaForest(topology, render_spec, width, height, variant)``; per frame
     ``set_frame(leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
@@ -125,7 +89,10 @@ class MitsubaForest:
         self.width, self.height, self.spec = int(width), int(height), spec
         self.foliage = foliage
         self.scalar = variant.startswith("scalar")
-        _register_aov_integrator(mi, dr)
+        from . import mitsuba_aov
+        if mitsuba_aov.VARIANT != variant:  # its plugin class belongs to the variant it was imported under
+            mitsuba_aov = importlib.reload(mitsuba_aov)
+        self.aov_channels = mitsuba_aov.AOV_CHANNELS
         leaf_tree = foliage.replicate(topology.leaf_vertex_tree.astype(np.float32) + 1)
         leaf_triangles = foliage.triangles(topology.leaf_triangles)
         self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions), leaf_triangles,
@@ -210,11 +177,11 @@ class MitsubaForest:
         return np.array(img, dtype=np.float32).reshape(self.height, self.width, -1)[..., :4]
 
     def aovs(self, spp: int, seed: int) -> dict[str, np.ndarray]:
-        """Raw AOV channels (H, W) float32, as pixel means over ``spp`` samples (see AOV_CHANNELS)."""
+        """Raw AOV channels (H, W) float32, as pixel means over ``spp`` samples (mitsuba_aov.AOV_CHANNELS)."""
         img = np.array(self.mi.render(self.scene, integrator=self.aov, spp=int(spp), seed=int(seed)), dtype=np.float32)
         img = img.reshape(self.height, self.width, -1)
-        first = img.shape[2] - len(AOV_CHANNELS)
-        return {name: img[..., first + k] for k, name in enumerate(AOV_CHANNELS)}
+        first = img.shape[2] - len(self.aov_channels)
+        return {name: img[..., first + k] for k, name in enumerate(self.aov_channels)}
 
 
 def versions() -> str:

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import atomic_output, atomic_write_bytes
+from ..atomic import atomic_output, atomic_write_bytes
+from ..errors import ExrError, InputError, OutputError
 from .camera import project
-from .exr import ExrError, read_exr
+from .exr import existing_frames, frame_path, read_exr
 from .sky import radiance as sky_radiance
 from .sky import view_up
 
@@ -72,7 +73,10 @@ def write_png(path, image: np.ndarray) -> None:
 
     data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + \
         chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-    atomic_write_bytes(Path(path), data)
+    try:
+        atomic_write_bytes(Path(path), data)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None, wind_stage=None,
@@ -101,6 +105,13 @@ def write_mp4(path, images, fps: float) -> None:
     """H.264 MP4 of sRGB float images (even sizes: a trailing odd row/column is dropped),
     written atomically."""
     import imageio_ffmpeg
+    try:
+        _write_mp4(imageio_ffmpeg, path, images, fps)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def _write_mp4(imageio_ffmpeg, path, images, fps: float) -> None:
     with atomic_output(path, ".mp4") as tmp:
         writer = None
         try:
@@ -116,3 +127,44 @@ def write_mp4(path, images, fps: float) -> None:
         finally:
             if writer is not None:
                 writer.close()
+
+
+def preview_sequence(scene, exr_pattern: str, cache=None, frames=None, png_pattern: str | None = None,
+                     mp4_path: str | None = None, show_wind: bool = False, exposure: float = 0.0) -> list[int]:
+    """What ``clsway preview`` does: tone-map the EXRs of ``exr_pattern`` (default: every frame
+    that exists) to PNGs and/or an MP4, with the wind drawn from ``cache`` (a folder or Cache) on
+    request. Returns the frames previewed. Raises InputError for bad input (patterns, nothing to
+    write, --wind without a cache), ExrError/CacheError/OutputError for files."""
+    from ..cache import Cache, open_cache
+    from ..path import WindPath
+    frame_path(exr_pattern, 0)  # bad patterns fail before anything is read
+    if png_pattern:
+        frame_path(png_pattern, 0)
+    if not png_pattern and not mp4_path:
+        raise InputError("preview: give --png PATTERN and/or --mp4 FILE")
+    if show_wind and cache is None:
+        raise InputError("preview: --wind needs --cache (the wind particles live in the frame cache)")
+    frame_list = list(frames) if frames else existing_frames(exr_pattern)
+    if not frame_list:
+        raise ExrError(f"preview: no EXR matches {exr_pattern}")
+    if show_wind and not isinstance(cache, Cache):
+        cache = open_cache(cache)
+    paths = [WindPath(w.points, w.kind) for w in scene.wind] if show_wind else []
+
+    def images():
+        for f in frame_list:
+            frame = cache.frame(f) if show_wind else None
+            image = preview_frame(frame_path(exr_pattern, f), exposure, paths,
+                                  frame.wind_positions if frame is not None else None,
+                                  frame.wind_stage if frame is not None else None,
+                                  sky_intensity=scene.render.sky_intensity)
+            if png_pattern:
+                write_png(frame_path(png_pattern, f), image)
+            yield image
+
+    if mp4_path:
+        write_mp4(mp4_path, images(), scene.time.fps)
+    else:
+        for _ in images():
+            pass
+    return frame_list

@@ -2,5 +2,5 @@
 import numpy as np
 
 
-def bench_copy(src):
-    return np.array(src, np.float32, copy=True)
+def bench_copy(count, bench_src, bench_dst):
+    np.asarray(bench_dst).reshape(-1, 4)[:count] = np.asarray(bench_src).reshape(-1, 4)[:count]

@@ -1,78 +1,136 @@
-"""Reference for kernels/collide.cl. The gather is brute force over every (voxel particle, wind
-particle) pair, O(P N), so that it checks the binning as well as the sum."""
+"""Reference for kernels/collide.cl, in the kernel's float32, vectorised. The gather reads the
+bins like the kernel; :func:`gather_brute_force` tests every (voxel particle, wind particle) pair
+instead, O(P N), so that tests can check the binning and the sum together."""
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
-from ..wind import BLOCK_SHIFT, FORCE_QUANTUM
+from ..constants import BLOCK_SHIFT, FORCE_QUANTUM
 
 QUANTUM = np.float32(FORCE_QUANTUM)
 f32 = np.float32
 
 
 def cell_of(p, w, space_lo, space_inv_edge, space_dims):
-    """(n,3) int cells and (n,) inside flags, in the kernel's float32 arithmetic."""
+    """(n,3) int cells and (n,) inside flags of points p (n,3) in wind w's space (scalar or (n,))."""
     inv = np.asarray(space_inv_edge, f32)[w]
-    u = ((np.asarray(p, f32) - np.asarray(space_lo, f32)[w]) * (inv[:, None] if inv.ndim else inv)).astype(f32)
+    u = ((np.asarray(p, f32) - np.asarray(space_lo, f32).reshape(-1, 3)[w]) * (inv[:, None] if inv.ndim else inv)).astype(f32)
     with np.errstate(invalid="ignore"):
         c = np.floor(np.nan_to_num(u, nan=-1.0)).astype(np.int64)
-    inside = np.all(u >= 0, axis=1) & np.all(c < np.asarray(space_dims)[w], axis=1)
+    inside = np.all(u >= 0, axis=1) & np.all(c < np.asarray(space_dims).reshape(-1, 3)[w], axis=1)
     return c, inside
 
 
-def collide_count(count, slot_wind, space_lo, space_inv_edge, space_dims, space_cell_start, space_block_dims,
-                  space_block_start, wind_birth, wind_pos, cell_total, block_total):
-    """Returns wind_cell (N,), cell_count (C,) and block_occupied (Bk,)."""
-    w = np.asarray(slot_wind)[:count]
-    c, inside = cell_of(np.asarray(wind_pos)[:count], w, space_lo, space_inv_edge, space_dims)
+def _cell_index(c, w, space_dims, space_cell_start):
+    n = np.asarray(space_dims).reshape(-1, 3)[w]
+    return np.asarray(space_cell_start)[w] + (c[..., 2] * n[..., 1] + c[..., 1]) * n[..., 0] + c[..., 0]
+
+
+def collide_count(count, wind_path, space_lo, space_inv_edge, space_dims, space_cell_start, space_block_dims,
+                  space_block_start, wind_birth, wind_pos, wind_cell, cell_count, block_occupied):
+    w = np.asarray(wind_path)[:count]
+    c, inside = cell_of(np.asarray(wind_pos).reshape(-1, 3)[:count], w, space_lo, space_inv_edge, space_dims)
     inside &= np.asarray(wind_birth)[:count] >= 0
-    n = np.asarray(space_dims)[w]
-    cell = np.asarray(space_cell_start)[w] + (c[:, 2] * n[:, 1] + c[:, 1]) * n[:, 0] + c[:, 0]
-    wind_cell = np.where(inside, cell, -1).astype(np.int32)
+    cell = _cell_index(c, w, space_dims, space_cell_start)
+    wind_cell[:count] = np.where(inside, cell, -1)
+    cell_count += np.bincount(cell[inside], minlength=len(cell_count)).astype(np.int32)
     b = c >> BLOCK_SHIFT
-    nb = np.asarray(space_block_dims)[w]
+    nb = np.asarray(space_block_dims).reshape(-1, 3)[w]
     block = np.asarray(space_block_start)[w] + (b[:, 2] * nb[:, 1] + b[:, 1]) * nb[:, 0] + b[:, 0]
-    occupied = np.zeros(block_total, np.int32)
-    occupied[block[inside]] = 1
-    return wind_cell, np.bincount(wind_cell[inside], minlength=cell_total).astype(np.int32), occupied
+    block_occupied[block[inside]] = 1
 
 
-def collide_scan_blocks(count, cells, block_size, cell_count):
-    c = np.asarray(cell_count)[:cells]
-    return np.array([c[b * block_size:(b + 1) * block_size].sum() for b in range(count)], np.int32)
+def collide_scan_blocks(count, cell_total, scan_block_size, cell_count, scan_block_sum):
+    c = np.asarray(cell_count)[:cell_total].astype(np.int64)
+    padded = np.zeros(count * int(scan_block_size), np.int64)
+    padded[:len(c)] = c
+    scan_block_sum[:count] = padded.reshape(count, -1).sum(1)
 
 
-def collide_scan_cells(count, cells, block_size, cell_count, block_sum):
-    return np.concatenate([[0], np.cumsum(np.asarray(cell_count)[:cells])]).astype(np.int32)
+def collide_scan_cells(count, cell_total, scan_block_size, cell_count, scan_block_sum, cell_start):
+    cell_start[:cell_total + 1] = np.concatenate([[0], np.cumsum(np.asarray(cell_count)[:cell_total])])
 
 
-def collide_scatter(count, wind_cell, cell_start, cell_count):
-    """Entries grouped by cell, in slot order within a cell (the kernel's order within a cell
-    is the atomics'; compare per cell as sets)."""
+def collide_scatter(count, wind_cell, cell_start, cell_count, cell_entry):
+    """Entries grouped by cell, in slot order within a cell (the kernel's order within a cell is
+    the atomics': compare per cell as sets); the counts go back to 0, as the kernel's do."""
     cell = np.asarray(wind_cell)[:count]
     binned = np.flatnonzero(cell >= 0)
     order = binned[np.argsort(cell[binned], kind="stable")]
-    return order.astype(np.int32)
+    cell_entry[:len(order)] = order
+    cell_count[:] = 0
 
 
-def collide_gather(count, winds, space_lo, space_inv_edge, space_dims, space_cell_start, wind_radius, wind_coupling,
-                   slot_wind, wind_birth, wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel):
-    """Note the extra slot_wind/wind_birth: brute force needs them where the kernel reads the bins."""
-    x = np.asarray(particle_pos, f32)[:count]
-    v = np.asarray(particle_vel, f32)[:count]
-    r_particle = f32(0.5) * np.asarray(tree_h, f32)[np.asarray(particle_tree)[:count]]
-    wp, wv = np.asarray(wind_pos, f32), np.asarray(wind_vel, f32)
+def _quantized_sum(dv, owner, count):
     total = np.zeros((count, 3), np.int64)
-    for w in range(winds):
+    np.add.at(total, owner, np.rint((dv * QUANTUM).astype(f32)).astype(np.int64))
+    return (total.astype(f32) * f32(1.0 / FORCE_QUANTUM)).astype(f32)
+
+
+def _hits(x, wind_pos, reach):
+    """Which wind particles (m,) are closer to their voxel particle (m,3) than the reach (m,)."""
+    r = (wind_pos - x).astype(f32)
+    d2 = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]).astype(f32) + r[:, 2] * r[:, 2]
+    return d2 < reach * reach
+
+
+def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, space_cell_start, path_radius,
+                   path_coupling, space_block_dims, space_block_start, block_occupied, cell_start, cell_entry,
+                   wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel, particle_force_big,
+                   chunk: int = 200_000):
+    """Blocks with no wind particle hold no hit, so skipping them (as the kernel does) changes
+    nothing: this walks the 3x3x3 cells of every particle inside a space."""
+    x_all = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
+    v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
+    r_all = f32(0.5) * np.asarray(tree_h, f32)[np.asarray(particle_tree)[:count]]
+    wp, wv = np.asarray(wind_pos, f32).reshape(-1, 3), np.asarray(wind_vel, f32).reshape(-1, 3)
+    start, entry = np.asarray(cell_start), np.asarray(cell_entry)
+    out = np.zeros((count, 3), f32)
+    offsets = np.array(list(itertools.product((-1, 0, 1), repeat=3)))
+    for lo in range(0, count, chunk):
+        hi = min(lo + chunk, count)
+        dv_parts, owner_parts = [], []
+        for w in range(int(path_count)):
+            c, inside = cell_of(x_all[lo:hi], w, space_lo, space_inv_edge, space_dims)
+            idx = np.flatnonzero(inside)
+            n = np.asarray(space_dims).reshape(-1, 3)[w]
+            reach = (f32(path_radius[w]) + r_all[lo:hi][idx]).astype(f32)
+            for o in offsets:
+                cc = c[idx] + o
+                ok = np.all((cc >= 0) & (cc < n), axis=1)
+                p_idx, cells = idx[ok], _cell_index(cc[ok], w, space_dims, space_cell_start)
+                sizes = start[cells + 1] - start[cells]
+                owner = np.repeat(p_idx, sizes)
+                e = entry[np.repeat(start[cells], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))]
+                hit = _hits(x_all[lo:hi][owner], wp[e], np.repeat(reach[ok], sizes))
+                owner, e = owner[hit], e[hit]
+                dv_parts.append((f32(path_coupling[w]) * (wv[e] - v_all[lo:hi][owner])).astype(f32))
+                owner_parts.append(owner)
+        if dv_parts:
+            out[lo:hi] = _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts), hi - lo)
+    particle_force_big.reshape(-1, 3)[:count] = out
+
+
+def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,
+                       wind_birth, wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel):
+    """F_big (count,3) from every (voxel particle, live wind particle in its space) pair: no bins."""
+    x = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
+    v = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
+    r_particle = f32(0.5) * np.asarray(tree_h, f32)[np.asarray(particle_tree)[:count]]
+    wp, wv = np.asarray(wind_pos, f32).reshape(-1, 3), np.asarray(wind_vel, f32).reshape(-1, 3)
+    dv_parts, owner_parts = [], []
+    for w in range(int(path_count)):
         _, inside = cell_of(x, w, space_lo, space_inv_edge, space_dims)
-        mine = np.flatnonzero((np.asarray(slot_wind) == w) & (np.asarray(wind_birth) >= 0))
+        mine = np.flatnonzero((np.asarray(wind_path) == w) & (np.asarray(wind_birth) >= 0))
         _, wind_inside = cell_of(wp[mine], w, space_lo, space_inv_edge, space_dims)
         mine = mine[wind_inside]
-        reach = (f32(wind_radius[w]) + r_particle).astype(f32)
+        reach = (f32(path_radius[w]) + r_particle).astype(f32)
         for i in np.flatnonzero(inside):
-            r = (wp[mine] - x[i]).astype(f32)
-            d2 = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]).astype(f32) + r[:, 2] * r[:, 2]
-            hits = mine[d2 < reach[i] * reach[i]]
-            dv = (f32(wind_coupling[w]) * (wv[hits] - v[i])).astype(f32)
-            total[i] += np.rint((dv * QUANTUM).astype(f32)).astype(np.int64).sum(0)
-    return (total.astype(f32) * f32(1.0 / FORCE_QUANTUM)).astype(f32)
+            hits = mine[_hits(x[i][None, :], wp[mine], np.full(len(mine), reach[i], f32))]
+            dv_parts.append((f32(path_coupling[w]) * (wv[hits] - v[i])).astype(f32))
+            owner_parts.append(np.full(len(hits), i))
+    if not dv_parts:
+        return np.zeros((count, 3), f32)
+    return _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts).astype(np.int64), count)

@@ -1,60 +1,80 @@
-"""Reference for kernels/lattice.cl (same arguments; returns pos_out, vel_out, accel_out)."""
+"""Reference for kernels/lattice.cl, in float64; and the lattice's energy (physics tests)."""
 from __future__ import annotations
 
 import numpy as np
 
+from ..constants import NEIGHBOR_COUNT
 
-def lattice_integrate(dt, k_link, k_tether, damping, noise_amplitude, gust_amplitude, particle_tree,
-                      tree_particle_start, tree_template_particle_start, template_neighbors, template_pinned,
-                      particle_rest, noise_value, tree_gust_start, template_gust_node, template_gust_weight,
-                      gust_value, force_big, pos_in, vel_in):
-    f64 = np.float64
-    tree = np.asarray(particle_tree)
-    P = len(tree)
+
+def _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start):
+    tree = np.asarray(particle_tree)[:count]
     base = np.asarray(tree_particle_start)[tree]
-    t = np.asarray(tree_template_particle_start)[tree] + np.arange(P) - base
-    x, v = np.asarray(pos_in, f64), np.asarray(vel_in, f64)
-    f = noise_amplitude * np.asarray(noise_value, f64) + np.asarray(force_big, f64)
-    if gust_amplitude > 0:
-        node = np.asarray(tree_gust_start)[tree][:, None] + np.asarray(template_gust_node)[t]
-        w = np.asarray(template_gust_weight, f64)[t]
-        f += gust_amplitude * np.einsum("pc,pck->pk", w, np.asarray(gust_value, f64)[node])
-    X = np.asarray(particle_rest, np.float32)
-    nb = np.asarray(template_neighbors)[t]
-    for k in range(26):
+    return tree, base, np.asarray(tree_template_particle_start)[tree] + np.arange(count) - base
+
+
+def link_force(count, k_link, particle_tree, tree_particle_start, tree_template_particle_start,
+               template_particle_neighbors, particle_rest, particle_pos) -> np.ndarray:
+    """(P,3) float64 Pf_m on every particle from its neighbours (rest lengths on the float32 rest pose)."""
+    _, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
+    x = np.asarray(particle_pos, np.float64).reshape(-1, 3)
+    X = np.asarray(particle_rest, np.float32).reshape(-1, 3)
+    nb = np.asarray(template_particle_neighbors).reshape(-1, NEIGHBOR_COUNT)[t]
+    f = np.zeros((count, 3))
+    for k in range(NEIGHBOR_COUNT):
         has = nb[:, k] >= 0
         j = base[has] + nb[has, k]
-        r = x[has] - x[j]
+        r = x[:count][has] - x[j]
         dist = np.linalg.norm(r, axis=1)
         ok = dist > 0
-        rest = np.linalg.norm(X[has][ok] - X[j][ok], axis=1).astype(f64)
+        rest = np.linalg.norm(X[:count][has][ok] - X[j][ok], axis=1).astype(np.float64)
         d = dist[ok] / rest
         f[np.flatnonzero(has)[ok]] += (k_link * rest * (1 - d) / d / dist[ok])[:, None] * r[ok]
-    f -= k_tether * (x - np.asarray(particle_rest, f64))
-    f -= damping * v
-    v_new = v + dt * f
-    x_new = x + dt * v_new
-    pinned = np.asarray(template_pinned)[t] == 1
-    x_new[pinned] = np.asarray(particle_rest, f64)[pinned]
+    return f
+
+
+def lattice_integrate(count, dt, lattice_k_link, lattice_k_tether, lattice_damping, noise_amplitude, gust_amplitude,
+                      particle_tree, tree_particle_start, tree_template_particle_start, template_particle_neighbors,
+                      template_particle_pinned, particle_rest, noise_value, tree_gust_node_start,
+                      template_particle_gust_node, template_particle_gust_weight, gust_value, particle_force_big,
+                      particle_pos, particle_vel, particle_pos_next, particle_vel_next, particle_accel):
+    f64 = np.float64
+    tree, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
+    x = np.asarray(particle_pos, f64).reshape(-1, 3)[:count]
+    v = np.asarray(particle_vel, f64).reshape(-1, 3)[:count]
+    rest = np.asarray(particle_rest, f64).reshape(-1, 3)[:count]
+    f = float(noise_amplitude) * np.asarray(noise_value, f64).reshape(-1, 3)[:count] \
+        + np.asarray(particle_force_big, f64).reshape(-1, 3)[:count]
+    if gust_amplitude > 0:
+        node = np.asarray(tree_gust_node_start)[tree][:, None] + np.asarray(template_particle_gust_node)[t]
+        w = np.asarray(template_particle_gust_weight, f64)[t]
+        f += float(gust_amplitude) * np.einsum("pc,pck->pk", w, np.asarray(gust_value, f64).reshape(-1, 3)[node])
+    f += link_force(count, float(lattice_k_link), particle_tree, tree_particle_start, tree_template_particle_start,
+                    template_particle_neighbors, particle_rest, particle_pos)
+    f -= float(lattice_k_tether) * (x - rest)
+    f -= float(lattice_damping) * v
+    v_new = v + float(dt) * f
+    x_new = x + float(dt) * v_new
+    pinned = np.asarray(template_particle_pinned)[t] == 1
+    x_new[pinned] = rest[pinned]
     v_new[pinned] = 0
     f[pinned] = 0
-    return x_new.astype(np.float32), v_new.astype(np.float32), f.astype(np.float32)
+    particle_pos_next.reshape(-1, 3)[:count] = x_new
+    particle_vel_next.reshape(-1, 3)[:count] = v_new
+    particle_accel.reshape(-1, 3)[:count] = f
 
 
 def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_particle_start,
-           template_neighbors, template_pinned, particle_rest, pos, vel, dt: float = 0.0) -> float:
+           template_particle_neighbors, particle_rest, pos, vel, dt: float = 0.0) -> float:
     """Kinetic + link potential k L^2 (d - 1 - ln d) (each link once) + tether potential, per unit
     mass. With dt > 0, semi-implicit Euler's shadow energy H + (dt/2) v.F(x) (v: the velocity
     that produced x), which the integrator conserves to O(dt^2) where H itself oscillates."""
-    tree = np.asarray(particle_tree)
-    P = len(tree)
-    base = np.asarray(tree_particle_start)[tree]
-    t = np.asarray(tree_template_particle_start)[tree] + np.arange(P) - base
+    count = len(particle_tree)
+    _, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
     x = np.asarray(pos, np.float64)
     X = np.asarray(particle_rest, np.float32)
-    nb = np.asarray(template_neighbors)[t]
+    nb = np.asarray(template_particle_neighbors)[t]
     U = 0.0
-    for k in range(26):
+    for k in range(NEIGHBOR_COUNT):
         has = np.flatnonzero(nb[:, k] >= 0)
         j = base[has] + nb[has, k]
         rest = np.linalg.norm(X[has] - X[j], axis=1).astype(np.float64)
@@ -64,9 +84,7 @@ def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_p
     vel = np.asarray(vel, np.float64)
     shadow = 0.0
     if dt:
-        zeros = np.zeros_like(x)
-        force = lattice_integrate(dt, k_link, k_tether, 0.0, 0.0, 0.0, particle_tree, tree_particle_start,
-                                  tree_template_particle_start, template_neighbors, template_pinned,
-                                  particle_rest, zeros, None, None, None, None, zeros, x, zeros)[2]
+        force = link_force(count, k_link, particle_tree, tree_particle_start, tree_template_particle_start,
+                           template_particle_neighbors, particle_rest, x) - k_tether * (x - np.asarray(particle_rest, np.float64))
         shadow = 0.5 * dt * float(np.sum(vel * force))
     return float(0.5 * np.sum(vel ** 2) + U + shadow)

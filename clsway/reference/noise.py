@@ -3,10 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..constants import NOISE_INIT_KEY, NOISE_KEY
 from .philox import normal_pair, philox4x32
-
-NOISE_KEY1 = 0x6E6F6973
-INIT_KEY1 = 0x696E6974
 
 
 def _words(key0, tree, word1, word2, seed, key1):
@@ -22,37 +20,38 @@ def uniform_unit_variance(word) -> np.ndarray:
     return (u * np.float32(3.4641016151377544)).astype(np.float32)
 
 
-def white(particle_key, particle_tree, seed: int, step: int, stream_base: int = 0) -> np.ndarray:
-    """(P,3) float32: the kernel's white input for one step (uniform, unit variance)."""
-    r = _words(particle_key, particle_tree, step, stream_base, seed, NOISE_KEY1)
+def white(noise_key, noise_tree, seed: int, step: int, stream_base: int = 0) -> np.ndarray:
+    """(n,3) float32: the kernel's white input for one step (uniform, unit variance)."""
+    r = _words(noise_key, noise_tree, step, stream_base, seed, NOISE_KEY)
     return np.stack([uniform_unit_variance(r[:, k]) for k in range(3)], 1)
 
 
-def noise_init(seed, stream_base, sections, rank, particle_key, particle_tree, state_factor):
-    """(P,3,K+1) float32 stationary start, as the kernel draws it."""
-    n = sections + 1
-    P = len(particle_key)
-    L = np.asarray(state_factor, np.float32).reshape(n, rank)
-    out = np.zeros((P, 3, n), np.float32)
+def noise_init(count, seed, stream_base, noise_sections, noise_rank, noise_key, noise_tree, noise_state_factor,
+               noise_state):
+    n = int(noise_sections) + 1
+    rank = int(noise_rank)
+    L = np.asarray(noise_state_factor, np.float32).reshape(n, rank)
+    key, tree = np.asarray(noise_key)[:count], np.asarray(noise_tree)[:count]
+    state = noise_state.reshape(-1, 3, n)
     for axis in range(3):
         z = []
         for q in range((rank + 1) // 2):
-            w = _words(particle_key, particle_tree, 0xFFFFFFFF, 512 * stream_base + 2 + 8 * axis + q, seed, INIT_KEY1)
+            w = _words(key, tree, 0xFFFFFFFF, 512 * int(stream_base) + 2 + 8 * axis + q, seed, NOISE_INIT_KEY)
             z += list(normal_pair(w[:, 0], w[:, 1]))
-        out[:, axis] = np.stack(z[:rank], 1) @ L.T
-    return out
+        state[:count, axis] = np.stack(z[:rank], 1) @ L.T
 
 
-def noise_advance(seed, stream_base, step, gain, particle_key, particle_tree, section_zero, section_pole, noise_state):
-    """One step. noise_state (P,3,K+1) float32 is updated in place, as in the kernel; returns
-    noise_value (P,3) float32."""
-    z = np.asarray(section_zero, np.float32)
-    p = np.asarray(section_pole, np.float32)
-    s = noise_state
-    x = np.float32(gain) * white(particle_key, particle_tree, seed, step, stream_base)
-    for k in range(len(z)):
+def noise_advance(count, seed, stream_base, step, noise_sections, noise_gain, noise_key, noise_tree, noise_zero,
+                  noise_pole, noise_state, noise_value):
+    K = int(noise_sections)
+    z = np.asarray(noise_zero, np.float32)
+    p = np.asarray(noise_pole, np.float32)
+    s = noise_state.reshape(-1, 3, K + 1)[:count]
+    x = np.float32(noise_gain) * white(np.asarray(noise_key)[:count], np.asarray(noise_tree)[:count], seed, step,
+                                       stream_base)
+    for k in range(K):
         y = (x - z[k] * s[:, :, k]) + p[k] * s[:, :, k + 1]
         s[:, :, k] = x
         x = y.astype(np.float32)
-    s[:, :, len(z)] = x
-    return x
+    s[:, :, K] = x
+    noise_value.reshape(-1, 3)[:count] = x

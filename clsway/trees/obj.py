@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import SceneError
+from ..errors import SceneError
 from .template import SPRING_BEND, SPRING_SHEAR, SPRING_STRUCTURAL, TreeTemplate, concat
 
 
@@ -248,7 +248,6 @@ def load_obj(path, leaf_names=("leaf", "leaves", "foliage", "needle"), name: str
     weight = np.zeros(len(l_pos))
     petiole = np.zeros(len(l_pos), np.uint8)
     leaf_bone = np.zeros(len(leaves), np.int32)
-    anchor = np.zeros((len(leaves), 3))
     seg = tail - head
     for leaf in range(len(leaves)):
         a, b = leaf_vertex_start[leaf], leaf_vertex_start[leaf + 1]
@@ -263,7 +262,6 @@ def load_obj(path, leaf_names=("leaf", "leaves", "foliage", "needle"), name: str
         weight[a:b] = 1.0 - d / dmax
         petiole[a:b] = d <= 0.2 * dmax
         leaf_bone[leaf] = bone
-        anchor[leaf] = closest[pet]
     l_tris = np.array([(f[0], f[i], f[i + 1]) for f in faces_new for i in range(1, len(f) - 1)], np.int32)
     template = TreeTemplate(
         name=name or path.stem,
@@ -271,13 +269,10 @@ def load_obj(path, leaf_names=("leaf", "leaves", "foliage", "needle"), name: str
         branch_vertex_bones=np.repeat(vertex_bone[:, None], 4, 1).astype(np.int32),
         branch_vertex_weights=np.tile(np.array([1, 0, 0, 0], np.float32), (len(b_pos), 1)),
         bone_head=head.astype(np.float32), bone_tail=tail.astype(np.float32), bone_parent=parent,
-        bone_level=np.zeros(len(parent), np.int32),
         leaf_vertex_rest=l_pos.astype(np.float32), leaf_vertex_start=leaf_vertex_start,
         leaf_vertex_weight=weight.astype(np.float32), leaf_vertex_petiole=petiole,
         leaf_triangles=l_tris, leaf_polygon_count=len(leaf_faces), leaf_bone=leaf_bone,
-        leaf_anchor=concat([anchor], np.float32, 3),
         spring_pair=pairs.astype(np.int32),
-        spring_rest=np.linalg.norm(l_pos[pairs[:, 0]] - l_pos[pairs[:, 1]], axis=1).astype(np.float32),
         spring_weight=(0.5 * (weight[pairs[:, 0]] + weight[pairs[:, 1]])).astype(np.float32),
         spring_kind=kinds,
     )
@@ -291,7 +286,7 @@ def load_obj(path, leaf_names=("leaf", "leaves", "foliage", "needle"), name: str
 def save_obj(template: TreeTemplate, path, leaf_material: str = "leaf", branch_material: str = "bark") -> None:
     """Write a template as OBJ (quads where the generator made quads), leaves and branches under
     their own ``usemtl`` so that :func:`load_obj` and DCC tools can tell them apart."""
-    from ..cache import atomic_write_bytes
+    from ..atomic import atomic_write_bytes
 
     out = [f"# clsway tree template {template.name}"]
     out += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in template.branch_vertex_rest]

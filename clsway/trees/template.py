@@ -26,7 +26,6 @@ class TreeTemplate:
     bone_head: np.ndarray              # (B,3) float32 m, rest
     bone_tail: np.ndarray              # (B,3) float32 m, rest; the tail is the end effector
     bone_parent: np.ndarray            # (B,) int32, -1 for the root
-    bone_level: np.ndarray             # (B,) int32 stem level (0 = trunk)
     # Leaves: mass-spring meshes.
     leaf_vertex_rest: np.ndarray       # (Vl,3) float32 m
     leaf_vertex_start: np.ndarray      # (L+1,) int32 CSR: leaf l owns vertices [start[l], start[l+1])
@@ -35,9 +34,7 @@ class TreeTemplate:
     leaf_triangles: np.ndarray         # (Tl,3) int32, indices into leaf vertices
     leaf_polygon_count: int            # faces as modelled (one grid cell = one polygon)
     leaf_bone: np.ndarray              # (L,) int32 bone of the twig each leaf grows on
-    leaf_anchor: np.ndarray            # (L,3) float32 m, rest attachment point on that twig
     spring_pair: np.ndarray            # (S,2) int32 leaf vertex indices i, j
-    spring_rest: np.ndarray            # (S,) float32 m, rest length L_ij
     spring_weight: np.ndarray          # (S,) float32 mean of the endpoints' weights: k = k_tip + (k_petiole-k_tip)*w
     spring_kind: np.ndarray            # (S,) int8 SPRING_STRUCTURAL | SPRING_SHEAR | SPRING_BEND
 

@@ -138,7 +138,7 @@ class _Builder:
         self.p = preset
         self.rng = rng
         self.stems: list[_Stem] = []
-        self.bone_head, self.bone_tail, self.bone_parent, self.bone_level = [], [], [], []
+        self.bone_head, self.bone_tail, self.bone_parent = [], [], []
 
     def u(self, spread: float) -> float:
         """Uniform in [-spread, +spread] (the paper's ±V variations)."""
@@ -159,7 +159,6 @@ class _Builder:
             self.bone_head.append(head)
             self.bone_tail.append(tail)
             self.bone_parent.append(parent_bone)
-            self.bone_level.append(level)
             parent_bone = bone
             bones.append(bone)
             joints.append(tail)
@@ -291,7 +290,7 @@ def _leaves(builder: _Builder, rng: np.random.Generator, leaf_count: int, leaf_l
     rows = np.arange(nv) / (nv - 1)
     cols = np.arange(nu) / (nu - 1) * 2.0 - 1.0
     profile = np.maximum(np.sin(np.pi * np.clip(rows * 0.92 + 0.04, 0, 1)) ** 0.7, 0.12)
-    verts, anchors, leaf_bones = [], [], []
+    verts, leaf_bones = [], []
     for twig, count in zip(twigs, per_twig):
         phase = rng.uniform(0, 360)
         for c in range(count):
@@ -315,15 +314,12 @@ def _leaves(builder: _Builder, rng: np.random.Generator, leaf_count: int, leaf_l
             half = 0.5 * p.leaf_width * length * profile
             grid = along[:, None, :] + (half[:, None, None] * cols[None, :, None]) * side[None, None, :]
             verts.append(grid.reshape(-1, 3))
-            anchors.append(pos)
             leaf_bones.append(twig.bones[s])
     L = len(verts)
     per_leaf = nu * nv
     offsets = (np.arange(L) * per_leaf)
     leaf_vertex_rest = concat(verts, np.float32, 3)
     spring_pair = (pairs[None, :, :] + offsets[:, None, None]).reshape(-1, 2).astype(np.int32)
-    p_i = leaf_vertex_rest[spring_pair[:, 0]].astype(np.float64)
-    p_j = leaf_vertex_rest[spring_pair[:, 1]].astype(np.float64)
     w = np.tile(weights, L)
     return dict(
         leaf_vertex_rest=leaf_vertex_rest,
@@ -333,9 +329,7 @@ def _leaves(builder: _Builder, rng: np.random.Generator, leaf_count: int, leaf_l
         leaf_triangles=(cell_tris[None] + offsets[:, None, None]).reshape(-1, 3).astype(np.int32),
         leaf_polygon_count=L * (nu - 1) * (nv - 1),
         leaf_bone=np.array(leaf_bones, np.int32),
-        leaf_anchor=concat([a[None] for a in anchors], np.float32, 3),
         spring_pair=spring_pair,
-        spring_rest=np.linalg.norm(p_i - p_j, axis=1).astype(np.float32),
         spring_weight=(0.5 * (w[spring_pair[:, 0]] + w[spring_pair[:, 1]])).astype(np.float32),
         spring_kind=np.tile(kinds, L),
     )
@@ -367,7 +361,7 @@ def generate(preset: str | Preset = "broadleaf", seed: int = 0, *, height: float
         branch_vertex_rest=verts, branch_triangles=tris, branch_polygon_count=polys,
         branch_vertex_bones=vb, branch_vertex_weights=vw,
         bone_head=np.array(builder.bone_head, np.float32), bone_tail=np.array(builder.bone_tail, np.float32),
-        bone_parent=np.array(builder.bone_parent, np.int32), bone_level=np.array(builder.bone_level, np.int32),
+        bone_parent=np.array(builder.bone_parent, np.int32),
         **leaves,
     )
     template.check()

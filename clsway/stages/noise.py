@@ -1,8 +1,9 @@
-"""1/f^β noise (paper §3.1, after Ota et al. 2004): design of the kernel's shaping filter, its
-stationary start, and :func:`noise_series` for users and plots.
+"""1/f^β noise (paper section 3.1, after Ota et al. 2004): the design of the kernels' shaping
+filter, its stationary start, the launches of kernels/noise.cl, and :func:`noise_series` for
+users and plots.
 
-The kernel (kernels/noise.cl) filters white normals through first-order sections. Over the band
-[f_min, f_max] the power spectrum falls as f^-β:
+The kernel filters white noise through first-order sections. Over the band [f_min, f_max] the
+power spectrum falls as f^-β:
 
 * pole-zero pairs, ``per_decade`` per decade, each pole at f_p and its zero at f_p·r^(b/2)
   (r = spacing ratio): each pair lowers the amplitude by r^(b/2) per period r, i.e. a power
@@ -12,8 +13,11 @@ The kernel (kernels/noise.cl) filters white normals through first-order sections
 
 Outside the band the spectrum flattens below f_min (so signals stay bounded: no random walk) and
 falls at the integrator's -2 (or flattens) above f_max. Output has unit standard deviation.
-The filter starts in its stationary distribution (drawn by the noise_init kernel from the
-seed), so the signal has no start-up transient.
+The filter starts in its stationary distribution (drawn by noise_init from the seed), so the
+signal has no start-up transient.
+
+Two banks run these kernels: the voxel particles' (``noise``) and, with gusts on, the gust
+nodes' (``gust``), each with its own keys, state and stream of random numbers.
 """
 from __future__ import annotations
 
@@ -23,8 +27,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import ops
-from .runtime import get_runtime
+from ..constants import STATE_RANK
+from ..fields import Arrays, Field, Scalar
+
+LAUNCH_ARGS = {
+    "noise_init": {"stream_base": Scalar(np.uint32, "", "0 for the particles' bank, 2 for the gust nodes'")},
+    "noise_advance": {"stream_base": Scalar(np.uint32, "", "0 for the particles' bank, 2 for the gust nodes'"),
+                      "step": Scalar(np.uint32, "steps", "the simulation step being taken")},
+}
+
+# Each bank binds its own fields to the kernels' noise_* parameters.
+BANKS = {
+    "noise": {"count": "particles", "stream_base": 0, "noise_key": "particle_key", "noise_tree": "particle_tree"},
+    "gust": {"count": "gust_nodes", "stream_base": 2, "noise_key": "gust_node_key", "noise_tree": "gust_node_tree",
+             "noise_state": "gust_state", "noise_value": "gust_value"},
+}
 
 
 @dataclass(frozen=True)
@@ -94,9 +111,6 @@ def _stationary_covariance(f: NoiseFilter) -> np.ndarray:
     return 0.5 * (P + P.T)
 
 
-STATE_RANK = 4  # eigenvectors of the stationary covariance drawn at the start: > 99.999% of its variance
-
-
 def state_factor(f: NoiseFilter) -> np.ndarray:
     """(K+1, R) float32 L with L Lᵀ ~ the stationary state covariance: its top R = min(4, K+1)
     eigenvectors scaled by sqrt(eigenvalue) (the filter's states are so correlated that four
@@ -108,43 +122,62 @@ def state_factor(f: NoiseFilter) -> np.ndarray:
     return (V[:, order] * np.sqrt(np.clip(w[order], 0, None))).astype(np.float32)
 
 
-class NoiseBank:
-    """The device state of ``count`` particles' noise, keyed by (tree, dense corner index);
-    ``advance(step)`` fills ``d_value``."""
+def init(model, params, state, bank: str = "noise") -> None:
+    """Draw a bank's filter state from its stationary distribution."""
+    b = dict(BANKS[bank])
+    count = model.dims[b.pop("count")]
+    model.backend.launch("noise", "noise_init", count, params, model, state, **b)
 
-    def __init__(self, rt, particle_key: np.ndarray, particle_tree: np.ndarray, beta: float, dt: float, seed: int,
-                 f_min: float = 0.02, f_max: float = 20.0, stream_base: int = 0):
-        self.rt, self.count, self.seed = rt, len(particle_key), int(seed) & 0xFFFFFFFF
-        self.stream_base = int(stream_base)
-        self.filter = design(float(beta), float(dt), float(f_min), float(f_max))
-        self.d_key = rt.to_device(np.asarray(particle_key, np.uint32))
-        self.d_tree = rt.to_device(np.asarray(particle_tree, np.int32))
-        self.d_zero = rt.to_device(self.filter.zero)
-        self.d_pole = rt.to_device(self.filter.pole)
-        self.d_state = rt.empty(self.count * 3 * (self.filter.sections + 1) * 4)
-        factor = state_factor(self.filter)
-        ops.noise_init(rt, self.count, self.seed, self.stream_base, self.filter.sections, factor.shape[1], self.d_key,
-                       self.d_tree, rt.to_device(factor), self.d_state)
-        self.d_value = rt.empty(self.count * 12)
 
-    def advance(self, step: int) -> None:
-        ops.noise_advance(self.rt, self.count, self.seed, self.stream_base, step, self.filter.sections, self.filter.gain,
-                          self.d_key, self.d_tree, self.d_zero, self.d_pole, self.d_state, self.d_value)
+def advance(model, params, state, step: int, bank: str = "noise") -> None:
+    """One step of a bank: fills its value field (noise_value or gust_value)."""
+    b = dict(BANKS[bank])
+    count = model.dims[b.pop("count")]
+    model.backend.launch("noise", "noise_advance", count, params, model, state, step=step, **b)
+
+
+class _Series(Arrays):
+    """The fields noise_series needs: n independent elements of one bank."""
+    particle_key = Field(("n",), np.uint32, "", "keys", "noise")
+    particle_tree = Field(("n",), np.int32, "", "trees (all 0)", "noise")
+    noise_zero = Field(("noise_sections",), np.float32, "", "filter zeros", "noise")
+    noise_pole = Field(("noise_sections",), np.float32, "", "filter poles", "noise")
+    noise_state_factor = Field(("noise_taps", "noise_rank"), np.float32, "", "stationary factor", "noise")
+    noise_state = Field(("n", 3, "noise_taps"), np.float32, "", "filter state", "noise")
+    noise_value = Field(("n", 3), np.float32, "", "output", "noise")
+
+
+def bank_arrays(backend, keys, trees, beta: float, dt: float, seed: int, f_min: float = 0.02, f_max: float = 20.0):
+    """(arrays, params) of a standalone bank of len(keys) elements, its state drawn stationary:
+    what :func:`noise_series` and the tests step with :func:`advance`."""
+    from ..model import Params
+    f = design(float(beta), float(dt), float(f_min), float(f_max))
+    factor = state_factor(f)
+    n = len(keys)
+    dims = {"n": n, "particles": n, "noise_sections": f.sections, "noise_taps": f.sections + 1,
+            "noise_rank": factor.shape[1]}
+    arrays = _Series.allocate(backend, dims, {
+        "particle_key": np.asarray(keys, np.uint32), "particle_tree": np.asarray(trees, np.int32),
+        "noise_zero": f.zero, "noise_pole": f.pole, "noise_state_factor": factor})
+    params = Params(dt=dt, seed=int(seed) & 0xFFFFFFFF, noise_sections=f.sections, noise_rank=factor.shape[1],
+                    noise_gain=f.gain)
+    init(arrays, params, arrays)
+    return arrays, params
 
 
 def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None, dt: float = 1 / 96,
                  f_min: float = 0.02, f_max: float = 20.0) -> np.ndarray:
     """(count, steps) float32: ``count`` independent 1/f^β signals of unit variance, sampled
     every ``dt`` seconds, from the same kernel the simulation uses (signal j is particle j//3,
-    axis j%3)."""
-    rt = get_runtime(device)
+    axis j%3). ``device``: as for :class:`clsway.Simulation` (``"numpy"`` for the reference)."""
+    from ..backend import get_backend
+    backend = get_backend(device)
     particles = (int(count) + 2) // 3
-    bank = NoiseBank(rt, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)
+    arrays, params = bank_arrays(backend, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)
     out = np.empty((int(steps), particles * 3), np.float32)
     for step in range(int(steps)):
-        bank.advance(step)
-        rt.to_host_into(bank.d_value, out[step], wait=False)
-    rt.queue.finish()
+        advance(arrays, params, arrays, step)
+        out[step] = arrays.host("noise_value").ravel()
     return np.ascontiguousarray(out[:, :count].T)
 
 

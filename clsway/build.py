@@ -1,0 +1,249 @@
+"""From a scene to what the simulation allocates: the forest and its lattices, the wind plan, the
+dims table, and the Model's arrays on the host (everything but the world rest poses, which the
+forest stage computes on the backend). Nothing here touches a device."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SceneError
+from .forest import Forest, build_forest
+from .lattice import Lattice, LatticeError, build_lattice, gust_grid
+from .scene import Scene
+from .stages import wind as wind_stage
+from .stages.leaves import leaf_substeps, vertex_springs
+from .stages.noise import NoiseFilter, design, state_factor
+from .topology import Topology
+
+
+def _starts(sizes) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
+
+
+@dataclass
+class Entity:
+    """Where one kind of element sits: per tree in the forest arrays, per template in the shared ones."""
+    tree_start: np.ndarray           # (T+1,) int32 first element of each tree in the forest arrays
+    tree_template_start: np.ndarray  # (T,) int32 first element of the tree's template in template arrays
+    element_tree: np.ndarray         # (N,) int32 tree of each element
+
+    @property
+    def count(self) -> int:
+        return int(self.tree_start[-1])
+
+
+def _entity(forest: Forest, template_sizes: list[int]) -> Entity:
+    template_start = _starts(template_sizes)
+    sizes = [template_sizes[k] for k in forest.tree_template]
+    return Entity(_starts(sizes), template_start[forest.tree_template].astype(np.int32),
+                  np.repeat(np.arange(forest.tree_count, dtype=np.int32), sizes))
+
+
+def _concat_csr(starts: list[np.ndarray]) -> np.ndarray:
+    """Join per-template CSR start arrays into one over the concatenated element arrays."""
+    base = _starts([a[-1] for a in starts])
+    return np.concatenate([a[:-1] + base[k] for k, a in enumerate(starts)] + [base[-1:]]).astype(np.int32)
+
+
+def _cat(arrays, dtype) -> np.ndarray:
+    return np.ascontiguousarray(np.concatenate(arrays), dtype=dtype)
+
+
+class Build:
+    """Everything the simulation needs before it allocates: ``Build(scene)``."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.origin = str(scene.source) if scene.source else "<python scene>"
+        self.paper = scene.scene.fidelity == "paper"
+        t0 = time.perf_counter()
+        self.forest: Forest = build_forest(scene)
+        t1 = time.perf_counter()
+        try:
+            self.lattices: list[Lattice] = [build_lattice(t, scene.lattice.voxel_size, scene.lattice.shell, scene.lattice.fill)
+                                            for t in self.forest.templates]
+        except LatticeError as exc:
+            raise SceneError(f"{self.origin}: lattice.voxel_size: {exc}") from None
+        self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
+        f, tpl, lat = self.forest, self.forest.templates, self.lattices
+        self.particles = _entity(f, [la.particle_count for la in lat])
+        self.bones = _entity(f, [t.bone_count for t in tpl])
+        self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
+        self.leaves = _entity(f, [t.leaf_count for t in tpl])
+        self.leaf_vertices = _entity(f, [len(t.leaf_vertex_rest) for t in tpl])
+        self.gust_on = scene.noise.gust_amplitude > 0
+        self.gust_grids = [gust_grid(la, scene.noise.gust_size) for la in lat] if self.gust_on else None
+        self.gust_nodes = _entity(f, [g[2] for g in self.gust_grids] if self.gust_on else [0] * len(tpl))
+        self.tree_scale = f.tree_scale.astype(np.float32)
+        self.tree_h = np.array([lat[k].h for k in f.tree_template], np.float32) * self.tree_scale
+        self.tree_box = self._tree_boxes()
+        self.noise_filter: NoiseFilter = design(scene.noise.beta, scene.dt, scene.noise.f_min, scene.noise_f_max)
+        self.springs = [vertex_springs(t) for t in tpl]
+        self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt, sp) for t, sp in zip(tpl, self.springs))
+        self.wind_plan = None
+        if scene.wind:
+            self.wind_plan = wind_stage.plan_winds(scene.wind, scene.dt, scene.time.substeps,
+                                                   round(scene.time.preroll / scene.dt), *self.tree_box, self.tree_h,
+                                                   self.origin, paper=self.paper, seed=scene.scene.seed)
+
+    def _tree_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """World axis-aligned box (T,3) lo, hi of every tree's lattice."""
+        lo, hi = [], []
+        for tree, k in enumerate(self.forest.tree_template):
+            la = self.lattices[k]
+            corners = la.origin + la.h * np.array(np.meshgrid(*[[0, n] for n in la.dims], indexing="ij")).reshape(3, -1).T
+            m = self.forest.tree_transform[tree].reshape(3, 4).astype(np.float64)
+            world = corners @ m[:, :3].T + m[:, 3]
+            lo.append(world.min(0))
+            hi.append(world.max(0))
+        return np.array(lo), np.array(hi)
+
+    def dims(self) -> dict[str, int]:
+        tpl, lat = self.forest.templates, self.lattices
+        rank = state_factor(self.noise_filter).shape[1]
+        template_particles = sum(la.particle_count for la in lat)
+        out = {
+            "trees": self.forest.tree_count,
+            "particles": self.particles.count, "template_particles": template_particles,
+            "bones": self.bones.count, "template_bones": sum(t.bone_count for t in tpl),
+            "branch_vertices": self.branch_vertices.count,
+            "template_branch_vertices": sum(len(t.branch_vertex_rest) for t in tpl),
+            "leaves": self.leaves.count, "template_leaves": sum(t.leaf_count for t in tpl),
+            "leaf_vertices": self.leaf_vertices.count, "template_leaf_vertices": sum(len(t.leaf_vertex_rest) for t in tpl),
+            "template_springs": sum(len(s[1]) for s in self.springs),
+            "gust_nodes": self.gust_nodes.count, "gust_template_particles": template_particles if self.gust_on else 0,
+            "noise_sections": self.noise_filter.sections, "noise_taps": self.noise_filter.sections + 1, "noise_rank": rank,
+            "paths": 0, "path_samples": 0, "segments": 0, "wind_slots": 0, "cells": 0, "blocks": 0, "scan_blocks": 0,
+        }
+        if self.wind_plan is not None:
+            out.update(self.wind_plan.dims())
+        return out
+
+    def derived_params(self) -> dict:
+        """What Params takes from the build rather than the scene."""
+        f = self.noise_filter
+        out = dict(noise_sections=f.sections, noise_rank=state_factor(f).shape[1], noise_gain=f.gain,
+                   leaf_substeps=self.leaf_substeps)
+        if self.wind_plan is not None:
+            p = self.wind_plan
+            out.update(cell_total=p.cell_count, scan_block_size=p.scan_block_size, path_count=len(p.paths))
+        return out
+
+    def model_arrays(self) -> dict[str, np.ndarray]:
+        """The Model's fields on the host, but the world rest poses (see :meth:`template_positions`)."""
+        f, tpl, lat = self.forest, self.forest.templates, self.lattices
+        d: dict[str, np.ndarray] = {"tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h}
+        for entity, e in (("particle", self.particles), ("bone", self.bones), ("branch_vertex", self.branch_vertices),
+                          ("leaf", self.leaves), ("leaf_vertex", self.leaf_vertices)):
+            d[f"{entity}_tree"], d[f"tree_{entity}_start"] = e.element_tree, e.tree_start
+            d[f"tree_template_{entity}_start"] = e.tree_template_start
+        d["template_particle_neighbors"] = _cat([la.particle_neighbors for la in lat], np.int32)
+        d["template_particle_pinned"] = _cat([la.particle_pinned for la in lat], np.uint8)
+        d["particle_key"] = _cat([lat[k].particle_key for k in f.tree_template], np.uint32)
+        nf = self.noise_filter
+        d["noise_zero"], d["noise_pole"], d["noise_state_factor"] = nf.zero, nf.pole, state_factor(nf)
+        g = self.gust_nodes
+        d["gust_node_tree"] = g.element_tree
+        d["gust_node_key"] = (np.arange(g.count, dtype=np.int64) - g.tree_start[g.element_tree]).astype(np.uint32)
+        d["tree_gust_node_start"] = g.tree_start
+        if self.gust_on:
+            d["template_particle_gust_node"] = _cat([grid[0] for grid in self.gust_grids], np.int32)
+            d["template_particle_gust_weight"] = _cat([grid[1] for grid in self.gust_grids], np.float32)
+        d["template_bone_parent"] = _cat([t.bone_parent for t in tpl], np.int32)
+        d["template_bone_tip_particle"] = _cat([la.bone_tip_particle for la in lat], np.int32)
+        d["template_bone_tip_R"] = _cat([la.bone_tip_R for la in lat], np.float32)
+        d["template_branch_vertex_bones"] = _cat([t.branch_vertex_bones for t in tpl], np.int32)
+        d["template_branch_vertex_weights"] = _cat([t.branch_vertex_weights for t in tpl], np.float32)
+        d["template_leaf_vertex_start"] = _concat_csr([t.leaf_vertex_start for t in tpl])
+        d["template_leaf_bone"] = _cat([t.leaf_bone for t in tpl], np.int32)
+        d["template_leaf_vertex_particle"] = _cat([la.leaf_vertex_particle for la in lat], np.int32)
+        d["template_leaf_vertex_R"] = _cat([la.leaf_vertex_R for la in lat], np.float32)
+        d["template_leaf_vertex_leaf"] = _cat([t.leaf_vertex_leaf for t in tpl], np.int32)
+        d["template_leaf_vertex_petiole"] = _cat([t.leaf_vertex_petiole for t in tpl], np.uint8)
+        d["template_spring_start"] = _concat_csr([s[0] for s in self.springs])
+        d["template_spring_other"] = _cat([s[1] for s in self.springs], np.int32)
+        d["template_spring_weight"] = _cat([s[2] for s in self.springs], np.float32)
+        if self.wind_plan is not None:
+            d.update(self.wind_plan.model_arrays())
+        return d
+
+    def template_positions(self) -> dict[str, tuple[str, np.ndarray]]:
+        """Model field -> (entity, concatenated template positions) of every world rest pose."""
+        tpl, lat = self.forest.templates, self.lattices
+        cat = lambda arrays: _cat(arrays, np.float32)
+        return {"particle_rest": ("particle", cat([la.particle_rest for la in lat])),
+                "branch_vertex_rest": ("branch_vertex", cat([t.branch_vertex_rest for t in tpl])),
+                "leaf_vertex_rest": ("leaf_vertex", cat([t.leaf_vertex_rest for t in tpl])),
+                "bone_rest_head": ("bone", cat([t.bone_head for t in tpl])),
+                "bone_rest_tail": ("bone", cat([t.bone_tail for t in tpl]))}
+
+    def topology(self, leaf_rest: np.ndarray, branch_rest: np.ndarray) -> Topology:
+        f = self.forest
+        lv, bv = self.leaf_vertices, self.branch_vertices
+        leaf_tris, branch_tris, leaf_of_vertex, leaf_particle, branch_particle = [], [], [], [], []
+        for tree, k in enumerate(f.tree_template):
+            t, la = f.templates[k], self.lattices[k]
+            base = self.particles.tree_start[tree]
+            leaf_tris.append(t.leaf_triangles + lv.tree_start[tree])
+            branch_tris.append(t.branch_triangles + bv.tree_start[tree])
+            leaf_of_vertex.append(t.leaf_vertex_leaf + self.leaves.tree_start[tree])
+            leaf_particle.append(la.leaf_vertex_particle + base)
+            branch_particle.append(la.bone_tip_particle[t.branch_vertex_bones[:, 0]] + base)
+        return Topology(
+            leaf_triangles=np.concatenate(leaf_tris).astype(np.int32),
+            branch_triangles=np.concatenate(branch_tris).astype(np.int32),
+            leaf_rest_positions=leaf_rest, branch_rest_positions=branch_rest,
+            leaf_vertex_tree=lv.element_tree, branch_vertex_tree=bv.element_tree,
+            leaf_vertex_leaf=np.concatenate(leaf_of_vertex).astype(np.int32),
+            leaf_vertex_particle=np.concatenate(leaf_particle).astype(np.int32),
+            leaf_vertex_petiole=np.concatenate([f.templates[k].leaf_vertex_petiole for k in f.tree_template]).astype(np.uint8),
+            branch_vertex_particle=np.concatenate(branch_particle).astype(np.int32),
+            tree_template=f.tree_template, tree_transform=f.tree_transform,
+        )
+
+    def stats(self) -> dict:
+        f = self.forest
+        return {
+            "fidelity": self.scene.scene.fidelity,
+            "trees": f.tree_count,
+            "templates": [dict(name=t.name, **t.counts(), lattice=la.stats()) for t, la in zip(f.templates, self.lattices)],
+            "leaf_vertices": self.leaf_vertices.count,
+            "branch_vertices": self.branch_vertices.count,
+            "voxel_particles": self.particles.count,
+            "bones": self.bones.count,
+            "dt": self.scene.dt,
+            "leaf_substeps": self.leaf_substeps,
+            "winds": self._wind_stats(),
+        }
+
+    def _wind_stats(self) -> list[dict]:
+        p = self.wind_plan
+        if p is None:
+            return []
+        lo, hi = self.tree_box
+        out = []
+        for w, path in enumerate(p.paths):
+            inside = np.all((hi >= p.space_lo[w]) & (lo <= p.space_hi[w]), axis=1)
+            out.append({"index": w, "length": round(path.length, 3),
+                        "slots": int(sum(s.slots for s in p.segments if s.wind == w)), "needed": p.needed[w],
+                        "space_lo": p.space_lo[w].tolist(), "space_size": (p.space_hi[w] - p.space_lo[w]).tolist(),
+                        "cells": int(p.space_cell_start[w + 1] - p.space_cell_start[w]),
+                        "cell_edge": float(p.space_edge[w]), "trees_inside": int(inside.sum())})
+        return out
+
+
+def memory_estimate(dims: dict) -> dict[str, int]:
+    """Bytes the Model and State take on a backend, per group, from their declarations."""
+    from .model import Model, State
+    out: dict[str, int] = {}
+    for cls in (Model, State):
+        for group, nbytes in cls.memory(dims).items():
+            out[group] = out.get(group, 0) + nbytes
+    return out
+
+
+def largest_buffer(dims: dict) -> tuple[str, int]:
+    from .model import Model, State
+    return max(((name, f.nbytes(dims)) for cls in (Model, State) for name, f in cls.FIELDS.items()), key=lambda x: x[1])

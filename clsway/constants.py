@@ -1,0 +1,36 @@
+"""Constants that Python and the OpenCL kernels share, defined once here. They reach every kernel
+as ``-D`` defines (:func:`kernel_defines`), so a kernel and its NumPy reference cannot drift."""
+from __future__ import annotations
+
+# Wind forces are summed in fixed point, steps of 1 / FORCE_QUANTUM m/s^2, so that the order in
+# which atomics filled the collision cells cannot change a bit of F_big.
+FORCE_QUANTUM = 65536.0
+# Collision cells are grouped in blocks of 2^BLOCK_SHIFT cells a side; a voxel particle whose
+# neighbourhood touches no occupied block tests nothing.
+BLOCK_SHIFT = 2
+# The noise filters' stationary start is drawn from the top STATE_RANK eigenvectors of their
+# state covariance (over 99.999% of its variance for every beta we support).
+STATE_RANK = 4
+# Lattice neighbours per particle (6 face, 12 edge, 8 body diagonal); gust grid corners per
+# particle (trilinear); bones per skinned branch vertex.
+NEIGHBOR_COUNT = 26
+GUST_CORNERS = 8
+SKIN_BONES = 4
+# Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
+# wind births. Different keys keep the streams apart for the same seed.
+NOISE_KEY = 0x6E6F6973   # "nois"
+NOISE_INIT_KEY = 0x696E6974  # "init"
+WIND_KEY = 0x77696E64    # "wind"
+
+
+def _literal(value) -> str:
+    if isinstance(value, float):
+        return value.hex() + "f"  # exact: a hex float literal is the same bits in C and Python
+    return f"{int(value)}u" if value > 0x7FFFFFFF else str(int(value))
+
+
+def kernel_defines() -> tuple[str, ...]:
+    """``NAME=value`` for every constant above, in one fixed order (part of the program cache key)."""
+    names = ("FORCE_QUANTUM", "BLOCK_SHIFT", "STATE_RANK", "NEIGHBOR_COUNT", "GUST_CORNERS", "SKIN_BONES",
+             "NOISE_KEY", "NOISE_INIT_KEY", "WIND_KEY")
+    return tuple(f"{name}={_literal(globals()[name])}" for name in names)

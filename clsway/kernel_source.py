@@ -1,0 +1,109 @@
+"""The OpenCL sources: where they are, and every kernel's signature read from them.
+
+The ``.cl`` file is the one declaration of a kernel's parameters: their names, order and types.
+Both backends bind arguments to those names (:mod:`clsway.backend`), scalars are converted to the
+types read here, and a test checks that every parameter has a declared field of that name and
+dtype. No pyopencl here: tests and tools can read signatures without a device.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DeviceError
+
+C_TYPES = {"float": np.float32, "float4": np.float32, "int": np.int32, "uint": np.uint32, "uchar": np.uint8, "long": np.int64}
+
+
+def kernel_dir() -> Path:
+    """The folder holding the ``.cl`` sources: ``CLSWAY_KERNEL_DIR`` when set (kernel
+    development, and the test that checks Oclgrind catches a bad access), else inside the
+    package when installed from a wheel, else beside it in a source checkout."""
+    override = os.environ.get("CLSWAY_KERNEL_DIR")
+    if override:
+        if not (Path(override) / "common.h").is_file():
+            raise DeviceError(f"CLSWAY_KERNEL_DIR={override}: no common.h there")
+        return Path(override)
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "kernels", here.parent / "kernels"):
+        if (candidate / "common.h").is_file():
+            return candidate
+    raise DeviceError(f"kernel sources not found next to {here} (looked for kernels/common.h)")
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    ctype: str
+    pointer: bool   # a __global buffer
+    const: bool     # a buffer the kernel only reads (an input), or a scalar
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(C_TYPES[self.ctype])
+
+
+@dataclass(frozen=True)
+class Signature:
+    stage: str                 # the .cl file's stem
+    name: str
+    params: tuple[Param, ...]  # after the leading `const int count`
+
+    @property
+    def outputs(self) -> tuple[Param, ...]:
+        return tuple(p for p in self.params if p.pointer and not p.const)
+
+
+_KERNEL = re.compile(r"__kernel\s+void\s+(\w+)\s*\(([^)]*)\)", re.S)
+_PARAM = re.compile(r"^(?P<q1>const\s+)?(?:__global\s+)?(?P<q2>const\s+)?(?P<type>\w+)\s*(?P<ptr>\*)?\s*(?P<name>\w+)$")
+
+
+def _strip_comments(text: str) -> str:
+    return re.sub(r"//[^\n]*", "", re.sub(r"/\*.*?\*/", "", text, flags=re.S))
+
+
+def parse_signatures(stage: str, text: str) -> dict[str, Signature]:
+    """Every ``__kernel`` of one source text, by name. Raises ValueError on a parameter it cannot
+    read, or a kernel whose first parameter is not ``const int count``."""
+    out = {}
+    for name, body in _KERNEL.findall(_strip_comments(text)):
+        params = []
+        for raw in (" ".join(p.split()) for p in body.split(",")):
+            m = _PARAM.match(raw)
+            if not m or m["type"] not in C_TYPES:
+                raise ValueError(f"{stage}.cl: kernel {name}: cannot read parameter {raw!r}")
+            pointer = bool(m["ptr"])
+            const = bool(m["q2"] or m["q1"]) if pointer else True
+            params.append(Param(m["name"], m["type"], pointer, const))
+        if not params or params[0] != Param("count", "int", False, True):
+            raise ValueError(f"{stage}.cl: kernel {name}: the first parameter must be `const int count`")
+        out[name] = Signature(stage, name, tuple(params[1:]))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _signatures(folder: str, stage: str, mtime: float) -> dict[str, Signature]:
+    return parse_signatures(stage, (Path(folder) / f"{stage}.cl").read_text())
+
+
+def signature(stage: str, kernel: str) -> Signature:
+    """The signature of ``kernel`` in ``kernels/<stage>.cl``."""
+    path = kernel_dir() / f"{stage}.cl"
+    try:
+        table = _signatures(str(path.parent), stage, path.stat().st_mtime)
+    except FileNotFoundError:
+        raise DeviceError(f"{path}: kernel source not found") from None
+    try:
+        return table[kernel]
+    except KeyError:
+        raise DeviceError(f"{path}: no kernel {kernel!r} (has: {', '.join(table)})") from None
+
+
+def stages() -> list[str]:
+    """The stem of every ``.cl`` file."""
+    return sorted(p.stem for p in kernel_dir().glob("*.cl"))

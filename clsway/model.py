@@ -1,0 +1,205 @@
+"""The simulation's data, declared once: the :class:`Model` (what never changes after the build,
+uploaded once), the :class:`State` (what changes every step) and the :class:`Params` (scalars,
+with the fidelity mode resolved once).
+
+Field names are the kernels' parameter names, which bind to them by name. Layout: every entity
+(voxel particle, bone, branch vertex, leaf, leaf vertex, gust node) has forest-wide arrays, tree
+after tree; what trees of one template share (neighbour tables, springs, skin weights,
+registrations) is stored once per template (``template_*`` arrays, concatenated over templates).
+A kernel finds an element's template entry through ``tree_<entity>_start`` and
+``tree_template_<entity>_start`` (``template_index`` in kernels/common.h).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .constants import GUST_CORNERS, NEIGHBOR_COUNT, SKIN_BONES
+from .fields import Arrays, Field
+
+f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
+
+# Dimensions (the dims table of a built simulation):
+#   trees; particles, bones, branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
+#   template_particles, template_bones, template_branch_vertices, template_leaves,
+#   template_leaf_vertices, template_springs (over all templates); gust_template_particles
+#   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
+#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks.
+
+
+class Model(Arrays):
+    """What never changes after the build: uploaded once."""
+    # trees
+    tree_transform = Field(("trees", 12), f32, "m", "row-major 3x4 template frame -> world", "forest")
+    tree_scale = Field(("trees",), f32, "", "uniform scale of each tree", "forest")
+    tree_h = Field(("trees",), f32, "m", "voxel edge of each tree (the template's times its scale)", "forest")
+    # voxel particles
+    particle_tree = Field(("particles",), i32, "", "tree of each voxel particle", "lattice")
+    tree_particle_start = Field(("trees+1",), i32, "", "first particle of each tree (and the total)", "lattice")
+    tree_template_particle_start = Field(("trees",), i32, "", "first template particle of the tree's template", "lattice")
+    template_particle_neighbors = Field(("template_particles", NEIGHBOR_COUNT), i32, "",
+                                        "template-local neighbour per lattice.NEIGHBOR_OFFSETS, -1 where absent", "lattice")
+    template_particle_pinned = Field(("template_particles",), u8, "", "1 for the pinned bottom layer", "lattice")
+    particle_rest = Field(("particles", 3), f32, "m", "world rest positions", "lattice")
+    particle_key = Field(("particles",), u32, "", "noise key: corner index in the tree's dense box", "noise")
+    # noise filters (one design for both banks)
+    noise_zero = Field(("noise_sections",), f32, "", "zero of each filter section (z-plane)", "noise")
+    noise_pole = Field(("noise_sections",), f32, "", "pole of each filter section", "noise")
+    noise_state_factor = Field(("noise_taps", "noise_rank"), f32, "", "L with L L^T ~ the stationary state covariance", "noise")
+    # gust grid (zero-sized without gusts)
+    gust_node_tree = Field(("gust_nodes",), i32, "", "tree of each gust node", "noise")
+    gust_node_key = Field(("gust_nodes",), u32, "", "noise key of each gust node (its index in its tree)", "noise")
+    tree_gust_node_start = Field(("trees+1",), i32, "", "first gust node of each tree", "noise")
+    template_particle_gust_node = Field(("gust_template_particles", GUST_CORNERS), i32, "",
+                                        "tree-local gust nodes around each particle", "noise")
+    template_particle_gust_weight = Field(("gust_template_particles", GUST_CORNERS), f32, "",
+                                          "their trilinear weights", "noise")
+    # bones and branch vertices
+    bone_tree = Field(("bones",), i32, "", "tree of each bone", "branches")
+    tree_bone_start = Field(("trees+1",), i32, "", "first bone of each tree", "branches")
+    tree_template_bone_start = Field(("trees",), i32, "", "first template bone of the tree's template", "branches")
+    template_bone_parent = Field(("template_bones",), i32, "", "template-local parent bone, -1 for the root", "branches")
+    template_bone_tip_particle = Field(("template_bones",), i32, "", "template-local voxel particle of each bone tip", "branches")
+    template_bone_tip_R = Field(("template_bones",), f32, "m", "rest distance of the tip to it (template frame)", "branches")
+    bone_rest_head = Field(("bones", 3), f32, "m", "world rest heads", "branches")
+    bone_rest_tail = Field(("bones", 3), f32, "m", "world rest tails (the end effectors)", "branches")
+    branch_vertex_tree = Field(("branch_vertices",), i32, "", "tree of each branch vertex", "branches")
+    tree_branch_vertex_start = Field(("trees+1",), i32, "", "first branch vertex of each tree", "branches")
+    tree_template_branch_vertex_start = Field(("trees",), i32, "", "first template branch vertex of the tree's template", "branches")
+    template_branch_vertex_bones = Field(("template_branch_vertices", SKIN_BONES), i32, "", "template-local skin bones", "branches")
+    template_branch_vertex_weights = Field(("template_branch_vertices", SKIN_BONES), f32, "", "skin weights (rows sum to 1)", "branches")
+    branch_vertex_rest = Field(("branch_vertices", 3), f32, "m", "world rest positions", "branches")
+    # leaves and leaf vertices
+    leaf_tree = Field(("leaves",), i32, "", "tree of each leaf", "leaves")
+    tree_leaf_start = Field(("trees+1",), i32, "", "first leaf of each tree", "leaves")
+    tree_template_leaf_start = Field(("trees",), i32, "", "first template leaf of the tree's template", "leaves")
+    template_leaf_vertex_start = Field(("template_leaves+1",), i32, "",
+                                       "first vertex of each template leaf, in the concatenated template vertex arrays", "leaves")
+    template_leaf_bone = Field(("template_leaves",), i32, "", "template-local bone each leaf grows on", "leaves")
+    leaf_vertex_tree = Field(("leaf_vertices",), i32, "", "tree of each leaf vertex", "leaves")
+    tree_leaf_vertex_start = Field(("trees+1",), i32, "", "first leaf vertex of each tree", "leaves")
+    tree_template_leaf_vertex_start = Field(("trees",), i32, "", "first template leaf vertex of the tree's template", "leaves")
+    template_leaf_vertex_particle = Field(("template_leaf_vertices",), i32, "", "template-local voxel particle of each vertex", "leaves")
+    template_leaf_vertex_R = Field(("template_leaf_vertices",), f32, "m", "rest distance to it (template frame)", "leaves")
+    template_leaf_vertex_leaf = Field(("template_leaf_vertices",), i32, "", "template-local leaf of each vertex", "leaves")
+    template_leaf_vertex_petiole = Field(("template_leaf_vertices",), u8, "", "1 on the petiole row", "leaves")
+    template_spring_start = Field(("template_leaf_vertices+1",), i32, "", "springs of each vertex (each spring seen from both ends)", "leaves")
+    template_spring_other = Field(("template_springs",), i32, "", "template-local vertex at the spring's other end", "leaves")
+    template_spring_weight = Field(("template_springs",), f32, "", "weight w: k = k0 (k_tip + (k_petiole - k_tip) w)", "leaves")
+    leaf_vertex_rest = Field(("leaf_vertices", 3), f32, "m", "world rest positions", "leaves")
+    # wind: paths, pool segments, collision spaces (zero-sized without wind)
+    segment_path = Field(("segments",), i32, "", "wind of each pool segment (one per wind and stage)", "wind")
+    segment_stage = Field(("segments",), i32, "", "stage of each segment, 0 = stage 1", "wind")
+    segment_decay = Field(("segments",), f32, "m/s^2", "linear speed loss", "wind")
+    segment_life = Field(("segments",), i32, "steps", "lifetime", "wind")
+    segment_follow = Field(("segments",), i32, "", "1: directions in the path's frame; 0: in world space", "wind")
+    wind_segment = Field(("wind_slots",), i32, "", "segment of each slot", "wind")
+    wind_path = Field(("wind_slots",), i32, "", "wind of each slot", "wind")
+    path_start = Field(("paths+1",), i32, "", "first table entry of each wind's path", "wind")
+    path_spacing = Field(("paths",), f32, "m", "arc length between table entries", "wind")
+    path_pos = Field(("path_samples", 3), f32, "m", "path positions every path_spacing", "wind")
+    path_tangent = Field(("path_samples", 3), f32, "", "unit tangents there", "wind")
+    path_radius = Field(("paths",), f32, "m", "wind particle radius", "wind")
+    path_coupling = Field(("paths",), f32, "1/s", "c: a hit changes the voxel particle's velocity by c dt (v_wind - v)", "wind")
+    space_lo = Field(("paths", 3), f32, "m", "collision space corner", "wind")
+    space_inv_edge = Field(("paths",), f32, "1/m", "1 / cell edge", "wind")
+    space_dims = Field(("paths", 3), i32, "cells", "cells along x, y, z", "wind")
+    space_cell_start = Field(("paths+1",), i32, "", "first cell of each wind's space", "wind")
+    space_block_dims = Field(("paths", 3), i32, "blocks", "occupancy blocks along x, y, z", "wind")
+    space_block_start = Field(("paths+1",), i32, "", "first block of each wind's space", "wind")
+
+
+class State(Arrays):
+    """What changes every step."""
+    particle_pos = Field(("particles", 3), f32, "m", "voxel particle positions", "lattice", double=True)
+    particle_vel = Field(("particles", 3), f32, "m/s", "voxel particle velocities", "lattice", double=True)
+    particle_accel = Field(("particles", 3), f32, "m/s^2", "a_vp = dv/dt of the last step", "lattice")
+    particle_force_big = Field(("particles", 3), f32, "m/s^2", "F_big: the wind's force per unit mass", "lattice")
+    noise_state = Field(("particles", 3, "noise_taps"), f32, "", "filter state per particle and axis", "noise")
+    noise_value = Field(("particles", 3), f32, "", "this step's unit-variance noise", "noise")
+    gust_state = Field(("gust_nodes", 3, "noise_taps"), f32, "", "filter state per gust node and axis", "noise")
+    gust_value = Field(("gust_nodes", 3), f32, "", "this step's unit-variance gust noise", "noise")
+    tip_pos = Field(("bones", 3), f32, "m", "bone tips (end effectors)", "branches")
+    tip_vel = Field(("bones", 3), f32, "m/s", "their velocities", "branches")
+    tip_target = Field(("bones", 3), f32, "m", "predicted tip, then the IK tail target", "branches")
+    tip_home = Field(("bones", 3), f32, "m", "rest tip moved by its voxel particle's displacement", "branches")
+    bone_sum = Field(("bones", 4), f32, "m", "IK: sum and count of children's heads", "branches", scratch=True)
+    bone_head = Field(("bones", 3), f32, "m", "solved bone heads", "branches")
+    bone_matrix = Field(("bones", 12), f32, "m", "row-major 3x4 SSD transform, rest world -> now", "branches",
+                        double=True, keep_previous=True)
+    branch_vertex_pos = Field(("branch_vertices", 3), f32, "m", "skinned branch vertices", "branches")
+    leaf_vertex_pos = Field(("leaf_vertices", 3), f32, "m", "leaf vertex positions", "leaves", double=True)
+    leaf_vertex_vel = Field(("leaf_vertices", 3), f32, "m/s", "leaf vertex velocities", "leaves", double=True)
+    leaf_driver = Field(("leaves",), i32, "", "forest index of each leaf's driver vertex, -1 for none", "leaves")
+    leaf_drive = Field(("leaves", 3), f32, "m/s^2", "the driver's force per unit mass", "leaves")
+    wind_birth = Field(("wind_slots",), i32, "steps", "birth wind step, -1 for a dead or unborn slot", "wind")
+    wind_pos = Field(("wind_slots", 3), f32, "m", "wind particle positions", "wind")
+    wind_dir = Field(("wind_slots", 3), f32, "", "unit direction (in the path's frame, or the world's)", "wind")
+    wind_vel = Field(("wind_slots", 3), f32, "m/s", "velocity of the last step, 0 when dead", "wind")
+    wind_speed0 = Field(("wind_slots",), f32, "m/s", "speed at birth", "wind")
+    wind_arc = Field(("wind_slots",), f32, "m", "arc length along the path", "wind")
+    segment_unborn = Field(("segments", 2), i32, "particles", "births dropped (slot alive), splits orphaned (parent gone)", "wind")
+    wind_cell = Field(("wind_slots",), i32, "", "collision cell of each slot, -1 if not binned", "wind", scratch=True)
+    cell_count = Field(("cells",), i32, "", "binning counts (0 between steps)", "wind", scratch=True)
+    cell_start = Field(("cells+1",), i32, "", "first entry of each cell", "wind", scratch=True)
+    cell_entry = Field(("wind_slots",), i32, "", "slots grouped by cell", "wind", scratch=True)
+    block_occupied = Field(("blocks",), i32, "", "1 where an occupancy block holds a wind particle", "wind", scratch=True)
+    scan_block_sum = Field(("scan_blocks",), i32, "", "wind particles per scan block", "wind", scratch=True)
+
+
+def param(dtype, unit: str, doc: str, default=0):
+    return field(default=default, metadata={"dtype": dtype, "unit": unit, "doc": doc})
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every scalar the kernels take that is fixed for a run, with the fidelity resolved once:
+    under ``fidelity = "paper"`` each of the project's additions is off here (see docs/method.md)."""
+    dt: float = param(f32, "s", "simulation step")
+    seed: int = param(u32, "", "master seed (scene.seed)")
+    lattice_k_link: float = param(f32, "1/s^2", "Pf_m stiffness")
+    lattice_k_tether: float = param(f32, "1/s^2", "pull towards rest (improved only)")
+    lattice_damping: float = param(f32, "1/s", "voxel particle damping")
+    noise_amplitude: float = param(f32, "m/s^2", "std of the noise force")
+    gust_amplitude: float = param(f32, "m/s^2", "std of the gust force (0: no gust bank)")
+    noise_sections: int = param(i32, "", "filter sections")
+    noise_rank: int = param(i32, "", "rank of the stationary start's factor")
+    noise_gain: float = param(f32, "", "input gain for unit output variance")
+    drive_r_min: float = param(f32, "voxel edges", "R clamp of F = a/R (improved); 0: the paper's F = 0 at R = 0")
+    bone_damping: float = param(f32, "1/s", "bone tip damping")
+    bone_return_rate: float = param(f32, "1/s", "tip pull towards its moved rest (improved only)")
+    bone_keep_length: int = param(i32, "", "1: IK keeps bone lengths (improved); 0: bones stretch")
+    leaf_k0: float = param(f32, "1/s^2", "leaf spring stiffness scale")
+    leaf_k_petiole: float = param(f32, "", "relative stiffness at the petiole row")
+    leaf_k_tip: float = param(f32, "", "relative stiffness at the tip row")
+    leaf_d0: float = param(f32, "1/s", "leaf damper scale")
+    leaf_d_petiole: float = param(f32, "", "relative damping at the petiole row")
+    leaf_d_tip: float = param(f32, "", "relative damping at the tip row")
+    leaf_tie: float = param(f32, "", "petiole tie in units of the petiole springs (improved only)")
+    leaf_substeps: int = param(int, "", "leaf substeps per step (host only)", 1)
+    cell_total: int = param(i32, "cells", "collision cells over all winds")
+    scan_block_size: int = param(i32, "cells", "cells per scan block")
+    path_count: int = param(i32, "", "winds")
+
+    @classmethod
+    def declared(cls) -> dict[str, dict]:
+        return {f.name: dict(f.metadata) for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def from_scene(cls, scene, **derived) -> "Params":
+        """The scene's scalars, with every improved-only term set to its paper value (0) under
+        ``fidelity = "paper"``; ``derived`` adds what the build computed (noise filter, leaf
+        substeps, wind grid sizes)."""
+        paper = scene.scene.fidelity == "paper"
+        improved = lambda value: 0.0 if paper else value
+        s = scene
+        return cls(dt=s.dt, seed=int(s.scene.seed) & 0xFFFFFFFF,
+                   lattice_k_link=s.lattice.k_link, lattice_k_tether=improved(s.lattice.k_tether),
+                   lattice_damping=s.lattice.damping, noise_amplitude=s.noise.amplitude,
+                   gust_amplitude=s.noise.gust_amplitude, drive_r_min=improved(s.leaves.r_min),
+                   bone_damping=s.bones.damping, bone_return_rate=improved(s.bones.return_rate),
+                   bone_keep_length=0 if paper else 1, leaf_k0=s.leaves.stiffness, leaf_k_petiole=s.leaves.k_petiole,
+                   leaf_k_tip=s.leaves.k_tip, leaf_d0=s.leaves.damping, leaf_d_petiole=s.leaves.d_petiole,
+                   leaf_d_tip=s.leaves.d_tip, leaf_tie=improved(s.leaves.tie), **derived)

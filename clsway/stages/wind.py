@@ -1,0 +1,300 @@
+"""Controllable wind (paper section 4): the pool of wind particles that stream along the drawn
+paths, and the launches of kernels/wind.cl (births, splits, motion, ageing, deaths).
+
+The pool is planned on the host once (:func:`plan_winds`): one ring of slots per (wind, stage),
+sized to the steady state, and one collision space per wind (eq. 6, :mod:`clsway.path`) cut
+into cells for the collide stage. Each step the plan says which batches are born
+(:meth:`WindPlan.births`); the kernels do the rest on the device. Wind particles are never
+deflected by trees.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..constants import BLOCK_SHIFT
+from ..errors import SceneError
+from ..fields import Scalar
+from ..path import WindPath, collision_space
+
+TABLE_SPACING = 0.1      # m of arc between path table entries
+
+_int = lambda doc: Scalar(np.int32, "", doc)
+LAUNCH_ARGS = {
+    "wind_emit": {
+        "wind_step": Scalar(np.int32, "steps", "the wind's step count (the simulation's plus the warm-up)"),
+        "emit_segment": _int("segment of the batch"),
+        "emit_serial_base": Scalar(np.uint32, "", "birth serial of the batch's first particle (random stream)"),
+        "emit_slot_base": _int("first slot of the batch"),
+        "emit_parent_base": _int("stage k > 1: first slot of the parents' batch"),
+        "emit_children": _int("stage k > 1: children per parent"),
+        "emit_parent_birth": _int("stage k > 1: the wind step the parents were born at"),
+        "emit_speed": Scalar(np.float32, "m/s", "stage 1: birth speed (with its gust)"),
+        "emit_speed_jitter": Scalar(np.float32, "m/s", "stage 1: random addition to it, at most"),
+        "emit_cos_cone": Scalar(np.float32, "", "cosine of the stage's cone half-angle"),
+        "emit_width": Scalar(np.float32, "m", "stage 1: diameter of the birth disc"),
+    },
+    "wind_advance": {"wind_step": Scalar(np.int32, "steps", "the wind's step count")},
+}
+
+
+@dataclass
+class Segment:
+    """One (wind, stage) ring of the pool: batch b of the stage lives in slots
+    offset + (b mod batches) * batch_size + [0, batch_size)."""
+    wind: int
+    stage: int
+    offset: int        # first slot
+    batches: int       # batches the ring holds
+    batch_size: int    # births per batch (stage 1: births a frame; stage k: batch of stage k-1 x children)
+    children: int      # stage k > 1: children per parent
+    delay: int         # steps from the wind's first birth to the stage's first birth
+    life: int          # lifetime (steps)
+    decay: float       # m/s^2
+    cos_cone: float
+    follow: bool       # directions in the path's frame (every stage, improved) or in world space
+
+    @property
+    def slots(self) -> int:
+        return self.batches * self.batch_size
+
+
+@dataclass
+class WindPlan:
+    """Everything about the winds that never changes during a run (host side)."""
+    winds: list                 # (W,) the WindSpecs
+    seed: int                   # scene seed (gusts)
+    dt: float                   # simulation step (s)
+    paths: list[WindPath]
+    segments: list[Segment]
+    first_step: list[int]       # (W,) wind step of each wind's first birth
+    warmup_steps: int           # wind steps before the simulation's first step (wind step = step + this)
+    substeps: int               # steps between two batches of one stage (one frame)
+    slot_count: int
+    needed: list[int]           # (W,) slots each wind's emission needs in steady state
+    path_start: np.ndarray      # (W+1,) int32
+    path_spacing: np.ndarray    # (W,) float32 m
+    path_pos: np.ndarray        # (M,3) float32 m
+    path_tangent: np.ndarray    # (M,3) float32
+    space_lo: np.ndarray        # (W,3) float32 m
+    space_hi: np.ndarray        # (W,3) float32 m
+    space_edge: np.ndarray      # (W,) float32 m
+    space_dims: np.ndarray      # (W,3) int32
+    space_cell_start: np.ndarray  # (W+1,) int32
+    space_block_dims: np.ndarray  # (W,3) int32 occupancy blocks (4x4x4 cells) along x, y, z
+    space_block_start: np.ndarray  # (W+1,) int32
+    radius: np.ndarray          # (W,) float32 m
+    coupling: np.ndarray        # (W,) float32 1/s
+
+    @property
+    def cell_count(self) -> int:
+        return int(self.space_cell_start[-1])
+
+    @property
+    def block_count(self) -> int:
+        return int(self.space_block_start[-1])
+
+    @property
+    def scan_block_size(self) -> int:
+        """Cells per scan block: about the square root of the cells, so both scan passes are short."""
+        return max(256, math.ceil(math.sqrt(self.cell_count)))
+
+    @property
+    def scan_blocks(self) -> int:
+        return math.ceil(self.cell_count / self.scan_block_size)
+
+    def dims(self) -> dict:
+        return {"paths": len(self.paths), "path_samples": len(self.path_pos), "segments": len(self.segments),
+                "wind_slots": self.slot_count, "cells": self.cell_count, "blocks": self.block_count,
+                "scan_blocks": self.scan_blocks}
+
+    def model_arrays(self) -> dict[str, np.ndarray]:
+        """The Model's wind fields."""
+        i32 = np.int32
+        slot_segment = np.concatenate([np.full(s.slots, k, i32) for k, s in enumerate(self.segments)]) \
+            if self.segments else np.zeros(0, i32)
+        return {
+            "segment_path": np.array([s.wind for s in self.segments], i32),
+            "segment_stage": np.array([s.stage for s in self.segments], i32),
+            "segment_decay": np.array([s.decay for s in self.segments], np.float32),
+            "segment_life": np.array([s.life for s in self.segments], i32),
+            "segment_follow": np.array([int(s.follow) for s in self.segments], i32),
+            "wind_segment": slot_segment, "wind_path": self.slot_wind(),
+            "path_start": self.path_start, "path_spacing": self.path_spacing, "path_pos": self.path_pos,
+            "path_tangent": self.path_tangent, "path_radius": self.radius, "path_coupling": self.coupling,
+            "space_lo": self.space_lo, "space_inv_edge": (1.0 / self.space_edge).astype(np.float32),
+            "space_dims": self.space_dims, "space_cell_start": self.space_cell_start,
+            "space_block_dims": self.space_block_dims, "space_block_start": self.space_block_start,
+        }
+
+    def slot_stage(self) -> np.ndarray:
+        """(N,) int32 stage (0-based) of every slot."""
+        return np.concatenate([np.full(s.slots, s.stage, np.int32) for s in self.segments]) \
+            if self.segments else np.zeros(0, np.int32)
+
+    def slot_wind(self) -> np.ndarray:
+        """(N,) int32 wind of every slot."""
+        return np.concatenate([np.full(s.slots, s.wind, np.int32) for s in self.segments]) \
+            if self.segments else np.zeros(0, np.int32)
+
+    def births(self, step: int):
+        """The (segment index, batch) pairs born at ``step``."""
+        out = []
+        for k, seg in enumerate(self.segments):
+            since = step - self.first_step[seg.wind] - seg.delay
+            if since >= 0 and since % self.substeps == 0:
+                out.append((k, since // self.substeps))
+        return out
+
+
+MAX_CELLS = 1 << 25
+SWAY_MARGIN = 3.0  # m: voxel particles further than this from their rest box are simply not hit
+
+
+def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.ndarray, tree_hi: np.ndarray,
+               tree_h: np.ndarray, origin: str = "<python scene>", paper: bool = False, seed: int = 0) -> WindPlan:
+    """Lay out the pool and the collision spaces of ``winds`` (``WindSpec`` list). tree_lo/hi:
+    (T,3) world boxes of the trees; tree_h: (T,) their voxel edges (m). ``paper``: fidelity
+    "paper" (later stages fly straight; eq. 6 as written). ``seed``: the scene's (gusts)."""
+    paths, segments, starts, needed = [], [], [], []
+    offset, warmup = 0, 0
+    for w, spec in enumerate(winds):
+        paths.append(WindPath(np.asarray(spec.points, np.float64), spec.kind))
+        rings, delay, batch = [], 0, 0
+        for k, stage in enumerate(spec.stages):
+            if k:
+                delay += max(1, round(stage.split_age / dt))
+                batch *= stage.births
+            else:
+                batch = stage.births
+            life = max(1, round(stage.lifetime / dt))
+            # +1: batch b + batches is born in the step where batch b dies (births come first)
+            rings.append((k, batch, stage, delay, life, math.ceil(life / substeps) + 1))
+        need = sum(b * n for _, b, _, _, _, n in rings)
+        needed.append(need)
+        if spec.start_frame is None:  # blowing long before: the pool is in steady state at the start
+            warmup = max(warmup, max(delay + life for _, _, _, delay, life, _ in rings))
+            starts.append(None)
+        else:
+            starts.append(preroll_steps + spec.start_frame * substeps)
+        scale = min(1.0, spec.capacity / need) if spec.capacity else 1.0
+        for k, batch, stage, delay, life, batches in rings:
+            kept = max(1, int(batches * scale)) if scale < 1 else batches
+            segments.append(Segment(w, k, offset, kept, batch, stage.births if k else 1, delay, life,
+                                    float(stage.decay), math.cos(math.radians(stage.cone)), follow=not (paper and k > 0)))
+            offset += kept * batch
+    tables = [p.table(TABLE_SPACING) for p in paths]
+    lo, hi, edge, dims, cells = [], [], [], [], [0]
+    r_tree = 0.5 * float(np.max(tree_h)) if len(tree_h) else 0.0
+    for w, (spec, path) in enumerate(zip(winds, paths)):
+        # eq. 6: H_b is the tallest tree box whose footprint meets the x/z-widened space
+        x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0, literal=paper)
+        meets = ((tree_hi[:, 0] >= x_lo[0]) & (tree_lo[:, 0] <= x_hi[0]) &
+                 (tree_hi[:, 2] >= x_lo[2]) & (tree_lo[:, 2] <= x_hi[2]))
+        tallest = float(np.max(tree_hi[meets, 1] - tree_lo[meets, 1])) if meets.any() else 0.0
+        s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest, literal=paper)
+        e = 1.001 * (spec.radius + r_tree)  # every hit within the 3x3x3 cells around a particle
+        if len(tree_lo):
+            # Cells only where a hit can happen: the space clipped to the trees' boxes (plus the
+            # reach and SWAY_MARGIN for particles displaced from rest). Nothing changes but the cost.
+            margin = e + SWAY_MARGIN
+            s_lo = np.maximum(s_lo, tree_lo.min(0) - margin)
+            s_hi = np.maximum(np.minimum(s_hi, tree_hi.max(0) + margin), s_lo)
+        n = np.maximum(np.ceil((s_hi - s_lo) / e), 1).astype(np.int64)
+        if int(np.prod(n)) > MAX_CELLS:
+            where = f"wind[{w}]"
+            raise SceneError(f"{origin}: {where}.radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
+                             f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
+                             "raise the radius or raise a (a narrower space)")
+        lo.append(s_lo)
+        hi.append(s_lo + n * e)
+        edge.append(e)
+        dims.append(n)
+        cells.append(cells[-1] + int(np.prod(n)))
+    first = [0 if start is None else max(warmup + int(start), 0) for start in starts]
+    f32, i32 = np.float32, np.int32
+    return WindPlan(
+        winds=list(winds), seed=int(seed), dt=float(dt), paths=paths, segments=segments, first_step=first, warmup_steps=warmup, substeps=substeps, slot_count=offset, needed=needed,
+        path_start=np.array([0] + list(np.cumsum([len(t[0]) for t in tables])), i32),
+        path_spacing=np.array([t[2] for t in tables], f32),
+        path_pos=np.concatenate([t[0] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
+        path_tangent=np.concatenate([t[1] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
+        space_lo=np.array(lo, f32).reshape(-1, 3), space_hi=np.array(hi, f32).reshape(-1, 3),
+        space_edge=np.array(edge, f32), space_dims=np.array(dims, i32).reshape(-1, 3),
+        space_cell_start=np.array(cells, i32),
+        space_block_dims=(((np.array(dims, np.int64).reshape(-1, 3) - 1) >> BLOCK_SHIFT) + 1).astype(i32),
+        space_block_start=np.array([0] + list(np.cumsum([int(np.prod(((np.array(n) - 1) >> BLOCK_SHIFT) + 1)) for n in dims])), i32),
+        radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))
+
+
+def gust_factor(t: np.ndarray, gust: float, period: float, seed: int, wind: int) -> np.ndarray:
+    """The speed multiplier of stage-1 births at times t (s): 1 + gust * s(t), with s a sum of 24
+    sinusoids, frequencies log-spaced over [1/(4 period), 4/period], amplitudes falling as 1/f
+    (power as 1/f^2), random phases from (seed, wind), unit RMS; clipped at 0.1. A pure
+    function of time: split ranges and resumed runs see the same gusts."""
+    t = np.asarray(t, np.float64)
+    if gust <= 0:
+        return np.ones_like(t)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x6775, int(wind)])
+    f = np.geomspace(0.25 / period, 4.0 / period, 24)
+    amp = 1.0 / f
+    amp *= np.sqrt(2.0 / np.sum(amp ** 2))  # unit RMS
+    phase = rng.uniform(0, 2 * np.pi, len(f))
+    signal = np.sum(amp[:, None] * np.sin(2 * np.pi * f[:, None] * t.ravel()[None, :] + phase[:, None]), axis=0)
+    return np.maximum(1.0 + gust * signal.reshape(t.shape), 0.1)
+
+
+def emit_batches(plan: WindPlan, wind_step: int) -> list[dict]:
+    """The per-launch arguments of every wind_emit launch at ``wind_step`` (count included)."""
+    out = []
+    for k, batch in plan.births(wind_step):
+        seg = plan.segments[k]
+        spec = plan.winds[seg.wind]
+        slot_base = seg.offset + (batch % seg.batches) * seg.batch_size
+        parent_base, parent_birth = 0, -1
+        if seg.stage:
+            parent = plan.segments[k - 1]
+            parent_base = parent.offset + (batch % parent.batches) * parent.batch_size
+            parent_birth = wind_step - (seg.delay - parent.delay)
+        gust = 1.0
+        if seg.stage == 0 and spec.gust > 0:  # later stages inherit their parent's speed
+            gust = float(gust_factor(np.array(wind_step * plan.dt), spec.gust, spec.gust_period, plan.seed, seg.wind))
+        out.append(dict(count=seg.batch_size, emit_segment=k, emit_serial_base=(batch * seg.batch_size) & 0xFFFFFFFF,
+                        wind_step=wind_step, emit_slot_base=slot_base, emit_parent_base=parent_base,
+                        emit_children=seg.children, emit_parent_birth=parent_birth, emit_speed=spec.speed * gust,
+                        emit_speed_jitter=spec.speed_jitter * gust, emit_cos_cone=seg.cos_cone,
+                        emit_width=spec.width if seg.stage == 0 else 0.0))
+    return out
+
+
+def emit(model, params, state, plan: WindPlan, wind_step: int) -> None:
+    """Births and splits of ``wind_step``."""
+    for args in emit_batches(plan, wind_step):
+        count = args.pop("count")
+        model.backend.launch("wind", "wind_emit", count, params, model, state, **args)
+
+
+def advance(model, params, state, wind_step: int) -> None:
+    """Every slot: ageing, death, one step of motion."""
+    model.backend.launch("wind", "wind_advance", model.dims["wind_slots"], params, model, state, wind_step=wind_step)
+
+
+def warm_up(model, params, state, plan: WindPlan) -> None:
+    """Run the wind alone (no trees) up to the simulation's first step, so that frame 1 already
+    has a full wind (unless a wind starts later)."""
+    for wind_step in range(plan.warmup_steps):
+        emit(model, params, state, plan, wind_step)
+        advance(model, params, state, wind_step)
+
+
+def snapshot(state, plan: WindPlan) -> dict:
+    """Live wind particles, slot order: positions (W,3) m, stage (W,) int32 (1-based), speed (W,)
+    m/s, wind (W,) int32; and the drop counts since the start (only what a frame hands out)."""
+    alive = state.host("wind_birth") >= 0
+    pos, vel = state.host("wind_pos"), state.host("wind_vel")
+    unborn = state.host("segment_unborn")
+    return {"positions": pos[alive], "stage": plan.slot_stage()[alive] + 1, "wind": plan.slot_wind()[alive],
+            "speed": np.linalg.norm(vel[alive], axis=1).astype(np.float32),
+            "dropped": int(unborn[:, 0].sum()), "orphaned": int(unborn[:, 1].sum())}

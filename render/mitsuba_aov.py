@@ -1,0 +1,49 @@
+"""The AOV integrator: coverage, hit distance, shading normal, diffuse albedo, and the forest's
+mesh attributes ``vertex_tree`` and ``vertex_wind``, from the first hit. Mitsuba 3.9.1's own
+``aov`` integrator renders its nested integrator twice and has no per-object mattes.
+
+A Mitsuba plugin class derives from the classes of one variant: import this module after
+``mi.set_variant`` (the adapter does, and reloads it when the variant changes). Importing it
+registers the integrator as ``clsway_aov``.
+"""
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+VARIANT = mi.variant()
+if VARIANT is None:
+    raise ImportError("choose a Mitsuba variant (mi.set_variant) before importing clsway.render.mitsuba_aov")
+
+AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree"]
+
+
+class ClswayAov(mi.SamplingIntegrator):
+    """First-hit passes, in the order of AOV_CHANNELS."""
+
+    def __init__(self, props):
+        super().__init__(props)
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        si = scene.ray_intersect(ray, active)
+        hit = si.is_valid()
+        one = dr.select(hit, 1.0, 0.0)
+        n = si.sh_frame.n
+        bsdf = si.bsdf(ray)
+        albedo = bsdf.eval_diffuse_reflectance(si, hit)
+        forest = hit & si.shape.has_attribute("vertex_tree")
+        tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
+        wind = dr.select(forest, si.shape.eval_attribute_1("vertex_wind", si, forest), 0.0)
+        t = dr.select(hit, si.t, 0.0)
+        aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
+                wind, tree]
+        return mi.Spectrum(0.0), hit, aovs
+
+    def aov_names(self):
+        return AOV_CHANNELS
+
+    def to_string(self):
+        return "ClswayAov[]"
+
+
+mi.register_integrator("clsway_aov", lambda props: ClswayAov(props))

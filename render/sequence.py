@@ -1,0 +1,176 @@
+"""The render loop: every cached frame of a sequence path-traced to an EXR with its passes.
+
+Every frame is rendered on its own from the cache (camera from the scene's keys or framed
+automatically, seed from the scene seed and the frame), so a frame range split over processes or
+machines gives the same frames. Mitsuba is touched only in the ``mitsuba_*`` modules.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import __version__
+from ..cache import Cache, open_cache
+from ..errors import CacheError, SceneError
+from ..frames import Progress, parse_frames
+from ..scene import Scene, check_aovs, load_scene
+from .camera import CameraPose, pose_at
+from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
+from .foliage import Foliage
+
+WIND_MATTE_SCALE = 5.0  # m/s^2: the wind matte is 1 - exp(-|F_big| / this)
+BACKGROUND_Z = 1.0e10   # Z where no geometry is seen (as Blender writes it)
+
+
+def frame_seed(scene_seed: int, frame: int) -> int:
+    """The render seed of a frame: the same wherever and in whatever range it is rendered."""
+    return (int(scene_seed) * 1_000_003 + int(frame) * 7919) & 0x7FFFFFFF
+
+
+@dataclass
+class RenderStats:
+    variant: str = ""
+    variant_reason: str = ""
+    triangles: int = 0
+    build_seconds: float = 0.0
+    frames: list[dict] = field(default_factory=list)  # per frame: index, update, beauty, aov, write seconds, rss
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096 / 2**20
+    except OSError:
+        return float("nan")
+
+
+def _camera_depth_factor(pose: CameraPose, width: int, height: int) -> np.ndarray:
+    """Per pixel: camera-space depth per unit of distance along the pixel's central ray."""
+    tan_x = math.tan(math.radians(pose.fov) / 2)
+    tan_y = tan_x * height / width
+    x = ((np.arange(width) + 0.5) / width * 2 - 1) * tan_x
+    y = ((np.arange(height) + 0.5) / height * 2 - 1) * tan_y
+    return 1.0 / np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2)
+
+
+def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: CameraPose, aovs, half: bool) -> dict:
+    """The EXR channels of one frame from the renderer's raw passes."""
+    rgba = beauty.astype(np.float16 if half else np.float32)
+    out = {"R": rgba[..., 0], "G": rgba[..., 1], "B": rgba[..., 2], "A": rgba[..., 3]}
+    cov = aov["coverage"]
+    seen = cov > 0
+    safe = np.where(seen, cov, 1.0)
+    f16 = np.float16 if half else np.float32
+    if "Z" in aovs:
+        h, w = cov.shape
+        z = aov["distance"] / safe * _camera_depth_factor(pose, w, h)
+        out["Z"] = np.where(seen, z, BACKGROUND_Z).astype(np.float32)  # depth stays float: half loses cm at 100 m
+    if "N" in aovs:
+        n = np.stack([aov["n.x"], aov["n.y"], aov["n.z"]], -1)
+        n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+        for k, c in enumerate("XYZ"):
+            out[f"N.{c}"] = np.where(seen, n[..., k], 0).astype(f16)
+    if "albedo" in aovs:
+        for c, k in zip("RGB", "rgb"):
+            out[f"albedo.{c}"] = aov[f"albedo.{k}"].astype(f16)
+    if "tree" in aovs:
+        out["tree.id"] = np.rint(tree).astype(np.float32)  # whole numbers: tree index + 1, 0 for no tree
+    if "wind" in aovs:
+        mean = aov["wind"] / safe
+        out["wind.matte"] = (cov * (1.0 - np.exp(-mean / WIND_MATTE_SCALE))).astype(f16)
+    return out
+
+
+def _vertex_wind(frame, topology):
+    if frame.particle_wind_force is None:
+        return np.zeros(len(topology.leaf_vertex_tree), np.float32), np.zeros(len(topology.branch_vertex_tree), np.float32)
+    force = frame.particle_wind_force
+    return force[topology.leaf_vertex_particle], force[topology.branch_vertex_particle]
+
+
+def render_sequence(scene, cache, output: str, frames=None, spp: int | None = None, resolution=None, aovs=None,
+                    half: bool = True, compression: str = "zip", skip_existing: bool = False, progress: bool = True,
+                    variant: str | None = None, log=None) -> RenderStats:
+    """Render ``frames`` (default: every frame in the cache) of ``cache`` (folder or Cache) to
+    EXRs named by ``output`` (``out/forest.####.exr``). Raises InputError (SceneError,
+    PatternError, FrameRangeError) for bad input, CacheError/ExrError/RenderSetupError otherwise."""
+    log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    cache = cache if isinstance(cache, Cache) else open_cache(cache)
+    scene_hash, render_hash = scene.hash(), scene.hash(render=True)
+    if cache.scene_hash != scene_hash:
+        raise CacheError(f"{cache.dir}: this cache was simulated from another scene (hash {cache.scene_hash}, "
+                         f"the scene's is {scene_hash}); simulate it again or pass the scene it came from")
+    frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else cache.frames)
+    cached = set(cache.frames)
+    missing = [f for f in frame_list if f not in cached]
+    if missing:
+        raise CacheError(f"{cache.dir}: frames {missing[:5]}{'...' if len(missing) > 5 else ''} are not in the cache "
+                         f"({len(cache.frames)} frames: {cache.frames[0] if cache.frames else '-'}"
+                         f"-{cache.frames[-1] if cache.frames else '-'})")
+    frame_path(output, 0)  # a bad pattern fails before anything is built
+    spec = scene.render
+    width, height = resolution or spec.resolution
+    spp = spp or spec.spp
+    aovs = list(spec.aovs if aovs is None else aovs)
+    if problem := check_aovs(tuple(aovs)):
+        raise SceneError(f"--aovs: {problem}")
+    if compression not in COMPRESSIONS:
+        raise SceneError(f"--compression: {compression!r} is not one of {', '.join(COMPRESSIONS)}")
+    todo = [f for f in frame_list if not (skip_existing and is_complete(frame_path(output, f)))]
+    stats = RenderStats()
+    if skip_existing and len(todo) < len(frame_list):
+        log(f"render: {len(frame_list) - len(todo)} of {len(frame_list)} frames already written, skipped")
+    if not todo:
+        return stats
+    from . import mitsuba_adapter as adapter
+    stats.variant, stats.variant_reason = adapter.choose_variant(variant)
+    log(f"render: Mitsuba variant {stats.variant} ({stats.variant_reason})")
+    started = time.perf_counter()
+    topology = cache.topology
+    foliage = Foliage(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed)
+    forest = adapter.MitsubaForest(topology, spec, width, height, stats.variant, foliage)
+    stats.triangles = forest.triangles
+    stats.build_seconds = round(time.perf_counter() - started, 3)
+    # the automatic camera only reads the forest's extent: its two corners stand for every vertex
+    rest = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
+    points = np.stack([rest.min(0), rest.max(0)])
+    software = f"clsway {__version__} ({adapter.versions()}, {stats.variant})"
+    bar = Progress(len(todo), enabled=progress)
+    try:
+        for index in todo:
+            t0 = time.perf_counter()
+            frame = cache.frame(index)
+            pose = pose_at(scene.camera, index, points, width / height)
+            leaf_wind, branch_wind = _vertex_wind(frame, topology)
+            forest.set_frame(frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose)
+            t1 = time.perf_counter()
+            seed = frame_seed(scene.scene.seed, index)
+            beauty = forest.beauty(spp, seed)
+            t2 = time.perf_counter()
+            aov = forest.aovs(spec.aov_spp, seed + 1) if aovs else None
+            tree = forest.aovs(1, seed + 2)["tree"] if "tree" in aovs else None
+            t3 = time.perf_counter()
+            channels = compose_channels(beauty, aov, tree, pose, aovs, half) if aov is not None else \
+                compose_channels(beauty, {"coverage": beauty[..., 3]}, None, pose, [], half)
+            attributes = {
+                "software": software, "clsway/frame": int(index), "clsway/spp": int(spp), "clsway/seed": int(seed),
+                "clsway/scene": scene.scene.name, "clsway/scene_hash": scene_hash,
+                "clsway/render_hash": render_hash, "clsway/fps": float(scene.time.fps),
+                "clsway/fov": float(pose.fov), "clsway/variant": stats.variant,
+                "worldToCamera": pose.world_to_camera().astype(np.float32),
+                "worldToNDC": pose.world_to_ndc(width, height).astype(np.float32),
+            }
+            write_exr(frame_path(output, index), channels, attributes, compression)
+            t4 = time.perf_counter()
+            stats.frames.append({"frame": index, "update": round(t1 - t0, 3), "beauty": round(t2 - t1, 3),
+                                 "aov": round(t3 - t2, 3), "write": round(t4 - t3, 3), "rss_mb": round(_rss_mb(), 1)})
+            bar.update()
+    finally:
+        bar.close()
+    return stats
