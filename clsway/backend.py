@@ -12,6 +12,7 @@ serves two noise banks). Scalars are converted to the types the signature declar
 from __future__ import annotations
 
 import importlib
+import os
 
 import numpy as np
 
@@ -41,6 +42,10 @@ class Backend:
     def download(self, buffer, shape, dtype) -> np.ndarray:
         raise NotImplementedError
 
+    def download_into(self, buffer, out: np.ndarray) -> None:
+        """Copy a buffer into a host array; done by the next :meth:`finish` (may return at once)."""
+        out[...] = self.download(buffer, out.shape, out.dtype)
+
     def write(self, buffer, array: np.ndarray) -> None:
         raise NotImplementedError
 
@@ -56,46 +61,73 @@ class Backend:
     # launching --------------------------------------------------------------------------------
     def launch(self, stage: str, kernel: str, count: int, *sources, local_size: int = 64, **args) -> None:
         """Run ``kernel`` of ``kernels/<stage>.cl`` over ``count`` work-items."""
-        sig = signature(stage, kernel)
-        values, swaps, moved = {}, [], 0
-        for p in sig.params:
-            value, owner, field, swap = self._bind(p.name, sources, args, kernel)
-            if p.pointer:
-                if field is not None:
-                    if np.dtype(field.dtype) != p.dtype:
-                        raise BindError(f"{kernel}: parameter {p.name} is {p.ctype}*, the field bound to it is "
-                                        f"{np.dtype(field.dtype)}")
-                    moved += min(field.nbytes(owner.dims), max(int(count), 0) * field.row_bytes(owner.dims))
-                if swap:
-                    swaps.append((owner, p.name[: -len("_next")]))
+        key = (stage, kernel, os.environ.get("CLSWAY_KERNEL_DIR"), *map(type, sources),
+               *((k, v) if v.__class__ is str else k for k, v in args.items()))
+        plan = _plans.get(key)
+        if plan is None:
+            plan = _plans[key] = (signature(stage, kernel), _plan(signature(stage, kernel), sources, args))
+        sig, steps = plan
+        values, moved, swaps = {}, 0, False
+        for name, where, field, back, swap, scalar_type in steps:
+            if where < 0:
+                value = args[name]
+            elif field is None:
+                value = getattr(sources[where], args.get(name, name))
             else:
-                if field is not None or not np.isscalar(value):
-                    raise BindError(f"{kernel}: parameter {p.name} is a scalar ({p.ctype}), got {type(value).__name__}")
-                value = p.dtype.type(value)
-            values[p.name] = value
+                owner = sources[where]
+                value = owner._back[field] if back else owner._front[field]
+                nbytes, row = owner.sizes(field)
+                moved += nbytes if nbytes < count * row else count * row
+                swaps |= swap
+            values[name] = value if scalar_type is None else scalar_type(value)
         if count > 0:
             self.run(sig, int(count), values, local_size)
         self.bytes_moved += moved
-        for owner, name in swaps:
-            owner.swap(name)
+        if swaps:
+            for name, where, field, back, swap, scalar_type in steps:
+                if swap:
+                    sources[where].swap(field)
 
-    @staticmethod
-    def _bind(name: str, sources, args: dict, kernel: str):
-        """(value, owner, field, swaps) of one parameter."""
-        if name in args and not isinstance(args[name], str):
-            return args[name], None, None, False
-        target = args.get(name, name)
-        for source in sources:
+
+_plans: dict = {}
+
+
+def _plan(sig, sources, args) -> list[tuple]:
+    """How each parameter of ``sig`` binds, checked once per (kernel, kinds of sources, arguments):
+    (name, source index or -1 for an argument, field name or None, back buffer, swaps, scalar type
+    or None for a buffer)."""
+    plan = []
+    for p in sig.params:
+        given = args.get(p.name)
+        if p.name in args and not isinstance(given, str):
+            if not p.pointer and not np.isscalar(given):
+                raise BindError(f"{sig.name}: parameter {p.name} is a scalar ({p.ctype}), got {type(given).__name__}")
+            plan.append((p.name, -1, None, False, False, None if p.pointer else p.dtype.type))
+            continue
+        target = given if isinstance(given, str) else p.name
+        for index, source in enumerate(sources):
             resolve = getattr(source, "resolve", None)
             if resolve is not None:  # Model or State
                 hit = resolve(target)
-                if hit is not None:
-                    buffer, field, swap = hit
-                    return buffer, source, field, swap
-            elif hasattr(source, target):  # Params
-                return getattr(source, target), None, None, False
-        raise BindError(f"{kernel}: no argument, param or field named {target!r}"
-                        + (f" (for parameter {name!r})" if target != name else ""))
+                if hit is None:
+                    continue
+                _, field, swap = hit
+                if not p.pointer:
+                    raise BindError(f"{sig.name}: parameter {p.name} is a scalar ({p.ctype}), bound to the field {field}")
+                if np.dtype(source.FIELDS[field].dtype) != p.dtype:
+                    raise BindError(f"{sig.name}: parameter {p.name} is {p.ctype}*, the field bound to it ({field}) "
+                                    f"is {np.dtype(source.FIELDS[field].dtype)}")
+                plan.append((p.name, index, field, target != field, swap, None))
+                break
+            if hasattr(source, target):  # Params
+                if p.pointer:
+                    raise BindError(f"{sig.name}: parameter {p.name} is a buffer, bound to the scalar {target}")
+                plan.append((p.name, index, None, False, False, p.dtype.type))
+                break
+        else:
+            raise BindError(f"{sig.name}: no argument, param or field named {target!r}"
+                            + (f" (for parameter {p.name!r})" if target != p.name else ""))
+    return plan
 
 
 class NumpyBackend(Backend):

@@ -23,14 +23,19 @@ NOISE_INIT_KEY = 0x696E6974  # "init"
 WIND_KEY = 0x77696E64    # "wind"
 
 
-def _literal(value) -> str:
-    if isinstance(value, float):
-        return value.hex() + "f"  # exact: a hex float literal is the same bits in C and Python
-    return f"{int(value)}u" if value > 0x7FFFFFFF else str(int(value))
+_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int",
+                 "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
+                 "WIND_KEY": "uint"}
+
+
+def _literal(value, ctype: str) -> str:
+    if ctype == "float":
+        return float(value).hex() + "f"  # exact: a hex float literal is the same bits in C and Python
+    if ctype == "uint":
+        return f"0x{int(value):08X}u"
+    return str(int(value))
 
 
 def kernel_defines() -> tuple[str, ...]:
     """``NAME=value`` for every constant above, in one fixed order (part of the program cache key)."""
-    names = ("FORCE_QUANTUM", "BLOCK_SHIFT", "STATE_RANK", "NEIGHBOR_COUNT", "GUST_CORNERS", "SKIN_BONES",
-             "NOISE_KEY", "NOISE_INIT_KEY", "WIND_KEY")
-    return tuple(f"{name}={_literal(globals()[name])}" for name in names)
+    return tuple(f"{name}={_literal(globals()[name], ctype)}" for name, ctype in _KERNEL_TYPES.items())

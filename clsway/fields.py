@@ -71,6 +71,14 @@ class Arrays:
         self.dims = dict(dims)
         self._front: dict = {}
         self._back: dict = {}
+        self._sizes: dict = {}
+
+    def sizes(self, name: str) -> tuple[int, int]:
+        """(bytes, bytes per row along the first axis) of a field (cached: launches count them)."""
+        if name not in self._sizes:
+            f = self.FIELDS[name]
+            self._sizes[name] = (f.nbytes(self.dims), f.row_bytes(self.dims))
+        return self._sizes[name]
 
     # declarations -------------------------------------------------------------------------
     @classmethod
@@ -131,15 +139,15 @@ class Arrays:
         raise AttributeError(f"{type(self).__name__} has no field {name!r}")
 
     def resolve(self, name: str):
-        """(buffer, field, swaps) for a kernel parameter name: ``X`` is the current buffer of X;
+        """(buffer, field name, swaps) for a kernel parameter name: ``X`` is the current buffer of X;
         ``X_next`` and ``X_prev`` the back buffer of a double-buffered X (``swaps``: the launch
         writing ``X_next`` makes it current). None when this set has no such field."""
         if name in self.FIELDS:
-            return self._front[name], self.FIELDS[name], False
+            return self._front[name], name, False
         for suffix in ("_next", "_prev"):
             base = name[: -len(suffix)]
             if name.endswith(suffix) and base in self.FIELDS and self.FIELDS[base].double:
-                return self._back[base], self.FIELDS[base], suffix == "_next"
+                return self._back[base], base, suffix == "_next"
         return None
 
     def zero(self, name: str) -> None:

@@ -24,7 +24,11 @@ def kernel_dir() -> Path:
     """The folder holding the ``.cl`` sources: ``CLSWAY_KERNEL_DIR`` when set (kernel
     development, and the test that checks Oclgrind catches a bad access), else inside the
     package when installed from a wheel, else beside it in a source checkout."""
-    override = os.environ.get("CLSWAY_KERNEL_DIR")
+    return _kernel_dir(os.environ.get("CLSWAY_KERNEL_DIR"))
+
+
+@functools.lru_cache(maxsize=8)
+def _kernel_dir(override: str | None) -> Path:
     if override:
         if not (Path(override) / "common.h").is_file():
             raise DeviceError(f"CLSWAY_KERNEL_DIR={override}: no common.h there")
@@ -87,21 +91,26 @@ def parse_signatures(stage: str, text: str) -> dict[str, Signature]:
 
 
 @functools.lru_cache(maxsize=None)
-def _signatures(folder: str, stage: str, mtime: float) -> dict[str, Signature]:
-    return parse_signatures(stage, (Path(folder) / f"{stage}.cl").read_text())
-
-
-def signature(stage: str, kernel: str) -> Signature:
-    """The signature of ``kernel`` in ``kernels/<stage>.cl``."""
-    path = kernel_dir() / f"{stage}.cl"
+def _signatures(folder: Path, stage: str) -> dict[str, Signature]:
+    path = folder / f"{stage}.cl"
     try:
-        table = _signatures(str(path.parent), stage, path.stat().st_mtime)
+        return parse_signatures(stage, path.read_text())
     except FileNotFoundError:
         raise DeviceError(f"{path}: kernel source not found") from None
+
+
+@functools.lru_cache(maxsize=None)
+def _signature(folder: Path, stage: str, kernel: str) -> Signature:
+    table = _signatures(folder, stage)
     try:
         return table[kernel]
     except KeyError:
-        raise DeviceError(f"{path}: no kernel {kernel!r} (has: {', '.join(table)})") from None
+        raise DeviceError(f"{folder / stage}.cl: no kernel {kernel!r} (has: {', '.join(table)})") from None
+
+
+def signature(stage: str, kernel: str) -> Signature:
+    """The signature of ``kernel`` in ``kernels/<stage>.cl`` (read once per process)."""
+    return _signature(kernel_dir(), stage, kernel)
 
 
 def stages() -> list[str]:

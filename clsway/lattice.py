@@ -57,6 +57,9 @@ def _bone_samples(template: TreeTemplate, h: float) -> np.ndarray:
     return head[bone] + (tail - head)[bone] * t[:, None]
 
 
+MAX_BOX_CORNERS = 1 << 27  # the dense box is indexed once at build time (int32): 0.5 GB at most
+
+
 class LatticeError(ValueError):
     """A lattice that cannot be built: a voxel size of zero, or more voxels than the noise key can number."""
 
@@ -114,6 +117,11 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     # The box stands on the trunk base (no shell below it: that layer is pinned).
     origin = np.array([lo[0] - shell * h, lo[1], lo[2] - shell * h])
     dims = np.floor((hi - origin) / h).astype(np.int64) + 1 + np.array([shell, shell, shell])
+    corners = int(np.prod(dims + 1))
+    if corners > MAX_BOX_CORNERS or np.any(dims + 1 > [2048, 1024, 2048]):
+        raise LatticeError(f"tree template {template.name!r}: its box would be {' x '.join(map(str, dims))} voxels of "
+                           f"{h:.4g} m ({corners:,} corners; at most {MAX_BOX_CORNERS:,} and 2048 x 1024 x 2048, which "
+                           "the noise key can number); raise lattice.voxel_size")
     voxels = np.clip(np.floor((occupying - origin) / h).astype(np.int64), 0, dims - 1)
     occupied = np.zeros(dims, bool)
     occupied[tuple(voxels.T)] = True

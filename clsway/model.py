@@ -21,12 +21,24 @@ from .fields import Arrays, Field
 
 f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 
-# Dimensions (the dims table of a built simulation):
+# The dimensions of a built simulation (its dims table):
 #   trees; particles, bones, branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
 #   template_particles, template_bones, template_branch_vertices, template_leaves,
 #   template_leaf_vertices, template_springs (over all templates); gust_template_particles
 #   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
 #   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks.
+DIMENSIONS = ("trees", "particles", "template_particles", "bones", "template_bones", "branch_vertices",
+              "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
+              "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
+              "paths", "path_samples", "segments", "wind_slots", "cells", "blocks", "scan_blocks")
+
+
+def dims(**sizes) -> dict[str, int]:
+    """A dims table: the given sizes, every other dimension 0 (partial models for tests and tools)."""
+    unknown = set(sizes) - set(DIMENSIONS)
+    if unknown:
+        raise KeyError(f"no dimension {sorted(unknown)[0]!r}")
+    return {d: int(sizes.get(d, 0)) for d in DIMENSIONS}
 
 
 class Model(Arrays):

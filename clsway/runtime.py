@@ -198,8 +198,10 @@ class Runtime(Backend):
 
     def upload(self, array: np.ndarray) -> cl.Buffer:
         array = np.ascontiguousarray(array)
-        flags = cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR
-        return cl.Buffer(self.context, flags, size=max(array.nbytes, 4), hostbuf=array if array.nbytes else np.zeros(1, np.int32))
+        buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=_padded(array.nbytes))
+        if array.nbytes:
+            cl.enqueue_copy(self.queue, buffer, array, is_blocking=True)
+        return buffer
 
     def copy(self, buffer: cl.Buffer, shape, dtype) -> cl.Buffer:
         """A new device buffer holding the first (shape, dtype) bytes of ``buffer``, copied on the device."""
@@ -214,6 +216,10 @@ class Runtime(Backend):
         if out.nbytes:
             cl.enqueue_copy(self.queue, out, buffer, is_blocking=True)
         return out
+
+    def download_into(self, buffer: cl.Buffer, out: np.ndarray) -> None:
+        if out.nbytes:
+            cl.enqueue_copy(self.queue, out, buffer, is_blocking=False)
 
     def write(self, buffer: cl.Buffer, array: np.ndarray) -> None:
         array = np.ascontiguousarray(array)

@@ -26,10 +26,10 @@ def test_voxel_edge_is_one_leaf(lattice, broadleaf):
 def test_every_point_registered_to_a_corner_of_its_voxel(lattice, broadleaf, kind):
     points = broadleaf.leaf_vertex_rest if kind == "leaf_vertex" else broadleaf.bone_tail
     particle = getattr(lattice, f"{kind}_particle")
-    voxel = getattr(lattice, f"{kind}_voxel")
     R = getattr(lattice, f"{kind}_R")
     assert len(particle) == len(points) and particle.min() >= 0
     h = lattice.h
+    voxel = np.clip(np.floor((points - lattice.origin) / h).astype(int), 0, np.array(lattice.dims) - 1)
     assert R.min() >= 0 and R.max() <= h * math.sqrt(3)
     assert R.max() <= h * math.sqrt(3) / 2 + 1e-5  # the nearest corner is at most half a diagonal away
     # The point is inside its voxel, the particle is one of that voxel's corners, R is their distance.
@@ -75,3 +75,11 @@ def test_voxel_size_override(broadleaf):
     coarse = build_lattice(broadleaf, voxel_size=0.5)
     assert coarse.h == 0.5 and coarse.particle_count < 20000
     assert coarse.leaf_vertex_R.max() <= 0.5 * math.sqrt(3) / 2 + 1e-5
+
+
+def test_a_lattice_too_large_for_the_noise_key_is_a_scene_error():
+    """Named by file and key, exit 2 from the command line (not a traceback)."""
+    import clsway
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], lattice=clsway.LatticeSpec(voxel_size=0.005)).validate()
+    with pytest.raises(clsway.SceneError, match=r"lattice.voxel_size: tree template .* its box would be .* raise lattice.voxel_size"):
+        clsway.Simulation(scene)

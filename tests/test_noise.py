@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from clsway import noise
+from clsway.backend import NumpyBackend
 from clsway.reference import noise as ref_noise
+from clsway.stages import noise
 from clsway.reference.philox import philox4x32
 
 DT = 1 / 96
@@ -21,34 +22,31 @@ def keys(P, seed=0):
     return rng.integers(0, 2 ** 32, P, dtype=np.uint64).astype(np.uint32), rng.integers(0, 200, P).astype(np.int32)
 
 
-def test_kernel_matches_reference(rt):
-    """Seeded random state and keys, 20 steps, kernel vs NumPy. Box-Muller's log/cos differ in the
-    last bits between libm and the device, so: atol 1e-4 of the signal's unit scale."""
-    f = noise.design(2.5, DT)
-    P = 37
-    key, tree = keys(P)
-    rng = np.random.default_rng(3)
-    state = rng.standard_normal((P, 3, f.sections + 1)).astype(np.float32)
-    bank = noise.NoiseBank(rt, key, tree, 2.5, DT, seed=11)
-    bank.d_state = rt.to_device(state)
-    ref_state = state.copy()
+def test_bank_matches_reference_bit_for_bit(rt):
+    """Seeded random keys, a stationary start, 20 steps on the device and in NumPy: the white
+    input is integer Philox words and power-of-two scaling, the sections run with FMA off, so
+    the signals agree to the last bit (the start's Box-Muller normals differ by libm ulps: the
+    NumPy bank starts from the device's state)."""
+    key, tree = keys(37)
+    arrays, params = noise.bank_arrays(rt, key, tree, 2.5, DT, seed=11)
+    reference = arrays.clone(NumpyBackend())
     for step in range(20):
-        bank.advance(step)
-        want = ref_noise.noise_advance(11, 0, step, f.gain, key, tree, f.zero, f.pole, ref_state)
-    got = rt.to_host(bank.d_value, (P, 3), np.float32)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)
-    np.testing.assert_allclose(rt.to_host(bank.d_state, state.shape, np.float32), ref_state, rtol=0, atol=1e-4)
+        noise.advance(arrays, params, arrays, step)
+        noise.advance(reference, params, reference, step)
+    np.testing.assert_array_equal(arrays.host("noise_value"), reference.host("noise_value"))
+    np.testing.assert_array_equal(arrays.host("noise_state"), reference.host("noise_state"))
 
 
 def test_init_matches_reference_and_is_stationary(rt):
     f = noise.design(2.5, DT)
     key, tree = keys(4000, seed=1)
-    bank = noise.NoiseBank(rt, key, tree, 2.5, DT, seed=3)
-    got = rt.to_host(bank.d_state, (4000, 3, f.sections + 1), np.float32)
-    factor = noise.state_factor(f)
-    want = ref_noise.noise_init(3, 0, f.sections, factor.shape[1], key, tree, factor)
-    np.testing.assert_allclose(got, want, atol=1e-4)
+    arrays, params = noise.bank_arrays(rt, key, tree, 2.5, DT, seed=3)
+    reference, _ = noise.bank_arrays(NumpyBackend(), key, tree, 2.5, DT, seed=3)
+    got = arrays.host("noise_state")
+    # Box-Muller's log/cos: last bits differ between libm and the device
+    np.testing.assert_allclose(got, reference.host("noise_state"), rtol=0, atol=1e-5)
     # The rank-4 factor keeps the whole covariance: L L^T matches it to 1e-4 of its largest entry.
+    factor = noise.state_factor(f)
     P_full = noise._stationary_covariance(f)
     assert np.abs(factor.astype(np.float64) @ factor.T - P_full).max() < 1e-4 * np.abs(P_full).max()
     # The output slot's variance is 1 from the start: no transient.
@@ -58,19 +56,20 @@ def test_init_matches_reference_and_is_stationary(rt):
 def test_white_input_follows_the_reference_words(rt):
     """The kernel's random words equal the NumPy Philox port, and the white input made of them is
     the same to the last bit: the same seed gives the same signal on any device."""
-    f = noise.design(0.0, DT)  # no sections: output = white normals
+    f = noise.design(0.0, DT)  # no sections: output = white noise
     key, tree = keys(64, seed=2)
-    bank = noise.NoiseBank(rt, key, tree, 0.0, DT, seed=5)
-    bank.advance(9)
-    got = rt.to_host(bank.d_value, (64, 3), np.float32)
+    arrays, params = noise.bank_arrays(rt, key, tree, 0.0, DT, seed=5)
+    noise.advance(arrays, params, arrays, 9)
+    got = arrays.host("noise_value")
     want = ref_noise.white(key, tree, 5, 9) * np.float32(f.gain)
     np.testing.assert_array_equal(got, want)
     assert abs(want.std() - 1) < 0.15 and np.abs(want).max() <= 3.4641017  # unit variance, uniform
-    # Another stream (the gust nodes') draws other numbers from the same keys.
-    gust = noise.NoiseBank(rt, key, tree, 0.0, DT, seed=5, stream_base=2)
-    gust.advance(9)
-    other = rt.to_host(gust.d_value, (64, 3), np.float32)
-    np.testing.assert_allclose(other, ref_noise.white(key, tree, 5, 9, 2) * np.float32(f.gain), rtol=2e-6, atol=2e-6)
+    # Another stream (the gust nodes') draws other numbers from the same keys, to the bit.
+    arrays.write("noise_state", np.zeros_like(arrays.host("noise_state")))
+    rt.launch("noise", "noise_advance", 64, params, arrays, arrays, step=9, stream_base=2, noise_key="particle_key",
+              noise_tree="particle_tree")
+    other = arrays.host("noise_value")
+    np.testing.assert_array_equal(other, ref_noise.white(key, tree, 5, 9, 2) * np.float32(f.gain))
     assert abs(np.corrcoef(other.ravel(), got.ravel())[0, 1]) < 0.2
 
 
@@ -82,14 +81,12 @@ def test_a_corner_has_the_same_signal_however_sparse_the_lattice(rt):
     common, i_s, i_d = np.intersect1d(sparse.particle_key, dense.particle_key, return_indices=True)
     assert len(common) == sparse.particle_count < dense.particle_count
     np.testing.assert_allclose(sparse.particle_rest[i_s], dense.particle_rest[i_d], atol=1e-5)
-    a = noise.NoiseBank(rt, sparse.particle_key, np.zeros(sparse.particle_count), 2.5, DT, seed=4)
-    b = noise.NoiseBank(rt, dense.particle_key, np.zeros(dense.particle_count), 2.5, DT, seed=4)
+    a, pa = noise.bank_arrays(rt, sparse.particle_key, np.zeros(sparse.particle_count), 2.5, DT, seed=4)
+    b, pb = noise.bank_arrays(rt, dense.particle_key, np.zeros(dense.particle_count), 2.5, DT, seed=4)
     for step in range(5):
-        a.advance(step)
-        b.advance(step)
-    va = rt.to_host(a.d_value, (sparse.particle_count, 3), np.float32)
-    vb = rt.to_host(b.d_value, (dense.particle_count, 3), np.float32)
-    np.testing.assert_array_equal(va[i_s], vb[i_d])
+        noise.advance(a, pa, a, step)
+        noise.advance(b, pb, b, step)
+    np.testing.assert_array_equal(a.host("noise_value")[i_s], b.host("noise_value")[i_d])
 
 
 @pytest.mark.parametrize("beta", [0.0, 1.0, 2.0, 2.5, 3.0])
@@ -119,8 +116,8 @@ def test_same_seed_same_bits_whatever_the_work_group_size(rt, monkeypatch):
     a = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
     b = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
     np.testing.assert_array_equal(a, b)
-    launch = type(rt).launch
-    monkeypatch.setattr(type(rt), "launch", lambda self, k, n, *args, local_size=64: launch(self, k, n, *args, local_size=8))
+    enqueue = type(rt).enqueue
+    monkeypatch.setattr(type(rt), "enqueue", lambda self, k, n, *args, local_size=64: enqueue(self, k, n, *args, local_size=8))
     c = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
     np.testing.assert_array_equal(a, c)
     assert not np.array_equal(a, noise.noise_series(2.5, 64, 30, seed=8, device=rt))

@@ -2,8 +2,8 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from clsway import ops, runtime
-from clsway.reference import forest as ref_forest
+from clsway import runtime
+from clsway.backend import NumpyBackend
 
 
 def test_devices_found_and_default_is_listed():
@@ -41,7 +41,7 @@ def test_one_runtime_per_device_and_kernels_cached(rt):
     assert runtime.get_runtime(rt.device) is rt
     k1 = rt.kernel("forest", "forest_place")
     k2 = rt.kernel("forest", "forest_place")
-    assert k1 is k2
+    assert k1 is k2 and rt.program("forest") is rt.program("forest")
     assert "-cl-std=CL1.2" in runtime.BUILD_OPTIONS
 
 
@@ -58,18 +58,25 @@ def test_forest_place_matches_reference(rt):
     rng = np.random.default_rng(42)
     T, V = 7, 300
     sizes = rng.integers(1, 80, T)
-    template_start = rng.integers(0, V - 80, T).astype(np.int32)
-    tree_start = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32)
-    vertex_tree = np.repeat(np.arange(T, dtype=np.int32), sizes)
-    transform = rng.normal(size=(T, 12)).astype(np.float32)
-    template_pos = rng.normal(scale=5.0, size=(V, 3)).astype(np.float32)
-    n = len(vertex_tree)
-    out = rt.empty(n * 12)
-    ops.forest_place(rt, n, rt.to_device(vertex_tree), rt.to_device(tree_start), rt.to_device(template_start),
-                     rt.to_device(transform), rt.to_device(template_pos), out)
-    got = rt.to_host(out, (n, 3), np.float32)
-    want = ref_forest.forest_place(vertex_tree, tree_start, template_start, transform, template_pos)
-    np.testing.assert_array_equal(got, want)
+    args = dict(tree_template_place_start=rng.integers(0, V - 80, T).astype(np.int32),
+                tree_place_start=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32),
+                place_tree=np.repeat(np.arange(T, dtype=np.int32), sizes),
+                tree_transform=rng.normal(size=(T, 12)).astype(np.float32),
+                template_place_pos=rng.normal(scale=5.0, size=(V, 3)).astype(np.float32))
+    n = int(sizes.sum())
+    out = []
+    for backend in (rt, NumpyBackend()):
+        place_pos = backend.zeros((n, 3), np.float32)
+        backend.launch("forest", "forest_place", n, place_pos=place_pos, **{k: backend.upload(v) for k, v in args.items()})
+        out.append(backend.download(place_pos, (n, 3), np.float32))
+    np.testing.assert_array_equal(out[0], out[1])
+    assert np.abs(out[0]).max() > 1
+
+
+def test_a_launch_names_what_it_cannot_bind(rt):
+    from clsway.backend import BindError
+    with pytest.raises(BindError, match="place_tree"):
+        rt.launch("forest", "forest_place", 4, place_pos=rt.zeros((4, 3), np.float32))
 
 
 def test_no_platform_message(monkeypatch):

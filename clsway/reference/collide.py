@@ -114,7 +114,8 @@ def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, spac
 
 
 def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,
-                       wind_birth, wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel):
+                       wind_birth, wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel,
+                       pairs_per_chunk: int = 4_000_000):
     """F_big (count,3) from every (voxel particle, live wind particle in its space) pair: no bins."""
     x = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
@@ -127,10 +128,15 @@ def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, 
         _, wind_inside = cell_of(wp[mine], w, space_lo, space_inv_edge, space_dims)
         mine = mine[wind_inside]
         reach = (f32(path_radius[w]) + r_particle).astype(f32)
-        for i in np.flatnonzero(inside):
-            hits = mine[_hits(x[i][None, :], wp[mine], np.full(len(mine), reach[i], f32))]
-            dv_parts.append((f32(path_coupling[w]) * (wv[hits] - v[i])).astype(f32))
-            owner_parts.append(np.full(len(hits), i))
+        particles = np.flatnonzero(inside)
+        step = max(1, pairs_per_chunk // max(len(mine), 1))
+        for lo in range(0, len(particles), step):
+            i = particles[lo:lo + step]
+            r = (wp[mine][None, :, :] - x[i][:, None, :]).astype(f32)
+            d2 = (r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1]).astype(f32) + r[..., 2] * r[..., 2]
+            pi, pj = np.nonzero(d2 < (reach[i] * reach[i])[:, None])
+            dv_parts.append((f32(path_coupling[w]) * (wv[mine[pj]] - v[i[pi]])).astype(f32))
+            owner_parts.append(i[pi])
     if not dv_parts:
         return np.zeros((count, 3), f32)
     return _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts).astype(np.int64), count)

@@ -174,11 +174,12 @@ def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None
     backend = get_backend(device)
     particles = (int(count) + 2) // 3
     arrays, params = bank_arrays(backend, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)
-    out = np.empty((int(steps), particles * 3), np.float32)
+    out = np.empty((int(steps), particles, 3), np.float32)
     for step in range(int(steps)):
         advance(arrays, params, arrays, step)
-        out[step] = arrays.host("noise_value").ravel()
-    return np.ascontiguousarray(out[:, :count].T)
+        backend.download_into(arrays.noise_value, out[step])
+    backend.finish()
+    return np.ascontiguousarray(out.reshape(int(steps), -1)[:, :count].T)
 
 
 def spectrum_slope(signals: np.ndarray, dt: float, f_lo: float, f_hi: float, bins_per_decade: int = 10):
