@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 # PoCL's compiled-kernel cache, inside the checkout so that CI's runs reuse it.
 export POCL_CACHE_DIR ?= $(CURDIR)/.cache/pocl
 
-.PHONY: demo test setup llvm oclgrind bench clean
+.PHONY: demo test setup llvm oclgrind keys golden clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,14 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# docs/keys.md is generated from the key declarations (tests/test_scene.py fails when it is stale).
+keys: $(BIN)/.installed
+	{ sed -n '1,/^| key /p' docs/keys.md | sed '$$d'; $(BIN)/clsway keys; } > docs/keys.md.new && mv docs/keys.md.new docs/keys.md
+
+# The golden data of tests/test_golden.py; commit a change to it only with the reason.
+golden: setup
+	$(BIN)/python tests/golden/make_golden.py
 
 clean:
 	rm -rf $(VENV) out .cache .pytest_cache

@@ -8,6 +8,7 @@ import resource
 import time
 
 import clsway
+import clsway.forest
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--trees", default="1,200")
@@ -23,8 +24,8 @@ for n in map(int, args.trees.split(",")):
     sim = clsway.Simulation(scene)
     total = time.perf_counter() - t
     rows.append({"trees": n, "seconds": round(total, 2), **sim.stats["build_seconds"],
-                 "leaf_vertices": sim.leaf_vertex_count, "branch_vertices": sim.branch_vertex_count,
-                 "voxel_particles": sim.particle_count,
+                 "leaf_vertices": sim.dims["leaf_vertices"], "branch_vertices": sim.dims["branch_vertices"],
+                 "voxel_particles": sim.dims["particles"],
                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024})
     del sim
     if not args.json:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU readiness (issue 6): on a machine with an NVIDIA GPU and no network, find the GPU's OpenCL
+# GPU readiness: on a machine with an NVIDIA GPU and no network, find the GPU's OpenCL
 # platform, run the test suite and the benchmark on it, and print one summary table.
 #
 #     bash bench/gpu.sh [--trees 1,10,50,200]

@@ -1,4 +1,4 @@
-"""Render cost on the default scene (issue 5).
+"""Render cost on the default scene.
 
     python bench/render.py [--cache out/forest_cache] [--frames 3] [--memory-frames 50] [--json]
 

@@ -14,14 +14,10 @@ from pathlib import Path
 import numpy as np
 
 import clsway
-from clsway.noise import noise_series, spectrum_slope
+from clsway.stages.noise import noise_series, spectrum_slope
 from clsway.trees.template import SPRING_STRUCTURAL
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def host(sim, buf, n, width=3):
-    return sim.rt.to_host(buf, (n, width), np.float32)
 
 
 def measure(fidelity: str, frames: int, sample_every: int = 5, gust: float = 0.0):
@@ -29,11 +25,11 @@ def measure(fidelity: str, frames: int, sample_every: int = 5, gust: float = 0.0
     scene.scene.fidelity = fidelity
     scene.noise.gust_amplitude = gust
     sim = clsway.Simulation(scene)
-    template = sim.forest.templates[sim.forest.tree_template[0]]
+    template = sim.build.forest.templates[sim.build.forest.tree_template[0]]
     rest = sim.topology.leaf_rest_positions.astype(np.float64)
     pairs = template.spring_pair[template.spring_kind == SPRING_STRUCTURAL]
     rest_len = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1)
-    head0, tail0 = host(sim, sim.bone_rest_head, sim.bones.count), host(sim, sim.bone_rest_tail, sim.bones.count)
+    head0, tail0 = sim.model.host("bone_rest_head"), sim.model.host("bone_rest_tail")
     len0 = np.linalg.norm(tail0 - head0, axis=1)
     petiole = np.flatnonzero(template.leaf_vertex_petiole == 1)
     leaf_of = template.leaf_vertex_leaf
@@ -59,9 +55,9 @@ def measure(fidelity: str, frames: int, sample_every: int = 5, gust: float = 0.0
             continue
         p = frame.leaf_positions.astype(np.float64)
         strains.append(np.abs(np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1) / rest_len - 1))
-        tip, head = host(sim, sim.tip_pos, sim.bones.count), host(sim, sim.bone_head, sim.bones.count)
+        tip, head = sim.state.host("tip_pos"), sim.state.host("bone_head")
         bone_change = max(bone_change, float(np.abs(np.linalg.norm(tip - head, axis=1) / len0 - 1).max()))
-        M = host(sim, sim.bone_matrix[1], sim.bones.count, 12).reshape(-1, 3, 4).astype(np.float64)
+        M = sim.state.host("bone_matrix").reshape(-1, 3, 4).astype(np.float64)
         target = np.einsum("nij,nj->ni", M[pet_bone][:, :, :3], rest[petiole]) + M[pet_bone][:, :, 3]
         gaps = max(gaps, float(np.linalg.norm(p[petiole] - target, axis=1).max()))
         sq += np.sum((p - rest) ** 2, axis=1)
@@ -76,7 +72,7 @@ def measure(fidelity: str, frames: int, sample_every: int = 5, gust: float = 0.0
         "petiole_gap_max_m": gaps,
         "rms_inner_m": rms_inner, "rms_outer_m": rms_outer, "inner_over_outer": rms_inner / rms_outer,
         "max_speed_lattice": max_speed["lattice"], "max_speed_leaves": max_speed["leaves"],
-        "seconds_per_frame": seconds, "leaf_substeps": sim.leaf_substeps,
+        "seconds_per_frame": seconds, "leaf_substeps": sim.params.leaf_substeps,
         "traces": np.array(traces), "rest_tips": rest[tips],
     }
 

@@ -1,4 +1,4 @@
-"""Large-sway measurements (issue 4).
+"""Large-sway measurements.
 
     python bench/wind.py corridor [--frames 300] [--plot out/wind_corridor.png] [--json]
     python bench/wind.py cost [--frames 24]          # forest.toml per frame, with and without wind
@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 
 import clsway
-from clsway.wind import WindField, plan_winds
+from clsway.backend import get_backend
+from clsway.stages import wind
+from clsway.stages.wind import plan_winds
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,8 +29,8 @@ def corridor(frames: int, plot: str | None):
     sim = clsway.Simulation(scene)
     rest, tree = sim.topology.leaf_rest_positions, sim.topology.leaf_vertex_tree
     per_tree = np.bincount(tree)
-    square = np.zeros(sim.forest.tree_count)
-    trunks = sim.forest.tree_transform[:, [3, 11]]
+    square = np.zeros(sim.dims["trees"])
+    trunks = sim.build.forest.tree_transform[:, [3, 11]]
     path = sim.wind_plan.paths[0]
     xyz = np.column_stack([trunks[:, 0], np.full(len(trunks), path.points[0, 1]), trunks[:, 1]])
     distance = np.linalg.norm(xyz - path.position(path.closest(xyz)), axis=1)
@@ -85,23 +87,24 @@ def cost(frames: int):
 
 def pool(frames: int):
     scene = clsway.load_scene(ROOT / "scenes" / "forest.toml")
-    rt = clsway.get_runtime()
+    backend = get_backend(None)
     dt = scene.dt
     spec = scene.wind[0]
     plan = plan_winds([spec], dt, scene.time.substeps, 0, np.array([[-20.0, 0, -15]]), np.array([[20.0, 14, 15]]),
                       np.array([0.12], np.float32))
-    field = WindField(rt, plan, [spec], 0, dt)
+    model, params, state = wind.standalone(backend, plan)
     started = time.perf_counter()
-    field.warm_up()
+    wind.warm_up(model, params, state, plan)
     counts = []
     for step in range(frames * scene.time.substeps):
-        field.emit_and_advance(step)
+        wind.emit(model, params, state, plan, step + plan.warmup_steps)
+        wind.advance(model, params, state, step + plan.warmup_steps)
         if step % scene.time.substeps == scene.time.substeps - 1 and (step // scene.time.substeps) % 50 == 49:
-            snap = field.snapshot()
+            snap = wind.snapshot(state, plan)
             counts.append({"frame": step // scene.time.substeps + 1,
                            "alive_per_stage": np.bincount(snap["stage"], minlength=len(spec.stages) + 1)[1:].tolist(),
                            "dropped": snap["dropped"], "orphaned": snap["orphaned"]})
-    rt.queue.finish()
+    backend.finish()
     seconds = time.perf_counter() - started
     return {"slots": plan.slot_count, "needed": plan.needed[0], "frames": frames, "warmup_steps": plan.warmup_steps,
             "ms_per_step_emit_advance": round(1000 * seconds / (frames * scene.time.substeps + plan.warmup_steps), 3),

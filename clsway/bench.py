@@ -79,7 +79,7 @@ def reference_comparison(sim: Simulation, steps: int = 3) -> tuple[dict[str, flo
 
 def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True, device=None, log=None) -> dict:
     """The benchmark as one dict: device, bandwidth, then per tree count the stage table."""
-    results = {"bandwidth_gb_s": None, "counts": []}
+    results = {"bandwidth_gb_s": None, "cache_bandwidth_gb_s": None, "counts": []}
     for i, count in enumerate(tree_counts):
         s = scene_with_trees(scene, count)
         t0 = time.perf_counter()
@@ -88,6 +88,8 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
         if results["bandwidth_gb_s"] is None:
             results["device"] = sim.backend.description
             results["bandwidth_gb_s"] = round(bandwidth(sim.backend), 2)
+            # the same copy on a buffer that stays in cache: the fastest this device moves bytes at all
+            results["cache_bandwidth_gb_s"] = round(bandwidth(sim.backend, megabytes=4, repeats=20), 2)
         bw = results["bandwidth_gb_s"] * 1e9
         sim.step()  # programs built, caches warm
         dev, sizes = stage_seconds(sim, steps)
@@ -116,7 +118,8 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
 
 
 def format_table(results: dict) -> str:
-    lines = [f"device: {results['device']}; streaming copy {results['bandwidth_gb_s']} GB/s (measured in this run)"]
+    lines = [f"device: {results['device']}; streaming copy {results['bandwidth_gb_s']} GB/s (256 MB; "
+             f"{results['cache_bandwidth_gb_s']} GB/s on 4 MB, in cache), measured in this run"]
     for entry in results["counts"]:
         lines.append("")
         lines.append(f"{entry['trees']} trees: {entry['particles']:,} voxel particles, {entry['leaf_vertices']:,} leaf "

@@ -44,9 +44,6 @@ class CameraPose:
     def world_to_ndc(self, width: int, height: int) -> np.ndarray:
         return self.projection(width, height) @ self.world_to_camera()
 
-    def to_pixels(self, points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-        return project(points, self.world_to_ndc(width, height), width, height)
-
 
 def project(points: np.ndarray, world_to_ndc: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """(n,2) pixel coordinates (x right, y down, pixel centres at .5) and (n,) in-front flags of

@@ -1,4 +1,4 @@
-"""[beyond] Render-time foliage: each simulated leaf is drawn as ``copies`` leaves, the leaf
+"""Render-time foliage: each simulated leaf is drawn as ``copies`` leaves, the leaf
 itself and copies turned about its petiole and spread around it, all carried by the simulated
 leaf's own frame every frame (so they flutter and sway with it). The paper's leaf count (2,884
 leaves of 12 cm on a 12 m tree) renders as a bare early-spring crown; a summer crown needs

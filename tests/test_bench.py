@@ -1,12 +1,13 @@
-"""`clsway bench` runs every stage on the device and in NumPy and reports consistent figures."""
+"""`clsway bench` runs every stage on the device and on the NumPy backend, from the same state,
+and reports figures that are consistent with each other and with the device."""
 import json
 
 import numpy as np
 from click.testing import CliRunner
 
-from clsway import ops
+from clsway.backend import NumpyBackend
 from clsway.cli import main
-from clsway.reference.bench import bench_copy
+from clsway.stages.bench import copy
 
 SCENE = """
 [time]
@@ -27,9 +28,13 @@ lifetime = 3.0
 
 def test_bench_copy_matches_reference(rt):
     a = np.random.default_rng(0).normal(size=(1000, 4)).astype(np.float32)
-    out = rt.empty(a.nbytes)
-    ops.bench_copy(rt, 1000, rt.to_device(a), out)
-    np.testing.assert_array_equal(rt.to_host(out, (1000, 4), np.float32), bench_copy(a))
+    out = []
+    for backend in (rt, NumpyBackend()):
+        dst = backend.zeros((1000, 4), np.float32)
+        copy(backend, 1000, backend.upload(a), dst)
+        out.append(backend.download(dst, (1000, 4), np.float32))
+    np.testing.assert_array_equal(out[0], a)
+    np.testing.assert_array_equal(out[1], a)
 
 
 def test_bench_reports_every_stage_side_by_side(tmp_path):
@@ -38,14 +43,29 @@ def test_bench_reports_every_stage_side_by_side(tmp_path):
     result = CliRunner().invoke(main, ["bench", str(path), "--trees", "1", "--steps", "2", "--json"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.output.strip().splitlines()[-1])
-    assert data["bandwidth_gb_s"] > 0.1
+    assert data["cache_bandwidth_gb_s"] >= data["bandwidth_gb_s"] > 0.1
     (entry,) = data["counts"]
     stages = {r["stage"]: r for r in entry["stages"]}
     assert set(stages) == {"noise_advance", "wind_emit_advance", "collide_bin", "collide_gather", "lattice_integrate",
                            "branches_drive", "branches_solve", "branches_skin", "leaves_drive", "leaves_integrate"}
+    fastest = data["cache_bandwidth_gb_s"] * 1e9
     for r in stages.values():
         assert r["ms_per_step"] > 0 and r["bytes_per_step"] > 0 and r["numpy_ms_per_step"] > 0
-        assert 0 < r["bandwidth_fraction"] < 5
+        # bytes a stage must move, at the rate it ran, cannot beat the device's fastest copy by
+        # much (a read-heavy kernel may be up to twice as fast as a copy): a byte count that
+        # overcounts would
+        assert r["bytes_per_step"] / (r["ms_per_step"] / 1000) < 2 * fastest, r
+        rate = r["bytes_per_step"] / (r["ms_per_step"] / 1000) / (data["bandwidth_gb_s"] * 1e9)
+        assert abs(r["bandwidth_fraction"] - rate) < 0.01 * rate + 0.002  # (ms are rounded to the microsecond)
     assert abs(sum(r["ms_per_step"] for r in stages.values()) - entry["ms_per_step"]) < 0.05 * entry["ms_per_step"] + 0.1
+    # the NumPy rows did the same work: one step of each from the same state gives the same state
+    agree = entry["numpy_agreement"]
+    assert agree["particle_pos"] < 1e-5 and agree["leaf_vertex_pos"] < 1e-4 and agree["tip_pos"] < 1e-3
+    assert agree["particle_force_big"] < 1e-3
+
+
+def test_bench_rejects_bad_counts(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SCENE)
     bad = CliRunner().invoke(main, ["bench", str(path), "--trees", "0"])
     assert bad.exit_code == 2 and "--trees" in bad.output

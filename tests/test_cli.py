@@ -33,7 +33,7 @@ def test_simulate_writes_a_cache_with_plain_progress(tmp_path):
 @pytest.mark.parametrize("text, frames, message", [
     ('[trees]\nheight = -1\n', None, "trees.height: must be > 0, got -1"),
     ('[treez]\n', None, "treez: unknown section (did you mean 'trees'?)"),
-    (TINY, "3-1", "--frames: frame range '3-1'"),
+    (TINY, "3-1", "'--frames': frame range '3-1'"),
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, text, frames, message):
     scene = tmp_path / "bad.toml"
@@ -77,3 +77,37 @@ def test_info_prints_what_the_scene_holds(tmp_path):
     bad.write_text("[forest]\ncount = -3\n")
     r = clsway("info", bad)
     assert r.returncode == 2 and "forest.count: must be >= 1, got -3" in r.stderr
+
+
+def test_a_lattice_too_large_exits_2_naming_the_key(tmp_path):
+    scene = tmp_path / "fine.toml"
+    scene.write_text('[trees]\npreset = "conifer"\n[lattice]\nvoxel_size = 0.004\n')
+    r = clsway("simulate", scene, "-o", tmp_path / "out")
+    assert r.returncode == 2 and "lattice.voxel_size" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_only_clsway_errors_become_exit_codes(tmp_path, monkeypatch):
+    """Any other exception is a bug: it keeps its traceback (here, one raised inside the job)."""
+    from click.testing import CliRunner
+
+    from clsway import jobs
+    from clsway.cli import main
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+
+    def bug(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+    monkeypatch.setattr(jobs, "simulate", bug)
+    result = CliRunner().invoke(main, ["simulate", str(scene), "-o", str(tmp_path / "out")])
+    assert isinstance(result.exception, ZeroDivisionError)
+    monkeypatch.setattr(jobs, "simulate", lambda *a, **k: (_ for _ in ()).throw(ValueError("also a bug")))
+    result = CliRunner().invoke(main, ["simulate", str(scene), "-o", str(tmp_path / "out")])
+    assert isinstance(result.exception, ValueError) and result.exit_code == 1
+
+
+def test_a_bad_output_pattern_exits_2(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    assert clsway("simulate", scene, "-o", tmp_path / "c", "--frames", "1", "--quiet").returncode == 0
+    r = clsway("render", scene, "--cache", tmp_path / "c", "-o", tmp_path / "no_hashes.exr", "--frames", "1")
+    assert r.returncode == 2 and "needs one run of #" in r.stderr and "Traceback" not in r.stderr

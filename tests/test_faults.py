@@ -1,4 +1,4 @@
-"""Faults a farm job meets (issue 7): each gives one clear message, a non-zero exit, and leaves
+"""Faults a farm job meets: each gives one clear message, a non-zero exit, and leaves
 earlier output intact."""
 import errno
 import json
@@ -92,8 +92,7 @@ def test_the_watchdog_keeps_every_good_frame(scene_file, tmp_path):
 
     def poisoned(self, index, voxels, seconds):
         if index == 3:
-            bad = np.full((self.leaf_vertex_count, 3), np.nan, np.float32)
-            self.rt.to_device_into(bad, self.leaf_pos[0])
+            self.state.write("leaf_vertex_pos", np.full((self.dims["leaf_vertices"], 3), np.nan, np.float32))
         return real(self, index, voxels, seconds)
     mp = pytest.MonkeyPatch()
     mp.setattr(sim_module.Simulation, "_frame", poisoned)

@@ -1,5 +1,5 @@
-"""Fuzzing the scene loader (issue 7): whatever a file holds, the user gets a SceneError naming
-what is wrong, never a traceback."""
+"""Fuzzing the scene loader: whatever a file holds, the user gets a SceneError naming what is
+wrong, never a traceback."""
 import copy
 import math
 import tomllib
@@ -53,11 +53,29 @@ def _leaves(d, path=()):
 LEAF_PATHS = list(_leaves(VALID))
 
 
+def dotted(path) -> str:
+    """("wind", 0, "stages", 1, "split_age") -> "wind[0].stages[1].split_age"."""
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
+    return out
+
+
+# Checks that involve two keys name the other one: a bad value may be reported there.
+RELATED = {
+    "time.fps": ("noise.f_max", "lattice.k_link"), "time.substeps": ("noise.f_max", "lattice.k_link"),
+    "lattice.k_tether": ("lattice.k_link",), "noise.f_min": ("noise.f_max",),
+    "lattice.voxel_size": ("wind[0].radius",), "forest.area": ("forest.count",), "forest.min_spacing": ("forest.count",),
+}
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.sampled_from(LEAF_PATHS), values)
 @example(("time", "fps"), 1e308)  # found by this test: fps x substeps overflowed to inf, dt to 0
 @example(("forest", "count"), 1e308)
 def test_one_bad_value_in_the_default_scene_is_named(path, value):
+    """The message names the key that holds the bad value (its full path, with indices), or the
+    other key of a check that involves two."""
     data = copy.deepcopy(VALID)
     node = data
     for k in path[:-1]:
@@ -66,8 +84,12 @@ def test_one_bad_value_in_the_default_scene_is_named(path, value):
     try:
         scene_from_dict(data)
     except SceneError as exc:
-        key = str(path[-1])
-        assert key in str(exc) or "wind" in str(exc) or "noise" in str(exc) or "lattice" in str(exc), str(exc)
+        key = dotted(path)
+        names = (key,) + RELATED.get(key, ()) + tuple(r.replace("[0]", f"[{path[1]}]") for r in RELATED.get(key, ()))
+        if key.startswith("wind[") and ".stages[" in key:  # split_age must stay below the parent's lifetime
+            stage = int(key.split(".stages[")[1].split("]")[0])
+            names += (f"{key.split('.stages[')[0]}.stages[{stage + 1}].split_age",)
+        assert any(n in str(exc) for n in names), (key, str(exc))
 
 
 @settings(max_examples=200, deadline=None)

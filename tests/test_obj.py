@@ -20,7 +20,8 @@ def test_round_trip_keeps_leaves_and_polygons(round_trip, conifer):
         assert c[k] == g[k], k
     # Same leaf grids, so the same springs (structural + shear + bend), found from the mesh alone.
     assert c["leaf_springs"] == g["leaf_springs"]
-    np.testing.assert_allclose(np.sort(imported.spring_rest), np.sort(conifer.spring_rest), rtol=1e-4, atol=2e-6)  # OBJ keeps 6 decimals
+    rest = lambda t: np.linalg.norm(t.leaf_vertex_rest[t.spring_pair[:, 0]] - t.leaf_vertex_rest[t.spring_pair[:, 1]], axis=1)
+    np.testing.assert_allclose(np.sort(rest(imported)), np.sort(rest(conifer)), rtol=1e-4, atol=2e-6)  # OBJ keeps 6 decimals
 
 
 def test_imported_skeleton_is_a_hierarchy_that_holds_the_mesh(round_trip):
@@ -42,9 +43,9 @@ def test_imported_leaves_have_petioles_and_weights(round_trip):
         w = t.leaf_vertex_weight[starts[leaf]:starts[leaf + 1]]
         pet = t.leaf_vertex_petiole[starts[leaf]:starts[leaf + 1]]
         assert w.max() == pytest.approx(1.0) and w.min() == pytest.approx(0.0) and pet.any()
-    # The petiole sits at the twig: its anchor is close.
+    # The petiole sits at its twig: close to the segment of the bone it is tied to.
     first_pet = np.array([starts[i] + np.argmax(t.leaf_vertex_weight[starts[i]:starts[i + 1]]) for i in range(t.leaf_count)])
-    assert np.median(np.linalg.norm(t.leaf_vertex_rest[first_pet] - t.leaf_anchor, axis=1)) < 0.15
+    assert np.median(_distance_to_bone(t, t.leaf_vertex_rest[first_pet], t.leaf_bone)) < 0.15
     build_lattice(t)  # registers every leaf vertex and tip
 
 
@@ -82,3 +83,10 @@ def test_group_names_work_like_materials(tmp_path):
     p.write_text(TRI + "g trunk\nf 1 2 3\ng Leaves_01\nf 4 5 6\n")
     t = load_obj(p)
     assert t.leaf_count == 1 and t.branch_polygon_count == 1
+
+
+def _distance_to_bone(t, points, bones):
+    head, tail = t.bone_head[bones].astype(np.float64), t.bone_tail[bones].astype(np.float64)
+    seg = tail - head
+    u = np.clip(np.einsum("nk,nk->n", points - head, seg) / np.maximum(np.einsum("nk,nk->n", seg, seg), 1e-30), 0, 1)
+    return np.linalg.norm(points - (head + seg * u[:, None]), axis=1)

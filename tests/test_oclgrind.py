@@ -1,4 +1,4 @@
-"""Every kernel under Oclgrind's memory checker (issue 7): an invalid access fails the build.
+"""Every kernel under Oclgrind's memory checker: an invalid access fails the test.
 `make setup` installs oclgrind where it can (root with apt-get); without it these are skipped."""
 import os
 import shutil

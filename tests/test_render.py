@@ -1,4 +1,4 @@
-"""Rendering (issue 5): EXRs read back by an independent reader with the channels, size and
+"""Rendering: EXRs read back by an independent reader with the channels, size and
 metadata promised; farm behaviour (atomic frames, --skip-existing, split ranges); camera and
 foliage geometry; previews."""
 import math
@@ -10,7 +10,7 @@ import pytest
 import clsway
 import clsway.render
 from clsway.render import frame_path, frame_seed, render_sequence
-from clsway.render.camera import CameraPose, pose_at
+from clsway.render.camera import CameraPose, pose_at, project
 from clsway.render.foliage import Foliage
 from clsway.scene import CameraKey, CameraSpec, RenderSpec, WindSpec, WindStageSpec
 
@@ -194,21 +194,21 @@ def test_camera_keys_interpolate_and_hold():
 
 def test_projection_puts_the_target_at_the_centre_and_keeps_the_fov():
     pose = CameraPose(np.array([3.0, 2, 10]), np.array([0.0, 1, 0]), 60.0)
-    xy, front = pose.to_pixels(np.array([[0.0, 1, 0]]), 200, 100)
+    xy, front = project(np.array([[0.0, 1, 0]]), pose.world_to_ndc(200, 100), 200, 100)
     assert front[0] and np.allclose(xy[0], [100, 50])
     # a point on the edge of the horizontal field of view lands on the image's edge
     f = (pose.target - pose.position) / np.linalg.norm(pose.target - pose.position)
     right = np.cross(f, [0, 1, 0])
     right /= np.linalg.norm(right)
     edge = pose.position + 10 * f + 10 * math.tan(math.radians(30)) * right
-    xy, _ = pose.to_pixels(edge[None], 200, 100)
+    xy, _ = project(edge[None], pose.world_to_ndc(200, 100), 200, 100)
     assert xy[0, 0] == pytest.approx(200, abs=1e-6) and xy[0, 1] == pytest.approx(50, abs=1e-6)
 
 
 def test_auto_camera_sees_the_whole_forest():
     pts = np.random.default_rng(0).uniform([-20, 0, -15], [20, 14, 15], (2000, 3))
     pose = pose_at(CameraSpec(), 1, pts, 16 / 9)
-    xy, front = pose.to_pixels(pts, 1600, 900)
+    xy, front = project(pts, pose.world_to_ndc(1600, 900), 1600, 900)
     assert front.all() and (xy[:, 0] >= 0).all() and (xy[:, 0] <= 1600).all()
     assert (xy[:, 1] >= 0).all() and (xy[:, 1] <= 900).all()
     assert xy[:, 0].max() - xy[:, 0].min() > 0.6 * 1600  # ... and fills the frame

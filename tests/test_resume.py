@@ -1,4 +1,4 @@
-"""Resume after kill -9 (issue 7): the rerun continues from the newest checkpoint and the cache
+"""Resume after kill -9: the rerun continues from the newest checkpoint and the cache
 ends bit-identical to an uninterrupted run on the same device."""
 import json
 import os
@@ -119,11 +119,35 @@ def test_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
     (ckpt,) = (out / "checkpoints").glob("state.*.npz")
     with np.load(ckpt) as z:
         arrays = {k: z[k] for k in z.files}
-    arrays["leaf_pos"] = arrays["leaf_pos"][:-1]  # as if written by another build
+    arrays["leaf_vertex_pos"] = arrays["leaf_vertex_pos"][:-1]  # as if written by another build
     np.savez(ckpt, **arrays)
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["frames"] = [1, 2, 3, 4]  # 5 and 6 missing: resume from the checkpoint at 4
     (out / "manifest.json").write_text(json.dumps(manifest))
     import pytest
-    with pytest.raises(clsway.CacheError, match=r"state\.\d{4}\.npz: checkpoint does not fit .*leaf_pos.*delete it"):
+    with pytest.raises(clsway.CacheError, match=r"state\.\d{4}\.npz: checkpoint does not fit .*leaf_vertex_pos.*delete it"):
         clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
+
+
+def test_a_checkpoint_of_another_version_is_not_resumed_from(tmp_path, monkeypatch):
+    """Written by another clsway (another checkpoint version): not ours to read; the run starts
+    over and gives the same frames."""
+    scene = clsway.load_scene(_scene_file(tmp_path))
+    out = tmp_path / "c"
+    clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
+    (ckpt,) = (out / "checkpoints").glob("state.*.npz")
+    with np.load(ckpt) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(arrays["meta"].tobytes().decode())
+    meta["version"] = 1
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    np.savez(ckpt, **arrays)
+    manifest = json.loads((out / "manifest.json").read_text())
+    before = clsway.open_cache(out).frame(6).leaf_positions
+    manifest["frames"] = [1, 2, 3, 4]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    restored = []
+    monkeypatch.setattr(clsway.Simulation, "restore", lambda self, a: restored.append(True))
+    clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
+    assert restored == []
+    assert np.array_equal(clsway.open_cache(out).frame(6).leaf_positions, before)

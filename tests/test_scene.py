@@ -75,12 +75,12 @@ def test_hash_depends_on_values_not_formatting(tmp_path):
     assert a.hash() == b.hash() != c.hash()
 
 
-def test_readme_documents_every_key():
-    readme = (ROOT / "README.md").read_text()
-    assert reference_markdown() in readme, "README's key table is stale: paste `clsway keys` into it"
+def test_docs_keys_documents_every_key():
+    keys = (ROOT / "docs" / "keys.md").read_text()
+    assert reference_markdown() in keys, "docs/keys.md is stale: run `make keys` (clsway keys > docs/keys.md)"
     for row in reference_markdown().splitlines()[2:]:
         key = re.match(r"\| `([^`]+)`", row)[1]
-        assert f"`{key}`" in readme
+        assert f"`{key}`" in keys
 
 
 def test_noise_band_must_fit_the_step(tmp_path):

@@ -10,7 +10,7 @@ from clsway import cache as cache_mod
 
 @pytest.fixture(scope="module")
 def small_scene():
-    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=4, frames="1-3"),
+    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=4, frames="1-3", preroll=0.1),
                         forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8),
                         trees=[clsway.TreeSpec(preset="conifer")]).validate()
 
@@ -21,7 +21,7 @@ def sim(small_scene):
 
 
 def test_topology_is_world_space_and_consistent(sim):
-    topo, forest = sim.topology, sim.forest
+    topo, forest = sim.topology, sim.build.forest
     assert topo.tree_count == 2
     assert topo.leaf_triangles.dtype == np.int32 and topo.leaf_triangles.max() < len(topo.leaf_rest_positions)
     assert topo.branch_triangles.max() < len(topo.branch_rest_positions)
@@ -39,7 +39,7 @@ def test_topology_is_world_space_and_consistent(sim):
 def test_stats_report_lattice_sizes(sim):
     lat = sim.stats["templates"][0]["lattice"]
     assert lat["particles"] > 1000 and len(lat["dims"]) == 3
-    assert sim.stats["voxel_particles"] == sim.particle_count > 0
+    assert sim.stats["voxel_particles"] == sim.dims["particles"] > 0
 
 
 def test_without_noise_the_forest_stays_at_rest(small_scene):
@@ -55,15 +55,15 @@ def test_without_noise_the_forest_stays_at_rest(small_scene):
         # follow them: tens of micrometres at most.
         np.testing.assert_allclose(f.leaf_positions, sim.topology.leaf_rest_positions, atol=5e-5)
         np.testing.assert_allclose(f.branch_positions, sim.topology.branch_rest_positions, atol=2e-5)
-        np.testing.assert_array_equal(f.voxel_positions, sim.rt.to_host(sim.particle_rest, (sim.particle_count, 3), np.float32))
-        assert f.voxel_positions.shape == (sim.particle_count, 3)
+        np.testing.assert_array_equal(f.voxel_positions, sim.model.host("particle_rest"))
+        assert f.voxel_positions.shape == (sim.dims["particles"], 3)
 
 
 def test_noise_moves_the_forest_and_voxels_on_request(sim):
     frame = list(sim.run([1, 2], voxels=True))[-1]
     moved = np.linalg.norm(frame.leaf_positions - sim.topology.leaf_rest_positions, axis=1)
     assert 1e-4 < np.sqrt((moved ** 2).mean()) < 0.2
-    assert frame.voxel_positions.shape == (sim.particle_count, 3)
+    assert frame.voxel_positions.shape == (sim.dims["particles"], 3)
     assert frame.stats["max_speed_leaves"] < 10
 
 

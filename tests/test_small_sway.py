@@ -1,4 +1,4 @@
-"""Small sway end to end on the default broadleaf: the invariants of SPEC §4-5."""
+"""Small sway end to end on the default broadleaf: the invariants of docs/method.md (small sway, leaves and bone tips)."""
 from pathlib import Path
 
 import numpy as np

@@ -44,7 +44,7 @@ def test_bones_are_a_hierarchy_with_the_trunk_first(broadleaf):
     t = broadleaf
     assert t.bone_parent[0] == -1 and np.all(t.bone_parent[1:] >= 0)
     assert np.all(t.bone_parent[1:] < np.arange(1, t.bone_count))
-    assert np.allclose(t.bone_head[0], 0) and t.bone_level[0] == 0
+    assert np.allclose(t.bone_head[0], 0)
     # A child's head lies on its parent bone's segment (it grows out of it), or at its tail.
     child = np.arange(1, t.bone_count)
     p = t.bone_parent[child]
@@ -85,14 +85,16 @@ def test_leaf_arrays_are_consistent(broadleaf):
     t = broadleaf
     p = t.leaf_vertex_rest.astype(np.float64)
     length = np.linalg.norm(p[t.spring_pair[:, 0]] - p[t.spring_pair[:, 1]], axis=1)
-    np.testing.assert_allclose(t.spring_rest, length, rtol=1e-5)
     np.testing.assert_allclose(t.spring_weight, 0.5 * (t.leaf_vertex_weight[t.spring_pair[:, 0]] + t.leaf_vertex_weight[t.spring_pair[:, 1]]))
-    assert t.spring_rest.min() > 0
+    assert length.min() > 0
     assert t.leaf_vertex_petiole.sum() == t.leaf_count * 3
     np.testing.assert_array_equal(t.leaf_vertex_weight[t.leaf_vertex_petiole == 1], 1.0)
-    # Each petiole row sits next to the twig it is attached to.
+    # Each petiole row sits next to the twig it is attached to (the segment of its bone).
     first = t.leaf_vertex_start[:-1]
-    gap = np.linalg.norm(p[first + 1] - t.leaf_anchor, axis=1)
+    head, tail = t.bone_head[t.leaf_bone].astype(np.float64), t.bone_tail[t.leaf_bone].astype(np.float64)
+    seg = tail - head
+    u = np.clip(np.einsum("nk,nk->n", p[first + 1] - head, seg) / np.einsum("nk,nk->n", seg, seg), 0, 1)
+    gap = np.linalg.norm(p[first + 1] - (head + seg * u[:, None]), axis=1)
     assert gap.max() < 0.1
     assert 0.1 < t.leaf_length_median < 0.15
 

@@ -12,19 +12,15 @@ from clsway.sim import Simulation
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def poison_after(monkeypatch, steps: int, buffer: str, value: float, element: int = 5):
+def poison_after(monkeypatch, steps: int, field: str, value: float, element: int = 5):
     original = Simulation.step
 
     def step(self):
         original(self)
         if self.step_count == steps:
-            pos = getattr(self, buffer)
-            target = pos[0] if isinstance(pos, list) else pos
-            n = {"leaf_pos": self.leaf_vertex_count, "particle_vel": self.particle_count}[buffer]
-            array = self.rt.to_host(target, (n, 3), np.float32)
+            array = self.state.host(field)
             array[element] = value
-            import pyopencl as cl
-            cl.enqueue_copy(self.rt.queue, target, array)
+            self.state.write(field, array)
 
     monkeypatch.setattr(Simulation, "step", step)
 
@@ -36,7 +32,7 @@ def scene():
 
 
 def test_nan_names_frame_stage_and_tree_and_keeps_earlier_frames(monkeypatch, scene, tmp_path):
-    poison_after(monkeypatch, 10, "leaf_pos", np.nan, element=-1)  # frame 3 (4 steps a frame), last tree
+    poison_after(monkeypatch, 10, "leaf_vertex_pos", np.nan, element=-1)  # frame 3 (4 steps a frame), last tree
     with pytest.raises(clsway.SimulationError, match=r"frame 3: stage 'leaves' produced NaN/inf in tree 1"):
         clsway.simulate(scene, tmp_path / "c", frames="1-5", progress=False)
     cache = clsway.open_cache(tmp_path / "c")
@@ -54,8 +50,8 @@ def test_inf_in_the_cli_exits_1_with_the_message(tmp_path):
     # A real blow-up: a leaf stiffness far past what the leaf substeps were sized for, forced by
     # patching the substep count down to one in a child process.
     script = (
-        "import clsway, clsway.sim as s\n"
-        "s.leaf_substeps = lambda *a: 1\n"
+        "import clsway, clsway.build as b\n"
+        "b.leaf_substeps = lambda *a: 1\n"
         "from clsway.cli import main\n"
         "main()\n")
     scene = tmp_path / "s.toml"
@@ -67,7 +63,8 @@ def test_inf_in_the_cli_exits_1_with_the_message(tmp_path):
 
 
 def test_a_scene_too_big_for_the_device_is_refused_before_allocating(monkeypatch):
-    from clsway.runtime import DeviceError, Runtime
+    from clsway.errors import DeviceError
+    from clsway.runtime import Runtime
     scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")]).validate()
     sim = clsway.Simulation(scene)
     need = sim.stats["device_memory_estimate"]["total"]

@@ -1,8 +1,8 @@
-"""Wind path geometry (SPEC §6.1-6.2): interpolation, arc length, kernel tables, eq. 6."""
+"""Wind path geometry (paper section 4.1, eq. 6): interpolation, arc length, kernel tables, eq. 6."""
 import numpy as np
 import pytest
 
-from clsway.wind import PathError, WindPath, collision_space
+from clsway.path import PathError, WindPath, collision_space
 
 
 def test_interpolates_its_control_points():
@@ -34,7 +34,7 @@ def test_centripetal_has_no_loop_where_uniform_would():
     x = path.position(np.linspace(0, path.length, 2000))[:, 0]
     assert np.all(np.diff(x) > -1e-6)  # it never runs backwards along x
     # ... where the uniform parametrisation (alpha 0) does: the test can tell them apart.
-    from clsway.wind import _catmull_rom_segment
+    from clsway.path import _catmull_rom_segment
     ext = np.concatenate([[2 * pts[0] - pts[1]], pts, [2 * pts[-1] - pts[-2]]])
     t = np.linspace(0, 1, 400)
     uniform = np.concatenate([_catmull_rom_segment(*ext[i:i + 4], t, 0.0)[:, 0] for i in range(3)])

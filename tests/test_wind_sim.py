@@ -48,8 +48,8 @@ def test_frames_hand_out_the_wind(windy_run, tmp_path):
     stage1 = f.wind_speed[f.wind_stage == 1]
     assert stage1.min() >= 6.0 - 1e-4 and stage1.max() <= 7.0 + 1e-4  # speed 6 + U(0, 1), no decay
     force = f.particle_wind_force
-    assert force.shape == (sim.particle_count,) and force.dtype == np.float32
-    tree = sim.particles.element_tree
+    assert force.shape == (sim.dims["particles"],) and force.dtype == np.float32
+    tree = sim.model.host("particle_tree")
     assert force[tree == 0].max() > 1.0 and force[tree == 1].max() == 0.0  # 14 m away: no hit
     assert f.stats["wind_hit_particles"] == np.count_nonzero(force)
     # through the cache, unchanged
@@ -63,7 +63,7 @@ def test_frames_hand_out_the_wind(windy_run, tmp_path):
     np.testing.assert_allclose(back.wind_positions, f.wind_positions, atol=0.02)
     np.testing.assert_allclose(back.wind_speed, f.wind_speed, rtol=1e-3)
     top = clsway.open_cache(tmp_path).topology
-    assert top.leaf_vertex_particle.max() < sim.particle_count
+    assert top.leaf_vertex_particle.max() < sim.dims["particles"]
 
 
 def test_coupling_zero_equals_no_wind_bit_for_bit():

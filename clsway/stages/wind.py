@@ -298,3 +298,22 @@ def snapshot(state, plan: WindPlan) -> dict:
     return {"positions": pos[alive], "stage": plan.slot_stage()[alive] + 1, "wind": plan.slot_wind()[alive],
             "speed": np.linalg.norm(vel[alive], axis=1).astype(np.float32),
             "dropped": int(unborn[:, 0].sum()), "orphaned": int(unborn[:, 1].sum())}
+
+
+def standalone(backend, plan: WindPlan, particles=None, tree_h=None):
+    """(model, params, state) of the winds alone, optionally with bare voxel particles
+    ``(pos (P,3), vel (P,3), tree (P,))`` of trees with voxel edges ``tree_h``: for tools and
+    tests that study the wind without trees."""
+    from ..model import Model, Params, State, dims
+    pos, vel, tree = particles if particles is not None else (np.zeros((0, 3), np.float32),) * 2 + (np.zeros(0, np.int32),)
+    tree_h = np.zeros(0, np.float32) if tree_h is None else np.asarray(tree_h, np.float32)
+    d = dims(trees=len(tree_h), particles=len(pos), **plan.dims())
+    host = plan.model_arrays()
+    host.update(tree_h=tree_h, particle_tree=np.asarray(tree, np.int32))
+    model = Model.allocate(backend, d, host)
+    state = State.allocate(backend, d, {"wind_birth": -np.ones(plan.slot_count, np.int32),
+                                        "particle_pos": np.asarray(pos, np.float32),
+                                        "particle_vel": np.asarray(vel, np.float32)})
+    params = Params(dt=plan.dt, seed=int(plan.seed) & 0xFFFFFFFF, cell_total=plan.cell_count,
+                    scan_block_size=plan.scan_block_size, path_count=len(plan.paths))
+    return model, params, state

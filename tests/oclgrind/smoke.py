@@ -57,8 +57,8 @@ def main() -> int:
         sim = clsway.Simulation(scene)
         for frame in sim.run([1, 2]):
             assert np.isfinite(frame.leaf_positions).all()
-        print(f"oclgrind smoke: {sim.particle_count} particles, {sim.leaf_vertex_count} leaf vertices, "
-              f"{len(frame.wind_positions)} wind particles, {frame.stats['wind_hit_particles']} hit; on {sim.rt.description}")
+        print(f"oclgrind smoke: {sim.dims['particles']} particles, {sim.dims['leaf_vertices']} leaf vertices, "
+              f"{len(frame.wind_positions)} wind particles, {frame.stats['wind_hit_particles']} hit; on {sim.backend.description}")
     return 0
 
 
