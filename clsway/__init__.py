@@ -6,6 +6,7 @@ clsway.scene`` pull in no device code: pyopencl loads with the first Simulation 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 
 __version__ = "0.1.0"
 
@@ -28,7 +29,9 @@ __all__ = sorted(_LAZY)
 
 def __getattr__(name: str):
     module = _LAZY.get(name)
-    if module is None:
+    if module is None:  # a submodule, e.g. clsway.cache: loaded on first use too
+        if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+            return importlib.import_module(f".{name}", __name__)
         raise AttributeError(f"module 'clsway' has no attribute {name!r}")
     value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value

@@ -92,6 +92,68 @@ def _vertex_wind(frame, topology):
     return force[topology.leaf_vertex_particle], force[topology.branch_vertex_particle]
 
 
+def _frames_to_render(cache: Cache, frames) -> list[int]:
+    frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else cache.frames)
+    cached = set(cache.frames)
+    missing = [f for f in frame_list if f not in cached]
+    if missing:
+        raise CacheError(f"{cache.dir}: frames {missing[:5]}{'...' if len(missing) > 5 else ''} are not in the cache "
+                         f"({len(cache.frames)} frames: {cache.frames[0] if cache.frames else '-'}"
+                         f"-{cache.frames[-1] if cache.frames else '-'})")
+    return frame_list
+
+
+def _checked_cache(scene: Scene, cache) -> Cache:
+    cache = cache if isinstance(cache, Cache) else open_cache(cache)
+    if cache.scene_hash != scene.hash():
+        raise CacheError(f"{cache.dir}: this cache was simulated from another scene (hash {cache.scene_hash}, "
+                         f"the scene's is {scene.hash()}); simulate it again or pass the scene it came from")
+    return cache
+
+
+@dataclass
+class _Job:
+    """One sequence's settings, resolved and checked before anything is built."""
+    scene: Scene
+    output: str
+    width: int
+    height: int
+    spp: int
+    aovs: list
+    half: bool
+    compression: str
+
+
+def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software: str, variant: str) -> dict:
+    """Render and write one frame; returns its timings."""
+    scene, spec = job.scene, job.scene.render
+    t0 = time.perf_counter()
+    frame = cache.frame(index)
+    pose = pose_at(scene.camera, index, points, job.width / job.height)
+    leaf_wind, branch_wind = _vertex_wind(frame, cache.topology)
+    forest.set_frame(frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose)
+    t1 = time.perf_counter()
+    seed = frame_seed(scene.scene.seed, index)
+    beauty = forest.beauty(job.spp, seed)
+    t2 = time.perf_counter()
+    aov = forest.aovs(spec.aov_spp, seed + 1) if job.aovs else None
+    tree = forest.aovs(1, seed + 2)["tree"] if "tree" in job.aovs else None
+    t3 = time.perf_counter()
+    channels = compose_channels(beauty, aov, tree, pose, job.aovs, job.half) if aov is not None else \
+        compose_channels(beauty, {"coverage": beauty[..., 3]}, None, pose, [], job.half)
+    attributes = {
+        "software": software, "clsway/frame": int(index), "clsway/spp": int(job.spp), "clsway/seed": int(seed),
+        "clsway/scene": scene.scene.name, "clsway/scene_hash": scene.hash(), "clsway/render_hash": scene.hash(render=True),
+        "clsway/fps": float(scene.time.fps), "clsway/fov": float(pose.fov), "clsway/variant": variant,
+        "worldToCamera": pose.world_to_camera().astype(np.float32),
+        "worldToNDC": pose.world_to_ndc(job.width, job.height).astype(np.float32),
+    }
+    write_exr(frame_path(job.output, index), channels, attributes, job.compression)
+    t4 = time.perf_counter()
+    return {"frame": index, "update": round(t1 - t0, 3), "beauty": round(t2 - t1, 3), "aov": round(t3 - t2, 3),
+            "write": round(t4 - t3, 3), "rss_mb": round(_rss_mb(), 1)}
+
+
 def render_sequence(scene, cache, output: str, frames=None, spp: int | None = None, resolution=None, aovs=None,
                     half: bool = True, compression: str = "zip", skip_existing: bool = False, progress: bool = True,
                     variant: str | None = None, log=None) -> RenderStats:
@@ -101,24 +163,14 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    cache = cache if isinstance(cache, Cache) else open_cache(cache)
-    scene_hash, render_hash = scene.hash(), scene.hash(render=True)
-    if cache.scene_hash != scene_hash:
-        raise CacheError(f"{cache.dir}: this cache was simulated from another scene (hash {cache.scene_hash}, "
-                         f"the scene's is {scene_hash}); simulate it again or pass the scene it came from")
-    frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else cache.frames)
-    cached = set(cache.frames)
-    missing = [f for f in frame_list if f not in cached]
-    if missing:
-        raise CacheError(f"{cache.dir}: frames {missing[:5]}{'...' if len(missing) > 5 else ''} are not in the cache "
-                         f"({len(cache.frames)} frames: {cache.frames[0] if cache.frames else '-'}"
-                         f"-{cache.frames[-1] if cache.frames else '-'})")
+    cache = _checked_cache(scene, cache)
+    frame_list = _frames_to_render(cache, frames)
     frame_path(output, 0)  # a bad pattern fails before anything is built
     spec = scene.render
     width, height = resolution or spec.resolution
-    spp = spp or spec.spp
-    aovs = list(spec.aovs if aovs is None else aovs)
-    if problem := check_aovs(tuple(aovs)):
+    job = _Job(scene, output, int(width), int(height), spp or spec.spp, list(spec.aovs if aovs is None else aovs),
+               half, compression)
+    if problem := check_aovs(tuple(job.aovs)):
         raise SceneError(f"--aovs: {problem}")
     if compression not in COMPRESSIONS:
         raise SceneError(f"--compression: {compression!r} is not one of {', '.join(COMPRESSIONS)}")
@@ -128,6 +180,27 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
         log(f"render: {len(frame_list) - len(todo)} of {len(frame_list)} frames already written, skipped")
     if not todo:
         return stats
+    from . import mitsuba_adapter as adapter
+    stats.variant, stats.variant_reason = adapter.choose_variant(variant)
+    log(f"render: Mitsuba variant {stats.variant} ({stats.variant_reason})")
+    started = time.perf_counter()
+    topology = cache.topology
+    foliage = Foliage(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed)
+    forest = adapter.MitsubaForest(topology, spec, job.width, job.height, stats.variant, foliage)
+    stats.triangles = forest.triangles
+    stats.build_seconds = round(time.perf_counter() - started, 3)
+    # the automatic camera only reads the forest's extent: its two corners stand for every vertex
+    rest = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
+    points = np.stack([rest.min(0), rest.max(0)])
+    software = f"clsway {__version__} ({adapter.versions()}, {stats.variant})"
+    bar = Progress(len(todo), enabled=progress)
+    try:
+        for index in todo:
+            stats.frames.append(_render_frame(job, forest, cache, index, points, software, stats.variant))
+            bar.update()
+    finally:
+        bar.close()
+    return stats
     from . import mitsuba_adapter as adapter
     stats.variant, stats.variant_reason = adapter.choose_variant(variant)
     log(f"render: Mitsuba variant {stats.variant} ({stats.variant_reason})")

@@ -51,5 +51,6 @@ def test_exr_matches_the_golden(made):
         np.testing.assert_allclose(got[c].astype(np.float32), want[c].astype(np.float32), atol=2e-3, err_msg=c)
     np.testing.assert_allclose(got["Z"], want["Z"], rtol=1e-4)
     np.testing.assert_array_equal(got["tree.id"], want["tree.id"])
-    assert header["clsway/scene_hash"] == want_header["clsway/scene_hash"]
+    for key in ("clsway/frame", "clsway/spp", "clsway/seed", "worldToNDC"):  # (the hashes name the OBJ's temporary path)
+        np.testing.assert_array_equal(header[key], want_header[key], err_msg=key)
     assert (want["A"] > 0).mean() > 0.02  # the trees are in the picture

@@ -153,6 +153,44 @@ MAX_CELLS = 1 << 25
 SWAY_MARGIN = 3.0  # m: voxel particles further than this from their rest box are simply not hit
 
 
+def _rings(spec, dt: float, substeps: int) -> list[tuple]:
+    """(stage, batch size, StageSpec, delay, life, batches) of one wind's stages, steps throughout."""
+    rings, delay, batch = [], 0, 0
+    for k, stage in enumerate(spec.stages):
+        if k:
+            delay += max(1, round(stage.split_age / dt))
+            batch *= stage.births
+        else:
+            batch = stage.births
+        life = max(1, round(stage.lifetime / dt))
+        # +1: batch b + batches is born in the step where batch b dies (births come first)
+        rings.append((k, batch, stage, delay, life, math.ceil(life / substeps) + 1))
+    return rings
+
+
+def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: float, origin: str, paper: bool):
+    """(lo, edge, dims) of wind w's collision space (eq. 6), cut into cells."""
+    # eq. 6: H_b is the tallest tree box whose footprint meets the x/z-widened space
+    x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0, literal=paper)
+    meets = ((tree_hi[:, 0] >= x_lo[0]) & (tree_lo[:, 0] <= x_hi[0]) &
+             (tree_hi[:, 2] >= x_lo[2]) & (tree_lo[:, 2] <= x_hi[2]))
+    tallest = float(np.max(tree_hi[meets, 1] - tree_lo[meets, 1])) if meets.any() else 0.0
+    s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest, literal=paper)
+    e = 1.001 * (spec.radius + r_tree)  # every hit within the 3x3x3 cells around a particle
+    if len(tree_lo):
+        # Cells only where a hit can happen: the space clipped to the trees' boxes (plus the
+        # reach and SWAY_MARGIN for particles displaced from rest). Nothing changes but the cost.
+        margin = e + SWAY_MARGIN
+        s_lo = np.maximum(s_lo, tree_lo.min(0) - margin)
+        s_hi = np.maximum(np.minimum(s_hi, tree_hi.max(0) + margin), s_lo)
+    n = np.maximum(np.ceil((s_hi - s_lo) / e), 1).astype(np.int64)
+    if int(np.prod(n)) > MAX_CELLS:
+        raise SceneError(f"{origin}: wind[{w}].radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
+                         f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
+                         "raise the radius or raise a (a narrower space)")
+    return s_lo, e, n
+
+
 def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.ndarray, tree_hi: np.ndarray,
                tree_h: np.ndarray, origin: str = "<python scene>", paper: bool = False, seed: int = 0) -> WindPlan:
     """Lay out the pool and the collision spaces of ``winds`` (``WindSpec`` list). tree_lo/hi:
@@ -162,16 +200,7 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
     offset, warmup = 0, 0
     for w, spec in enumerate(winds):
         paths.append(WindPath(np.asarray(spec.points, np.float64), spec.kind))
-        rings, delay, batch = [], 0, 0
-        for k, stage in enumerate(spec.stages):
-            if k:
-                delay += max(1, round(stage.split_age / dt))
-                batch *= stage.births
-            else:
-                batch = stage.births
-            life = max(1, round(stage.lifetime / dt))
-            # +1: batch b + batches is born in the step where batch b dies (births come first)
-            rings.append((k, batch, stage, delay, life, math.ceil(life / substeps) + 1))
+        rings = _rings(spec, dt, substeps)
         need = sum(b * n for _, b, _, _, _, n in rings)
         needed.append(need)
         if spec.start_frame is None:  # blowing long before: the pool is in steady state at the start
@@ -186,44 +215,23 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
                                     float(stage.decay), math.cos(math.radians(stage.cone)), follow=not (paper and k > 0)))
             offset += kept * batch
     tables = [p.table(TABLE_SPACING) for p in paths]
-    lo, hi, edge, dims, cells = [], [], [], [], [0]
     r_tree = 0.5 * float(np.max(tree_h)) if len(tree_h) else 0.0
-    for w, (spec, path) in enumerate(zip(winds, paths)):
-        # eq. 6: H_b is the tallest tree box whose footprint meets the x/z-widened space
-        x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0, literal=paper)
-        meets = ((tree_hi[:, 0] >= x_lo[0]) & (tree_lo[:, 0] <= x_hi[0]) &
-                 (tree_hi[:, 2] >= x_lo[2]) & (tree_lo[:, 2] <= x_hi[2]))
-        tallest = float(np.max(tree_hi[meets, 1] - tree_lo[meets, 1])) if meets.any() else 0.0
-        s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest, literal=paper)
-        e = 1.001 * (spec.radius + r_tree)  # every hit within the 3x3x3 cells around a particle
-        if len(tree_lo):
-            # Cells only where a hit can happen: the space clipped to the trees' boxes (plus the
-            # reach and SWAY_MARGIN for particles displaced from rest). Nothing changes but the cost.
-            margin = e + SWAY_MARGIN
-            s_lo = np.maximum(s_lo, tree_lo.min(0) - margin)
-            s_hi = np.maximum(np.minimum(s_hi, tree_hi.max(0) + margin), s_lo)
-        n = np.maximum(np.ceil((s_hi - s_lo) / e), 1).astype(np.int64)
-        if int(np.prod(n)) > MAX_CELLS:
-            where = f"wind[{w}]"
-            raise SceneError(f"{origin}: {where}.radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
-                             f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
-                             "raise the radius or raise a (a narrower space)")
-        lo.append(s_lo)
-        hi.append(s_lo + n * e)
-        edge.append(e)
-        dims.append(n)
-        cells.append(cells[-1] + int(np.prod(n)))
+    grids = [_collision_grid(w, spec, path, tree_lo, tree_hi, r_tree, origin, paper)
+             for w, (spec, path) in enumerate(zip(winds, paths))]
+    dims = [n for _, _, n in grids]
     first = [0 if start is None else max(warmup + int(start), 0) for start in starts]
     f32, i32 = np.float32, np.int32
     return WindPlan(
-        winds=list(winds), seed=int(seed), dt=float(dt), paths=paths, segments=segments, first_step=first, warmup_steps=warmup, substeps=substeps, slot_count=offset, needed=needed,
+        winds=list(winds), seed=int(seed), dt=float(dt), paths=paths, segments=segments, first_step=first,
+        warmup_steps=warmup, substeps=substeps, slot_count=offset, needed=needed,
         path_start=np.array([0] + list(np.cumsum([len(t[0]) for t in tables])), i32),
         path_spacing=np.array([t[2] for t in tables], f32),
         path_pos=np.concatenate([t[0] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
         path_tangent=np.concatenate([t[1] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
-        space_lo=np.array(lo, f32).reshape(-1, 3), space_hi=np.array(hi, f32).reshape(-1, 3),
-        space_edge=np.array(edge, f32), space_dims=np.array(dims, i32).reshape(-1, 3),
-        space_cell_start=np.array(cells, i32),
+        space_lo=np.array([g[0] for g in grids], f32).reshape(-1, 3),
+        space_hi=np.array([lo + n * e for lo, e, n in grids], f32).reshape(-1, 3),
+        space_edge=np.array([g[1] for g in grids], f32), space_dims=np.array(dims, i32).reshape(-1, 3),
+        space_cell_start=np.array([0] + list(np.cumsum([int(np.prod(n)) for n in dims])), i32),
         space_block_dims=(((np.array(dims, np.int64).reshape(-1, 3) - 1) >> BLOCK_SHIFT) + 1).astype(i32),
         space_block_start=np.array([0] + list(np.cumsum([int(np.prod(((np.array(n) - 1) >> BLOCK_SHIFT) + 1)) for n in dims])), i32),
         radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))

@@ -42,8 +42,8 @@ def pocl():
     return None
 
 
-def make(folder: Path) -> tuple[dict, Path]:
-    """Simulate and render into ``folder``; returns (frame arrays, EXR path)."""
+def make(folder: Path) -> tuple[dict, Path, str]:
+    """Simulate and render into ``folder``; returns (frame arrays, EXR path, Mitsuba variant)."""
     import clsway
     from clsway.render import render_sequence
     from smoke import tiny_obj
