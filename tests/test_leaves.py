@@ -16,10 +16,30 @@ from conftest import RUNTIMES
 from sim_helpers import IDENTITY, leaf_strain, petiole_gap, small_sim
 
 
-def test_paper_gives_no_force_at_R_zero_and_improved_clamps():
+@pytest.mark.parametrize("device", RUNTIMES, ids=[r.description for r in RUNTIMES])
+def test_paper_gives_no_force_at_R_zero_and_improved_clamps(device):
+    """A leaf whose every vertex sits on its voxel particle (R = 0): the paper's F = a/R is 0
+    there, the improved fidelity clamps R at r_min h (F = a / r_min, 4 a at 0.25); a vertex at
+    R = h/2 gets 2 a either way. On the kernel, and in the reference's helper."""
     assert drive_gain(np.array([0.0]), 0.1, 0.0)[0] == 0.0
     assert drive_gain(np.array([0.0]), 0.1, 0.25)[0] == pytest.approx(4.0)
-    assert drive_gain(np.array([0.05]), 0.1, 0.25)[0] == pytest.approx(2.0)
+    for fidelity, want_zero in (("paper", 0.0), ("improved", 4.0)):
+        sim = small_sim(fidelity, device=device)
+        m = sim.model
+        h = float(m.host("tree_h")[0] / m.host("tree_scale")[0])  # the template's voxel edge (R is stored unscaled)
+        R = m.host("template_leaf_vertex_R")
+        start = m.host("template_leaf_vertex_start")
+        R[start[0]:start[1]] = 0.0                 # leaf 0: every vertex on its particle
+        R[start[1]:start[2]] = 0.5 * h             # leaf 1: every vertex half a voxel away
+        m.write("template_leaf_vertex_R", R)
+        accel = np.zeros((sim.dims["particles"], 3), np.float32)
+        particles = m.host("template_leaf_vertex_particle")[start[0]:start[2]]
+        accel[particles] = [0.0, 1.0, 0.0]
+        sim.state.write("particle_accel", accel)
+        leaves.drive(m, sim.params, sim.state)
+        drive = sim.state.host("leaf_drive")
+        assert drive[0, 1] == pytest.approx(want_zero, rel=1e-6), fidelity
+        assert drive[1, 1] == pytest.approx(2.0, rel=1e-6), fidelity
 
 
 @pytest.mark.parametrize("device", RUNTIMES, ids=[r.description for r in RUNTIMES])

@@ -5,20 +5,23 @@ import numpy as np
 import pytest
 
 import clsway
+from conftest import RUNTIMES
 from sim_helpers import leaf_strain, petiole_gap
 
 
-@pytest.fixture(scope="module", params=["improved", "paper"])
+@pytest.fixture(scope="module", params=[(r, f) for r in RUNTIMES for f in ("improved", "paper")],
+                ids=[f"{r.description}-{f}" for r in RUNTIMES for f in ("improved", "paper")])
 def run(request):
+    device, fidelity = request.param
     scene = clsway.load_scene(Path(__file__).resolve().parent.parent / "scenes" / "single_tree.toml")
-    scene.scene.fidelity = request.param
+    scene.scene.fidelity = fidelity
     scene.time.preroll = 0.5
-    sim = clsway.Simulation(scene)
+    sim = clsway.Simulation(scene, device=device)
     frames, gaps = [], []
     for f in sim.run(range(1, 49), voxels=True):
         frames.append(f)
         gaps.append(float(petiole_gap(sim).max()))
-    return request.param, sim, frames, np.array(gaps)
+    return fidelity, sim, frames, np.array(gaps)
 
 
 def test_leaves_stay_on_their_twigs_and_keep_their_shape(run):
@@ -37,10 +40,11 @@ def test_leaves_stay_on_their_twigs_and_keep_their_shape(run):
     assert np.sqrt((d ** 2).mean()) > 5e-4  # it sways
 
 
-@pytest.mark.parametrize("run", ["improved"], indirect=True)  # paper leaves drift off: no calm to measure
 def test_inner_crown_is_calmer_than_outer(run):
     """Paper §3.2: Pf_m keeps inner particles, and so inner leaves, near rest."""
     fidelity, sim, frames, _ = run
+    if fidelity == "paper":
+        pytest.skip("paper leaves drift off their twigs: no calm to measure")
     t = sim.build.forest.templates[sim.build.forest.tree_template[0]]
     rest = sim.topology.leaf_rest_positions.astype(np.float64)
     leaf = sim.topology.leaf_vertex_leaf
@@ -79,7 +83,7 @@ def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
                          noise=clsway.NoiseSpec(gust_amplitude=2.0), wind=[wind]).validate()
 
     def frames():
-        sim = clsway.Simulation(scene)
+        sim = clsway.Simulation(scene, device=RUNTIMES[0])
         out = [(f.leaf_positions.copy(), f.branch_positions.copy(), f.particle_wind_force.copy()) for f in sim.run([1, 2, 3])]
         assert out[-1][2].any()  # the wind reaches the tree
         return out

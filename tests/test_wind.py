@@ -243,12 +243,22 @@ def test_cells_cover_only_where_trees_are():
     assert np.all(narrow.space_lo[0] <= [90 - 3, 0 - 3, -5 - 3]) and np.all(narrow.space_hi[0] >= [100 + 3, 15 + 3, 5 + 3])
 
 
-def test_cone_directions_stay_within_the_cone():
+def test_births_stay_within_their_cone(rt):
+    """Every stage-1 direction (stored in the path's frame) on the device is a unit vector within
+    its stage's cone about the tangent, and fills it (the reference's cone_local agrees)."""
+    spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)], stages=[WindStageSpec(births=400, cone=10.0, lifetime=2.0)])
+    field = Rig(rt, [spec])
+    field.warm_up()
+    alive = field.state.host("wind_birth") >= 0
+    d = field.state.host("wind_dir")[alive]
     cos_cone = math.cos(math.radians(10))
+    assert len(d) > 10000
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1, atol=1e-6)
+    assert d[:, 2].min() >= cos_cone - 1e-6 and d[:, 2].min() < cos_cone + 0.002  # within, and up to the rim
     rng = np.random.default_rng(0)
     for a, b in rng.integers(0, 2**32, (200, 2), dtype=np.uint64):
-        d = ref_wind.cone_local(int(a), int(b), cos_cone)
-        assert abs(np.linalg.norm(d) - 1) < 1e-6 and d[2] >= cos_cone - 1e-6
+        r = ref_wind.cone_local(np.array([a]), np.array([b]), cos_cone)[0]
+        assert abs(np.linalg.norm(r) - 1) < 1e-6 and r[2] >= cos_cone - 1e-6
 
 
 def test_paper_fidelity_lets_later_stages_fly_straight(rt):
