@@ -112,13 +112,18 @@ def _scene_file(tmp_path):
     return path
 
 
-def test_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
+def _six_frames_and_a_checkpoint(tmp_path):
+    """(scene, cache folder, checkpoint path, its arrays) after simulating frames 1-6."""
     scene = clsway.load_scene(_scene_file(tmp_path))
     out = tmp_path / "c"
     clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
     (ckpt,) = (out / "checkpoints").glob("state.*.npz")
     with np.load(ckpt) as z:
-        arrays = {k: z[k] for k in z.files}
+        return scene, out, ckpt, {k: z[k] for k in z.files}
+
+
+def test_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
+    scene, out, ckpt, arrays = _six_frames_and_a_checkpoint(tmp_path)
     arrays["leaf_vertex_pos"] = arrays["leaf_vertex_pos"][:-1]  # as if written by another build
     np.savez(ckpt, **arrays)
     manifest = json.loads((out / "manifest.json").read_text())
@@ -132,12 +137,7 @@ def test_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
 def test_a_checkpoint_of_another_version_is_not_resumed_from(tmp_path, monkeypatch):
     """Written by another clsway (another checkpoint version): not ours to read; the run starts
     over and gives the same frames."""
-    scene = clsway.load_scene(_scene_file(tmp_path))
-    out = tmp_path / "c"
-    clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
-    (ckpt,) = (out / "checkpoints").glob("state.*.npz")
-    with np.load(ckpt) as z:
-        arrays = {k: z[k] for k in z.files}
+    scene, out, ckpt, arrays = _six_frames_and_a_checkpoint(tmp_path)
     meta = json.loads(arrays["meta"].tobytes().decode())
     meta["version"] = 1
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)

@@ -86,7 +86,7 @@ def test_constants_reach_the_kernels_as_defines():
 def test_a_kernel_without_the_defines_does_not_build(rt):
     """common.h refuses to compile without them: a kernel cannot silently use another value."""
     import pyopencl as cl
-    source = f'#include "common.h"\n__kernel void k(const int count) {{}}\n'
+    source = '#include "common.h"\n__kernel void k(const int count) {}\n'
     with pytest.raises(cl.RuntimeError, match="clsway.constants"):
         cl.Program(rt.context, source).build(options=["-cl-std=CL1.2", "-I", str(kernel_dir())])
 

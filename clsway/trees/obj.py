@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from .template import SPRING_BEND, SPRING_SHEAR, SPRING_STRUCTURAL, TreeTemplate, concat
+from .template import SPRING_BEND, SPRING_SHEAR, SPRING_STRUCTURAL, TreeTemplate
 
 
 class ObjError(SceneError):
