@@ -43,6 +43,7 @@ def scene_with_trees(scene: Scene, trees: int) -> Scene:
     s.forest.positions = ()
     s.forest.area = (max(scene.forest.area[0] * scale, 1.0), max(scene.forest.area[1] * scale, 1.0))
     s.time.preroll = 0.0
+    s.time.settle = 0.0  # the steps are timed, not the start (its cost is in the build's stats)
     return s.validate()
 
 

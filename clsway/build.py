@@ -73,7 +73,7 @@ class Build:
         self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
         self.leaves = _entity(f, [t.leaf_count for t in tpl])
         self.leaf_vertices = _entity(f, [len(t.leaf_vertex_rest) for t in tpl])
-        self.gust_on = scene.noise.gust_amplitude > 0
+        self.gust_on = scene.noise.gust_amplitude > 0 and not self.paper  # gusts are ours: off in paper mode
         self.gust_grids = [gust_grid(la, scene.noise.gust_size) for la in lat] if self.gust_on else None
         self.gust_nodes = _entity(f, [g[2] for g in self.gust_grids] if self.gust_on else [0] * len(tpl))
         self.tree_scale = f.tree_scale.astype(np.float32)
@@ -165,6 +165,7 @@ class Build:
         d["template_spring_start"] = _concat_csr([s[0] for s in self.springs])
         d["template_spring_other"] = _cat([s[1] for s in self.springs], np.int32)
         d["template_spring_weight"] = _cat([s[2] for s in self.springs], np.float32)
+        d["template_spring_limited"] = _cat([s[3] for s in self.springs], np.uint8)
         if self.wind_plan is not None:
             d.update(self.wind_plan.model_arrays())
         return d

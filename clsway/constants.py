@@ -16,6 +16,9 @@ STATE_RANK = 4
 NEIGHBOR_COUNT = 26
 GUST_CORNERS = 8
 SKIN_BONES = 4
+# The leaf strain limiter stops once no edge is beyond its limit by more than this fraction of
+# its rest length.
+LIMIT_TOLERANCE = 0.001
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
 # wind births. Different keys keep the streams apart for the same seed.
 NOISE_KEY = 0x6E6F6973   # "nois"
@@ -25,7 +28,7 @@ WIND_KEY = 0x77696E64    # "wind"
 
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int",
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
-                 "WIND_KEY": "uint"}
+                 "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float"}
 
 
 def _literal(value, ctype: str) -> str:

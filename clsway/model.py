@@ -100,6 +100,7 @@ class Model(Arrays):
     template_spring_start = Field(("template_leaf_vertices+1",), i32, "", "springs of each vertex (each spring seen from both ends)", "leaves")
     template_spring_other = Field(("template_springs",), i32, "", "template-local vertex at the spring's other end", "leaves")
     template_spring_weight = Field(("template_springs",), f32, "", "weight w: k = k0 (k_tip + (k_petiole - k_tip) w)", "leaves")
+    template_spring_limited = Field(("template_springs",), u8, "", "1 for the springs the strain limiter holds (structural, shear)", "leaves")
     leaf_vertex_rest = Field(("leaf_vertices", 3), f32, "m", "world rest positions", "leaves")
     # wind: paths, pool segments, collision spaces (zero-sized without wind)
     segment_path = Field(("segments",), i32, "", "wind of each pool segment (one per wind and stage)", "wind")
@@ -190,7 +191,12 @@ class Params:
     leaf_d_petiole: float = param(f32, "", "relative damping at the petiole row")
     leaf_d_tip: float = param(f32, "", "relative damping at the tip row")
     leaf_tie: float = param(f32, "", "petiole tie in units of the petiole springs (improved only)")
+    leaf_strain_limit: float = param(f32, "", "largest relative stretch of a triangle edge (improved only; 0: off)")
+    leaf_petiole_slack: float = param(f32, "m", "largest petiole-to-twig gap (improved only; < 0: off)", -1.0)
+    leaf_limit_iterations: int = param(i32, "", "Gauss-Seidel passes of the strain limiter")
     leaf_substeps: int = param(int, "", "leaf substeps per step (host only)", 1)
+    settle_iterations: int = param(int, "", "equilibrium iterations before the first step (host only; improved only)")
+    settle_steps: int = param(int, "steps", "steps simulated before step 0, unseen (host only; improved only)")
     cell_total: int = param(i32, "cells", "collision cells over all winds")
     scan_block_size: int = param(i32, "cells", "cells per scan block")
     path_count: int = param(i32, "", "winds")
@@ -210,8 +216,13 @@ class Params:
         return cls(dt=s.dt, seed=int(s.scene.seed) & 0xFFFFFFFF,
                    lattice_k_link=s.lattice.k_link, lattice_k_tether=improved(s.lattice.k_tether),
                    lattice_damping=s.lattice.damping, noise_amplitude=s.noise.amplitude,
-                   gust_amplitude=s.noise.gust_amplitude, drive_r_min=improved(s.leaves.r_min),
+                   gust_amplitude=improved(s.noise.gust_amplitude), drive_r_min=improved(s.leaves.r_min),
                    bone_damping=s.bones.damping, bone_return_rate=improved(s.bones.return_rate),
                    bone_keep_length=0 if paper else 1, leaf_k0=s.leaves.stiffness, leaf_k_petiole=s.leaves.k_petiole,
                    leaf_k_tip=s.leaves.k_tip, leaf_d0=s.leaves.damping, leaf_d_petiole=s.leaves.d_petiole,
-                   leaf_d_tip=s.leaves.d_tip, leaf_tie=improved(s.leaves.tie), **derived)
+                   leaf_d_tip=s.leaves.d_tip, leaf_tie=improved(s.leaves.tie),
+                   leaf_strain_limit=improved(s.leaves.strain_limit),
+                   leaf_petiole_slack=-1.0 if paper else s.leaves.petiole_slack,
+                   leaf_limit_iterations=s.leaves.limit_iterations,
+                   settle_iterations=0 if paper else s.lattice.settle_iterations,
+                   settle_steps=0 if paper else max(0, round((s.time.settle - s.time.preroll) / s.dt)), **derived)

@@ -102,6 +102,7 @@ class TimeSpec:
     substeps: int = key(4, "", "Simulation steps per frame.", at_least_up_to(1, 1000))
     frames: str = key("1-48", "frame range", "Default frames to simulate (`A`, `A-B`, `A-BxS`, comma lists).", frame_range)
     preroll: float = key(1.0, "s", "Simulated before the first frame (from frame 0), so that frame 1 is already swaying.", non_negative_up_to(3600.0))
+    settle: float = key(1.0, "s", "Improved fidelity: the least time the trees move before frame 1. The simulation starts in equilibrium with the forcing of the moment (voxel particles, bones and leaves; see `lattice.settle_iterations`), then moves this long before frame 1; when `preroll` is shorter, the rest is simulated before it, unseen. 0: from the equilibrium straight into the preroll.", non_negative_up_to(60.0))
 
 
 @dataclass
@@ -139,6 +140,7 @@ class LatticeSpec:
     k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
     k_tether: float = key(10.0, "1/s^2", "Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Improved fidelity only (`paper`: 0).", non_negative)
     damping: float = key(1.5, "1/s", "Velocity damping of the voxel particles.", non_negative)
+    settle_iterations: int = key(60, "", "Improved fidelity: iterations that bring the voxel particles to equilibrium with the forcing of the moment before the first step (heavy-ball relaxation; each costs about one lattice step). 0: start at rest.", at_least_up_to(0, 10000))
 
 
 @dataclass
@@ -151,6 +153,9 @@ class LeafSpec:
     d_tip: float = key(0.01, "", "Relative damper coefficient at the tip row.", non_negative_up_to(100.0))
     r_min: float = key(0.25, "voxel edges", "F = a_vp / R with R clamped below at r_min (the paper tears leaves at small R). Improved fidelity only (`paper`: F = 0 at R = 0).", positive)
     tie: float = key(2.0, "", "Petiole-to-twig tie stiffness, in units of the petiole springs' (the stiffest spring). Improved fidelity only (`paper`: no tie).", positive_up_to(100.0))
+    strain_limit: float = key(0.03, "", "Largest stretch or compression of a leaf triangle edge, relative to its rest length, after every leaf substep (a position-based limiter; bending and twisting stay free). Improved fidelity only; 0: off.", in_range(0.0, 1.0))
+    limit_iterations: int = key(32, "", "Most Gauss-Seidel passes of the strain limiter per leaf and substep; it stops as soon as a pass finds every edge within the limit (most leaves: one pass).", at_least_up_to(1, 256))
+    petiole_slack: float = key(0.0, "m", "Largest distance of a petiole-row vertex from where its twig carries it, after every leaf substep (0: the petiole row moves with its twig; a slack s lets the petiole row stretch by up to 2 s over its edge length). Improved fidelity only.", non_negative_up_to(1.0))
 
 
 @dataclass
@@ -163,7 +168,7 @@ class BoneSpec:
 class NoiseSpec:
     beta: float = key(2.5, "", "Exponent of the 1/f^β noise driving every voxel particle (paper: 2.5).", in_range(0.0, 4.0))
     amplitude: float = key(4.0, "m/s^2", "Standard deviation of the noise force per unit mass, per axis (4: leaves move ~1.5 cm RMS).", non_negative)
-    gust_amplitude: float = key(0.0, "m/s^2", "Standard deviation of a second, spatially correlated noise force: 1/f^β signals on a coarse grid per tree, interpolated to the particles, so that whole branches sway together (0: none, the paper's independent noise only).", non_negative)
+    gust_amplitude: float = key(0.0, "m/s^2", "Standard deviation of a second, spatially correlated noise force: 1/f^β signals on a coarse grid per tree, interpolated to the particles, so that whole branches sway together (0: none, the paper's independent noise only). Improved fidelity only.", non_negative)
     gust_size: float = key(2.0, "m", "Spacing of the gust grid: the distance over which gust noise is correlated.", positive)
     f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
     f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the step rate fps x substeps, 19.2 Hz at the defaults; at most the Nyquist frequency).", positive)
@@ -200,12 +205,12 @@ class WindSpec:
                     choices=("catmull-rom", "linear"))
     speed: float = key(6.0, "m/s", "Speed v0 of a stage-1 particle at birth (paper: 0.25 scene units a frame).", positive_up_to(500.0))
     speed_jitter: float = key(1.0, "m/s", "Random addition to the birth speed, uniform in [0, this].", non_negative_up_to(500.0))
-    width: float = key(1.0, "m", "Diameter of the disc, across the path's start, over which stage-1 particles are born (0: the paper's point source).", non_negative)
+    width: float = key(1.0, "m", "Diameter of the disc, across the path's start, over which stage-1 particles are born (0: the paper's point source). Improved fidelity only.", non_negative)
     radius: float = key(0.4, "m", "Wind particle radius: it hits a voxel particle (radius half a voxel edge) when their centres are closer than the sum of the radii.", positive)
     coupling: float = key(0.05, "1/s", "Coupling c of eq. 5 (docs/method.md): a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
     a: float = key(2.0, "", "Eq. 6: the collision space widens the path's x and z extent by extent / a on each side.", positive)
     b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
-    gust: float = key(0.0, "", "Gusts: the birth speed of stage 1 varies in time by this fraction (RMS) of `speed`, a smooth random signal (power falling as 1/f^2 around `gust_period`), so that trees sway about their lean; 0: the paper's steady wind.", in_range(0.0, 0.9))
+    gust: float = key(0.0, "", "Gusts: the birth speed of stage 1 varies in time by this fraction (RMS) of `speed`, a smooth random signal (power falling as 1/f^2 around `gust_period`), so that trees sway about their lean; 0: the paper's steady wind. Improved fidelity only.", in_range(0.0, 0.9))
     gust_period: float = key(4.0, "s", "Typical period of the gusts.", positive_up_to(600.0))
     start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
     capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least_up_to(0, 1 << 30))

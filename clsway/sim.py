@@ -126,16 +126,41 @@ class Simulation:
         self.stage_seconds[stage] = self.stage_seconds.get(stage, 0.0) + now - self._mark_time
         self._mark_time = now
 
-    def _start(self) -> None:
-        """Before the first step: the wind has been blowing (its particles fill the paths)."""
-        if self.wind_plan is not None:
-            wind.warm_up(self.model, self.params, self.state, self.wind_plan)
+    def start(self) -> None:
+        """Before the first step: the wind has been blowing (its particles fill the paths); in
+        improved fidelity the trees start in equilibrium with the forcing of the moment and move
+        ``time.settle`` seconds before frame 1 (unseen steps before step 0 where the preroll is
+        shorter). Timed in ``stats["build_seconds"]["settle"]``."""
+        started = time.perf_counter()
         self._started = True
+        m, p, s, plan = self.model, self.params, self.state, self.wind_plan
+        if plan is not None:
+            wind.warm_up(m, p, s, plan, plan.warmup_steps - p.settle_steps)
+        if p.settle_iterations:
+            self._settle()
+        self.step_count = -p.settle_steps
+        for _ in range(p.settle_steps):
+            self.step()
+        self.stats["build_seconds"]["settle"] = round(time.perf_counter() - started, 3)
+
+    def _settle(self) -> None:
+        """Voxel particles in equilibrium with the noise, gusts and wind of the moment, then bones
+        and leaves where their particles carry them, all at rest."""
+        m, p, s = self.model, self.params, self.state
+        noise.current(m, p, s)
+        if self.build.gust_on:
+            noise.current(m, p, s, bank="gust")
+        if self.wind_plan is not None:
+            collide.bin_wind(m, p, s)
+            collide.gather(m, p, s)
+        lattice.relax(m, p, s, p.settle_iterations)
+        branches.place(m, p, s)
+        leaves.carry(m, p, s)
 
     def step(self) -> None:
         """One simulation step (docs/method.md, "One step")."""
         if not self._started:
-            self._start()
+            self.start()
         m, p, s, plan = self.model, self.params, self.state, self.wind_plan
         if self.stage_seconds is not None:
             self.backend.finish()

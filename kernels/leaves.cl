@@ -21,6 +21,7 @@
  *   template_spring_start            (Nt+1,)  int32    springs of each vertex, into the arrays below
  *   template_spring_other            (Et,)    int32    template-local vertex at the other end
  *   template_spring_weight           (Et,)    float32  weight w: k = k0 (k_tip + (k_petiole - k_tip) w), D likewise
+ *   template_spring_limited          (Et,)    uint8    1 for the springs the limiter holds (structural, shear)
  *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
  *   particle_accel                   (P,3)    float32  a_vp this step (m/s^2)
  *   bone_matrix_prev, bone_matrix    (B,12)   float32  SSD transforms at the start and end of the step
@@ -30,11 +31,13 @@
  *   leaf_driver                      (L,)     int32    out (drive) / in (integrate): forest index of the driver vertex, -1 none
  *   leaf_drive                       (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
  *   leaf_vertex_pos, leaf_vertex_vel (N,3)    float32  state before the substep (m, m/s)
- *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it
+ *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (leaves_limit: in/out, in place)
  * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_dt (s, one substep);
  *          leaf_alpha (how far through the step the substep ends, for the tie's moving target);
  *          dt (s, the simulation step); leaf_k0 (1/s^2), leaf_d0 (1/s) and the relative weights
- *          leaf_k_petiole, leaf_k_tip, leaf_d_petiole, leaf_d_tip; leaf_tie (0: no petiole tie).
+ *          leaf_k_petiole, leaf_k_tip, leaf_d_petiole, leaf_d_tip; leaf_tie (0: no petiole tie);
+ *          leaves_limit: leaf_strain_limit (relative, 0: off), leaf_petiole_slack (m, < 0: off),
+ *          leaf_limit_iterations.
  */
 #include "common.h"
 
@@ -142,4 +145,123 @@ __kernel void leaves_integrate(const int count,
     const float3 v_new = v + leaf_dt * f;
     vstore3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
     vstore3(v_new, i, leaf_vertex_vel_next);
+}
+
+/* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row
+ * brought within leaf_petiole_slack of where its twig carries it (< 0: off), then
+ * up to leaf_limit_iterations Gauss-Seidel passes that bring every limited spring (structural
+ * and shear: the triangle edges) back within leaf_strain_limit of its rest length (0: off),
+ * stopping after a pass that found none beyond it by more than LIMIT_TOLERANCE of its length. Petiole
+ * vertices do not move in the passes (their inverse mass is 0). Each move dx also changes the
+ * vertex's velocity by dx / leaf_dt (position-based dynamics), so no energy of the stretch is
+ * kept. Springs are visited from their lower end, in CSR order, vertices forwards in even passes
+ * and backwards in odd ones: deterministic. */
+__kernel void leaves_limit(const int count,
+                           const float leaf_dt,
+                           const float leaf_alpha,
+                           const float leaf_strain_limit,
+                           const float leaf_petiole_slack,
+                           const int leaf_limit_iterations,
+                           __global const int *leaf_tree,
+                           __global const int *tree_leaf_start,
+                           __global const int *tree_template_leaf_start,
+                           __global const int *template_leaf_vertex_start,
+                           __global const int *tree_leaf_vertex_start,
+                           __global const int *tree_template_leaf_vertex_start,
+                           __global const uchar *template_leaf_vertex_petiole,
+                           __global const int *template_leaf_bone,
+                           __global const int *tree_bone_start,
+                           __global const int *template_spring_start,
+                           __global const int *template_spring_other,
+                           __global const uchar *template_spring_limited,
+                           __global const float *bone_matrix_prev,
+                           __global const float *bone_matrix,
+                           __global const float *leaf_vertex_rest,
+                           __global float *leaf_vertex_pos,
+                           __global float *leaf_vertex_vel)
+{
+    const int l = get_global_id(0);
+    if (l >= count) return;
+    const int tree = leaf_tree[l];
+    const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
+    const int tbase = tree_template_leaf_vertex_start[tree];  /* template index of the tree's vertex 0 */
+    const int vbase = tree_leaf_vertex_start[tree];           /* forest index of it */
+    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const float inv_dt = 1.0f / leaf_dt;
+    if (leaf_petiole_slack >= 0.0f) {
+        const int bone = tree_bone_start[tree] + template_leaf_bone[tl];
+        for (int t = a; t < b; ++t) {
+            if (!template_leaf_vertex_petiole[t]) continue;
+            const int i = vbase + (t - tbase);
+            const float3 rest = vload3(i, leaf_vertex_rest);
+            const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest);
+            const float3 after = affine_apply(bone_matrix + 12 * bone, rest);
+            const float3 target = before + leaf_alpha * (after - before);
+            const float3 x = vload3(i, leaf_vertex_pos);
+            const float3 d = x - target;
+            const float dl = length(d);
+            if (dl <= leaf_petiole_slack) continue;
+            const float3 moved = target + (leaf_petiole_slack / dl) * d;
+            vstore3(vload3(i, leaf_vertex_vel) + (moved - x) * inv_dt, i, leaf_vertex_vel);
+            vstore3(moved, i, leaf_vertex_pos);
+        }
+    }
+    if (leaf_strain_limit <= 0.0f) return;
+    for (int pass = 0; pass < leaf_limit_iterations; ++pass) {
+        int violated = 0;  /* constraints beyond the limit by more than LIMIT_TOLERANCE of their length */
+        /* alternate sweeps (symmetric Gauss-Seidel): the error does not pile up at one end */
+        for (int k = 0; k < b - a; ++k) {
+            const int t = (pass & 1) ? b - 1 - k : a + k;
+            const int li = t - tbase;
+            const int i = vbase + li;
+            const float wi = template_leaf_vertex_petiole[t] ? 0.0f : 1.0f;
+            for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
+                const int lj = template_spring_other[e];
+                if (!template_spring_limited[e] || lj <= li) continue;
+                const int j = vbase + lj;
+                const float wj = template_leaf_vertex_petiole[tbase + lj] ? 0.0f : 1.0f;
+                if (wi + wj == 0.0f) continue;
+                const float rest = length(vload3(i, leaf_vertex_rest) - vload3(j, leaf_vertex_rest));
+                const float3 xi = vload3(i, leaf_vertex_pos), xj = vload3(j, leaf_vertex_pos);
+                const float3 d = xi - xj;
+                const float len = length(d);
+                if (len <= 0.0f) continue;
+                const float hi = rest * (1.0f + leaf_strain_limit), lo = rest * (1.0f - leaf_strain_limit);
+                const float excess = len > hi ? len - hi : (len < lo ? len - lo : 0.0f);
+                if (excess == 0.0f) continue;
+                violated += fabs(excess) > LIMIT_TOLERANCE * rest;
+                const float3 corr = (excess / (len * (wi + wj))) * d;
+                vstore3(xi - wi * corr, i, leaf_vertex_pos);
+                vstore3(xj + wj * corr, j, leaf_vertex_pos);
+                vstore3(vload3(i, leaf_vertex_vel) - (wi * inv_dt) * corr, i, leaf_vertex_vel);
+                vstore3(vload3(j, leaf_vertex_vel) + (wj * inv_dt) * corr, j, leaf_vertex_vel);
+            }
+        }
+        if (!violated) break;  /* most leaves: after one pass; a folded leaf takes more */
+    }
+}
+
+/* Every leaf vertex where its twig's bone carries its rest position, at rest: the leaves' start
+ * in equilibrium with their twigs (the settle before the first step, improved fidelity). */
+__kernel void leaves_carry(const int count,
+                           __global const int *leaf_vertex_tree,
+                           __global const int *tree_leaf_vertex_start,
+                           __global const int *tree_template_leaf_vertex_start,
+                           __global const int *tree_template_leaf_start,
+                           __global const int *tree_bone_start,
+                           __global const int *template_leaf_vertex_leaf,
+                           __global const int *template_leaf_bone,
+                           __global const float *bone_matrix,
+                           __global const float *leaf_vertex_rest,
+                           __global float *leaf_vertex_pos,
+                           __global float *leaf_vertex_vel)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int tree = leaf_vertex_tree[i];
+    const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
+    const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
+    vstore3(affine_apply(bone_matrix + 12 * bone, vload3(i, leaf_vertex_rest)), i, leaf_vertex_pos);
+    vstore3((float3)(0.0f), i, leaf_vertex_vel);
 }

@@ -121,3 +121,16 @@ __kernel void noise_advance(const int count,
         noise_value[(size_t)i * 3 + axis] = x;
     }
 }
+
+/* The bank's current value without a step: the filter's last output (its state's last tap), so
+ * that the lattice can be settled against the forcing of the moment before the first step. */
+__kernel void noise_current(const int count,
+                            const int noise_sections,
+                            __global const float *noise_state,
+                            __global float *noise_value)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    for (int axis = 0; axis < 3; ++axis)
+        noise_value[(size_t)i * 3 + axis] = noise_state[((size_t)i * 3 + axis) * (noise_sections + 1) + noise_sections];
+}

@@ -12,6 +12,7 @@ from clsway.stages.bench import copy
 SCENE = """
 [time]
 preroll = 0.0
+settle = 0.0
 [trees]
 preset = "conifer"
 [forest]

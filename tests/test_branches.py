@@ -108,6 +108,7 @@ def test_bones_bend_with_a_bent_box_and_come_back_with_it(device):
     scene = small_scene("improved")
     scene.noise.amplitude = 0.0
     sim = clsway.Simulation(scene, device=device)
+    sim.start()  # (the settle before the first step would bring the box to equilibrium: bend it after)
     rest_p = sim.model.host("particle_rest")
     y = rest_p[:, 1]
     bend = np.zeros_like(rest_p)

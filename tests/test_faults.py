@@ -16,6 +16,7 @@ name = "faults"
 seed = 2
 [time]
 preroll = 0.05
+settle = 0.0
 frames = "1-3"
 [trees]
 preset = "conifer"

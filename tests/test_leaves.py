@@ -1,19 +1,18 @@
-"""Leaves: the driver (paper section 2.3, steps 1-2), the weighted mass-spring model and the
-petiole tie (step 3). (Kernels against their references: tests/test_stages.py.)
-
-Petiole gap and leaf strain are pinned at what this version measures (regressions, with 25%
-headroom for other devices); the fidelity work tightens them towards its targets."""
+"""Leaves: the driver (paper section 2.3, steps 1-2), the weighted mass-spring model, the petiole
+tie (step 3), and in improved fidelity the strain limiter and the petiole clamp. (Kernels against
+their references: tests/test_stages.py.)"""
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import clsway
+from clsway import measure
 from clsway.reference.branches import drive_gain
 from clsway.stages import leaves
 from clsway.stages.leaves import leaf_substeps
 from conftest import RUNTIMES
-from sim_helpers import IDENTITY, leaf_strain, petiole_gap, small_sim
+from sim_helpers import IDENTITY, small_sim
 
 
 @pytest.mark.parametrize("device", RUNTIMES, ids=[r.description for r in RUNTIMES])
@@ -52,29 +51,28 @@ def test_rest_is_an_equilibrium_of_the_springs(device):
     assert np.abs(sim.state.host("leaf_vertex_pos") - rest).max() == 0
 
 
-# k_petiole, k_tip, d_petiole, d_tip -> measured over 24 frames at noise amplitude 8 (conifer, PoCL):
-# petiole gap max (m), structural strain p99 max. The maxima come in the first frames (the
-# start-up jolt), the same over 48 frames.
-CORNERS = {(1, 0.01, 1, 0.01): (0.0115, 1.711), (1, 1, 1, 1): (0.0180, 0.139), (0.01, 0.01, 0.01, 0.01): (0.0929, 9.539),
-           (0.01, 1, 0.01, 1): (0.0735, 1.297), (1, 0.01, 0.01, 1): (0.0141, 0.483), (0.01, 1, 1, 0.01): (0.0288, 0.556)}
+CORNERS = [(1, 0.01, 1, 0.01), (1, 1, 1, 1), (0.01, 0.01, 0.01, 0.01), (0.01, 1, 0.01, 1), (1, 0.01, 0.01, 1),
+           (0.01, 1, 1, 0.01)]
 
 
-@pytest.mark.parametrize("corner", list(CORNERS), ids=[str(c) for c in CORNERS])
-def test_the_papers_whole_spring_range_is_stable_and_pinned(corner):
-    """Every corner of k, D in [0.01, 1]: 1 s of strong noise, no NaN (every frame yielded), and
-    the petiole gap and leaf strain no worse than measured."""
+@pytest.mark.parametrize("corner", CORNERS, ids=[str(c) for c in CORNERS])
+def test_the_papers_whole_spring_range_keeps_leaves_whole_and_on(corner):
+    """Every corner of k, D in [0.01, 1]: 1 s of strong noise (twice the default), no NaN (every
+    frame yielded), and in every frame the leaves keep their shape (triangle edge strain p99 at
+    most 5%, max at most 20%) and stay on their twigs (petiole gap at most 2 mm), while they move.
+    (Before the limiter, at these corners: p99 0.14-9.5, petiole gaps 1.2-9.3 cm.)"""
     k_petiole, k_tip, d_petiole, d_tip = corner
     scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(frames="1-24"),
                          leaves=clsway.LeafSpec(k_petiole=k_petiole, k_tip=k_tip, d_petiole=d_petiole, d_tip=d_tip),
                          noise=clsway.NoiseSpec(amplitude=8.0)).validate()
     s = clsway.Simulation(scene)
-    gap, strain = 0.0, 0.0
+    edges = measure.triangle_edges(s.topology)
     for f in s.run(range(1, 25)):
-        gap = max(gap, float(petiole_gap(s).max()))
-        strain = max(strain, float(np.percentile(leaf_strain(s, f.leaf_positions), 99)))
-    want_gap, want_strain = CORNERS[corner]
-    assert gap < 1.25 * want_gap and strain < 1.25 * want_strain, (gap, strain)
-    assert gap > 0.5 * want_gap  # the measure is live: the tie holds, it does not freeze the leaves
+        strain = measure.edge_strain(s.topology, f.leaf_positions, edges)
+        assert np.percentile(strain, 99) <= 0.05 and strain.max() <= 0.2, (f.index, np.percentile(strain, 99), strain.max())
+        assert measure.petiole_gap(s).max() <= 0.002, f.index
+    moved = np.linalg.norm(f.leaf_positions - s.topology.leaf_rest_positions, axis=1)
+    assert np.sqrt((moved ** 2).mean()) > 1e-3
 
 
 def test_substeps_follow_the_stiffest_spring(conifer):
@@ -86,17 +84,17 @@ def test_substeps_follow_the_stiffest_spring(conifer):
 
 @pytest.mark.parametrize("device", RUNTIMES, ids=[r.description for r in RUNTIMES])
 def test_petiole_tie_follows_the_twig(device):
-    """Move every bone by 2 cm in one step: in improved fidelity the petiole rows follow (the
-    floppy tips slosh on, underdamped as the paper's D range makes them); in the paper's, nothing
-    ties them."""
+    """Move every bone by 2 cm in one step: with the spring tie alone (the limiter's clamp off)
+    the petiole rows follow (the floppy tips slosh on, underdamped as the paper's D range makes
+    them); in the paper's model nothing ties them."""
     for fidelity in ("improved", "paper"):
-        sim = small_sim(fidelity, device=device)
+        sim = small_sim(fidelity, device=device, strain_limit=0.0)
         s, B = sim.state, sim.dims["bones"]
         rest = sim.model.host("leaf_vertex_rest")
         shifted = np.tile(IDENTITY, (B, 1))
         shifted[:, 3] += 0.02
         s.write("leaf_driver", -np.ones(sim.dims["leaves"], np.int32))  # no drive: the tie alone
-        params = replace(sim.params, leaf_substeps=1, dt=0.005)
+        params = replace(sim.params, leaf_substeps=1, dt=0.005, leaf_petiole_slack=-1.0)
         for k in range(80):
             s.write("bone_matrix", shifted)
             s.write("bone_matrix", np.tile(IDENTITY, (B, 1)) if k == 0 else shifted, back=True)
@@ -109,8 +107,8 @@ def test_petiole_tie_follows_the_twig(device):
             assert np.abs(s.host("leaf_vertex_pos") - rest).max() < 1e-5
 
 
-# the paper's own model (no tie, F = 0 at R = 0): leaves leave their twigs, as it reports (gaps
-# measured after 24 frames: 0.40, 0.52, 0.44 m; the tie keeps them under 0.1 m)
+# the paper's own model (no tie, no limiter, F = 0 at R = 0): leaves leave their twigs, as it
+# reports (gaps measured after 24 frames: 0.40, 0.52, 0.44 m)
 PAPER = {(1, 0.01, 1, 0.01): 0.2, (0.01, 0.01, 0.01, 0.01): 0.2, (0.01, 1, 0.01, 1): 0.2}
 
 
@@ -125,4 +123,4 @@ def test_paper_fidelity_has_no_blow_up_and_leaves_leave_their_twigs(corner):
     s = clsway.Simulation(scene)
     speeds = [f.stats["max_speed_leaves"] for f in s.run(range(1, 25))]
     assert max(speeds) < 0.5 * clsway.Simulation.SPEED_LIMIT
-    assert petiole_gap(s).max() > PAPER[corner]
+    assert measure.petiole_gap(s).max() > PAPER[corner]

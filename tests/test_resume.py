@@ -19,6 +19,7 @@ name = "resume"
 seed = 9
 [time]
 preroll = 0.1
+settle = 0.0
 frames = "1-40"
 [trees]
 preset = "conifer"

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import clsway
+from clsway import measure
 from conftest import RUNTIMES
-from sim_helpers import leaf_strain, petiole_gap
 
 
 @pytest.fixture(scope="module", params=[(r, f) for r in RUNTIMES for f in ("improved", "paper")],
@@ -20,22 +20,23 @@ def run(request):
     frames, gaps = [], []
     for f in sim.run(range(1, 49), voxels=True):
         frames.append(f)
-        gaps.append(float(petiole_gap(sim).max()))
+        gaps.append(float(measure.petiole_gap(sim).max()))
     return fidelity, sim, frames, np.array(gaps)
 
 
 def test_leaves_stay_on_their_twigs_and_keep_their_shape(run):
-    """Pinned at what this version measures on single_tree.toml (48 frames after 0.5 s of
-    preroll), with 25% headroom for other devices. Improved: petiole gap 8.1 mm at most (at frame
-    1, the start-up jolt; 1.7 mm by frame 48), structural strain p99 0.53 at most (frame 1),
-    median over frames 0.26. Paper: no tie, and leaves drift off their twigs (73 cm by frame 48)."""
+    """single_tree.toml, 48 frames after 0.5 s of preroll. Improved: in every frame triangle edge
+    strain p99 at most 5% and max at most 20%, petiole gap at most 2 mm (measured before the
+    limiter: p99 0.53 at frame 1, gap 8.1 mm). Paper: no tie, no limiter: leaves drift off their
+    twigs (73 cm by frame 48) and stretch (p99 0.55)."""
     fidelity, sim, frames, gaps = run
-    strain = np.array([np.percentile(leaf_strain(sim, f.leaf_positions), 99) for f in frames])
+    edges = measure.triangle_edges(sim.topology)
+    strain = [measure.edge_strain(sim.topology, f.leaf_positions, edges) for f in frames]
+    p99, worst = np.array([np.percentile(x, 99) for x in strain]), np.array([x.max() for x in strain])
     if fidelity == "improved":
-        assert gaps.max() < 1.25 * 0.0081 and strain.max() < 1.25 * 0.525, (gaps.max(), strain.max())
-        assert np.median(strain) < 1.25 * 0.259 and gaps[-1] < 1.25 * 0.0017
+        assert p99.max() <= 0.05 and worst.max() <= 0.2 and gaps.max() <= 0.002, (p99.max(), worst.max(), gaps.max())
     else:
-        assert gaps[-1] > 0.3, gaps[-1]
+        assert gaps[-1] > 0.3 and p99.max() > 0.2, (gaps[-1], p99.max())
     d = np.linalg.norm(frames[-1].leaf_positions - sim.topology.leaf_rest_positions, axis=1)
     assert np.sqrt((d ** 2).mean()) > 5e-4  # it sways
 
@@ -79,7 +80,7 @@ def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
     order, which the fixed-point gather makes irrelevant)."""
     wind = clsway.WindSpec(points=[(-10, 5, 0), (10, 5, 0)],
                            stages=[clsway.WindStageSpec(births=80, lifetime=3.0), clsway.WindStageSpec(births=2, split_age=0.2, lifetime=1.0)])
-    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0),
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0),
                          noise=clsway.NoiseSpec(gust_amplitude=2.0), wind=[wind]).validate()
 
     def frames():

@@ -3,6 +3,8 @@ function, from the same seeded state, on both; then a whole step. Tolerances are
 field: float32 kernels against float64 references (lattice, branches, leaves) differ by a few
 ulps of the largest intermediate; integer, fixed-point and bit-exact float paths must agree to
 the bit."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -148,7 +150,7 @@ def test_leaves_drive_matches(sim, paper_sim, fidelity):
     s = sim if fidelity == "improved" else paper_sim
     perturb(s.state, {"particle_accel": 1.0}, seed=6)
     device, reference = on_both(s, leaves.drive)
-    assert_fields_close(device, reference, {"leaf_driver": 0, "leaf_drive": 1e-4})
+    assert_fields_close(device, reference, {"leaf_driver": 0, "leaf_drive": (1e-4, 1e-6)})  # float32 of forces up to 1e3
     driver = device.host("leaf_driver")
     assert np.all(s.topology.leaf_vertex_leaf[driver] == np.arange(len(driver)))  # one driver per leaf, its own
 
@@ -159,8 +161,24 @@ def test_leaves_integrate_matches(sim, paper_sim, fidelity):
     positions to 2e-5 m, over the step's leaf substeps."""
     s = sim if fidelity == "improved" else paper_sim
     perturb(s.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=7)
-    device, reference = on_both(s, leaves.integrate)
+    springs_only = lambda m, p, st: leaves.integrate(m, replace(p, leaf_strain_limit=0.0, leaf_petiole_slack=-1.0), st)
+    device, reference = on_both(s, springs_only)
     assert_fields_close(device, reference, {"leaf_vertex_pos": 2e-5, "leaf_vertex_vel": 2e-3})
+
+
+def test_leaves_integrate_with_the_limiter_matches(sim):
+    """The substeps with the limiter after each (see test_leaves_limit_matches for the tolerance)."""
+    perturb(sim.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=7)
+    device, reference = on_both(sim, leaves.integrate)
+    assert_mostly_close(device.host("leaf_vertex_pos"), reference.host("leaf_vertex_pos"), 1e-4, 2e-3)
+
+
+def assert_mostly_close(got, want, atol, worst, share=1e-3):
+    """The limiter's projections and its early exit are thresholds on lengths: where the float32
+    length falls on one side and the float64 one on the other, that leaf's vertices move a little
+    differently. All but ``share`` of the vertices within ``atol``, every one within ``worst``."""
+    err = np.abs(got.astype(np.float64) - want).max(axis=1)
+    assert np.mean(err > atol) <= share and err.max() < worst, (np.mean(err > atol), err.max())
 
 
 def test_a_whole_step_matches(sim):
@@ -172,7 +190,24 @@ def test_a_whole_step_matches(sim):
         sim.step()
         reference.step()
     assert_fields_close(sim.state, reference.state, {"particle_pos": 1e-4, "tip_pos": 1e-3, "branch_vertex_pos": 1e-3,
-                                                    "leaf_vertex_pos": 1e-3, "wind_pos": 1e-4, "wind_birth": 0})
+                                                    "wind_pos": 1e-4, "wind_birth": 0})
+    assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 1e-2)
     got, want = sim.state.host("particle_force_big"), reference.state.host("particle_force_big")
     # a hit is a threshold on a distance: positions that differ by ulps may flip a few
     assert np.mean(np.abs(got - want).max(axis=1) < 1e-3) > 0.99
+
+
+def test_leaves_limit_matches(sim):
+    """Leaves stretched and squashed by seeded noise (edge strain p99 10: needles of a few mm
+    moved by 1 cm), twigs moved: the limiter's Gauss-Seidel passes in the kernel's order, float32
+    against float64 (thresholds: see assert_mostly_close). One call (up to 32 passes) takes p99
+    from 10 to about 0.05, the median to the limit: crumpled at random, some leaves need more."""
+    perturb(sim.state, {"leaf_vertex_pos": 0.01, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=9)
+    dt = sim.params.dt / sim.params.leaf_substeps
+    from clsway import measure
+    before = measure.edge_strain(sim.topology, sim.state.host("leaf_vertex_pos"))
+    device, reference = on_both(sim, leaves.limit, dt, 0.5)
+    assert_mostly_close(device.host("leaf_vertex_pos"), reference.host("leaf_vertex_pos"), 1e-4, 2e-2)
+    assert_mostly_close(device.host("leaf_vertex_vel") * dt, reference.host("leaf_vertex_vel") * dt, 1e-4, 2e-2)
+    after = measure.edge_strain(sim.topology, device.host("leaf_vertex_pos"))
+    assert np.percentile(before, 99) > 5 and np.percentile(after, 99) < 0.1 and np.median(after) < 0.031

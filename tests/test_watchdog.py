@@ -27,7 +27,7 @@ def poison_after(monkeypatch, steps: int, field: str, value: float, element: int
 
 @pytest.fixture
 def scene():
-    return clsway.Scene(scene=clsway.SceneInfo(name="wd"), trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0),
+    return clsway.Scene(scene=clsway.SceneInfo(name="wd"), trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0),
                         forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8)).validate()
 
 
@@ -48,14 +48,15 @@ def test_runaway_speed_is_stopped(monkeypatch, scene, tmp_path):
 
 def test_inf_in_the_cli_exits_1_with_the_message(tmp_path):
     # A real blow-up: a leaf stiffness far past what the leaf substeps were sized for, forced by
-    # patching the substep count down to one in a child process.
+    # patching the substep count down to one in a child process (the strain limiter off: it would
+    # hold the leaves together).
     script = (
         "import clsway, clsway.build as b\n"
         "b.leaf_substeps = lambda *a: 1\n"
         "from clsway.cli import main\n"
         "main()\n")
     scene = tmp_path / "s.toml"
-    scene.write_text('[trees]\npreset = "conifer"\n[leaves]\nstiffness = 200000\n[time]\nframes = "1-6"\n')
+    scene.write_text('[trees]\npreset = "conifer"\n[leaves]\nstiffness = 200000\nstrain_limit = 0.0\n[time]\nframes = "1-6"\n')
     r = subprocess.run([sys.executable, "-c", script, "simulate", str(scene), "-o", str(tmp_path / "out"), "--quiet"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 1, r.stderr

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..constants import LIMIT_TOLERANCE
 from .branches import drive_gain
 
 
@@ -88,3 +89,117 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     v_new = v + float(leaf_dt) * f
     leaf_vertex_pos_next[:count] = x + float(leaf_dt) * v_new
     leaf_vertex_vel_next[:count] = v_new
+
+
+def _limit_order(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                 tree_leaf_vertex_start, tree_template_leaf_vertex_start, template_spring_start, template_spring_other,
+                 template_spring_limited):
+    """The kernel's Gauss-Seidel order, as arrays: per constraint its leaf, its slot (rank within
+    the leaf), forest vertices i (lower end) and j and their template indices; and per leaf
+    vertex its leaf, template index and forest index."""
+    tree = np.asarray(leaf_tree)[:count]
+    tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
+    start = np.asarray(template_leaf_vertex_start)
+    a, b = start[tl], start[tl + 1]
+    sizes = b - a
+    leaf = np.repeat(np.arange(count), sizes)
+    t = np.repeat(a, sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+    tbase = np.asarray(tree_template_leaf_vertex_start)[tree][leaf]
+    vbase = np.asarray(tree_leaf_vertex_start)[tree][leaf]
+    s_start = np.asarray(template_spring_start)
+    n = s_start[t + 1] - s_start[t]
+    owner = np.repeat(np.arange(len(t)), n)
+    e = np.repeat(s_start[t], n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+    lj = np.asarray(template_spring_other)[e]
+    li = (t - tbase)[owner]
+    keep = (np.asarray(template_spring_limited)[e] == 1) & (lj > li)
+    owner, lj, li = owner[keep], lj[keep], li[keep]
+    c_leaf = leaf[owner]
+    first = np.searchsorted(c_leaf, np.arange(count))
+    slot = np.arange(len(c_leaf)) - first[c_leaf]
+    return c_leaf, slot, vbase[owner] + li, vbase[owner] + lj, t[owner], tbase[owner] + lj, leaf, t, vbase + (t - tbase)
+
+
+def _backward_slots(c_leaf, ci):
+    """Each constraint's rank within its leaf when the leaf's vertices are swept backwards (the
+    springs of one vertex keep their CSR order)."""
+    n = len(c_leaf)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    order = np.lexsort((np.arange(n), -ci, c_leaf))  # by leaf, lower-end vertex descending, CSR order
+    first = np.searchsorted(c_leaf[order], c_leaf[order])
+    rank = np.empty(n, np.int64)
+    rank[order] = np.arange(n) - first
+    return rank
+
+
+def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations, leaf_tree,
+                 tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+                 tree_template_leaf_vertex_start, template_leaf_vertex_petiole, template_leaf_bone, tree_bone_start,
+                 template_spring_start, template_spring_other, template_spring_limited, bone_matrix_prev, bone_matrix,
+                 leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_vel):
+    """Gauss-Seidel within each leaf, vectorised across leaves: the constraints of one rank in
+    every leaf at once (leaves share no vertex). In float64."""
+    f64 = np.float64
+    c_leaf, slot, ci, cj, ti, tj, leaf, t, vertex = _limit_order(
+        count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+        tree_template_leaf_vertex_start, template_spring_start, template_spring_other, template_spring_limited)
+    x = np.asarray(leaf_vertex_pos, f64).copy()
+    x_before = x.copy()
+    petiole = np.asarray(template_leaf_vertex_petiole)
+    rest = np.asarray(leaf_vertex_rest, np.float32)
+    if leaf_petiole_slack >= 0:
+        pet = petiole[t] == 1
+        i = vertex[pet]
+        tree = np.asarray(leaf_tree)[leaf[pet]]
+        tl = np.asarray(tree_template_leaf_start)[tree] + leaf[pet] - np.asarray(tree_leaf_start)[tree]
+        bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
+        apply = lambda m: np.einsum("nij,nj->ni", np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, :3],
+                                    rest[i].astype(f64)) + np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, 3]
+        before, after = apply(bone_matrix_prev), apply(bone_matrix)
+        target = before + float(leaf_alpha) * (after - before)
+        d = x[i] - target
+        dl = np.linalg.norm(d, axis=1)
+        far = dl > float(leaf_petiole_slack)
+        x[i[far]] = target[far] + (float(leaf_petiole_slack) / dl[far])[:, None] * d[far]
+    if leaf_strain_limit > 0 and len(ci):
+        s = float(leaf_strain_limit)
+        wi, wj = np.where(petiole[ti] == 1, 0.0, 1.0), np.where(petiole[tj] == 1, 0.0, 1.0)
+        L0 = np.linalg.norm(rest[ci] - rest[cj], axis=1).astype(f64)
+        # the kernel's passes: vertices forwards, then backwards (each vertex's springs in CSR order)
+        owner_rank = _backward_slots(c_leaf, ci)
+        active = np.ones(count, bool)  # leaves still iterating (the kernel's early exit, per leaf)
+        for p in range(int(leaf_limit_iterations)):
+            order_slot = slot if p % 2 == 0 else owner_rank
+            violated = np.zeros(count, bool)
+            for k in range(int(order_slot.max()) + 1):
+                sel = np.flatnonzero((order_slot == k) & (wi + wj > 0) & active[c_leaf])
+                i, j = ci[sel], cj[sel]
+                d = x[i] - x[j]
+                length = np.linalg.norm(d, axis=1)
+                hi, lo = L0[sel] * (1 + s), L0[sel] * (1 - s)
+                excess = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
+                act = (excess != 0) & (length > 0)
+                violated[c_leaf[sel][act & (np.abs(excess) > LIMIT_TOLERANCE * L0[sel])]] = True
+                corr = (excess[act] / (length[act] * (wi[sel][act] + wj[sel][act])))[:, None] * d[act]
+                x[i[act]] -= wi[sel][act][:, None] * corr
+                x[j[act]] += wj[sel][act][:, None] * corr
+            active &= violated
+            if not active.any():
+                break
+    moved = np.flatnonzero(np.any(x != x_before, axis=1))
+    leaf_vertex_vel[moved] = np.asarray(leaf_vertex_vel, f64)[moved] + (x[moved] - x_before[moved]) / float(leaf_dt)
+    leaf_vertex_pos[moved] = x[moved]
+
+
+def leaves_carry(count, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
+                 tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf, template_leaf_bone, bone_matrix,
+                 leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_vel):
+    tree = np.asarray(leaf_vertex_tree)[:count]
+    t = np.asarray(tree_template_leaf_vertex_start)[tree] + np.arange(count) - np.asarray(tree_leaf_vertex_start)[tree]
+    tleaf = np.asarray(tree_template_leaf_start)[tree] + np.asarray(template_leaf_vertex_leaf)[t]
+    bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tleaf]
+    m = np.asarray(bone_matrix, np.float64).reshape(-1, 3, 4)[bone]
+    p = np.asarray(leaf_vertex_rest, np.float64)[:count]
+    leaf_vertex_pos[:count] = np.einsum("nij,nj->ni", m[:, :, :3], p) + m[:, :, 3]
+    leaf_vertex_vel[:count] = 0

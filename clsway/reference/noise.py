@@ -55,3 +55,8 @@ def noise_advance(count, seed, stream_base, step, noise_sections, noise_gain, no
         x = y.astype(np.float32)
     s[:, :, K] = x
     noise_value.reshape(-1, 3)[:count] = x
+
+
+def noise_current(count, noise_sections, noise_state, noise_value):
+    K = int(noise_sections)
+    noise_value.reshape(-1, 3)[:count] = noise_state.reshape(-1, 3, K + 1)[:count, :, K]

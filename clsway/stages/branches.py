@@ -2,6 +2,8 @@
 IK over each tree's bones, SSD skinning of the branch vertices (kernels/branches.cl)."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 LAUNCH_ARGS: dict = {}
 
 
@@ -20,3 +22,16 @@ def solve(model, params, state) -> None:
 def skin(model, params, state) -> None:
     """Linear blend skinning of every branch vertex (up to SKIN_BONES bones each)."""
     model.backend.launch("branches", "branches_skin", model.dims["branch_vertices"], params, model, state)
+
+
+def place(model, params, state, passes: int = 8) -> None:
+    """Bones at rest where their voxel particles now are: each tip's home (its rest tip moved by
+    its particle's displacement), IK passes with the targets held there, no velocity; both
+    buffers of bone_matrix hold the result, and the branch vertices are skinned to it."""
+    drive(model, replace(params, dt=0.0), state)  # homes only: no acceleration, no motion
+    held = replace(params, bone_return_rate=1e9)  # each solve pulls every target fully home
+    for _ in range(passes):
+        solve(model, held, state)
+    state.zero("tip_vel")
+    state.write("bone_matrix", state.host("bone_matrix"), back=True)
+    skin(model, params, state)

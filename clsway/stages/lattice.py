@@ -2,9 +2,33 @@
 semi-implicit Euler, the bottom layer pinned (kernels/lattice.cl)."""
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 LAUNCH_ARGS: dict = {}
 
 
 def integrate(model, params, state) -> None:
     """One step of every voxel particle; records a_vp in particle_accel."""
     model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state)
+
+
+def relax(model, params, state, iterations: int) -> None:
+    """Bring the voxel particles to equilibrium with the forcing they feel now (noise, gusts and
+    F_big as they stand, held fixed): heavy-ball iterations (Polyak) of the lattice step itself,
+    with the step and damping chosen from the stiffness's bounds [k_tether, k_tether + 17.3
+    k_link] (the tether makes the lowest positive), so that the error falls by (sqrt(kappa) - 1)
+    / (sqrt(kappa) + 1) an iteration. Needs a tether; velocities are left at zero."""
+    low, high = params.lattice_k_tether, params.lattice_k_tether + 17.3 * params.lattice_k_link
+    if iterations <= 0 or low <= 0:
+        return
+    alpha = 4.0 / (math.sqrt(high) + math.sqrt(low)) ** 2
+    ratio = math.sqrt(high / low)
+    beta = ((ratio - 1) / (ratio + 1)) ** 2
+    step = math.sqrt(alpha)
+    heavy_ball = replace(params, dt=step, lattice_damping=(1 - beta) / step)
+    state.zero("particle_vel")
+    for _ in range(iterations):
+        integrate(model, heavy_ball, state)
+    state.zero("particle_vel")
+    state.zero("particle_accel")

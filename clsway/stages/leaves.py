@@ -8,31 +8,35 @@ import math
 import numpy as np
 
 from ..fields import Scalar
+from ..trees.template import SPRING_BEND
 
-LAUNCH_ARGS = {"leaves_integrate": {
+_SUBSTEP = {
     "leaf_dt": Scalar(np.float32, "s", "one leaf substep"),
     "leaf_alpha": Scalar(np.float32, "", "how far through the step the substep ends (the tie's moving target)"),
-}}
+}
+LAUNCH_ARGS = {"leaves_integrate": _SUBSTEP, "leaves_limit": _SUBSTEP}
 
 
-def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-vertex CSR of a template's leaf springs, each spring seen from both ends (gathers need
-    no atomics): start (Nt+1,), other (E,), weight (E,). Rest lengths are not stored: the kernel
-    measures them on the world rest pose."""
+    no atomics): start (Nt+1,), other (E,), weight (E,), limited (E,) uint8 (1 for structural and
+    shear springs, the triangle edges the strain limiter holds). Rest lengths are not stored: the
+    kernels measure them on the world rest pose."""
     pairs = template.spring_pair.astype(np.int64)
     owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
     other = np.concatenate([pairs[:, 1], pairs[:, 0]])
     order = np.argsort(owner, kind="stable")
     weight = np.tile(template.spring_weight, 2)[order]
+    limited = np.tile(template.spring_kind != SPRING_BEND, 2)[order]
     start = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))]).astype(np.int32)
-    return start, other[order].astype(np.int32), weight.astype(np.float32)
+    return start, other[order].astype(np.int32), weight.astype(np.float32), limited.astype(np.uint8)
 
 
 def leaf_substeps(template, spec, dt: float, springs=None) -> int:
     """Leaf substeps that keep every leaf spring, damper and tie stable: omega_max * dt_leaf <= 1
     (Gershgorin bound on the stiffness: twice a vertex's summed k) and summed D * dt_leaf <= 0.5.
     ``springs``: the template's :func:`vertex_springs` when already built."""
-    start, _, weight = springs if springs is not None else vertex_springs(template)
+    start, _, weight, _ = springs if springs is not None else vertex_springs(template)
     k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * weight)
     d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * weight)
     owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
@@ -50,8 +54,23 @@ def drive(model, params, state) -> None:
 
 
 def integrate(model, params, state) -> None:
-    """Step 3, in ``params.leaf_substeps`` substeps: springs, the driver's force, the petiole tie."""
+    """Step 3, in ``params.leaf_substeps`` substeps: springs, the driver's force, the petiole tie;
+    after each, the strain limiter and the petiole clamp (improved fidelity)."""
     n = params.leaf_substeps
     for k in range(n):
-        model.backend.launch("leaves", "leaves_integrate", model.dims["leaf_vertices"], params, model, state,
-                             leaf_dt=params.dt / n, leaf_alpha=(k + 1) / n)
+        substep = dict(leaf_dt=params.dt / n, leaf_alpha=(k + 1) / n)
+        model.backend.launch("leaves", "leaves_integrate", model.dims["leaf_vertices"], params, model, state, **substep)
+        if params.leaf_strain_limit > 0 or params.leaf_petiole_slack >= 0:
+            limit(model, params, state, **substep)
+
+
+def limit(model, params, state, leaf_dt: float, leaf_alpha: float) -> None:
+    """Per leaf: the petiole row within its slack of the twig, the triangle edges within the
+    strain limit of their rest lengths (position-based; velocities follow the moves)."""
+    model.backend.launch("leaves", "leaves_limit", model.dims["leaves"], params, model, state, leaf_dt=leaf_dt,
+                         leaf_alpha=leaf_alpha)
+
+
+def carry(model, params, state) -> None:
+    """Every leaf where its twig carries its rest shape, at rest."""
+    model.backend.launch("leaves", "leaves_carry", model.dims["leaf_vertices"], params, model, state)

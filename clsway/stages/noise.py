@@ -130,10 +130,19 @@ def init(model, params, state, bank: str = "noise") -> None:
 
 
 def advance(model, params, state, step: int, bank: str = "noise") -> None:
-    """One step of a bank: fills its value field (noise_value or gust_value)."""
+    """One step of a bank: fills its value field (noise_value or gust_value). Steps before the
+    first (the settle's, negative) draw their own numbers: the counter wraps round."""
     b = dict(BANKS[bank])
     count = model.dims[b.pop("count")]
-    model.backend.launch("noise", "noise_advance", count, params, model, state, step=step, **b)
+    model.backend.launch("noise", "noise_advance", count, params, model, state, step=step & 0xFFFFFFFF, **b)
+
+
+def current(model, params, state, bank: str = "noise") -> None:
+    """A bank's value field set to its filter's last output, without a step."""
+    b = dict(BANKS[bank])
+    count = model.dims[b.pop("count")]
+    aliases = {k: v for k, v in b.items() if k in ("noise_state", "noise_value")}
+    model.backend.launch("noise", "noise_current", count, params, model, state, **aliases)
 
 
 class _Series(Arrays):

@@ -67,6 +67,7 @@ class WindPlan:
     winds: list                 # (W,) the WindSpecs
     seed: int                   # scene seed (gusts)
     dt: float                   # simulation step (s)
+    paper: bool                 # fidelity "paper": no birth disc, no gusts, later stages fly straight, eq. 6 as written
     paths: list[WindPath]
     segments: list[Segment]
     first_step: list[int]       # (W,) wind step of each wind's first birth
@@ -184,6 +185,10 @@ def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: floa
         s_lo = np.maximum(s_lo, tree_lo.min(0) - margin)
         s_hi = np.maximum(np.minimum(s_hi, tree_hi.max(0) + margin), s_lo)
     n = np.maximum(np.ceil((s_hi - s_lo) / e), 1).astype(np.int64)
+    # Eq. 6 as written gives a straight path along x a space of zero depth in z: there, one cell
+    # of depth, centred on the path (the least that keeps the wind able to hit anything).
+    flat = (s_hi - s_lo) < e
+    s_lo = np.where(flat, 0.5 * (s_lo + s_hi) - 0.5 * e, s_lo)
     if int(np.prod(n)) > MAX_CELLS:
         raise SceneError(f"{origin}: wind[{w}].radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
                          f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
@@ -222,7 +227,7 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
     first = [0 if start is None else max(warmup + int(start), 0) for start in starts]
     f32, i32 = np.float32, np.int32
     return WindPlan(
-        winds=list(winds), seed=int(seed), dt=float(dt), paths=paths, segments=segments, first_step=first,
+        winds=list(winds), seed=int(seed), dt=float(dt), paper=bool(paper), paths=paths, segments=segments, first_step=first,
         warmup_steps=warmup, substeps=substeps, slot_count=offset, needed=needed,
         path_start=np.array([0] + list(np.cumsum([len(t[0]) for t in tables])), i32),
         path_spacing=np.array([t[2] for t in tables], f32),
@@ -267,13 +272,13 @@ def emit_batches(plan: WindPlan, wind_step: int) -> list[dict]:
             parent_base = parent.offset + (batch % parent.batches) * parent.batch_size
             parent_birth = wind_step - (seg.delay - parent.delay)
         gust = 1.0
-        if seg.stage == 0 and spec.gust > 0:  # later stages inherit their parent's speed
+        if seg.stage == 0 and spec.gust > 0 and not plan.paper:  # later stages inherit their parent's speed
             gust = float(gust_factor(np.array(wind_step * plan.dt), spec.gust, spec.gust_period, plan.seed, seg.wind))
         out.append(dict(count=seg.batch_size, emit_segment=k, emit_serial_base=(batch * seg.batch_size) & 0xFFFFFFFF,
                         wind_step=wind_step, emit_slot_base=slot_base, emit_parent_base=parent_base,
                         emit_children=seg.children, emit_parent_birth=parent_birth, emit_speed=spec.speed * gust,
                         emit_speed_jitter=spec.speed_jitter * gust, emit_cos_cone=seg.cos_cone,
-                        emit_width=spec.width if seg.stage == 0 else 0.0))
+                        emit_width=spec.width if seg.stage == 0 and not plan.paper else 0.0))
     return out
 
 
@@ -289,10 +294,11 @@ def advance(model, params, state, wind_step: int) -> None:
     model.backend.launch("wind", "wind_advance", model.dims["wind_slots"], params, model, state, wind_step=wind_step)
 
 
-def warm_up(model, params, state, plan: WindPlan) -> None:
-    """Run the wind alone (no trees) up to the simulation's first step, so that frame 1 already
-    has a full wind (unless a wind starts later)."""
-    for wind_step in range(plan.warmup_steps):
+def warm_up(model, params, state, plan: WindPlan, steps: int | None = None) -> None:
+    """Run the wind alone (no trees) for its first ``steps`` wind steps (default: up to the
+    simulation's first step), so that frame 1 already has a full wind (unless a wind starts
+    later)."""
+    for wind_step in range(plan.warmup_steps if steps is None else max(steps, 0)):
         emit(model, params, state, plan, wind_step)
         advance(model, params, state, wind_step)
 

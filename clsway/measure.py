@@ -1,0 +1,81 @@
+"""What a viewer sees of the leaves, measured on a running simulation: edge strain, the gap
+between petiole and twig, and flutter (bend and twist about the petiole). The benchmarks and the
+tests read the same definitions."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def triangle_edges(topology) -> np.ndarray:
+    """(E,2) int: every edge of the leaf triangles, once."""
+    t = topology.leaf_triangles.astype(np.int64)
+    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    return np.unique(np.sort(edges, axis=1), axis=0)
+
+
+def edge_strain(topology, positions, edges=None) -> np.ndarray:
+    """|L/L0 - 1| of every leaf triangle edge (E,)."""
+    edges = triangle_edges(topology) if edges is None else edges
+    rest = topology.leaf_rest_positions.astype(np.float64)
+    p = np.asarray(positions, np.float64)
+    L0 = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    return np.abs(np.linalg.norm(p[edges[:, 0]] - p[edges[:, 1]], axis=1) / L0 - 1)
+
+
+def _leaf_bones(sim) -> np.ndarray:
+    """(N,) forest index of the bone each leaf vertex's leaf grows on."""
+    m = sim.model
+    tree, leaf_of = m.host("leaf_vertex_tree"), sim.topology.leaf_vertex_leaf
+    tl = m.host("tree_template_leaf_start")[tree] + leaf_of - m.host("tree_leaf_start")[tree]
+    return m.host("tree_bone_start")[tree] + m.host("template_leaf_bone")[tl]
+
+
+def carried_rest(sim, vertices: np.ndarray) -> np.ndarray:
+    """Where each twig's bone now carries the rest position of the given leaf vertices (n,3)."""
+    M = sim.state.host("bone_matrix").reshape(-1, 3, 4)[_leaf_bones(sim)[vertices]]
+    rest = sim.model.host("leaf_vertex_rest")[vertices].astype(np.float64)
+    return np.einsum("nij,nj->ni", M[:, :, :3], rest) + M[:, :, 3]
+
+
+def petiole_gap(sim) -> np.ndarray:
+    """(n,) m: how far each petiole-row vertex is, now, from where its twig's bone carries its
+    rest position (the point the improved fidelity ties it to)."""
+    petiole = np.flatnonzero(sim.topology.leaf_vertex_petiole == 1)
+    return np.linalg.norm(sim.state.host("leaf_vertex_pos")[petiole] - carried_rest(sim, petiole), axis=1)
+
+
+def leaf_frames(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per leaf: the petiole row's vertices (L,nu), the tip row's (L,nu) and a middle row's (L,nu)
+    (grid leaves: rows of nu vertices, row 0 at the petiole)."""
+    topo = sim.topology
+    leaf = topo.leaf_vertex_leaf
+    start = np.concatenate([[0], np.flatnonzero(np.diff(leaf)) + 1, [len(leaf)]])
+    nu = int(topo.leaf_vertex_petiole[start[0]:start[1]].sum())
+    sizes = np.diff(start)
+    if nu < 2 or np.any(sizes % nu) or np.any(sizes // nu < 2):
+        raise ValueError("flutter is measured on grid leaves (rows of equal length, the petiole row first)")
+    rows = sizes // nu
+    cols = np.arange(nu)
+    petiole = start[:-1, None] + cols
+    tip = start[:-1, None] + (rows - 1)[:, None] * nu + cols
+    middle = start[:-1, None] + (rows // 2)[:, None] * nu + cols
+    return petiole, middle, tip
+
+
+def flutter_angles(sim, positions, rows=None) -> tuple[np.ndarray, np.ndarray]:
+    """(bend, twist) (L,) radians of every leaf about its petiole, against its rest shape carried
+    by its twig: bend = the angle between the petiole-to-tip axis now and at rest; twist = the
+    turn of the leaf's across direction about that axis."""
+    petiole, middle, tip = leaf_frames(sim) if rows is None else rows
+    p = np.asarray(positions, np.float64)
+    axis = p[tip].mean(1) - p[petiole].mean(1)
+    across = p[middle[:, -1]] - p[middle[:, 0]]
+    rest_axis = carried_rest(sim, tip.ravel()).reshape(*tip.shape, 3).mean(1) - \
+        carried_rest(sim, petiole.ravel()).reshape(*petiole.shape, 3).mean(1)
+    rest_across = carried_rest(sim, middle[:, -1]) - carried_rest(sim, middle[:, 0])
+    unit = lambda v: v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+    a, a0 = unit(axis), unit(rest_axis)
+    bend = np.arccos(np.clip(np.einsum("ij,ij->i", a, a0), -1, 1))
+    flat = lambda v: unit(v - np.einsum("ij,ij->i", v, a)[:, None] * a)
+    twist = np.arccos(np.clip(np.einsum("ij,ij->i", flat(across), flat(rest_across)), -1, 1))
+    return bend, twist
