@@ -12,6 +12,7 @@ from .errors import SceneError
 from .forest import Forest, build_forest
 from .lattice import Lattice, LatticeError, build_lattice, gust_grid
 from .scene import Scene
+from .stages import contacts as contact_stage
 from .stages import wind as wind_stage
 from .stages.leaves import leaf_substeps, vertex_springs
 from .stages.noise import NoiseFilter, design, state_factor
@@ -82,6 +83,9 @@ class Build:
         self.noise_filter: NoiseFilter = design(scene.noise.beta, scene.dt, scene.noise.f_min, scene.noise_f_max)
         self.springs = [vertex_springs(t) for t in tpl]
         self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt, sp) for t, sp in zip(tpl, self.springs))
+        self.bone_radius = [contact_stage.bone_radius(t) for t in tpl]
+        self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode
+        self.contact_grid = self._contact_grid() if self.contacts_on else None
         self.wind_plan = None
         if scene.wind:
             self.wind_plan = wind_stage.plan_winds(scene.wind, scene.dt, scene.time.substeps,
@@ -99,6 +103,13 @@ class Build:
             lo.append(world.min(0))
             hi.append(world.max(0))
         return np.array(lo), np.array(hi)
+
+    def _contact_grid(self) -> "contact_stage.ContactGrid":
+        tpl, tree_template = self.forest.templates, self.forest.tree_template
+        length = np.concatenate([np.linalg.norm(tpl[k].bone_tail - tpl[k].bone_head, axis=1) * self.tree_scale[i]
+                                 for i, k in enumerate(tree_template)])
+        radius = np.concatenate([self.bone_radius[k] * self.tree_scale[i] for i, k in enumerate(tree_template)])
+        return contact_stage.plan_grid(*self.tree_box, length, radius, self.scene.contacts.cell_size)
 
     def dims(self) -> dict[str, int]:
         tpl, lat = self.forest.templates, self.lattices
@@ -119,6 +130,10 @@ class Build:
         }
         if self.wind_plan is not None:
             out.update(self.wind_plan.dims())
+        g = self.contact_grid
+        out.update(contact_bones=out["bones"] if g else 0, contact_leaf_vertices=out["leaf_vertices"] if g else 0,
+                   contact_branch_vertices=out["branch_vertices"] if g else 0, contact_cells=g.cell_count if g else 0,
+                   contact_entries=g.capacity if g else 0, contact_scan_blocks=g.scan_blocks if g else 0)
         return out
 
     def derived_params(self) -> dict:
@@ -129,6 +144,10 @@ class Build:
         if self.wind_plan is not None:
             p = self.wind_plan
             out.update(cell_total=p.cell_count, scan_block_size=p.scan_block_size, path_count=len(p.paths))
+        if self.contact_grid is not None:
+            g = self.contact_grid
+            out.update(contacts=1, contact_inv_edge=1.0 / g.edge, contact_cell_total=g.cell_count,
+                       contact_scan_block_size=g.scan_block_size, contact_entry_capacity=g.capacity)
         return out
 
     def model_arrays(self) -> dict[str, np.ndarray]:
@@ -154,6 +173,9 @@ class Build:
         d["template_bone_parent"] = _cat([t.bone_parent for t in tpl], np.int32)
         d["template_bone_tip_particle"] = _cat([la.bone_tip_particle for la in lat], np.int32)
         d["template_bone_tip_R"] = _cat([la.bone_tip_R for la in lat], np.float32)
+        d["template_bone_radius"] = _cat(self.bone_radius, np.float32)
+        if self.contact_grid is not None:
+            d["contact_grid_lo"], d["contact_grid_dims"] = self.contact_grid.lo, self.contact_grid.dims
         d["template_branch_vertex_bones"] = _cat([t.branch_vertex_bones for t in tpl], np.int32)
         d["template_branch_vertex_weights"] = _cat([t.branch_vertex_weights for t in tpl], np.float32)
         d["template_leaf_vertex_start"] = _concat_csr([t.leaf_vertex_start for t in tpl])

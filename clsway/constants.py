@@ -19,6 +19,10 @@ SKIN_BONES = 4
 # The leaf strain limiter stops once no edge is beyond its limit by more than this fraction of
 # its rest length.
 LIMIT_TOLERANCE = 0.001
+# Contacts push a little past the surface, so that a resolved contact does not read as one again
+# by a rounding (m); pushes of a bone are summed in fixed point, steps of 1 / CONTACT_QUANTUM m.
+CONTACT_MARGIN = 0.001
+CONTACT_QUANTUM = 1048576.0
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
 # wind births. Different keys keep the streams apart for the same seed.
 NOISE_KEY = 0x6E6F6973   # "nois"
@@ -28,7 +32,8 @@ WIND_KEY = 0x77696E64    # "wind"
 
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int",
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
-                 "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float"}
+                 "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
+                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float"}
 
 
 def _literal(value, ctype: str) -> str:

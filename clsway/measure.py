@@ -79,3 +79,55 @@ def flutter_angles(sim, positions, rows=None) -> tuple[np.ndarray, np.ndarray]:
     flat = lambda v: unit(v - np.einsum("ij,ij->i", v, a)[:, None] * a)
     twist = np.arccos(np.clip(np.einsum("ij,ij->i", flat(across), flat(rest_across)), -1, 1))
     return bend, twist
+
+
+def contacts(sim, leaf_positions, chunk: int = 400_000) -> dict[str, int]:
+    """Contacts on what a frame shows, in either fidelity: leaf vertices inside a branch capsule
+    (of another tree, or of their own but for the bone they grow on and the capsules that hold
+    them at rest) and intersecting capsule pairs of different trees. The capsules are the bones'
+    as skinned now, moved by their contact pushes where contacts are on. Runs the NumPy
+    reference of kernels/contacts.cl on the host (in chunks of leaf vertices)."""
+    from .reference import contacts as ref
+    from .stages.contacts import plan_grid
+
+    m, s, b = sim.model, sim.state, sim.build
+    host = {name: m.host(name) for name in (
+        "bone_tree", "tree_bone_start", "tree_template_bone_start", "template_bone_radius", "tree_scale",
+        "bone_rest_head", "bone_rest_tail", "leaf_vertex_tree", "tree_leaf_vertex_start",
+        "tree_template_leaf_vertex_start", "tree_template_leaf_start", "template_leaf_vertex_leaf",
+        "template_leaf_bone", "leaf_vertex_rest")}
+    bones = len(host["bone_tree"])
+    capsule = np.zeros((bones, 8), np.float32)
+    ref.contacts_capsules(bones, host["bone_tree"], host["tree_bone_start"], host["tree_template_bone_start"],
+                          host["template_bone_radius"], host["tree_scale"], host["bone_rest_head"],
+                          host["bone_rest_tail"], s.host("bone_matrix"), capsule)
+    if sim.params.contacts:
+        offset = s.host("bone_contact_push")
+        capsule[:, 0:3] += offset
+        capsule[:, 4:7] += offset
+    head, tail = capsule[:, 0:3], capsule[:, 4:7]
+    grid = b.contact_grid or plan_grid(*b.tree_box, np.linalg.norm(tail - head, axis=1), capsule[:, 3])
+    lo, dims, inv = grid.lo, grid.dims, np.float32(1.0 / grid.edge)
+    count = np.zeros(grid.cell_count, np.int32)
+    ref.contacts_count(bones, inv, capsule, lo, dims, count)
+    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+    entry = np.zeros(int(start[-1]), np.int32)
+    ref.contacts_scatter(bones, inv, len(entry), capsule, lo, dims, start, count, entry)
+    push, pairs = np.zeros((bones, 3), np.float32), np.zeros(bones, np.int32)
+    ref.contacts_branches(bones, inv, host["bone_tree"], capsule, lo, dims, start, entry, push, pairs)
+    positions = np.asarray(leaf_positions, np.float32)
+    inside = 0
+    for first in range(0, len(positions), chunk):
+        part = slice(first, first + chunk)
+        n = len(positions[part])
+        # the reference numbers vertices from 0: this chunk's starts are shifted by its first
+        tree = host["leaf_vertex_tree"][part]
+        flags, out = np.zeros(n, np.int32), np.zeros((n, 3), np.float32)
+        ref.contacts_leaves(n, inv, tree, host["tree_leaf_vertex_start"] - first, host["tree_template_leaf_vertex_start"],
+                            host["tree_template_leaf_start"], host["template_leaf_vertex_leaf"], host["template_leaf_bone"],
+                            host["tree_bone_start"], host["tree_template_bone_start"], host["bone_tree"],
+                            host["template_bone_radius"], host["tree_scale"], host["bone_rest_head"], host["bone_rest_tail"],
+                            capsule, lo, dims, start, entry, np.zeros((bones, 3), np.float32),
+                            host["leaf_vertex_rest"][part], positions[part], out, flags)
+        inside += int(flags.sum())
+    return {"leaf_vertices_in_capsules": inside, "capsule_pairs": int(pairs.sum())}

@@ -26,11 +26,15 @@ f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 #   template_particles, template_bones, template_branch_vertices, template_leaves,
 #   template_leaf_vertices, template_springs (over all templates); gust_template_particles
 #   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
-#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks.
+#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks;
+#   contact_bones, contact_leaf_vertices, contact_branch_vertices (bones, leaf and branch vertices
+#   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks.
 DIMENSIONS = ("trees", "particles", "template_particles", "bones", "template_bones", "branch_vertices",
               "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
               "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
-              "paths", "path_samples", "segments", "wind_slots", "cells", "blocks", "scan_blocks")
+              "paths", "path_samples", "segments", "wind_slots", "cells", "blocks", "scan_blocks",
+              "contact_bones", "contact_leaf_vertices", "contact_branch_vertices", "contact_cells", "contact_entries",
+              "contact_scan_blocks")
 
 
 def dims(**sizes) -> dict[str, int]:
@@ -77,6 +81,7 @@ class Model(Arrays):
     template_bone_tip_R = Field(("template_bones",), f32, "m", "rest distance of the tip to it (template frame)", "branches")
     bone_rest_head = Field(("bones", 3), f32, "m", "world rest heads", "branches")
     bone_rest_tail = Field(("bones", 3), f32, "m", "world rest tails (the end effectors)", "branches")
+    template_bone_radius = Field(("template_bones",), f32, "m", "capsule radius of each bone (template frame)", "contacts")
     branch_vertex_tree = Field(("branch_vertices",), i32, "", "tree of each branch vertex", "branches")
     tree_branch_vertex_start = Field(("trees+1",), i32, "", "first branch vertex of each tree", "branches")
     tree_template_branch_vertex_start = Field(("trees",), i32, "", "first template branch vertex of the tree's template", "branches")
@@ -122,6 +127,9 @@ class Model(Arrays):
     space_cell_start = Field(("paths+1",), i32, "", "first cell of each wind's space", "wind")
     space_block_dims = Field(("paths", 3), i32, "blocks", "occupancy blocks along x, y, z", "wind")
     space_block_start = Field(("paths+1",), i32, "", "first block of each wind's space", "wind")
+    # contacts: the forest-wide capsule grid
+    contact_grid_lo = Field((3,), f32, "m", "grid corner, a multiple of the cell edge", "contacts")
+    contact_grid_dims = Field((3,), i32, "cells", "cells along x, y, z", "contacts")
 
 
 class State(Arrays):
@@ -160,6 +168,17 @@ class State(Arrays):
     cell_entry = Field(("wind_slots",), i32, "", "slots grouped by cell", "wind", scratch=True)
     block_occupied = Field(("blocks",), i32, "", "1 where an occupancy block holds a wind particle", "wind", scratch=True)
     scan_block_sum = Field(("scan_blocks",), i32, "", "wind particles per scan block", "wind", scratch=True)
+    # contacts: resolved per frame from the above, never read back by the dynamics
+    bone_capsule = Field(("contact_bones", 8), f32, "m", "capsule head xyz, radius, tail xyz, 0", "contacts", scratch=True)
+    contact_cell_count = Field(("contact_cells",), i32, "", "capsules per grid cell (0 between frames)", "contacts", scratch=True)
+    contact_cell_start = Field(("contact_cells+1",), i32, "", "first entry of each cell", "contacts", scratch=True)
+    contact_cell_entry = Field(("contact_entries",), i32, "", "bones grouped by cell", "contacts", scratch=True)
+    contact_scan_sum = Field(("contact_scan_blocks",), i32, "", "entries per scan block", "contacts", scratch=True)
+    bone_contact_push = Field(("contact_bones", 3), f32, "m", "summed pushes out of other trees' capsules", "contacts", scratch=True)
+    bone_contact_pairs = Field(("contact_bones",), i32, "", "intersecting capsules of other trees (each pair once)", "contacts", scratch=True)
+    leaf_vertex_contact_pos = Field(("contact_leaf_vertices", 3), f32, "m", "leaf vertices as the frame shows them", "contacts", scratch=True)
+    leaf_vertex_contact = Field(("contact_leaf_vertices",), i32, "", "1 where the simulated vertex lay in a capsule", "contacts", scratch=True)
+    branch_vertex_contact_pos = Field(("contact_branch_vertices", 3), f32, "m", "branch vertices as the frame shows them", "contacts", scratch=True)
 
 
 def param(dtype, unit: str, doc: str, default=0):
@@ -200,6 +219,11 @@ class Params:
     cell_total: int = param(i32, "cells", "collision cells over all winds")
     scan_block_size: int = param(i32, "cells", "cells per scan block")
     path_count: int = param(i32, "", "winds")
+    contacts: int = param(int, "", "1: contacts resolved every frame (host only; improved only)")
+    contact_inv_edge: float = param(f32, "1/m", "1 / contact grid cell edge")
+    contact_cell_total: int = param(i32, "cells", "contact grid cells")
+    contact_scan_block_size: int = param(i32, "cells", "contact grid cells per scan block")
+    contact_entry_capacity: int = param(i32, "entries", "(capsule, cell) entries the grid holds")
 
     @classmethod
     def declared(cls) -> dict[str, dict]:

@@ -165,6 +165,12 @@ class BoneSpec:
 
 
 @dataclass
+class ContactSpec:
+    enabled: bool = key(True, "", "Improved fidelity: every frame, leaf vertices are pushed out of the branch capsules of their own and of neighbouring trees, and intersecting branches of neighbouring trees are pushed apart (each half the depth, carrying their twigs and leaves). Resolved on what the frame shows, never fed back into the motion (docs/method.md, \"Contacts\"). `paper`: off.")
+    cell_size: float | None = key(None, "m", "Edge of the forest-wide grid the branch capsules are sorted into (default: the 90th percentile of a capsule's length plus its diameter).", positive_up_to(100.0))
+
+
+@dataclass
 class NoiseSpec:
     beta: float = key(2.5, "", "Exponent of the 1/f^β noise driving every voxel particle (paper: 2.5).", in_range(0.0, 4.0))
     amplitude: float = key(4.0, "m/s^2", "Standard deviation of the noise force per unit mass, per axis (4: leaves move ~1.5 cm RMS).", non_negative)
@@ -276,6 +282,7 @@ SECTIONS: dict[str, type] = {
     "lattice": LatticeSpec,
     "leaves": LeafSpec,
     "bones": BoneSpec,
+    "contacts": ContactSpec,
     "noise": NoiseSpec,
     "wind": WindSpec,
     "render": RenderSpec,
@@ -297,6 +304,7 @@ class Scene:
     lattice: LatticeSpec = field(default_factory=LatticeSpec)
     leaves: LeafSpec = field(default_factory=LeafSpec)
     bones: BoneSpec = field(default_factory=BoneSpec)
+    contacts: ContactSpec = field(default_factory=ContactSpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     wind: list[WindSpec] = field(default_factory=list)
     render: RenderSpec = field(default_factory=RenderSpec)

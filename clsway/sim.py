@@ -14,7 +14,7 @@ from .build import Build, largest_buffer, memory_estimate
 from .errors import DeviceError, SimulationError
 from .model import Model, Params, State
 from .scene import Scene
-from .stages import branches, collide, forest, lattice, leaves, noise, wind
+from .stages import branches, collide, contacts, forest, lattice, leaves, noise, wind
 from .topology import Frame
 
 CHECKPOINT_VERSION = 2  # 2: fields named as declared in clsway.model (1: hand-listed buffers)
@@ -144,15 +144,15 @@ class Simulation:
         self.stats["build_seconds"]["settle"] = round(time.perf_counter() - started, 3)
 
     def _settle(self) -> None:
-        """Voxel particles in equilibrium with the noise, gusts and wind of the moment, then bones
-        and leaves where their particles carry them, all at rest."""
+        """Voxel particles in equilibrium with the noise and gusts of the moment, then bones and
+        leaves where their particles carry them, all at rest."""
         m, p, s = self.model, self.params, self.state
         noise.current(m, p, s)
         if self.build.gust_on:
             noise.current(m, p, s, bank="gust")
-        if self.wind_plan is not None:
-            collide.bin_wind(m, p, s)
-            collide.gather(m, p, s)
+        # The wind is left out: against its instantaneous force (spiky: particles come and go)
+        # or its mean over the last half second of the warm-up, the crossed trees' leaves whipped
+        # twice as hard in the first seconds as from rest (measured on two corridor trees).
         lattice.relax(m, p, s, p.settle_iterations)
         branches.place(m, p, s)
         leaves.carry(m, p, s)
@@ -217,6 +217,20 @@ class Simulation:
                 self.step()
 
     # Frames and checks --------------------------------------------------------------------
+    def _contacts(self, stats: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's leaf and branch vertices with its contacts resolved (the state is left as
+        it is); the contacts found go into the frame's stats."""
+        started = time.perf_counter()
+        m, p, s = self.model, self.params, self.state
+        try:
+            stats.update(contacts.resolve(m, p, s))
+        except RuntimeError as exc:
+            raise SimulationError(f"frame {self.frame_time}: stage 'contacts': {exc}; earlier frames are kept") from None
+        out = s.host("leaf_vertex_contact_pos"), s.host("branch_vertex_contact_pos")
+        if self.stage_seconds is not None:
+            self.stage_seconds["contacts"] = self.stage_seconds.get("contacts", 0.0) + time.perf_counter() - started
+        return out
+
     def _frame(self, index: int, voxels: bool, seconds: float) -> Frame:
         s, b = self.state, self.build
         # Particle positions come back only when asked for: an unpinned particle's position cannot
@@ -237,6 +251,8 @@ class Simulation:
                 raise SimulationError(f"frame {index}: stage {stage!r} produced NaN/inf in tree {tree} "
                                       f"({int(bad.sum())} elements); earlier frames are kept")
         stats = {"step": self.step_count, "seconds": round(seconds, 4)}
+        if self.params.contacts:
+            leaf, branch = self._contacts(stats)
         for stage, vel, entity in (("lattice", particle_vel, b.particles), ("leaves", leaf_vel, b.leaf_vertices)):
             speed = np.linalg.norm(vel, axis=1) if len(vel) else np.zeros(1)
             stats[f"max_speed_{stage}"] = float(speed.max())

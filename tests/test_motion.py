@@ -20,19 +20,20 @@ def _lean(sim, wind_off_step: int, steps: int):
     return np.array(out)
 
 
-def _windy_conifer(fidelity, coupling):
+def _windy_conifer(fidelity, coupling, voxel_size=None):
     scene = small_scene(fidelity, wind=True)
     scene.noise.amplitude = 0.0  # the motion is the wind's alone
     scene.wind[0].coupling = coupling
-    return clsway.Simulation(scene)
+    scene.lattice.voxel_size = voxel_size
+    return clsway.Simulation(scene.validate())
 
 
 def test_a_tree_swings_back_when_the_wind_stops():
     """Improved fidelity: a conifer sways in a strong wind; the wind is cut at 2 s: the crown
     swings back past rest and oscillates about it (the tether sets a period of about 2 s), each
     swing smaller; after 4 s less than half of the first swing is left. (Measured: swings of 6.6,
-    5.6 and 2.5 cm, 2.6 cm at most in the fourth second.)"""
-    sim = _windy_conifer("improved", 2.0)
+    5.6 and 2.5 cm on the leaf-sized box.)"""
+    sim = _windy_conifer("improved", 2.0, voxel_size=0.3)  # a coarse box (10x fewer particles): quicker
     off = 2 * 96
     after = _lean(sim, off, off + 4 * 96)[off:]
     crossings = np.flatnonzero(np.diff(np.sign(after)) != 0)
@@ -47,7 +48,7 @@ def test_paper_mode_has_no_tether_and_its_crown_drifts():
     has no stiffness to come back with: held only by its pinned base through the trunk's few
     voxels, the crown drifts on after the wind stops (measured: 39 cm 8 s later, still moving).
     The swing-back the paper shows needs its stiff dense box: tests/test_lattice_physics.py shows
-    it on a dense column under Pf_m alone."""
+    it on a dense column under Pf_m alone (and a coarse box, 0.3 m voxels, does not drift)."""
     sim = _windy_conifer("paper", 0.5)
     off = 2 * 96
     after = _lean(sim, off, off + 6 * 96)[off:]

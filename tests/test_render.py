@@ -87,8 +87,7 @@ def test_the_tree_matte_is_where_the_camera_sees_the_tree(rendered):
     scene, folder, cache, _, _ = rendered
     header, channels = exr_reader.read(folder / "exr" / "tiny.0001.exr")
     from clsway.render.camera import project
-    top = cache.topology
-    xy, front = project(top.branch_rest_positions, header["worldToNDC"], W, H)
+    xy, front = project(cache.frame(1).branch_positions, header["worldToNDC"], W, H)
     inside = front & (xy[:, 0] >= 0) & (xy[:, 0] < W) & (xy[:, 1] >= 0) & (xy[:, 1] < H)
     assert inside.mean() > 0.95
     ids = channels["tree.id"]
@@ -97,7 +96,11 @@ def test_the_tree_matte_is_where_the_camera_sees_the_tree(rendered):
     for dy in range(3):
         for dx in range(3):
             near |= tree[dy:dy + H, dx:dx + W]
-    assert near[xy[inside, 1].astype(int), xy[inside, 0].astype(int)].mean() > 0.8
+    # thin twigs at 64x36 are partly missed by the one-sample ID pass: about 0.8 land on or next
+    # to a tree pixel (0.76 to 0.80 measured); moved by a tenth of the width, the projection misses
+    on = near[xy[inside, 1].astype(int), xy[inside, 0].astype(int)].mean()
+    shifted = near[xy[inside, 1].astype(int), np.clip(xy[inside, 0] + W // 10, 0, W - 1).astype(int)].mean()
+    assert on > 0.7 and on > 1.5 * shifted, (on, shifted)
     lo, hi = xy[inside].min(0), xy[inside].max(0)
     ys, xs = np.nonzero(ids == 1)
     assert lo[0] - 3 <= xs.min() and xs.max() <= hi[0] + 6 and lo[1] - 3 <= ys.min()

@@ -10,6 +10,7 @@ from clsway import constants
 from clsway.fields import Field, Scalar
 from clsway.kernel_source import kernel_dir, parse_signatures, stages
 from clsway.model import Model, Params, State
+from clsway.stages.contacts import SCAN_BINDINGS
 from clsway.stages.noise import BANKS
 
 KERNELS = [(stage, name, sig) for stage in stages()
@@ -33,7 +34,7 @@ def declared(stage: str, kernel: str) -> dict:
 
 
 def test_every_stage_has_a_module_and_a_reference():
-    assert {s for s, _, _ in KERNELS} == {"bench", "branches", "collide", "forest", "lattice", "leaves", "noise", "wind"}
+    assert {s for s, _, _ in KERNELS} == {"bench", "branches", "collide", "contacts", "forest", "lattice", "leaves", "noise", "wind"}
     for stage, name, _ in KERNELS:
         importlib.import_module(f"clsway.stages.{stage}")
         assert callable(getattr(importlib.import_module(f"clsway.reference.{stage}"), name)), name
@@ -69,6 +70,7 @@ def test_the_reference_mirrors_the_signature(stage, name, sig):
 def test_every_declared_field_is_read_by_some_kernel():
     bound = {p.name for _, _, sig in KERNELS for p in sig.params}
     bound |= {target for bank in BANKS.values() for target in bank.values() if isinstance(target, str)}
+    bound |= set(SCAN_BINDINGS.values())
     unused = [n for cls in (Model, State) for n in cls.FIELDS if n not in bound and f"{n}_next" not in bound]
     assert unused == [], f"declared but bound by no kernel: {unused}"
 

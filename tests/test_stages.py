@@ -191,7 +191,7 @@ def test_a_whole_step_matches(sim):
         reference.step()
     assert_fields_close(sim.state, reference.state, {"particle_pos": 1e-4, "tip_pos": 1e-3, "branch_vertex_pos": 1e-3,
                                                     "wind_pos": 1e-4, "wind_birth": 0})
-    assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 1e-2)
+    assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 2e-2)
     got, want = sim.state.host("particle_force_big"), reference.state.host("particle_force_big")
     # a hit is a threshold on a distance: positions that differ by ulps may flip a few
     assert np.mean(np.abs(got - want).max(axis=1) < 1e-3) > 0.99

@@ -1,0 +1,216 @@
+"""Reference for kernels/contacts.cl, in the kernel's float32, vectorised over the (element,
+candidate) pairs the grid lists. Within a cell the entries are in bone order (the kernel's are in
+its atomics' order: compare per cell as sets); every other output is order-free, as in the kernel."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..constants import CONTACT_MARGIN, CONTACT_QUANTUM, SKIN_BONES
+
+f32 = np.float32
+
+
+def _rows(a, width):
+    return np.asarray(a).reshape(-1, width)
+
+
+def _tree_local(index, element_tree, tree_start, tree_template_start):
+    tree = np.asarray(element_tree)[index]
+    return tree, np.asarray(tree_template_start)[tree] + index - np.asarray(tree_start)[tree]
+
+
+def _dot(a, b):
+    return (a * b).sum(axis=-1, dtype=f32)
+
+
+def _grid_cell(p, contact_grid_lo, inv_edge, contact_grid_dims):
+    u = ((np.asarray(p, f32) - np.asarray(contact_grid_lo, f32)) * f32(inv_edge)).astype(f32)
+    return np.clip(np.floor(u), 0, np.asarray(contact_grid_dims) - 1).astype(np.int64)
+
+
+def _grid_index(c, contact_grid_dims):
+    n = np.asarray(contact_grid_dims, np.int64)
+    return (c[..., 2] * n[1] + c[..., 1]) * n[0] + c[..., 0]
+
+
+def _capsules(bone_capsule):
+    c = _rows(bone_capsule, 8).astype(f32)
+    return c[:, 0:3], c[:, 4:7], c[:, 3]
+
+
+def _boxes(bone_capsule):
+    head, tail, r = _capsules(bone_capsule)
+    return np.minimum(head, tail) - r[:, None], np.maximum(head, tail) + r[:, None]
+
+
+def _box_cells(count, bone_capsule, contact_grid_lo, inv_edge, contact_grid_dims):
+    """(bone, cell x, y, z) of every cell each of the first ``count`` capsules' boxes touches."""
+    lo, hi = _boxes(bone_capsule)
+    a = _grid_cell(lo[:count], contact_grid_lo, inv_edge, contact_grid_dims)
+    b = _grid_cell(hi[:count], contact_grid_lo, inv_edge, contact_grid_dims)
+    n = b - a + 1
+    total = n.prod(axis=1)
+    bone = np.repeat(np.arange(count), total)
+    k = np.arange(total.sum()) - np.repeat(np.cumsum(total) - total, total)
+    nx, ny = n[bone, 0], n[bone, 1]
+    cell = a[bone] + np.stack([k % nx, (k // nx) % ny, k // (nx * ny)], axis=1)
+    return bone, cell
+
+
+def _closest_on_segment(p, a, b):
+    d = (b - a).astype(f32)
+    dd = _dot(d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(dd > 0, np.clip(_dot(p - a, d) / np.where(dd > 0, dd, f32(1)), 0, 1), 0).astype(f32)
+    return (a + s[:, None] * d).astype(f32)
+
+
+def _closest_between_segments(p1, q1, p2, q2):
+    d1, d2, r = (q1 - p1).astype(f32), (q2 - p2).astype(f32), (p1 - p2).astype(f32)
+    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    c, b = _dot(d1, r), _dot(d1, d2)
+    eps = f32(1e-12)
+    safe = lambda x: np.where(x > 0, x, f32(1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        denom = (a * e - b * b).astype(f32)
+        s = np.where(denom > 0, np.clip((b * f - c * e) / safe(denom), 0, 1), 0).astype(f32)
+        t = ((b * s + f) / safe(e)).astype(f32)
+        low, high = t < 0, t > 1
+        s = np.where(low, np.clip(-c / safe(a), 0, 1), np.where(high, np.clip((b - c) / safe(a), 0, 1), s)).astype(f32)
+        t = np.clip(t, 0, 1).astype(f32)
+        # degenerate segments
+        only_second = (a <= eps) & (e > eps)
+        only_first = (a > eps) & (e <= eps)
+        both = (a <= eps) & (e <= eps)
+        t = np.where(only_second, np.clip(f / safe(e), 0, 1), np.where(only_first | both, 0, t)).astype(f32)
+        s = np.where(only_second | both, 0, np.where(only_first, np.clip(-c / safe(a), 0, 1), s)).astype(f32)
+    return (p1 + s[:, None] * d1).astype(f32), (p2 + t[:, None] * d2).astype(f32)
+
+
+def _away(p, q):
+    d = (p - q).astype(f32)
+    length = np.sqrt(_dot(d, d)).astype(f32)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(length[:, None] > 0, d / np.where(length > 0, length, f32(1))[:, None], np.array([0, 1, 0], f32))
+    return n.astype(f32), length
+
+
+def _deepest(owner, depth, n, count):
+    """Per owner, the candidate with the largest depth, ties to the larger n.x, n.y, n.z (the
+    kernel's order); (count,) depth (0 where none) and (count,3) normal."""
+    best, best_n = np.zeros(count, f32), np.zeros((count, 3), f32)
+    if len(owner):
+        order = np.lexsort((n[:, 2], n[:, 1], n[:, 0], depth, owner))
+        last = np.r_[owner[order][1:] != owner[order][:-1], True]
+        pick = order[last]
+        best[owner[pick]], best_n[owner[pick]] = depth[pick], n[pick]
+    return best, best_n
+
+
+def _cell_candidates(cells, contact_cell_start, contact_cell_entry):
+    """(owner index, entry bone) for every entry of each owner's cell."""
+    start = np.asarray(contact_cell_start, np.int64)
+    first, size = start[cells], start[cells + 1] - start[cells]
+    owner = np.repeat(np.arange(len(cells)), size)
+    k = np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
+    return owner, np.asarray(contact_cell_entry)[first[owner] + k]
+
+
+def contacts_capsules(count, bone_tree, tree_bone_start, tree_template_bone_start, template_bone_radius, tree_scale,
+                      bone_rest_head, bone_rest_tail, bone_matrix, bone_capsule):
+    index = np.arange(count)
+    tree, t = _tree_local(index, bone_tree, tree_bone_start, tree_template_bone_start)
+    m = _rows(bone_matrix, 12)[:count].reshape(-1, 3, 4).astype(f32)
+    apply = lambda p: (np.einsum("nij,nj->ni", m[:, :, :3], np.asarray(p, f32)[:count]) + m[:, :, 3]).astype(f32)
+    out = _rows(bone_capsule, 8)
+    out[:count, 0:3] = apply(bone_rest_head)
+    out[:count, 3] = np.asarray(template_bone_radius, f32)[t] * np.asarray(tree_scale, f32)[tree]
+    out[:count, 4:7] = apply(bone_rest_tail)
+    out[:count, 7] = 0
+
+
+def contacts_count(count, contact_inv_edge, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_count):
+    _, cell = _box_cells(count, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims)
+    contact_cell_count += np.bincount(_grid_index(cell, contact_grid_dims), minlength=len(contact_cell_count)).astype(np.int32)
+
+
+def contacts_scatter(count, contact_inv_edge, contact_entry_capacity, bone_capsule, contact_grid_lo, contact_grid_dims,
+                     contact_cell_start, contact_cell_count, contact_cell_entry):
+    bone, cell = _box_cells(count, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims)
+    index = _grid_index(cell, contact_grid_dims)
+    order = np.lexsort((bone, index))
+    index, bone = index[order], bone[order]
+    rank = np.arange(len(index)) - np.searchsorted(index, index)
+    slot = np.asarray(contact_cell_start)[index] + rank
+    keep = slot < contact_entry_capacity
+    contact_cell_entry[slot[keep]] = bone[keep]
+    contact_cell_count[index] = 0
+
+
+def contacts_branches(count, contact_inv_edge, bone_tree, bone_capsule, contact_grid_lo, contact_grid_dims,
+                      contact_cell_start, contact_cell_entry, bone_contact_push, bone_contact_pairs):
+    owner, cell = _box_cells(count, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims)
+    slot, other = _cell_candidates(_grid_index(cell, contact_grid_dims), contact_cell_start, contact_cell_entry)
+    i, j, here = owner[slot], other, cell[slot]
+    tree = np.asarray(bone_tree)
+    keep = tree[i] != tree[j]
+    i, j, here = i[keep], j[keep], here[keep]
+    lo, _ = _boxes(bone_capsule)
+    home = _grid_cell(np.maximum(lo[i], lo[j]), contact_grid_lo, contact_inv_edge, contact_grid_dims)
+    once = np.all(home == here, axis=1)
+    i, j = i[once], j[once]
+    head, tail, r = _capsules(bone_capsule)
+    c1, c2 = _closest_between_segments(head[i], tail[i], head[j], tail[j])
+    n, distance = _away(c1, c2)
+    depth = (r[i] + r[j] - distance).astype(f32)
+    hit = depth > 0
+    i, j, n, depth = i[hit], j[hit], n[hit], depth[hit]
+    bone_contact_pairs[:count] = np.bincount(i[i < j], minlength=count)[:count]
+    push = ((f32(0.5) * depth + f32(CONTACT_MARGIN))[:, None] * n).astype(f32)
+    quantum = np.rint(push * f32(CONTACT_QUANTUM)).astype(np.float64)  # integers: sums exact below 2^53
+    total = np.stack([np.bincount(i, quantum[:, k], minlength=count)[:count] for k in range(3)], axis=1)
+    _rows(bone_contact_push, 3)[:count] = (total.astype(f32) * f32(1.0 / CONTACT_QUANTUM)).astype(f32)
+
+
+def contacts_leaves(count, contact_inv_edge, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
+                    tree_template_leaf_start, template_leaf_vertex_leaf, template_leaf_bone, tree_bone_start,
+                    tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
+                    bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry,
+                    bone_contact_push, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_contact_pos, leaf_vertex_contact):
+    index = np.arange(count)
+    tree, t = _tree_local(index, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start)
+    leaf = np.asarray(tree_template_leaf_start)[tree] + np.asarray(template_leaf_vertex_leaf)[t]
+    own = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[leaf]
+    x = _rows(leaf_vertex_pos, 3)[:count].astype(f32)
+    rest = _rows(leaf_vertex_rest, 3)[:count].astype(f32)
+    cells = _grid_index(_grid_cell(x, contact_grid_lo, contact_inv_edge, contact_grid_dims), contact_grid_dims)
+    v, j = _cell_candidates(cells, contact_cell_start, contact_cell_entry)
+    keep = j != own[v]
+    v, j = v[keep], j[keep]
+    head, tail, r = _capsules(bone_capsule)
+    n, distance = _away(x[v], _closest_on_segment(x[v], head[j], tail[j]))
+    depth = (r[j] - distance).astype(f32)
+    same = np.asarray(bone_tree)[j] == tree[v]
+    _, tj = _tree_local(j, bone_tree, tree_bone_start, tree_template_bone_start)
+    r_rest = np.asarray(template_bone_radius, f32)[tj] * np.asarray(tree_scale, f32)[tree[v]]
+    _, at_rest = _away(rest[v], _closest_on_segment(rest[v], _rows(bone_rest_head, 3)[j].astype(f32),
+                                                   _rows(bone_rest_tail, 3)[j].astype(f32)))
+    keep = (depth > 0) & ~(same & (at_rest < r_rest))
+    best, best_n = _deepest(v[keep], depth[keep], n[keep], count)
+    moved = _rows(bone_contact_push, 3).astype(f32)[own]
+    step = np.where(best > 0, best + f32(CONTACT_MARGIN), f32(0)).astype(f32)
+    _rows(leaf_vertex_contact_pos, 3)[:count] = x + step[:, None] * best_n + moved
+    leaf_vertex_contact[:count] = best > 0
+
+
+def contacts_skin(count, branch_vertex_tree, tree_branch_vertex_start, tree_template_branch_vertex_start, tree_bone_start,
+                  template_branch_vertex_bones, template_branch_vertex_weights, bone_contact_push, branch_vertex_pos,
+                  branch_vertex_contact_pos):
+    tree, t = _tree_local(np.arange(count), branch_vertex_tree, tree_branch_vertex_start, tree_template_branch_vertex_start)
+    bones = np.asarray(tree_bone_start)[tree][:, None] + _rows(template_branch_vertex_bones, SKIN_BONES)[t]
+    weights = _rows(template_branch_vertex_weights, SKIN_BONES)[t].astype(f32)
+    push = np.zeros((count, 3), f32)
+    for k in range(SKIN_BONES):
+        used = weights[:, k] != 0
+        push[used] += weights[used, k, None] * _rows(bone_contact_push, 3).astype(f32)[bones[used, k]]
+    _rows(branch_vertex_contact_pos, 3)[:count] = _rows(branch_vertex_pos, 3)[:count] + push

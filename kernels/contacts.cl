@@ -1,0 +1,344 @@
+/* Stage "contacts" (improved fidelity; docs/method.md, "Contacts"): crowns that do not pass
+ * through each other. The paper tests no polygons, and neighbouring trees' crowns interpenetrate.
+ *
+ * Once per frame, on the positions the frame shows, and never fed back into the dynamics: a
+ * tree's frame then depends on its own state and on its neighbours' only, so that a tile of trees
+ * with a one-ring halo gives the same frames, bit for bit, as the whole forest (the scale-out).
+ * Every test is an exact geometric one against every candidate a grid cell lists, and the deepest
+ * contact wins with a geometric tie-break, so neither the grid's extent nor the atomics' order
+ * can change a bit.
+ *
+ *  1. contacts_capsules: each bone as a capsule, its rest head and tail moved by its SSD transform
+ *     (the skinned mesh's own axis), radius template_bone_radius x tree_scale.
+ *  2. contacts_count, then collide's two scan kernels, then contacts_scatter: a counting sort of
+ *     the capsules into a world-aligned grid, each capsule into every cell its box touches (a
+ *     point only looks in its own cell; a capsule in the cells of its box).
+ *  3. contacts_branches: per bone, every capsule of another tree it intersects pushes it half
+ *     the depth (plus CONTACT_MARGIN) along their normal (the other bone takes the other half);
+ *     the pushes are summed in fixed point (steps of 1/CONTACT_QUANTUM m), each pair once: in
+ *     the cell of the low corner of the two boxes' overlap.
+ *  4. contacts_leaves: per leaf vertex, the deepest capsule it lies in (another tree's, or its own
+ *     tree's but for the bone it grows on and any capsule that holds it at rest), pushed out to
+ *     CONTACT_MARGIN past that capsule's surface; then moved with its bone's push.
+ *  5. contacts_skin: per branch vertex, its bones' pushes blended by the skin weights (a pushed
+ *     bone moves alone: carried down to its twigs, the push moved them into other capsules; the
+ *     skin weights blend it across the joints).
+ *
+ * Buffers (B bones over the forest, T trees, Bt template bones, C grid cells, E entry capacity,
+ * Nl leaf vertices, Nlt template leaf vertices, Lt template leaves, Nb branch vertices, Nbt
+ * template branch vertices):
+ *   bone_tree                  (B,)     int32    tree of each bone
+ *   tree_bone_start            (T+1,)   int32    first bone of each tree
+ *   tree_template_bone_start   (T,)     int32    first template bone of the tree's template
+ *   template_bone_radius       (Bt,)    float32  capsule radius (m, template frame)
+ *   tree_scale                 (T,)     float32  uniform scale of each tree
+ *   bone_rest_head/tail        (B,3)    float32  world rest pose (m)
+ *   bone_matrix                (B,12)   float32  row-major 3x4 SSD transform, rest world -> now
+ *   bone_capsule               (B,8)    float32  out of capsules: head xyz, radius, tail xyz, 0 (m)
+ *   contact_grid_lo            (3,)     float32  grid corner, a multiple of the cell edge (m)
+ *   contact_grid_dims          (3,)     int32    cells along x, y, z
+ *   contact_cell_count         (C,)     int32    count: in/out (+1 per capsule); scatter: in/out (back to 0)
+ *   contact_cell_start         (C+1,)   int32    first entry of each cell; [C] = entries in all
+ *   contact_cell_entry         (E,)     int32    bones, grouped by cell
+ *   bone_contact_push          (B,3)    float32  out of branches: the summed pushes of its contacts (m)
+ *   bone_contact_pairs         (B,)     int32    out of branches: intersecting capsules of other trees
+ *                                                (each pair counted at one of its two bones)
+ *   leaf_vertex_tree           (Nl,)    int32    tree of each leaf vertex
+ *   tree_leaf_vertex_start     (T+1,)   int32    first leaf vertex of each tree
+ *   tree_template_leaf_vertex_start (T,) int32   first template leaf vertex of the tree's template
+ *   tree_template_leaf_start   (T,)     int32    first template leaf of the tree's template
+ *   template_leaf_vertex_leaf  (Nlt,)   int32    template-local leaf of each vertex
+ *   template_leaf_bone         (Lt,)    int32    template-local bone each leaf grows on
+ *   leaf_vertex_rest           (Nl,3)   float32  world rest positions (m)
+ *   leaf_vertex_pos            (Nl,3)   float32  simulated positions (m)
+ *   leaf_vertex_contact_pos    (Nl,3)   float32  out: what the frame shows (m)
+ *   leaf_vertex_contact        (Nl,)    int32    out: 1 where the vertex lay in a capsule
+ *   branch_vertex_tree         (Nb,)    int32    tree of each branch vertex
+ *   tree_branch_vertex_start   (T+1,)   int32    first branch vertex of each tree
+ *   tree_template_branch_vertex_start (T,) int32 first template branch vertex of the tree's template
+ *   template_branch_vertex_bones   (Nbt,4) int32   template-local skin bones
+ *   template_branch_vertex_weights (Nbt,4) float32 their weights
+ *   branch_vertex_pos          (Nb,3)   float32  skinned positions (m)
+ *   branch_vertex_contact_pos  (Nb,3)   float32  out: what the frame shows (m)
+ * Scalars: contact_inv_edge (1/m), contact_entry_capacity (E).
+ */
+#include "common.h"
+
+inline float3 capsule_head(int b, __global const float *bone_capsule) { return vload3(0, bone_capsule + 8 * b); }
+inline float3 capsule_tail(int b, __global const float *bone_capsule) { return vload3(0, bone_capsule + 8 * b + 4); }
+inline float capsule_radius(int b, __global const float *bone_capsule) { return bone_capsule[8 * b + 3]; }
+
+/* Cell of a point, clamped into the grid: monotone in each coordinate, so a box's cell range
+ * holds the cell of every point inside it, whatever the grid's extent. */
+inline int3 grid_cell(float3 p, __global const float *contact_grid_lo, float inv_edge, __global const int *contact_grid_dims)
+{
+    const int3 n = vload3(0, contact_grid_dims);
+    return clamp(convert_int3_sat_rtn((p - vload3(0, contact_grid_lo)) * inv_edge), (int3)(0), n - 1);
+}
+
+inline int grid_index(int3 c, __global const int *contact_grid_dims)
+{
+    return (c.z * contact_grid_dims[1] + c.y) * contact_grid_dims[0] + c.x;
+}
+
+inline void capsule_box(int b, __global const float *bone_capsule, float3 *lo, float3 *hi)
+{
+    const float3 a = capsule_head(b, bone_capsule), t = capsule_tail(b, bone_capsule);
+    const float r = capsule_radius(b, bone_capsule);
+    *lo = fmin(a, t) - r;
+    *hi = fmax(a, t) + r;
+}
+
+/* Closest point to p on segment a-b. */
+inline float3 closest_on_segment(float3 p, float3 a, float3 b)
+{
+    const float3 d = b - a;
+    const float dd = dot(d, d);
+    const float s = dd > 0.0f ? clamp(dot(p - a, d) / dd, 0.0f, 1.0f) : 0.0f;
+    return a + s * d;
+}
+
+/* Closest points c1 on p1-q1 and c2 on p2-q2 (Ericson, Real-Time Collision Detection 5.1.9). */
+inline void closest_between_segments(float3 p1, float3 q1, float3 p2, float3 q2, float3 *c1, float3 *c2)
+{
+    const float3 d1 = q1 - p1, d2 = q2 - p2, r = p1 - p2;
+    const float a = dot(d1, d1), e = dot(d2, d2), f = dot(d2, r);
+    float s = 0.0f, t = 0.0f;
+    if (a <= 1e-12f && e <= 1e-12f) {
+    } else if (a <= 1e-12f) {
+        t = clamp(f / e, 0.0f, 1.0f);
+    } else {
+        const float c = dot(d1, r);
+        if (e <= 1e-12f) {
+            s = clamp(-c / a, 0.0f, 1.0f);
+        } else {
+            const float b = dot(d1, d2);
+            const float denom = a * e - b * b;
+            s = denom > 0.0f ? clamp((b * f - c * e) / denom, 0.0f, 1.0f) : 0.0f;
+            t = (b * s + f) / e;
+            if (t < 0.0f) {
+                t = 0.0f;
+                s = clamp(-c / a, 0.0f, 1.0f);
+            } else if (t > 1.0f) {
+                t = 1.0f;
+                s = clamp((b - c) / a, 0.0f, 1.0f);
+            }
+        }
+    }
+    *c1 = p1 + s * d1;
+    *c2 = p2 + t * d2;
+}
+
+/* Unit vector from q to p; +y where they coincide. */
+inline float3 away(float3 p, float3 q, float *distance)
+{
+    const float3 d = p - q;
+    const float len = length(d);
+    *distance = len;
+    return len > 0.0f ? d / len : (float3)(0.0f, 1.0f, 0.0f);
+}
+
+/* Deeper contact first, then the larger normal, component by component: an order on the
+ * geometry alone, so the winner is the same whichever order the candidates come in. */
+inline int deeper(float depth, float3 n, float best, float3 best_n)
+{
+    if (depth != best) return depth > best;
+    if (n.x != best_n.x) return n.x > best_n.x;
+    if (n.y != best_n.y) return n.y > best_n.y;
+    return n.z > best_n.z;
+}
+
+__kernel void contacts_capsules(const int count,
+                                __global const int *bone_tree,
+                                __global const int *tree_bone_start,
+                                __global const int *tree_template_bone_start,
+                                __global const float *template_bone_radius,
+                                __global const float *tree_scale,
+                                __global const float *bone_rest_head,
+                                __global const float *bone_rest_tail,
+                                __global const float *bone_matrix,
+                                __global float *bone_capsule)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int tree = bone_tree[i];
+    const int t = template_index(i, tree, tree_bone_start, tree_template_bone_start);
+    vstore4((float4)(affine_apply(bone_matrix + 12 * i, vload3(i, bone_rest_head)), template_bone_radius[t] * tree_scale[tree]),
+            0, bone_capsule + 8 * i);
+    vstore4((float4)(affine_apply(bone_matrix + 12 * i, vload3(i, bone_rest_tail)), 0.0f), 0, bone_capsule + 8 * i + 4);
+}
+
+__kernel void contacts_count(const int count,
+                             const float contact_inv_edge,
+                             __global const float *bone_capsule,
+                             __global const float *contact_grid_lo,
+                             __global const int *contact_grid_dims,
+                             __global int *contact_cell_count)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    float3 lo, hi;
+    capsule_box(i, bone_capsule, &lo, &hi);
+    const int3 a = grid_cell(lo, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    const int3 b = grid_cell(hi, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    for (int z = a.z; z <= b.z; ++z)
+        for (int y = a.y; y <= b.y; ++y)
+            for (int x = a.x; x <= b.x; ++x)
+                atomic_inc(&contact_cell_count[grid_index((int3)(x, y, z), contact_grid_dims)]);
+}
+
+__kernel void contacts_scatter(const int count,
+                               const float contact_inv_edge,
+                               const int contact_entry_capacity,
+                               __global const float *bone_capsule,
+                               __global const float *contact_grid_lo,
+                               __global const int *contact_grid_dims,
+                               __global const int *contact_cell_start,
+                               __global int *contact_cell_count,
+                               __global int *contact_cell_entry)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    float3 lo, hi;
+    capsule_box(i, bone_capsule, &lo, &hi);
+    const int3 a = grid_cell(lo, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    const int3 b = grid_cell(hi, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    for (int z = a.z; z <= b.z; ++z)
+        for (int y = a.y; y <= b.y; ++y)
+            for (int x = a.x; x <= b.x; ++x) {
+                const int cell = grid_index((int3)(x, y, z), contact_grid_dims);
+                const int slot = contact_cell_start[cell] + atomic_dec(&contact_cell_count[cell]) - 1;
+                if (slot < contact_entry_capacity) contact_cell_entry[slot] = i;  /* the host refuses an overflow */
+            }
+}
+
+__kernel void contacts_branches(const int count,
+                                const float contact_inv_edge,
+                                __global const int *bone_tree,
+                                __global const float *bone_capsule,
+                                __global const float *contact_grid_lo,
+                                __global const int *contact_grid_dims,
+                                __global const int *contact_cell_start,
+                                __global const int *contact_cell_entry,
+                                __global float *bone_contact_push,
+                                __global int *bone_contact_pairs)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int tree = bone_tree[i];
+    const float3 p1 = capsule_head(i, bone_capsule), q1 = capsule_tail(i, bone_capsule);
+    const float r1 = capsule_radius(i, bone_capsule);
+    float3 lo, hi;
+    capsule_box(i, bone_capsule, &lo, &hi);
+    const int3 a = grid_cell(lo, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    const int3 b = grid_cell(hi, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    long px = 0, py = 0, pz = 0;
+    int pairs = 0;
+    for (int z = a.z; z <= b.z; ++z)
+        for (int y = a.y; y <= b.y; ++y)
+            for (int x = a.x; x <= b.x; ++x) {
+                const int cell = grid_index((int3)(x, y, z), contact_grid_dims);
+                for (int e = contact_cell_start[cell]; e < contact_cell_start[cell + 1]; ++e) {
+                    const int j = contact_cell_entry[e];
+                    if (bone_tree[j] == tree) continue;
+                    float3 jlo, jhi;
+                    capsule_box(j, bone_capsule, &jlo, &jhi);
+                    /* a pair is listed in every cell both boxes touch: it counts in one, the cell
+                     * of the low corner of their overlap */
+                    const int3 home = grid_cell(fmax(lo, jlo), contact_grid_lo, contact_inv_edge, contact_grid_dims);
+                    if (home.x != x || home.y != y || home.z != z) continue;
+                    float3 c1, c2;
+                    closest_between_segments(p1, q1, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule), &c1, &c2);
+                    float distance;
+                    const float3 n = away(c1, c2, &distance);
+                    const float depth = r1 + capsule_radius(j, bone_capsule) - distance;
+                    if (depth <= 0.0f) continue;
+                    pairs += i < j;  /* seen from both bones: counted at the lower */
+                    const float3 push = (0.5f * depth + CONTACT_MARGIN) * n;
+                    px += convert_long_rte(push.x * CONTACT_QUANTUM);
+                    py += convert_long_rte(push.y * CONTACT_QUANTUM);
+                    pz += convert_long_rte(push.z * CONTACT_QUANTUM);
+                }
+            }
+    vstore3((float3)(convert_float(px), convert_float(py), convert_float(pz)) * (1.0f / CONTACT_QUANTUM), i, bone_contact_push);
+    bone_contact_pairs[i] = pairs;
+}
+
+__kernel void contacts_leaves(const int count,
+                              const float contact_inv_edge,
+                              __global const int *leaf_vertex_tree,
+                              __global const int *tree_leaf_vertex_start,
+                              __global const int *tree_template_leaf_vertex_start,
+                              __global const int *tree_template_leaf_start,
+                              __global const int *template_leaf_vertex_leaf,
+                              __global const int *template_leaf_bone,
+                              __global const int *tree_bone_start,
+                              __global const int *tree_template_bone_start,
+                              __global const int *bone_tree,
+                              __global const float *template_bone_radius,
+                              __global const float *tree_scale,
+                              __global const float *bone_rest_head,
+                              __global const float *bone_rest_tail,
+                              __global const float *bone_capsule,
+                              __global const float *contact_grid_lo,
+                              __global const int *contact_grid_dims,
+                              __global const int *contact_cell_start,
+                              __global const int *contact_cell_entry,
+                              __global const float *bone_contact_push,
+                              __global const float *leaf_vertex_rest,
+                              __global const float *leaf_vertex_pos,
+                              __global float *leaf_vertex_contact_pos,
+                              __global int *leaf_vertex_contact)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int tree = leaf_vertex_tree[i];
+    const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int own_bone = tree_bone_start[tree] + template_leaf_bone[tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t]];
+    const float3 x = vload3(i, leaf_vertex_pos);
+    const float3 rest = vload3(i, leaf_vertex_rest);
+    const int cell = grid_index(grid_cell(x, contact_grid_lo, contact_inv_edge, contact_grid_dims), contact_grid_dims);
+    float best = 0.0f;
+    float3 best_n = (float3)(0.0f);
+    for (int e = contact_cell_start[cell]; e < contact_cell_start[cell + 1]; ++e) {
+        const int j = contact_cell_entry[e];
+        if (j == own_bone) continue;
+        float distance;
+        const float3 n = away(x, closest_on_segment(x, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule)), &distance);
+        const float depth = capsule_radius(j, bone_capsule) - distance;
+        if (depth <= 0.0f || !deeper(depth, n, best, best_n)) continue;
+        if (bone_tree[j] == tree) {  /* a capsule of its own tree that holds it at rest: as modelled */
+            const float r = template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)] * tree_scale[tree];
+            if (length(rest - closest_on_segment(rest, vload3(j, bone_rest_head), vload3(j, bone_rest_tail))) < r) continue;
+        }
+        best = depth;
+        best_n = n;
+    }
+    vstore3(x + (best > 0.0f ? best + CONTACT_MARGIN : 0.0f) * best_n + vload3(own_bone, bone_contact_push), i,
+            leaf_vertex_contact_pos);
+    leaf_vertex_contact[i] = best > 0.0f;
+}
+
+__kernel void contacts_skin(const int count,
+                            __global const int *branch_vertex_tree,
+                            __global const int *tree_branch_vertex_start,
+                            __global const int *tree_template_branch_vertex_start,
+                            __global const int *tree_bone_start,
+                            __global const int *template_branch_vertex_bones,
+                            __global const float *template_branch_vertex_weights,
+                            __global const float *bone_contact_push,
+                            __global const float *branch_vertex_pos,
+                            __global float *branch_vertex_contact_pos)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int tree = branch_vertex_tree[i];
+    const int t = template_index(i, tree, tree_branch_vertex_start, tree_template_branch_vertex_start);
+    float3 push = (float3)(0.0f);
+    for (int k = 0; k < SKIN_BONES; ++k) {
+        const float w = template_branch_vertex_weights[SKIN_BONES * t + k];
+        if (w == 0.0f) continue;
+        push += w * vload3(tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k], bone_contact_push);
+    }
+    vstore3(vload3(i, branch_vertex_pos) + push, i, branch_vertex_contact_pos);
+}
