@@ -37,7 +37,7 @@ def run(scene_path, frames: int, fidelity=None, preroll=None, device=None) -> di
         speed = np.linalg.norm(sim.state.host("leaf_vertex_vel"), axis=1)
         per_frame.append({"frame": frame.index, "strain_p50": float(np.percentile(strain, 50)),
                           "strain_p99": float(np.percentile(strain, 99)), "strain_max": float(strain.max()),
-                          "petiole_gap_max_m": float(measure.petiole_gap(sim).max()),
+                          "petiole_gap_max_m": float(measure.petiole_gap(sim, frame.leaf_positions).max()),
                           "rms_displacement_m": float(np.sqrt((moved ** 2).mean())),
                           "rms_speed_m_s": float(np.sqrt((speed ** 2).mean()))})
     seconds = time.perf_counter() - started

@@ -23,6 +23,10 @@ LIMIT_TOLERANCE = 0.001
 # by a rounding (m); pushes of a bone are summed in fixed point, steps of 1 / CONTACT_QUANTUM m.
 CONTACT_MARGIN = 0.001
 CONTACT_QUANTUM = 1048576.0
+# A leaf in contact moves as a whole, in up to CONTACT_ROUNDS rounds (one per capsule); how far
+# is bisected in CONTACT_BISECTIONS steps (to 2 r / 2^steps).
+CONTACT_ROUNDS = 4
+CONTACT_BISECTIONS = 16
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
 # wind births. Different keys keep the streams apart for the same seed.
 NOISE_KEY = 0x6E6F6973   # "nois"
@@ -33,7 +37,7 @@ WIND_KEY = 0x77696E64    # "wind"
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int",
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
-                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float"}
+                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int"}
 
 
 def _literal(value, ctype: str) -> str:

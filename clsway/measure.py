@@ -37,11 +37,18 @@ def carried_rest(sim, vertices: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nj->ni", M[:, :, :3], rest) + M[:, :, 3]
 
 
-def petiole_gap(sim) -> np.ndarray:
+def petiole_gap(sim, positions=None) -> np.ndarray:
     """(n,) m: how far each petiole-row vertex is, now, from where its twig's bone carries its
-    rest position (the point the improved fidelity ties it to)."""
+    rest position (the point the improved fidelity ties it to). ``positions``: a frame's leaf
+    vertices (what it shows: with contacts on, the twig is shown moved by its bone's push too);
+    default: the simulated ones."""
     petiole = np.flatnonzero(sim.topology.leaf_vertex_petiole == 1)
-    return np.linalg.norm(sim.state.host("leaf_vertex_pos")[petiole] - carried_rest(sim, petiole), axis=1)
+    carried = carried_rest(sim, petiole)
+    if positions is None:
+        positions = sim.state.host("leaf_vertex_pos")
+    elif sim.params.contacts:
+        carried += sim.state.host("bone_contact_push")[_leaf_bones(sim)[petiole]]
+    return np.linalg.norm(np.asarray(positions)[petiole] - carried, axis=1)
 
 
 def leaf_frames(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -81,7 +88,7 @@ def flutter_angles(sim, positions, rows=None) -> tuple[np.ndarray, np.ndarray]:
     return bend, twist
 
 
-def contacts(sim, leaf_positions, chunk: int = 400_000) -> dict[str, int]:
+def contacts(sim, leaf_positions, chunk: int = 500_000) -> dict[str, int]:
     """Contacts on what a frame shows, in either fidelity: leaf vertices inside a branch capsule
     (of another tree, or of their own but for the bone they grow on and the capsules that hold
     them at rest) and intersecting capsule pairs of different trees. The capsules are the bones'
@@ -93,9 +100,7 @@ def contacts(sim, leaf_positions, chunk: int = 400_000) -> dict[str, int]:
     m, s, b = sim.model, sim.state, sim.build
     host = {name: m.host(name) for name in (
         "bone_tree", "tree_bone_start", "tree_template_bone_start", "template_bone_radius", "tree_scale",
-        "bone_rest_head", "bone_rest_tail", "leaf_vertex_tree", "tree_leaf_vertex_start",
-        "tree_template_leaf_vertex_start", "tree_template_leaf_start", "template_leaf_vertex_leaf",
-        "template_leaf_bone", "leaf_vertex_rest")}
+        "bone_rest_head", "bone_rest_tail", "leaf_vertex_rest")}
     bones = len(host["bone_tree"])
     capsule = np.zeros((bones, 8), np.float32)
     ref.contacts_capsules(bones, host["bone_tree"], host["tree_bone_start"], host["tree_template_bone_start"],
@@ -116,18 +121,12 @@ def contacts(sim, leaf_positions, chunk: int = 400_000) -> dict[str, int]:
     push, pairs = np.zeros((bones, 3), np.float32), np.zeros(bones, np.int32)
     ref.contacts_branches(bones, inv, host["bone_tree"], capsule, lo, dims, start, entry, push, pairs)
     positions = np.asarray(leaf_positions, np.float32)
+    tree, own, rest = m.host("leaf_vertex_tree"), _leaf_bones(sim), host["leaf_vertex_rest"]
+    rules = (host["tree_bone_start"], host["tree_template_bone_start"], host["bone_tree"], host["template_bone_radius"],
+             host["tree_scale"], host["bone_rest_head"], host["bone_rest_tail"], capsule, lo, dims, start, entry)
     inside = 0
     for first in range(0, len(positions), chunk):
         part = slice(first, first + chunk)
-        n = len(positions[part])
-        # the reference numbers vertices from 0: this chunk's starts are shifted by its first
-        tree = host["leaf_vertex_tree"][part]
-        flags, out = np.zeros(n, np.int32), np.zeros((n, 3), np.float32)
-        ref.contacts_leaves(n, inv, tree, host["tree_leaf_vertex_start"] - first, host["tree_template_leaf_vertex_start"],
-                            host["tree_template_leaf_start"], host["template_leaf_vertex_leaf"], host["template_leaf_bone"],
-                            host["tree_bone_start"], host["tree_template_bone_start"], host["bone_tree"],
-                            host["template_bone_radius"], host["tree_scale"], host["bone_rest_head"], host["bone_rest_tail"],
-                            capsule, lo, dims, start, entry, np.zeros((bones, 3), np.float32),
-                            host["leaf_vertex_rest"][part], positions[part], out, flags)
-        inside += int(flags.sum())
+        depth, _, _ = ref._leaf_vertex_deepest(positions[part], rest[part], tree[part], own[part], inv, *rules)
+        inside += int(np.count_nonzero(depth > 0))
     return {"leaf_vertices_in_capsules": inside, "capsule_pairs": int(pairs.sum())}

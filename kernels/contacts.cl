@@ -17,15 +17,18 @@
  *     the depth (plus CONTACT_MARGIN) along their normal (the other bone takes the other half);
  *     the pushes are summed in fixed point (steps of 1/CONTACT_QUANTUM m), each pair once: in
  *     the cell of the low corner of the two boxes' overlap.
- *  4. contacts_leaves: per leaf vertex, the deepest capsule it lies in (another tree's, or its own
- *     tree's but for the bone it grows on and any capsule that holds it at rest), pushed out to
- *     CONTACT_MARGIN past that capsule's surface; then moved with its bone's push.
+ *  4. contacts_leaves: per leaf, in up to CONTACT_ROUNDS rounds: the deepest capsule any of its
+ *     vertices lies in (another tree's, or its own tree's but for the bone it grows on and any
+ *     capsule that holds the vertex at rest), then the whole leaf moved along that contact's
+ *     normal until all its vertices are CONTACT_MARGIN out of that capsule (moved vertex by
+ *     vertex, a leaf across a branch was torn in two: edge strain 31); then the leaf moves with
+ *     its bone's push.
  *  5. contacts_skin: per branch vertex, its bones' pushes blended by the skin weights (a pushed
  *     bone moves alone: carried down to its twigs, the push moved them into other capsules; the
  *     skin weights blend it across the joints).
  *
  * Buffers (B bones over the forest, T trees, Bt template bones, C grid cells, E entry capacity,
- * Nl leaf vertices, Nlt template leaf vertices, Lt template leaves, Nb branch vertices, Nbt
+ * L leaves, Nl leaf vertices, Lt template leaves, Nb branch vertices, Nbt
  * template branch vertices):
  *   bone_tree                  (B,)     int32    tree of each bone
  *   tree_bone_start            (T+1,)   int32    first bone of each tree
@@ -43,12 +46,13 @@
  *   bone_contact_push          (B,3)    float32  out of branches: the summed pushes of its contacts (m)
  *   bone_contact_pairs         (B,)     int32    out of branches: intersecting capsules of other trees
  *                                                (each pair counted at one of its two bones)
- *   leaf_vertex_tree           (Nl,)    int32    tree of each leaf vertex
+ *   leaf_tree                  (L,)     int32    tree of each leaf
+ *   tree_leaf_start            (T+1,)   int32    first leaf of each tree
+ *   tree_template_leaf_start   (T,)     int32    first template leaf of the tree's template
+ *   template_leaf_vertex_start (Lt+1,)  int32    first vertex of each template leaf (concatenated templates)
+ *   template_leaf_bone         (Lt,)    int32    template-local bone each leaf grows on
  *   tree_leaf_vertex_start     (T+1,)   int32    first leaf vertex of each tree
  *   tree_template_leaf_vertex_start (T,) int32   first template leaf vertex of the tree's template
- *   tree_template_leaf_start   (T,)     int32    first template leaf of the tree's template
- *   template_leaf_vertex_leaf  (Nlt,)   int32    template-local leaf of each vertex
- *   template_leaf_bone         (Lt,)    int32    template-local bone each leaf grows on
  *   leaf_vertex_rest           (Nl,3)   float32  world rest positions (m)
  *   leaf_vertex_pos            (Nl,3)   float32  simulated positions (m)
  *   leaf_vertex_contact_pos    (Nl,3)   float32  out: what the frame shows (m)
@@ -264,14 +268,62 @@ __kernel void contacts_branches(const int count,
     bone_contact_pairs[i] = pairs;
 }
 
+/* The deepest capsule that leaf vertex x (rest position `rest`) of tree `tree` lies in, by the
+ * leaves' rules; 0 when none. */
+inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, float inv_edge,
+                                 __global const int *tree_bone_start, __global const int *tree_template_bone_start,
+                                 __global const int *bone_tree, __global const float *template_bone_radius,
+                                 __global const float *tree_scale, __global const float *bone_rest_head,
+                                 __global const float *bone_rest_tail, __global const float *bone_capsule,
+                                 __global const float *contact_grid_lo, __global const int *contact_grid_dims,
+                                 __global const int *contact_cell_start, __global const int *contact_cell_entry,
+                                 float3 *best_n, int *best_capsule)
+{
+    const int cell = grid_index(grid_cell(x, contact_grid_lo, inv_edge, contact_grid_dims), contact_grid_dims);
+    float best = 0.0f;
+    for (int e = contact_cell_start[cell]; e < contact_cell_start[cell + 1]; ++e) {
+        const int j = contact_cell_entry[e];
+        if (j == own_bone) continue;
+        float distance;
+        const float3 n = away(x, closest_on_segment(x, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule)), &distance);
+        const float depth = capsule_radius(j, bone_capsule) - distance;
+        if (depth <= 0.0f || !deeper(depth, n, best, *best_n)) continue;
+        if (bone_tree[j] == tree) {  /* a capsule of its own tree that holds it at rest: as modelled */
+            const float r = template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)] * tree_scale[tree];
+            if (length(rest - closest_on_segment(rest, vload3(j, bone_rest_head), vload3(j, bone_rest_tail))) < r) continue;
+        }
+        best = depth;
+        *best_n = n;
+        *best_capsule = j;
+    }
+    return best;
+}
+
+/* How far x must move along n to leave capsule j: the interval of t >= 0 where x + t n is inside
+ * is [0, t*] (a line meets a convex body in one interval); bisected on [0, 2 r]. */
+inline float exit_distance(float3 x, float3 n, int j, __global const float *bone_capsule)
+{
+    const float3 a = capsule_head(j, bone_capsule), b = capsule_tail(j, bone_capsule);
+    const float r = capsule_radius(j, bone_capsule);
+    float lo = 0.0f, hi = 2.0f * r;
+    for (int k = 0; k < CONTACT_BISECTIONS; ++k) {
+        const float t = 0.5f * (lo + hi);
+        const float3 y = x + t * n;
+        if (length(y - closest_on_segment(y, a, b)) < r) lo = t; else hi = t;
+    }
+    return hi;
+}
+
+/* count = leaves: a leaf moves as a whole, so that pushing it out does not tear it. */
 __kernel void contacts_leaves(const int count,
                               const float contact_inv_edge,
-                              __global const int *leaf_vertex_tree,
+                              __global const int *leaf_tree,
+                              __global const int *tree_leaf_start,
+                              __global const int *tree_template_leaf_start,
+                              __global const int *template_leaf_vertex_start,
+                              __global const int *template_leaf_bone,
                               __global const int *tree_leaf_vertex_start,
                               __global const int *tree_template_leaf_vertex_start,
-                              __global const int *tree_template_leaf_start,
-                              __global const int *template_leaf_vertex_leaf,
-                              __global const int *template_leaf_bone,
                               __global const int *tree_bone_start,
                               __global const int *tree_template_bone_start,
                               __global const int *bone_tree,
@@ -290,33 +342,43 @@ __kernel void contacts_leaves(const int count,
                               __global float *leaf_vertex_contact_pos,
                               __global int *leaf_vertex_contact)
 {
-    const int i = get_global_id(0);
-    if (i >= count) return;
-    const int tree = leaf_vertex_tree[i];
-    const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
-    const int own_bone = tree_bone_start[tree] + template_leaf_bone[tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t]];
-    const float3 x = vload3(i, leaf_vertex_pos);
-    const float3 rest = vload3(i, leaf_vertex_rest);
-    const int cell = grid_index(grid_cell(x, contact_grid_lo, contact_inv_edge, contact_grid_dims), contact_grid_dims);
-    float best = 0.0f;
-    float3 best_n = (float3)(0.0f);
-    for (int e = contact_cell_start[cell]; e < contact_cell_start[cell + 1]; ++e) {
-        const int j = contact_cell_entry[e];
-        if (j == own_bone) continue;
-        float distance;
-        const float3 n = away(x, closest_on_segment(x, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule)), &distance);
-        const float depth = capsule_radius(j, bone_capsule) - distance;
-        if (depth <= 0.0f || !deeper(depth, n, best, best_n)) continue;
-        if (bone_tree[j] == tree) {  /* a capsule of its own tree that holds it at rest: as modelled */
-            const float r = template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)] * tree_scale[tree];
-            if (length(rest - closest_on_segment(rest, vload3(j, bone_rest_head), vload3(j, bone_rest_tail))) < r) continue;
+    const int l = get_global_id(0);
+    if (l >= count) return;
+    const int tree = leaf_tree[l];
+    const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
+    const int own_bone = tree_bone_start[tree] + template_leaf_bone[tl];
+    const int first = tree_leaf_vertex_start[tree] + template_leaf_vertex_start[tl] - tree_template_leaf_vertex_start[tree];
+    const int last = first + template_leaf_vertex_start[tl + 1] - template_leaf_vertex_start[tl];
+    float3 shift = (float3)(0.0f);
+    /* Each round: the leaf's deepest contact, then the whole leaf moved along its normal until
+     * every vertex is out of that capsule (plus the margin). */
+    for (int round = 0; round < CONTACT_ROUNDS; ++round) {
+        float best = 0.0f;
+        float3 best_n = (float3)(0.0f);
+        int capsule = -1;
+        for (int v = first; v < last; ++v) {
+            float3 n = (float3)(0.0f);
+            int j = -1;
+            const float depth = leaf_vertex_deepest(vload3(v, leaf_vertex_pos) + shift, vload3(v, leaf_vertex_rest), tree,
+                                                    own_bone, contact_inv_edge, tree_bone_start, tree_template_bone_start,
+                                                    bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
+                                                    bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start,
+                                                    contact_cell_entry, &n, &j);
+            if (round == 0) leaf_vertex_contact[v] = depth > 0.0f;
+            if (depth > 0.0f && deeper(depth, n, best, best_n)) {
+                best = depth;
+                best_n = n;
+                capsule = j;
+            }
         }
-        best = depth;
-        best_n = n;
+        if (capsule < 0) break;
+        float t = 0.0f;
+        for (int v = first; v < last; ++v)
+            t = fmax(t, exit_distance(vload3(v, leaf_vertex_pos) + shift, best_n, capsule, bone_capsule));
+        shift += (t + CONTACT_MARGIN) * best_n;
     }
-    vstore3(x + (best > 0.0f ? best + CONTACT_MARGIN : 0.0f) * best_n + vload3(own_bone, bone_contact_push), i,
-            leaf_vertex_contact_pos);
-    leaf_vertex_contact[i] = best > 0.0f;
+    shift += vload3(own_bone, bone_contact_push);
+    for (int v = first; v < last; ++v) vstore3(vload3(v, leaf_vertex_pos) + shift, v, leaf_vertex_contact_pos);
 }
 
 __kernel void contacts_skin(const int count,

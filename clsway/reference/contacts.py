@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..constants import CONTACT_MARGIN, CONTACT_QUANTUM, SKIN_BONES
+from ..constants import CONTACT_BISECTIONS, CONTACT_MARGIN, CONTACT_QUANTUM, CONTACT_ROUNDS, SKIN_BONES
 
 f32 = np.float32
 
@@ -97,14 +97,15 @@ def _away(p, q):
 
 def _deepest(owner, depth, n, count):
     """Per owner, the candidate with the largest depth, ties to the larger n.x, n.y, n.z (the
-    kernel's order); (count,) depth (0 where none) and (count,3) normal."""
-    best, best_n = np.zeros(count, f32), np.zeros((count, 3), f32)
+    kernel's order); (count,) depth (0 where none), (count,3) normal and (count,) the index of
+    the candidate picked (-1 where none)."""
+    best, best_n, picked = np.zeros(count, f32), np.zeros((count, 3), f32), np.full(count, -1)
     if len(owner):
         order = np.lexsort((n[:, 2], n[:, 1], n[:, 0], depth, owner))
         last = np.r_[owner[order][1:] != owner[order][:-1], True]
         pick = order[last]
-        best[owner[pick]], best_n[owner[pick]] = depth[pick], n[pick]
-    return best, best_n
+        best[owner[pick]], best_n[owner[pick]], picked[owner[pick]] = depth[pick], n[pick], pick
+    return best, best_n, picked
 
 
 def _cell_candidates(cells, contact_cell_start, contact_cell_entry):
@@ -172,18 +173,12 @@ def contacts_branches(count, contact_inv_edge, bone_tree, bone_capsule, contact_
     _rows(bone_contact_push, 3)[:count] = (total.astype(f32) * f32(1.0 / CONTACT_QUANTUM)).astype(f32)
 
 
-def contacts_leaves(count, contact_inv_edge, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
-                    tree_template_leaf_start, template_leaf_vertex_leaf, template_leaf_bone, tree_bone_start,
-                    tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
-                    bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry,
-                    bone_contact_push, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_contact_pos, leaf_vertex_contact):
-    index = np.arange(count)
-    tree, t = _tree_local(index, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start)
-    leaf = np.asarray(tree_template_leaf_start)[tree] + np.asarray(template_leaf_vertex_leaf)[t]
-    own = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[leaf]
-    x = _rows(leaf_vertex_pos, 3)[:count].astype(f32)
-    rest = _rows(leaf_vertex_rest, 3)[:count].astype(f32)
-    cells = _grid_index(_grid_cell(x, contact_grid_lo, contact_inv_edge, contact_grid_dims), contact_grid_dims)
+def _leaf_vertex_deepest(x, rest, tree, own, inv_edge, tree_bone_start, tree_template_bone_start, bone_tree,
+                         template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo,
+                         contact_grid_dims, contact_cell_start, contact_cell_entry):
+    """Per vertex (n,): the depth of the deepest capsule it lies in by the leaves' rules (0: none),
+    its normal (n,3) and the capsule (-1: none)."""
+    cells = _grid_index(_grid_cell(x, contact_grid_lo, inv_edge, contact_grid_dims), contact_grid_dims)
     v, j = _cell_candidates(cells, contact_cell_start, contact_cell_entry)
     keep = j != own[v]
     v, j = v[keep], j[keep]
@@ -196,11 +191,64 @@ def contacts_leaves(count, contact_inv_edge, leaf_vertex_tree, tree_leaf_vertex_
     _, at_rest = _away(rest[v], _closest_on_segment(rest[v], _rows(bone_rest_head, 3)[j].astype(f32),
                                                    _rows(bone_rest_tail, 3)[j].astype(f32)))
     keep = (depth > 0) & ~(same & (at_rest < r_rest))
-    best, best_n = _deepest(v[keep], depth[keep], n[keep], count)
-    moved = _rows(bone_contact_push, 3).astype(f32)[own]
-    step = np.where(best > 0, best + f32(CONTACT_MARGIN), f32(0)).astype(f32)
-    _rows(leaf_vertex_contact_pos, 3)[:count] = x + step[:, None] * best_n + moved
-    leaf_vertex_contact[:count] = best > 0
+    best, best_n, pick = _deepest(v[keep], depth[keep], n[keep], len(x))
+    capsule = np.full(len(x), -1)
+    capsule[pick >= 0] = j[keep][pick[pick >= 0]]
+    return best, best_n, capsule
+
+
+def _exit_distance(x, n, j, bone_capsule):
+    head, tail, r = _capsules(bone_capsule)
+    a, b, r = head[j], tail[j], r[j]
+    lo, hi = np.zeros(len(x), f32), (f32(2) * r).astype(f32)
+    for _ in range(CONTACT_BISECTIONS):
+        t = (f32(0.5) * (lo + hi)).astype(f32)
+        y = (x + t[:, None] * n).astype(f32)
+        d = y - _closest_on_segment(y, a, b)
+        inside = np.sqrt(_dot(d, d)) < r
+        lo, hi = np.where(inside, t, lo), np.where(inside, hi, t)
+    return hi
+
+
+def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                    template_leaf_bone, tree_leaf_vertex_start, tree_template_leaf_vertex_start, tree_bone_start,
+                    tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
+                    bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry,
+                    bone_contact_push, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_contact_pos, leaf_vertex_contact):
+    tree, tl = _tree_local(np.arange(count), leaf_tree, tree_leaf_start, tree_template_leaf_start)
+    start = np.asarray(template_leaf_vertex_start)
+    own = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
+    first = np.asarray(tree_leaf_vertex_start)[tree] + start[tl] - np.asarray(tree_template_leaf_vertex_start)[tree]
+    size = start[tl + 1] - start[tl]
+    leaf = np.repeat(np.arange(count), size)
+    vertex = np.repeat(first, size) + np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
+    x = _rows(leaf_vertex_pos, 3)[vertex].astype(f32)
+    rest = _rows(leaf_vertex_rest, 3)[vertex].astype(f32)
+    shift = np.zeros((count, 3), f32)
+    rules = (tree_bone_start, tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head,
+             bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry)
+    active = np.ones(len(vertex), bool)  # vertices of the leaves still in contact (a leaf out of all stays put)
+    for round in range(CONTACT_ROUNDS):
+        at = np.flatnonzero(active)
+        depth, n, capsule = _leaf_vertex_deepest(x[at] + shift[leaf[at]], rest[at], tree[leaf[at]], own[leaf[at]],
+                                                 contact_inv_edge, *rules)
+        if round == 0:
+            leaf_vertex_contact[vertex] = depth > 0
+        hit = depth > 0
+        best, best_n, pick = _deepest(leaf[at][hit], depth[hit], n[hit], count)
+        touched = best > 0
+        if not touched.any():
+            break
+        cap = np.full(count, -1)
+        cap[touched] = capsule[np.flatnonzero(hit)[pick[touched]]]
+        active = touched[leaf]
+        moving = np.flatnonzero(active)
+        t = _exit_distance(x[moving] + shift[leaf[moving]], best_n[leaf[moving]], cap[leaf[moving]], bone_capsule)
+        most = np.zeros(count, f32)
+        np.maximum.at(most, leaf[moving], t)
+        shift[touched] = (shift[touched] + (most[touched] + f32(CONTACT_MARGIN))[:, None] * best_n[touched]).astype(f32)
+    shift = (shift + _rows(bone_contact_push, 3).astype(f32)[own]).astype(f32)
+    _rows(leaf_vertex_contact_pos, 3)[vertex] = x + shift[leaf]
 
 
 def contacts_skin(count, branch_vertex_tree, tree_branch_vertex_start, tree_template_branch_vertex_start, tree_bone_start,

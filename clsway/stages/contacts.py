@@ -95,8 +95,8 @@ def branches(model, params, state) -> None:
 
 
 def leaves(model, params, state) -> None:
-    """Per leaf vertex: out of the deepest capsule it lies in, then moved with its bone's push."""
-    model.backend.launch("contacts", "contacts_leaves", model.dims["contact_leaf_vertices"], params, model, state)
+    """Per leaf, as a whole: out of the capsules its vertices lie in, then moved with its bone's push."""
+    model.backend.launch("contacts", "contacts_leaves", model.dims["leaves"], params, model, state)
 
 
 def skin(model, params, state) -> None:
