@@ -166,7 +166,7 @@ class BoneSpec:
 
 @dataclass
 class ContactSpec:
-    enabled: bool = key(True, "", "Improved fidelity: every frame, leaf vertices are pushed out of the branch capsules of their own and of neighbouring trees, and intersecting branches of neighbouring trees are pushed apart (each half the depth, carrying their twigs and leaves). Resolved on what the frame shows, never fed back into the motion (docs/method.md, \"Contacts\"). `paper`: off.")
+    enabled: bool = key(True, "", "Improved fidelity: every frame, leaves are moved out of the branch capsules of their own and of neighbouring trees (each leaf as a whole), and intersecting branches of neighbouring trees are pushed apart (each half the depth; the leaves on a pushed bone move with it). Resolved on what the frame shows, never fed back into the motion (docs/method.md, \"Contacts\"). `paper`: off.")
     cell_size: float | None = key(None, "m", "Edge of the forest-wide grid the branch capsules are sorted into (default: the 90th percentile of a capsule's length plus its diameter).", positive_up_to(100.0))
 
 
