@@ -26,8 +26,12 @@ def run(scene_path, frames: int, fidelity: str, every: int = 1, preroll=None, de
     sim = clsway.Simulation(scene, device=device)
     sim.stage_seconds = {}
     edges = measure.triangle_edges(sim.topology)
-    rows, started = [], time.perf_counter()
+    rows, started, timed = [], time.perf_counter(), 0
     for frame in sim.run(range(1, frames + 1, every)):
+        if not rows:  # time the frames after the first: the first carries the start and the preroll
+            sim.stage_seconds = {}
+        else:
+            timed += 1
         found = measure.contacts(sim, frame.leaf_positions)
         strain = measure.edge_strain(sim.topology, frame.leaf_positions, edges)
         rows.append({"frame": frame.index, **found, "strain_p99": float(np.percentile(strain, 99)),
@@ -35,16 +39,16 @@ def run(scene_path, frames: int, fidelity: str, every: int = 1, preroll=None, de
                      "moved_by_contacts_max_m": float(np.abs(frame.leaf_positions - sim.state.host("leaf_vertex_pos")).max())})
     seconds = time.perf_counter() - started
     stage = sim.stage_seconds
-    contact_s = stage.pop("contacts", 0.0)
-    step_s = sum(stage.values())
+    contact_s = stage.pop("contacts", 0.0) / max(timed, 1)
+    step_s = sum(stage.values()) / max(timed, 1)
     mean = lambda k: float(np.mean([r[k] for r in rows]))
     return {"scene": str(scene_path), "fidelity": fidelity, "frames": len(rows), "trees": sim.dims["trees"],
             "leaf_vertices_in_capsules_per_frame": mean("leaf_vertices_in_capsules"),
             "capsule_pairs_per_frame": mean("capsule_pairs"),
             "strain_p99_max": max(r["strain_p99"] for r in rows), "strain_max": max(r["strain_max"] for r in rows),
             "moved_by_contacts_max_m": max(r["moved_by_contacts_max_m"] for r in rows),
-            "contacts_s_per_frame": round(contact_s / len(rows), 4),
-            "steps_s_per_frame": round(step_s / len(rows), 4),
+            "contacts_s_per_frame": round(contact_s, 4),
+            "steps_s_per_frame": round(step_s, 4),
             "contacts_share_of_step": round(contact_s / step_s, 4) if step_s else 0.0,
             "wall_s": round(seconds, 1), "per_frame": rows}
 
