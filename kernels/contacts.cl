@@ -19,16 +19,17 @@
  *     the cell of the low corner of the two boxes' overlap.
  *  4. contacts_leaves: per leaf, in up to CONTACT_ROUNDS rounds: the deepest capsule any of its
  *     vertices lies in (another tree's, or its own tree's but for the bone it grows on and any
- *     capsule that holds the vertex at rest), then the whole leaf moved along that contact's
- *     normal until all its vertices are CONTACT_MARGIN out of that capsule (moved vertex by
- *     vertex, a leaf across a branch was torn in two: edge strain 31); then the leaf moves with
- *     its bone's push.
+ *     capsule that holds the vertex at rest), then the whole leaf turned about its petiole row
+ *     (the petiole stays on its twig), or where no turn of up to 90 degrees does it moved along
+ *     the contact's normal, until all its vertices are CONTACT_MARGIN out of that capsule
+ *     (moved vertex by vertex, a leaf across a branch was torn in two: edge strain 31); then
+ *     the leaf moves with its bone's push.
  *  5. contacts_skin: per branch vertex, its bones' pushes blended by the skin weights (a pushed
  *     bone moves alone: carried down to its twigs, the push moved them into other capsules; the
  *     skin weights blend it across the joints).
  *
  * Buffers (B bones over the forest, T trees, Bt template bones, C grid cells, E entry capacity,
- * L leaves, Nl leaf vertices, Lt template leaves, Nb branch vertices, Nbt
+ * L leaves, Nl leaf vertices, Lt template leaves, Nlt template leaf vertices, Nb branch vertices, Nbt
  * template branch vertices):
  *   bone_tree                  (B,)     int32    tree of each bone
  *   tree_bone_start            (T+1,)   int32    first bone of each tree
@@ -50,6 +51,7 @@
  *   tree_leaf_start            (T+1,)   int32    first leaf of each tree
  *   tree_template_leaf_start   (T,)     int32    first template leaf of the tree's template
  *   template_leaf_vertex_start (Lt+1,)  int32    first vertex of each template leaf (concatenated templates)
+ *   template_leaf_vertex_petiole (Nlt,) uint8    1 on the petiole row
  *   template_leaf_bone         (Lt,)    int32    template-local bone each leaf grows on
  *   tree_leaf_vertex_start     (T+1,)   int32    first leaf vertex of each tree
  *   tree_template_leaf_vertex_start (T,) int32   first template leaf vertex of the tree's template
@@ -299,17 +301,44 @@ inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, 
     return best;
 }
 
-/* How far x must move along n to leave capsule j: the interval of t >= 0 where x + t n is inside
- * is [0, t*] (a line meets a convex body in one interval); bisected on [0, 2 r]. */
-inline float exit_distance(float3 x, float3 n, int j, __global const float *bone_capsule)
+/* Whether x lies within CONTACT_MARGIN of capsule j. */
+inline int near_capsule(float3 x, int j, __global const float *bone_capsule)
 {
-    const float3 a = capsule_head(j, bone_capsule), b = capsule_tail(j, bone_capsule);
-    const float r = capsule_radius(j, bone_capsule);
-    float lo = 0.0f, hi = 2.0f * r;
+    const float3 c = closest_on_segment(x, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule));
+    return length(x - c) < capsule_radius(j, bone_capsule) + CONTACT_MARGIN;
+}
+
+inline float3 hinge_turn(float3 x, float3 p, float3 u, float angle)
+{
+    const float3 d = x - p;
+    const float c = cos(angle), s = sin(angle);
+    return p + c * d + s * cross(u, d) + ((1.0f - c) * dot(u, d)) * u;
+}
+
+/* The turn about the hinge (p, u) that takes x out of capsule j (within the margin): the inside
+ * stretch of the arc is taken to start at 0, and bisected on [0, pi/2]; -1 when x is still
+ * inside at pi/2. 0 for a point outside. */
+inline float exit_turn(float3 x, float3 p, float3 u, float sign, int j, __global const float *bone_capsule)
+{
+    if (!near_capsule(x, j, bone_capsule)) return 0.0f;
+    if (near_capsule(hinge_turn(x, p, u, sign * M_PI_2_F), j, bone_capsule)) return -1.0f;
+    float lo = 0.0f, hi = M_PI_2_F;
     for (int k = 0; k < CONTACT_BISECTIONS; ++k) {
         const float t = 0.5f * (lo + hi);
-        const float3 y = x + t * n;
-        if (length(y - closest_on_segment(y, a, b)) < r) lo = t; else hi = t;
+        if (near_capsule(hinge_turn(x, p, u, sign * t), j, bone_capsule)) lo = t; else hi = t;
+    }
+    return hi;
+}
+
+/* How far x must move along n to leave capsule j (within the margin), bisected on
+ * [0, 2 (r + margin)] (a line meets a convex body in one interval); 0 for a point outside. */
+inline float exit_distance(float3 x, float3 n, int j, __global const float *bone_capsule)
+{
+    if (!near_capsule(x, j, bone_capsule)) return 0.0f;
+    float lo = 0.0f, hi = 2.0f * (capsule_radius(j, bone_capsule) + CONTACT_MARGIN);
+    for (int k = 0; k < CONTACT_BISECTIONS; ++k) {
+        const float t = 0.5f * (lo + hi);
+        if (near_capsule(x + t * n, j, bone_capsule)) lo = t; else hi = t;
     }
     return hi;
 }
@@ -321,6 +350,7 @@ __kernel void contacts_leaves(const int count,
                               __global const int *tree_leaf_start,
                               __global const int *tree_template_leaf_start,
                               __global const int *template_leaf_vertex_start,
+                              __global const uchar *template_leaf_vertex_petiole,
                               __global const int *template_leaf_bone,
                               __global const int *tree_leaf_vertex_start,
                               __global const int *tree_template_leaf_vertex_start,
@@ -347,19 +377,32 @@ __kernel void contacts_leaves(const int count,
     const int tree = leaf_tree[l];
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
     const int own_bone = tree_bone_start[tree] + template_leaf_bone[tl];
-    const int first = tree_leaf_vertex_start[tree] + template_leaf_vertex_start[tl] - tree_template_leaf_vertex_start[tree];
-    const int last = first + template_leaf_vertex_start[tl + 1] - template_leaf_vertex_start[tl];
-    float3 shift = (float3)(0.0f);
-    /* Each round: the leaf's deepest contact, then the whole leaf moved along its normal until
-     * every vertex is out of that capsule (plus the margin). */
+    const int offset = tree_leaf_vertex_start[tree] - tree_template_leaf_vertex_start[tree];  /* template -> forest */
+    const int first = offset + template_leaf_vertex_start[tl], last = offset + template_leaf_vertex_start[tl + 1];
+    /* the hinge: the line through the petiole row's first and last vertices */
+    int hinge_a = -1, hinge_b = -1;
+    for (int v = first; v < last; ++v) {
+        vstore3(vload3(v, leaf_vertex_pos), v, leaf_vertex_contact_pos);  /* the working copy */
+        if (template_leaf_vertex_petiole[v - offset]) {
+            if (hinge_a < 0) hinge_a = v;
+            hinge_b = v;
+        }
+    }
+    const float3 p = hinge_a >= 0 ? vload3(hinge_a, leaf_vertex_pos) : (float3)(0.0f);
+    const float3 along = hinge_a >= 0 ? vload3(hinge_b, leaf_vertex_pos) - p : (float3)(0.0f);
+    const float hinge_length = length(along);
+    const float3 u = hinge_length > 1e-6f ? along / hinge_length : (float3)(0.0f);
+    /* Each round: the leaf's deepest contact; the leaf turned about its petiole row until all its
+     * vertices are out of that capsule (the petiole stays on its twig), or, where no turn of up
+     * to 90 degrees does it, moved along the contact's normal. */
     for (int round = 0; round < CONTACT_ROUNDS; ++round) {
         float best = 0.0f;
         float3 best_n = (float3)(0.0f);
-        int capsule = -1;
+        int capsule = -1, deepest = -1;
         for (int v = first; v < last; ++v) {
             float3 n = (float3)(0.0f);
             int j = -1;
-            const float depth = leaf_vertex_deepest(vload3(v, leaf_vertex_pos) + shift, vload3(v, leaf_vertex_rest), tree,
+            const float depth = leaf_vertex_deepest(vload3(v, leaf_vertex_contact_pos), vload3(v, leaf_vertex_rest), tree,
                                                     own_bone, contact_inv_edge, tree_bone_start, tree_template_bone_start,
                                                     bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
                                                     bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start,
@@ -369,16 +412,30 @@ __kernel void contacts_leaves(const int count,
                 best = depth;
                 best_n = n;
                 capsule = j;
+                deepest = v;
             }
         }
         if (capsule < 0) break;
+        const float3 lever = cross(u, vload3(deepest, leaf_vertex_contact_pos) - p);
+        float turn = length(lever) > 1e-6f ? 0.0f : -1.0f;
+        const float sign = dot(lever, best_n) >= 0.0f ? 1.0f : -1.0f;
+        for (int v = first; v < last && turn >= 0.0f; ++v) {
+            const float t = exit_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign, capsule, bone_capsule);
+            turn = t < 0.0f ? -1.0f : fmax(turn, t);
+        }
+        if (turn > 0.0f) {
+            for (int v = first; v < last; ++v)
+                vstore3(hinge_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign * turn), v, leaf_vertex_contact_pos);
+            continue;
+        }
         float t = 0.0f;
         for (int v = first; v < last; ++v)
-            t = fmax(t, exit_distance(vload3(v, leaf_vertex_pos) + shift, best_n, capsule, bone_capsule));
-        shift += (t + CONTACT_MARGIN) * best_n;
+            t = fmax(t, exit_distance(vload3(v, leaf_vertex_contact_pos), best_n, capsule, bone_capsule));
+        for (int v = first; v < last; ++v)
+            vstore3(vload3(v, leaf_vertex_contact_pos) + t * best_n, v, leaf_vertex_contact_pos);
     }
-    shift += vload3(own_bone, bone_contact_push);
-    for (int v = first; v < last; ++v) vstore3(vload3(v, leaf_vertex_pos) + shift, v, leaf_vertex_contact_pos);
+    const float3 push = vload3(own_bone, bone_contact_push);
+    for (int v = first; v < last; ++v) vstore3(vload3(v, leaf_vertex_contact_pos) + push, v, leaf_vertex_contact_pos);
 }
 
 __kernel void contacts_skin(const int count,

@@ -197,58 +197,109 @@ def _leaf_vertex_deepest(x, rest, tree, own, inv_edge, tree_bone_start, tree_tem
     return best, best_n, capsule
 
 
-def _exit_distance(x, n, j, bone_capsule):
+def _near(x, j, bone_capsule):
     head, tail, r = _capsules(bone_capsule)
-    a, b, r = head[j], tail[j], r[j]
-    lo, hi = np.zeros(len(x), f32), (f32(2) * r).astype(f32)
+    d = x - _closest_on_segment(x, head[j], tail[j])
+    return np.sqrt(_dot(d, d)) < r[j] + f32(CONTACT_MARGIN)
+
+
+def _hinge_turn(x, p, u, angle):
+    d = (x - p).astype(f32)
+    c, s = np.cos(angle).astype(f32)[:, None], np.sin(angle).astype(f32)[:, None]
+    return (p + c * d + s * np.cross(u, d) + ((f32(1) - c) * _dot(u, d)[:, None]) * u).astype(f32)
+
+
+def _bisect(inside_at, lo, hi):
     for _ in range(CONTACT_BISECTIONS):
         t = (f32(0.5) * (lo + hi)).astype(f32)
-        y = (x + t[:, None] * n).astype(f32)
-        d = y - _closest_on_segment(y, a, b)
-        inside = np.sqrt(_dot(d, d)) < r
+        inside = inside_at(t)
         lo, hi = np.where(inside, t, lo), np.where(inside, hi, t)
     return hi
 
 
+def _exit_turn(x, p, u, sign, j, bone_capsule):
+    near = _near(x, j, bone_capsule)
+    stuck = _near(_hinge_turn(x, p, u, sign * f32(np.pi / 2)), j, bone_capsule)
+    t = _bisect(lambda t: _near(_hinge_turn(x, p, u, sign * t), j, bone_capsule),
+                np.zeros(len(x), f32), np.full(len(x), np.pi / 2, f32))
+    return np.where(~near, f32(0), np.where(stuck, f32(-1), t)).astype(f32)
+
+
+def _exit_distance(x, n, j, bone_capsule):
+    near = _near(x, j, bone_capsule)
+    r = _capsules(bone_capsule)[2][j]
+    t = _bisect(lambda t: _near(x + t[:, None] * n, j, bone_capsule), np.zeros(len(x), f32),
+                (f32(2) * (r + f32(CONTACT_MARGIN))).astype(f32))
+    return np.where(near, t, f32(0)).astype(f32)
+
+
 def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
-                    template_leaf_bone, tree_leaf_vertex_start, tree_template_leaf_vertex_start, tree_bone_start,
-                    tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
-                    bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry,
+                    template_leaf_vertex_petiole, template_leaf_bone, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
+                    tree_bone_start, tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head,
+                    bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry,
                     bone_contact_push, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_contact_pos, leaf_vertex_contact):
     tree, tl = _tree_local(np.arange(count), leaf_tree, tree_leaf_start, tree_template_leaf_start)
     start = np.asarray(template_leaf_vertex_start)
     own = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
-    first = np.asarray(tree_leaf_vertex_start)[tree] + start[tl] - np.asarray(tree_template_leaf_vertex_start)[tree]
+    offset = np.asarray(tree_leaf_vertex_start)[tree] - np.asarray(tree_template_leaf_vertex_start)[tree]
     size = start[tl + 1] - start[tl]
     leaf = np.repeat(np.arange(count), size)
-    vertex = np.repeat(first, size) + np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
+    vertex = np.repeat(offset + start[tl], size) + np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
     x = _rows(leaf_vertex_pos, 3)[vertex].astype(f32)
     rest = _rows(leaf_vertex_rest, 3)[vertex].astype(f32)
-    shift = np.zeros((count, 3), f32)
+    # the hinge: the line through each leaf's first and last petiole-row vertices
+    petiole = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[vertex - offset[leaf]] != 0)
+    has = np.zeros(count, bool)
+    has[leaf[petiole]] = True
+    a_at, b_at = np.zeros(count, np.int64), np.zeros(count, np.int64)
+    b_at[leaf[petiole]] = petiole                   # the last one written wins: the last
+    a_at[leaf[petiole[::-1]]] = petiole[::-1]       # and, reversed, the first
+    p = np.where(has[:, None], x[a_at], f32(0)).astype(f32)
+    along = np.where(has[:, None], x[b_at] - p, f32(0)).astype(f32)
+    length = np.sqrt(_dot(along, along)).astype(f32)
+    u = np.where(length[:, None] > f32(1e-6), along / np.where(length > 0, length, f32(1))[:, None], f32(0)).astype(f32)
+    out = x.copy()
     rules = (tree_bone_start, tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head,
              bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry)
     active = np.ones(len(vertex), bool)  # vertices of the leaves still in contact (a leaf out of all stays put)
     for round in range(CONTACT_ROUNDS):
         at = np.flatnonzero(active)
-        depth, n, capsule = _leaf_vertex_deepest(x[at] + shift[leaf[at]], rest[at], tree[leaf[at]], own[leaf[at]],
-                                                 contact_inv_edge, *rules)
+        depth, n, capsule = _leaf_vertex_deepest(out[at], rest[at], tree[leaf[at]], own[leaf[at]], contact_inv_edge, *rules)
         if round == 0:
             leaf_vertex_contact[vertex] = depth > 0
-        hit = depth > 0
+        hit = np.flatnonzero(depth > 0)
         best, best_n, pick = _deepest(leaf[at][hit], depth[hit], n[hit], count)
-        touched = best > 0
-        if not touched.any():
+        touched = np.flatnonzero(best > 0)
+        if not len(touched):
             break
-        cap = np.full(count, -1)
-        cap[touched] = capsule[np.flatnonzero(hit)[pick[touched]]]
-        active = touched[leaf]
+        cap, deepest = np.full(count, -1), np.zeros(count, np.int64)
+        cap[touched], deepest[touched] = capsule[hit[pick[touched]]], at[hit[pick[touched]]]
+        lever = np.cross(u[touched], out[deepest[touched]] - p[touched]).astype(f32)
+        sign = np.zeros(count, f32)
+        sign[touched] = np.where(_dot(lever, best_n[touched]) >= 0, f32(1), f32(-1))
+        turn = np.full(count, -1.0, f32)
+        turn[touched] = np.where(np.sqrt(_dot(lever, lever)) > f32(1e-6), f32(0), f32(-1))
+        active = np.isin(leaf, touched)
         moving = np.flatnonzero(active)
-        t = _exit_distance(x[moving] + shift[leaf[moving]], best_n[leaf[moving]], cap[leaf[moving]], bone_capsule)
+        lm = leaf[moving]
+        t = _exit_turn(out[moving], p[lm], u[lm], sign[lm], cap[lm], bone_capsule)
+        failed = np.zeros(count, bool)
+        failed[lm[t < 0]] = True
         most = np.zeros(count, f32)
-        np.maximum.at(most, leaf[moving], t)
-        shift[touched] = (shift[touched] + (most[touched] + f32(CONTACT_MARGIN))[:, None] * best_n[touched]).astype(f32)
-    shift = (shift + _rows(bone_contact_push, 3).astype(f32)[own]).astype(f32)
-    _rows(leaf_vertex_contact_pos, 3)[vertex] = x + shift[leaf]
+        np.maximum.at(most, lm, t)
+        turn = np.where(failed | (turn < 0), f32(-1), np.maximum(turn, most)).astype(f32)
+        turned = turn[lm] > 0
+        out[moving[turned]] = _hinge_turn(out[moving[turned]], p[lm[turned]], u[lm[turned]],
+                                          (sign[lm[turned]] * turn[lm[turned]]).astype(f32))
+        slide = moving[~turned]
+        if len(slide):
+            ls = leaf[slide]
+            d = _exit_distance(out[slide], best_n[ls], cap[ls], bone_capsule)
+            far = np.zeros(count, f32)
+            np.maximum.at(far, ls, d)
+            out[slide] = (out[slide] + far[ls][:, None] * best_n[ls]).astype(f32)
+    out = (out + _rows(bone_contact_push, 3).astype(f32)[own][leaf]).astype(f32)
+    _rows(leaf_vertex_contact_pos, 3)[vertex] = out
 
 
 def contacts_skin(count, branch_vertex_tree, tree_branch_vertex_start, tree_template_branch_vertex_start, tree_bone_start,
