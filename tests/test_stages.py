@@ -167,10 +167,11 @@ def test_leaves_integrate_matches(sim, paper_sim, fidelity):
 
 
 def test_leaves_integrate_with_the_limiter_matches(sim):
-    """The substeps with the limiter after each (see test_leaves_limit_matches for the tolerance)."""
+    """The substeps with the limiter after each (see test_leaves_limit_matches for the tolerance):
+    a flip carried through the later substeps has moved one leaf's vertices by up to 5 mm."""
     perturb(sim.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=7)
     device, reference = on_both(sim, leaves.integrate)
-    assert_mostly_close(device.host("leaf_vertex_pos"), reference.host("leaf_vertex_pos"), 1e-4, 2e-3)
+    assert_mostly_close(device.host("leaf_vertex_pos"), reference.host("leaf_vertex_pos"), 1e-4, 1e-2)
 
 
 def assert_mostly_close(got, want, atol, worst, share=1e-3):
