@@ -95,6 +95,16 @@ inline void capsule_box(int b, __global const float *bone_capsule, float3 *lo, f
     *hi = fmax(a, t) + r;
 }
 
+/* The first and last cells (x, y, z) of capsule i's box. */
+inline void capsule_cells(int i, __global const float *bone_capsule, __global const float *contact_grid_lo, float inv_edge,
+                          __global const int *contact_grid_dims, int3 *first, int3 *last)
+{
+    float3 lo, hi;
+    capsule_box(i, bone_capsule, &lo, &hi);
+    *first = grid_cell(lo, contact_grid_lo, inv_edge, contact_grid_dims);
+    *last = grid_cell(hi, contact_grid_lo, inv_edge, contact_grid_dims);
+}
+
 /* Closest point to p on segment a-b. */
 inline float3 closest_on_segment(float3 p, float3 a, float3 b)
 {
@@ -183,10 +193,8 @@ __kernel void contacts_count(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    float3 lo, hi;
-    capsule_box(i, bone_capsule, &lo, &hi);
-    const int3 a = grid_cell(lo, contact_grid_lo, contact_inv_edge, contact_grid_dims);
-    const int3 b = grid_cell(hi, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    int3 a, b;
+    capsule_cells(i, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims, &a, &b);
     for (int z = a.z; z <= b.z; ++z)
         for (int y = a.y; y <= b.y; ++y)
             for (int x = a.x; x <= b.x; ++x)
@@ -205,10 +213,8 @@ __kernel void contacts_scatter(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    float3 lo, hi;
-    capsule_box(i, bone_capsule, &lo, &hi);
-    const int3 a = grid_cell(lo, contact_grid_lo, contact_inv_edge, contact_grid_dims);
-    const int3 b = grid_cell(hi, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    int3 a, b;
+    capsule_cells(i, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims, &a, &b);
     for (int z = a.z; z <= b.z; ++z)
         for (int y = a.y; y <= b.y; ++y)
             for (int x = a.x; x <= b.x; ++x) {
@@ -234,10 +240,10 @@ __kernel void contacts_branches(const int count,
     const int tree = bone_tree[i];
     const float3 p1 = capsule_head(i, bone_capsule), q1 = capsule_tail(i, bone_capsule);
     const float r1 = capsule_radius(i, bone_capsule);
-    float3 lo, hi;
+    float3 lo, hi;  /* the box's low corner places each pair's home cell */
     capsule_box(i, bone_capsule, &lo, &hi);
-    const int3 a = grid_cell(lo, contact_grid_lo, contact_inv_edge, contact_grid_dims);
-    const int3 b = grid_cell(hi, contact_grid_lo, contact_inv_edge, contact_grid_dims);
+    int3 a, b;
+    capsule_cells(i, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims, &a, &b);
     long px = 0, py = 0, pz = 0;
     int pairs = 0;
     for (int z = a.z; z <= b.z; ++z)

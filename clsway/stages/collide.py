@@ -2,7 +2,16 @@
 particles into their wind's collision cells, then F_big per voxel particle (kernels/collide.cl)."""
 from __future__ import annotations
 
+import math
+
 LAUNCH_ARGS: dict = {}
+
+
+def scan_layout(cells: int) -> tuple[int, int]:
+    """(cells per scan block, scan blocks) for collide's two-pass scan over ``cells`` counts:
+    blocks of about the square root of the cells, so both passes are short."""
+    size = max(256, math.ceil(math.sqrt(cells)))
+    return size, math.ceil(cells / size)
 
 
 def bin_wind(model, params, state) -> None:

@@ -3,10 +3,11 @@ kept apart, once per frame on what the frame shows, never fed back into the dyna
 (kernels/contacts.cl; docs/method.md, "Contacts")."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .collide import scan_layout
 
 LAUNCH_ARGS: dict = {}
 # collide's scan kernels, bound to the contact grid's fields
@@ -47,11 +48,11 @@ class ContactGrid:
 
     @property
     def scan_block_size(self) -> int:
-        return max(256, math.ceil(math.sqrt(self.cell_count)))
+        return scan_layout(self.cell_count)[0]
 
     @property
     def scan_blocks(self) -> int:
-        return math.ceil(self.cell_count / self.scan_block_size)
+        return scan_layout(self.cell_count)[1]
 
 
 def plan_grid(box_lo: np.ndarray, box_hi: np.ndarray, bone_length: np.ndarray, bone_radius: np.ndarray,

@@ -18,6 +18,7 @@ from ..constants import BLOCK_SHIFT
 from ..errors import SceneError
 from ..fields import Scalar
 from ..path import WindPath, collision_space
+from .collide import scan_layout
 
 TABLE_SPACING = 0.1      # m of arc between path table entries
 
@@ -99,12 +100,11 @@ class WindPlan:
 
     @property
     def scan_block_size(self) -> int:
-        """Cells per scan block: about the square root of the cells, so both scan passes are short."""
-        return max(256, math.ceil(math.sqrt(self.cell_count)))
+        return scan_layout(self.cell_count)[0]
 
     @property
     def scan_blocks(self) -> int:
-        return math.ceil(self.cell_count / self.scan_block_size)
+        return scan_layout(self.cell_count)[1]
 
     def dims(self) -> dict:
         return {"paths": len(self.paths), "path_samples": len(self.path_pos), "segments": len(self.segments),
