@@ -13,6 +13,7 @@ from .forest import Forest, build_forest
 from .lattice import Lattice, LatticeError, build_lattice, gust_grid
 from .scene import Scene
 from .stages import contacts as contact_stage
+from .stages import watchdog
 from .stages import wind as wind_stage
 from .stages.leaves import leaf_substeps, vertex_springs
 from .stages.noise import NoiseFilter, design, state_factor
@@ -134,6 +135,7 @@ class Build:
         out.update(contact_bones=out["bones"] if g else 0, contact_leaf_vertices=out["leaf_vertices"] if g else 0,
                    contact_branch_vertices=out["branch_vertices"] if g else 0, contact_cells=g.cell_count if g else 0,
                    contact_entries=g.capacity if g else 0, contact_scan_blocks=g.scan_blocks if g else 0)
+        out["watch_blocks"] = watchdog.blocks(max(out["particles"], out["bones"], out["branch_vertices"], out["leaf_vertices"]))
         return out
 
     def derived_params(self) -> dict:

@@ -27,6 +27,8 @@ CONTACT_QUANTUM = 1048576.0
 # is bisected in CONTACT_BISECTIONS steps (to 2 r / 2^steps).
 CONTACT_ROUNDS = 4
 CONTACT_BISECTIONS = 16
+# The per-frame health check reads its field in blocks of WATCH_BLOCK rows (one work-item each).
+WATCH_BLOCK = 1024
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
 # wind births. Different keys keep the streams apart for the same seed.
 NOISE_KEY = 0x6E6F6973   # "nois"
@@ -37,7 +39,8 @@ WIND_KEY = 0x77696E64    # "wind"
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int",
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
-                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int"}
+                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
+                 "WATCH_BLOCK": "int"}
 
 
 def _literal(value, ctype: str) -> str:

@@ -28,13 +28,14 @@ f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 #   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
 #   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks;
 #   contact_bones, contact_leaf_vertices, contact_branch_vertices (bones, leaf and branch vertices
-#   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks.
+#   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks; watch_blocks
+#   (blocks of WATCH_BLOCK rows of the largest entity the frame's health check reads).
 DIMENSIONS = ("trees", "particles", "template_particles", "bones", "template_bones", "branch_vertices",
               "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
               "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
               "paths", "path_samples", "segments", "wind_slots", "cells", "blocks", "scan_blocks",
               "contact_bones", "contact_leaf_vertices", "contact_branch_vertices", "contact_cells", "contact_entries",
-              "contact_scan_blocks")
+              "contact_scan_blocks", "watch_blocks")
 
 
 def dims(**sizes) -> dict[str, int]:
@@ -59,6 +60,8 @@ class Model(Arrays):
                                         "template-local neighbour per lattice.NEIGHBOR_OFFSETS, -1 where absent", "lattice")
     template_particle_pinned = Field(("template_particles",), u8, "", "1 for the pinned bottom layer", "lattice")
     particle_rest = Field(("particles", 3), f32, "m", "world rest positions", "lattice")
+    particle_rest_link = Field(("particles", 3), f32, "m", "link sum (Pf_m / k_link) of the nominal rest lengths on the rest pose",
+                               "lattice")
     particle_key = Field(("particles",), u32, "", "noise key: corner index in the tree's dense box", "noise")
     # noise filters (one design for both banks)
     noise_zero = Field(("noise_sections",), f32, "", "zero of each filter section (z-plane)", "noise")
@@ -179,6 +182,11 @@ class State(Arrays):
     leaf_vertex_contact_pos = Field(("contact_leaf_vertices", 3), f32, "m", "leaf vertices as the frame shows them", "contacts", scratch=True)
     leaf_vertex_contact = Field(("contact_leaf_vertices",), i32, "", "1 where the simulated vertex lay in a capsule", "contacts", scratch=True)
     branch_vertex_contact_pos = Field(("contact_branch_vertices", 3), f32, "m", "branch vertices as the frame shows them", "contacts", scratch=True)
+    # the frame's health check (NaN, inf, speed), per block of rows of the field checked
+    watch_block_norm2 = Field(("watch_blocks",), f32, "m^2/s^2 or m^2", "largest squared row norm of the block's finite rows",
+                              "watchdog", scratch=True)
+    watch_block_bad = Field(("watch_blocks", 2), i32, "rows", "rows holding NaN/inf, and the first of them (-1: none)",
+                            "watchdog", scratch=True)
 
 
 def param(dtype, unit: str, doc: str, default=0):

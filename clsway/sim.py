@@ -14,7 +14,7 @@ from .build import Build, largest_buffer, memory_estimate
 from .errors import DeviceError, SimulationError
 from .model import Model, Params, State
 from .scene import Scene
-from .stages import branches, collide, contacts, forest, lattice, leaves, noise, wind
+from .stages import branches, collide, contacts, forest, lattice, leaves, noise, watchdog, wind
 from .topology import Frame
 
 CHECKPOINT_VERSION = 2  # 2: fields named as declared in clsway.model (1: hand-listed buffers)
@@ -76,6 +76,7 @@ class Simulation:
         model = Model.allocate(self.backend, self.dims, self.build.model_arrays())
         for name, (entity, positions) in self.build.template_positions().items():
             forest.place(model, entity, positions, name)
+        lattice.rest_link(model)
         return model
 
     def _build_state(self) -> State:
@@ -232,33 +233,34 @@ class Simulation:
         return out
 
     def _frame(self, index: int, voxels: bool, seconds: float) -> Frame:
-        s, b = self.state, self.build
-        # Particle positions come back only when asked for: an unpinned particle's position cannot
-        # go bad without its velocity going bad first (x += v dt), and that is checked.
-        particle_vel = s.host("particle_vel")
-        particle_pos = s.host("particle_pos") if voxels else None
-        leaf, leaf_vel = s.host("leaf_vertex_pos"), s.host("leaf_vertex_vel")
-        branch = s.host("branch_vertex_pos")
-        checks = [("lattice", particle_vel, b.particles), ("branches", s.host("tip_pos"), b.bones),
-                  ("branches", branch, b.branch_vertices), ("leaves", leaf, b.leaf_vertices),
-                  ("leaves", leaf_vel, b.leaf_vertices)]
+        m, s, b = self.model, self.state, self.build
+        # Checked on the device (two numbers per block of rows come back); downloaded: what the
+        # frame holds. Particle positions only when asked for: an unpinned particle's position
+        # cannot go bad without its velocity going bad first (x += v dt), and that is checked.
+        checks = [("lattice", "particle_vel", b.particles), ("branches", "tip_pos", b.bones),
+                  ("branches", "branch_vertex_pos", b.branch_vertices), ("leaves", "leaf_vertex_pos", b.leaf_vertices),
+                  ("leaves", "leaf_vertex_vel", b.leaf_vertices)]
         if voxels:
-            checks.insert(0, ("lattice", particle_pos, b.particles))
-        for stage, array, entity in checks:
-            bad = ~np.isfinite(array).all(axis=1)
-            if bad.any():
-                tree = int(entity.element_tree[np.argmax(bad)])
+            checks.insert(0, ("lattice", "particle_pos", b.particles))
+        health = {}
+        for stage, name, entity in checks:
+            health[name] = h = watchdog.scan(m, s, name, entity.count)
+            if h.bad:
+                tree = int(entity.element_tree[h.first_bad])
                 raise SimulationError(f"frame {index}: stage {stage!r} produced NaN/inf in tree {tree} "
-                                      f"({int(bad.sum())} elements); earlier frames are kept")
+                                      f"({h.bad} elements); earlier frames are kept")
+        particle_pos = s.host("particle_pos") if voxels else None
         stats = {"step": self.step_count, "seconds": round(seconds, 4)}
         if self.params.contacts:
             leaf, branch = self._contacts(stats)
-        for stage, vel, entity in (("lattice", particle_vel, b.particles), ("leaves", leaf_vel, b.leaf_vertices)):
-            speed = np.linalg.norm(vel, axis=1) if len(vel) else np.zeros(1)
-            stats[f"max_speed_{stage}"] = float(speed.max())
-            if speed.max() > self.SPEED_LIMIT:
-                tree = int(entity.element_tree[np.argmax(speed)])
-                raise SimulationError(f"frame {index}: stage {stage!r} reached {speed.max():.3g} m/s in tree {tree} "
+        else:
+            leaf, branch = s.host("leaf_vertex_pos"), s.host("branch_vertex_pos")
+        for stage, name, entity in (("lattice", "particle_vel", b.particles), ("leaves", "leaf_vertex_vel", b.leaf_vertices)):
+            speed = health[name].largest
+            stats[f"max_speed_{stage}"] = speed
+            if speed > self.SPEED_LIMIT:
+                tree = int(entity.element_tree[np.argmax(np.linalg.norm(s.host(name), axis=1))])
+                raise SimulationError(f"frame {index}: stage {stage!r} reached {speed:.3g} m/s in tree {tree} "
                                       f"(limit {self.SPEED_LIMIT:g} m/s); earlier frames are kept")
         frame = Frame(index, leaf, branch, stats, particle_pos)
         if self.wind_plan is not None:

@@ -3,11 +3,15 @@
  * semi-implicit Euler. One work-item per particle; gathers its neighbours (no atomics).
  *
  * Inter-particle force Pf_m on i from neighbour j, d = |x_i - x_j| / L_ij (L_ij its rest length):
- *   f = k_link * L_ij * (1 - d) / d  along (x_i - x_j)/|x_i - x_j|
- * L_ij is measured on particle_rest in the same float32 arithmetic as |x_i - x_j|, so that rest is
- * an exact equilibrium (a nominal h * {1, sqrt2, sqrt3} would leave round-off forces).
+ *   f = k_link * L_ij * (1 - d) / d  along (x_i - x_j)/|x_i - x_j|  =  k_link L (L - |r|) / |r|^2  r
  * zero at d = 1, repulsive below (unbounded as d -> 0), attractive above (tending to k_link*L_ij);
  * for small strain it is a spring of stiffness k_link. Potential k_link L^2 (d - 1 - ln d) >= 0.
+ * The lattice is regular: L_ij = h * {1, sqrt2, sqrt3} by the link's class (NEIGHBOR_OFFSETS lists
+ * the 6 edges, then the 12 face and the 8 body diagonals), so no rest position is gathered and a
+ * link costs one square root. Those nominal lengths differ from the float32 rest pose's by
+ * round-off; particle_rest_link (the same sum on the rest pose, by lattice_rest_link) is taken
+ * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link. An absent neighbour reads the particle itself
+ * (r = 0) and adds nothing: no branch in the link loop.
  *
  * Buffers (P particles, T trees, Pt template particles over all templates, G gust nodes):
  *   particle_tree                 (P,)     int32    tree of each particle
@@ -15,7 +19,9 @@
  *   tree_template_particle_start  (T,)     int32    first template particle of the tree's template
  *   template_particle_neighbors   (Pt,26)  int32    template-local neighbour index, -1 if absent
  *   template_particle_pinned      (Pt,)    uint8    1 for the pinned bottom layer
+ *   tree_h                        (T,)     float32  voxel edge of each tree (m)
  *   particle_rest                 (P,3)    float32  rest positions (m)
+ *   particle_rest_link            (P,3)    float32  link_force (Pf_m / k_link) on the rest pose (m)
  *   noise_value                   (P,3)    float32  unit-variance 1/f^beta noise this step
  *   tree_gust_node_start          (T+1,)   int32    first gust node of each tree
  *   template_particle_gust_node   (Pt,8)   int32    tree-local gust nodes around each particle
@@ -25,10 +31,48 @@
  *   particle_pos, particle_vel    (P,3)    float32  state at the start of the step (m, m/s)
  *   particle_pos_next, particle_vel_next (P,3) float32  out: state at its end
  *   particle_accel                (P,3)    float32  out: a_vp = dv/dt this step (m/s^2)
+ * lattice_rest_link writes particle_rest_link (its only output) once, after the build.
  * Scalars: dt (s), lattice_k_link (1/s^2), lattice_k_tether (1/s^2), lattice_damping (1/s),
  *          noise_amplitude and gust_amplitude (m/s^2; gust 0 skips the gust buffers).
  */
 #include "common.h"
+
+/* Sum of Pf_m / k_link (m) over the links of particle i at the positions pos (the particle's own is x):
+ * one inline function for the step and for the rest pose's force, so that both round alike. */
+inline float3 link_force(const int i, const int base, const int t, const float3 x, const float h,
+                         __global const int *template_particle_neighbors, __global const float *pos)
+{
+    float3 f = (float3)(0.0f);
+    __global const int *nb = template_particle_neighbors + t * NEIGHBOR_COUNT;
+    for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
+        const float rest = k < 6 ? h : (k < 18 ? h * 1.41421356f : h * 1.73205081f);
+        const int j = nb[k];
+        const float3 r = x - vload3(j < 0 ? i : base + j, pos);
+        const float dist2 = dot(r, r);
+        const float dist = sqrt(dist2);
+        f += (dist2 > 0.0f ? rest * (rest - dist) / dist2 : 0.0f) * r;
+    }
+    return f;
+}
+
+__kernel void lattice_rest_link(const int count,
+                                 __global const int *particle_tree,
+                                 __global const int *tree_particle_start,
+                                 __global const int *tree_template_particle_start,
+                                 __global const int *template_particle_neighbors,
+                                 __global const float *tree_h,
+                                 __global const float *particle_rest,
+                                 __global float *particle_rest_link)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const int tree = particle_tree[i];
+    const int base = tree_particle_start[tree];
+    const int t = template_index(i, tree, tree_particle_start, tree_template_particle_start);
+    const float3 f = link_force(i, base, t, vload3(i, particle_rest), tree_h[tree], template_particle_neighbors,
+                                particle_rest);
+    vstore3(f, i, particle_rest_link);
+}
 
 __kernel void lattice_integrate(const int count,
                                 const float dt,
@@ -42,7 +86,9 @@ __kernel void lattice_integrate(const int count,
                                 __global const int *tree_template_particle_start,
                                 __global const int *template_particle_neighbors,
                                 __global const uchar *template_particle_pinned,
+                                __global const float *tree_h,
                                 __global const float *particle_rest,
+                                __global const float *particle_rest_link,
                                 __global const float *noise_value,
                                 __global const int *tree_gust_node_start,
                                 __global const int *template_particle_gust_node,
@@ -62,13 +108,13 @@ __kernel void lattice_integrate(const int count,
     const int t = template_index(i, tree, tree_particle_start, tree_template_particle_start);
     const float3 x = vload3(i, particle_pos);
     const float3 v = vload3(i, particle_vel);
+    const float3 x0 = vload3(i, particle_rest);
     if (template_particle_pinned[t]) {
-        vstore3(vload3(i, particle_rest), i, particle_pos_next);
+        vstore3(x0, i, particle_pos_next);
         vstore3((float3)(0.0f), i, particle_vel_next);
         vstore3((float3)(0.0f), i, particle_accel);
         return;
     }
-    const float3 x0 = vload3(i, particle_rest);
     float3 f = noise_amplitude * vload3(i, noise_value) + vload3(i, particle_force_big);
     if (gust_amplitude > 0.0f) {
         float3 g = (float3)(0.0f);
@@ -77,16 +123,8 @@ __kernel void lattice_integrate(const int count,
                  * vload3(tree_gust_node_start[tree] + template_particle_gust_node[GUST_CORNERS * t + c], gust_value);
         f += gust_amplitude * g;
     }
-    for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
-        const int j = template_particle_neighbors[t * NEIGHBOR_COUNT + k];
-        if (j < 0) continue;
-        const float3 r = x - vload3(base + j, particle_pos);
-        const float dist = length(r);
-        if (dist <= 0.0f) continue;
-        const float rest = length(x0 - vload3(base + j, particle_rest));
-        const float d = dist / rest;
-        f += (lattice_k_link * rest * (1.0f - d) / d / dist) * r;
-    }
+    f += lattice_k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)
+                           - vload3(i, particle_rest_link));
     f -= lattice_k_tether * (x - x0);
     f -= lattice_damping * v;
     const float3 v_new = v + dt * f;

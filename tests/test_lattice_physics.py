@@ -22,8 +22,10 @@ class OneTree:
         self.host = dict(particle_tree=np.zeros(P, np.int32), tree_particle_start=np.array([0, P], np.int32),
                          tree_template_particle_start=np.zeros(1, np.int32),
                          template_particle_neighbors=lattice.particle_neighbors,
-                         template_particle_pinned=lattice.particle_pinned, particle_rest=lattice.particle_rest)
+                         template_particle_pinned=lattice.particle_pinned, particle_rest=lattice.particle_rest,
+                         tree_h=np.array([lattice.h], np.float32))
         self.model = Model.allocate(backend, self.dims, self.host)
+        lattice_stage.rest_link(self.model)
         self.state = State.allocate(backend, self.dims, {"particle_pos": lattice.particle_rest})
         self.params = Params(dt=DT, lattice_k_link=k_link, lattice_k_tether=k_tether, lattice_damping=damping,
                              noise_amplitude=amplitude)
@@ -44,8 +46,8 @@ class OneTree:
     def energy(self, pos, vel):
         h, p = self.host, self.params
         return ref.energy(p.lattice_k_link, p.lattice_k_tether, h["particle_tree"], h["tree_particle_start"],
-                          h["tree_template_particle_start"], h["template_particle_neighbors"], h["particle_rest"],
-                          pos, vel, dt=DT)
+                          h["tree_template_particle_start"], h["template_particle_neighbors"], h["tree_h"],
+                          h["particle_rest"], self.model.host("particle_rest_link"), pos, vel, dt=DT)
 
 
 def test_rest_is_an_equilibrium(rt):
@@ -53,7 +55,7 @@ def test_rest_is_an_equilibrium(rt):
     for _ in range(20):
         sim.step()
     pos, vel = sim.positions()
-    # Rest lengths come from the same float32 rest positions: rest is an exact equilibrium.
+    # The nominal rest lengths' round-off on the rest pose is taken off: rest is an exact equilibrium.
     np.testing.assert_array_equal(pos, sim.lat.particle_rest)
     assert np.abs(vel).max() == 0
 

@@ -112,6 +112,20 @@ def test_lattice_integrate_matches(sim):
     assert_fields_close(device, reference, {"particle_pos": 1e-5, "particle_vel": 2e-3, "particle_accel": 2e-2})
 
 
+def test_lattice_rest_link_matches(sim):
+    """The nominal rest lengths' round-off on the rest pose: tiny (float32 round-off of h-sized
+    differences), and the kernel's agrees with the float64 reference's to float32 round-off of h."""
+    from clsway.reference import lattice as ref_lattice
+    m = sim.model
+    device = m.host("particle_rest_link")
+    want = ref_lattice.link_sum(sim.dims["particles"], m.host("particle_tree"), m.host("tree_particle_start"),
+                                m.host("tree_template_particle_start"), m.host("template_particle_neighbors"),
+                                m.host("tree_h"), m.host("particle_rest"))
+    h = float(m.host("tree_h").max())
+    assert np.abs(want).max() < 3e-4 * h and np.abs(device).max() < 3e-4 * h
+    np.testing.assert_allclose(device, want, rtol=0, atol=1e-5 * h)
+
+
 def test_branches_drive_matches(sim):
     perturb(sim.state, {"particle_accel": 3.0, "particle_pos": 0.05, "tip_vel": 0.1}, seed=3)
     device, reference = on_both(sim, branches.drive)

@@ -73,3 +73,29 @@ def test_a_scene_too_big_for_the_device_is_refused_before_allocating(monkeypatch
     monkeypatch.setattr(Runtime, "memory_limits", lambda self: (need // 2, need))
     with pytest.raises(DeviceError, match=r"needs about .* GiB of device memory .* lower forest.count"):
         clsway.Simulation(scene)
+
+
+@pytest.mark.parametrize("rows", [1, 1023, 1024, 3001])
+def test_device_health_check_matches_reference(rows):
+    """The device scan (kernels/watchdog.cl) and its NumPy twin agree to the bit on seeded rows
+    with NaN and inf planted in a few, over block edges; the host gets the largest finite row
+    norm, the bad-row count and the first bad row."""
+    from clsway.backend import NumpyBackend
+    from clsway.model import State, dims
+    from clsway.runtime import get_runtime
+    from clsway.stages import watchdog
+
+    rng = np.random.default_rng(rows)
+    value = rng.normal(0, 3, (rows, 3)).astype(np.float32)
+    bad_rows = sorted(set(rng.integers(0, rows, 3).tolist())) if rows > 10 else []
+    for k, r in enumerate(bad_rows):
+        value[r, k % 3] = (np.nan, np.inf, -np.inf)[k % 3]
+    results = []
+    for backend in (get_runtime(), NumpyBackend()):
+        state = State.allocate(backend, dims(particles=rows, watch_blocks=watchdog.blocks(rows)), {"particle_vel": value})
+        results.append(watchdog.scan(state, state, "particle_vel", rows))
+    device, reference = results
+    assert device == reference
+    finite = np.isfinite(value).all(1)
+    assert device.bad == len(bad_rows) and device.first_bad == (bad_rows[0] if bad_rows else -1)
+    assert device.largest == pytest.approx(np.linalg.norm(value[finite], axis=1).max(), rel=1e-6)

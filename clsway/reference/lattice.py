@@ -12,13 +12,22 @@ def _template_index(count, particle_tree, tree_particle_start, tree_template_par
     return tree, base, np.asarray(tree_template_particle_start)[tree] + np.arange(count) - base
 
 
-def link_force(count, k_link, particle_tree, tree_particle_start, tree_template_particle_start,
-               template_particle_neighbors, particle_rest, particle_pos) -> np.ndarray:
-    """(P,3) float64 Pf_m on every particle from its neighbours (rest lengths on the float32 rest pose)."""
-    _, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
-    x = np.asarray(particle_pos, np.float64).reshape(-1, 3)
-    X = np.asarray(particle_rest, np.float32).reshape(-1, 3)
+def _nominal_rest(tree, tree_h) -> np.ndarray:
+    """(n,26) float64: h {1, sqrt2, sqrt3} per link class, rounded as the kernel rounds them."""
+    h = np.asarray(tree_h, np.float32)[tree][:, None]
+    unit = np.where(np.arange(NEIGHBOR_COUNT) < 6, np.float32(1.0),
+                    np.where(np.arange(NEIGHBOR_COUNT) < 18, np.float32(1.41421356), np.float32(1.73205081)))
+    return np.where(np.arange(NEIGHBOR_COUNT) < 6, h, h * unit.astype(np.float32)).astype(np.float64)
+
+
+def link_sum(count, particle_tree, tree_particle_start, tree_template_particle_start, template_particle_neighbors,
+             tree_h, pos) -> np.ndarray:
+    """(P,3) float64 Pf_m / k_link on every particle from its neighbours at ``pos``, with the
+    nominal rest lengths (kernels/lattice.cl, link_force)."""
+    tree, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
+    x = np.asarray(pos, np.float64).reshape(-1, 3)
     nb = np.asarray(template_particle_neighbors).reshape(-1, NEIGHBOR_COUNT)[t]
+    rest = _nominal_rest(tree, tree_h)
     f = np.zeros((count, 3))
     for k in range(NEIGHBOR_COUNT):
         has = nb[:, k] >= 0
@@ -26,15 +35,29 @@ def link_force(count, k_link, particle_tree, tree_particle_start, tree_template_
         r = x[:count][has] - x[j]
         dist = np.linalg.norm(r, axis=1)
         ok = dist > 0
-        rest = np.linalg.norm(X[:count][has][ok] - X[j][ok], axis=1).astype(np.float64)
-        d = dist[ok] / rest
-        f[np.flatnonzero(has)[ok]] += (k_link * rest * (1 - d) / d / dist[ok])[:, None] * r[ok]
+        L = rest[has, k][ok]
+        f[np.flatnonzero(has)[ok]] += (L * (L - dist[ok]) / dist[ok] ** 2)[:, None] * r[ok]
     return f
+
+
+def lattice_rest_link(count, particle_tree, tree_particle_start, tree_template_particle_start,
+                      template_particle_neighbors, tree_h, particle_rest, particle_rest_link):
+    particle_rest_link.reshape(-1, 3)[:count] = link_sum(count, particle_tree, tree_particle_start,
+                                                         tree_template_particle_start, template_particle_neighbors,
+                                                         tree_h, particle_rest)
+
+
+def link_force(count, k_link, particle_tree, tree_particle_start, tree_template_particle_start,
+               template_particle_neighbors, tree_h, particle_rest_link, particle_pos) -> np.ndarray:
+    """(P,3) float64 Pf_m on every particle: k_link (link sum now - link sum at rest)."""
+    return k_link * (link_sum(count, particle_tree, tree_particle_start, tree_template_particle_start,
+                              template_particle_neighbors, tree_h, particle_pos)
+                     - np.asarray(particle_rest_link, np.float64).reshape(-1, 3)[:count])
 
 
 def lattice_integrate(count, dt, lattice_k_link, lattice_k_tether, lattice_damping, noise_amplitude, gust_amplitude,
                       particle_tree, tree_particle_start, tree_template_particle_start, template_particle_neighbors,
-                      template_particle_pinned, particle_rest, noise_value, tree_gust_node_start,
+                      template_particle_pinned, tree_h, particle_rest, particle_rest_link, noise_value, tree_gust_node_start,
                       template_particle_gust_node, template_particle_gust_weight, gust_value, particle_force_big,
                       particle_pos, particle_vel, particle_pos_next, particle_vel_next, particle_accel):
     f64 = np.float64
@@ -49,7 +72,7 @@ def lattice_integrate(count, dt, lattice_k_link, lattice_k_tether, lattice_dampi
         w = np.asarray(template_particle_gust_weight, f64)[t]
         f += float(gust_amplitude) * np.einsum("pc,pck->pk", w, np.asarray(gust_value, f64).reshape(-1, 3)[node])
     f += link_force(count, float(lattice_k_link), particle_tree, tree_particle_start, tree_template_particle_start,
-                    template_particle_neighbors, particle_rest, particle_pos)
+                    template_particle_neighbors, tree_h, particle_rest_link, particle_pos)
     f -= float(lattice_k_tether) * (x - rest)
     f -= float(lattice_damping) * v
     v_new = v + float(dt) * f
@@ -64,27 +87,30 @@ def lattice_integrate(count, dt, lattice_k_link, lattice_k_tether, lattice_dampi
 
 
 def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_particle_start,
-           template_particle_neighbors, particle_rest, pos, vel, dt: float = 0.0) -> float:
-    """Kinetic + link potential k L^2 (d - 1 - ln d) (each link once) + tether potential, per unit
-    mass. With dt > 0, semi-implicit Euler's shadow energy H + (dt/2) v.F(x) (v: the velocity
-    that produced x), which the integrator conserves to O(dt^2) where H itself oscillates."""
+           template_particle_neighbors, tree_h, particle_rest, particle_rest_link, pos, vel, dt: float = 0.0) -> float:
+    """Kinetic + link potential k L^2 (d - 1 - ln d) (each link once, nominal L) + the rest pose's
+    round-off force's potential k f0.(x - X) + tether potential, per unit mass. With dt > 0,
+    semi-implicit Euler's shadow energy H + (dt/2) v.F(x) (v: the velocity that produced x), which
+    the integrator conserves to O(dt^2) where H itself oscillates."""
     count = len(particle_tree)
-    _, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
+    tree, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
     x = np.asarray(pos, np.float64)
-    X = np.asarray(particle_rest, np.float32)
+    X = np.asarray(particle_rest, np.float64)
     nb = np.asarray(template_particle_neighbors)[t]
+    rest = _nominal_rest(tree, tree_h)
     U = 0.0
     for k in range(NEIGHBOR_COUNT):
         has = np.flatnonzero(nb[:, k] >= 0)
         j = base[has] + nb[has, k]
-        rest = np.linalg.norm(X[has] - X[j], axis=1).astype(np.float64)
-        d = np.linalg.norm(x[has] - x[j], axis=1) / rest
-        U += 0.5 * np.sum(k_link * rest ** 2 * (d - 1 - np.log(d)))  # each link seen from both ends
-    U += 0.5 * k_tether * np.sum((x - np.asarray(particle_rest, np.float64)) ** 2)
+        d = np.linalg.norm(x[has] - x[j], axis=1) / rest[has, k]
+        U += 0.5 * np.sum(k_link * rest[has, k] ** 2 * (d - 1 - np.log(d)))  # each link seen from both ends
+    f0 = np.asarray(particle_rest_link, np.float64).reshape(-1, 3)
+    U += k_link * float(np.sum(f0 * (x - X)))
+    U += 0.5 * k_tether * np.sum((x - X) ** 2)
     vel = np.asarray(vel, np.float64)
     shadow = 0.0
     if dt:
         force = link_force(count, k_link, particle_tree, tree_particle_start, tree_template_particle_start,
-                           template_particle_neighbors, particle_rest, x) - k_tether * (x - np.asarray(particle_rest, np.float64))
+                           template_particle_neighbors, tree_h, particle_rest_link, x) - k_tether * (x - X)
         shadow = 0.5 * dt * float(np.sum(vel * force))
     return float(0.5 * np.sum(vel ** 2) + U + shadow)

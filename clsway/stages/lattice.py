@@ -8,6 +8,13 @@ from dataclasses import replace
 LAUNCH_ARGS: dict = {}
 
 
+def rest_link(model) -> None:
+    """The link sum of the nominal rest lengths h {1, sqrt2, sqrt3} on the float32 rest pose: round-
+    off, which integrate takes off so that rest is an exact equilibrium. Once, after the build
+    (and after the trees are placed)."""
+    model.backend.launch("lattice", "lattice_rest_link", model.dims["particles"], model)
+
+
 def integrate(model, params, state) -> None:
     """One step of every voxel particle; records a_vp in particle_accel."""
     model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state)
