@@ -81,7 +81,8 @@ class Build:
         self.tree_scale = f.tree_scale.astype(np.float32)
         self.tree_h = np.array([lat[k].h for k in f.tree_template], np.float32) * self.tree_scale
         self.tree_box = self._tree_boxes()
-        self.noise_filter: NoiseFilter = design(scene.noise.beta, scene.dt, scene.noise.f_min, scene.noise_f_max)
+        self.noise_filter: NoiseFilter = design(scene.noise.beta, scene.dt * scene.noise_stride, scene.noise.f_min,
+                                                scene.noise_f_max)
         self.springs = [vertex_springs(t) for t in tpl]
         self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt, sp) for t, sp in zip(tpl, self.springs))
         self.bone_radius = [contact_stage.bone_radius(t) for t in tpl]
@@ -142,7 +143,7 @@ class Build:
         """What Params takes from the build rather than the scene."""
         f = self.noise_filter
         out = dict(noise_sections=f.sections, noise_rank=state_factor(f).shape[1], noise_gain=f.gain,
-                   leaf_substeps=self.leaf_substeps)
+                   noise_stride=self.scene.noise_stride, leaf_substeps=self.leaf_substeps)
         if self.wind_plan is not None:
             p = self.wind_plan
             out.update(cell_total=p.cell_count, scan_block_size=p.scan_block_size, path_count=len(p.paths))

@@ -88,12 +88,13 @@ def flutter_angles(sim, positions, rows=None) -> tuple[np.ndarray, np.ndarray]:
     return bend, twist
 
 
-def contacts(sim, leaf_positions, chunk: int = 500_000) -> dict[str, int]:
+def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> dict[str, int]:
     """Contacts on what a frame shows, in either fidelity: leaf vertices inside a branch capsule
     (of another tree, or of their own but for the bone they grow on and the capsules that hold
     them at rest) and intersecting capsule pairs of different trees. The capsules are the bones'
-    as skinned now, moved by their contact pushes where contacts are on. Runs the NumPy
-    reference of kernels/contacts.cl on the host (in chunks of leaf vertices)."""
+    as skinned now, moved by their contact pushes where contacts are on (``pushed=False``: as
+    simulated, to count the contacts of the simulated positions). Runs the NumPy reference of
+    kernels/contacts.cl on the host (in chunks of leaf vertices)."""
     from .reference import contacts as ref
     from .stages.contacts import plan_grid
 
@@ -106,7 +107,7 @@ def contacts(sim, leaf_positions, chunk: int = 500_000) -> dict[str, int]:
     ref.contacts_capsules(bones, host["bone_tree"], host["tree_bone_start"], host["tree_template_bone_start"],
                           host["template_bone_radius"], host["tree_scale"], host["bone_rest_head"],
                           host["bone_rest_tail"], s.host("bone_matrix"), capsule)
-    if sim.params.contacts:
+    if sim.params.contacts and pushed:
         offset = s.host("bone_contact_push")
         capsule[:, 0:3] += offset
         capsule[:, 4:7] += offset

@@ -177,7 +177,8 @@ class NoiseSpec:
     gust_amplitude: float = key(0.0, "m/s^2", "Standard deviation of a second, spatially correlated noise force: 1/f^β signals on a coarse grid per tree, interpolated to the particles, so that whole branches sway together (0: none, the paper's independent noise only). Improved fidelity only.", non_negative)
     gust_size: float = key(2.0, "m", "Spacing of the gust grid: the distance over which gust noise is correlated.", positive)
     f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
-    f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the step rate fps x substeps, 19.2 Hz at the defaults; at most the Nyquist frequency).", positive)
+    f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the noise's sample rate, `noise.rate`: 9.6 Hz at the defaults, 19.2 Hz in paper fidelity; at most its Nyquist frequency).", positive)
+    rate: float | None = key(None, "Hz", "Improved fidelity: how often the noise is sampled; the voxel particles interpolate linearly between the last two samples, so the filters run once every step rate / rate steps. Must divide the step rate (time.fps x time.substeps). Default: 2 x time.fps (48 Hz at 24 fps) where that divides the step rate, else the step rate. Paper fidelity: always the step rate (the paper's noise every step).", positive)
 
 
 def _angle(v):
@@ -323,12 +324,17 @@ class Scene:
                 if not isinstance(item, cls):
                     raise SceneError(f"{origin}: {path}: must be a {cls.__name__}, got {type(item).__name__}")
                 _validate_section(item, origin, path)
+        if self.noise.rate is not None:
+            stride = (1.0 / self.dt) / self.noise.rate
+            if stride < 1 - 1e-9 or abs(stride - round(stride)) > 1e-9:
+                raise SceneError(f"{origin}: noise.rate: must divide the step rate {1.0 / self.dt:g} Hz (time.fps x "
+                                 f"time.substeps), e.g. {1.0 / self.dt / 2:g} or {1.0 / self.dt:g}, got {self.noise.rate:g}")
         if self.noise_f_max <= self.noise.f_min:
             raise SceneError(f"{origin}: noise.f_max: must be > noise.f_min ({self.noise.f_min}), got {self.noise_f_max}")
-        nyquist = 0.5 / self.dt
+        nyquist = 0.5 * self.noise_rate
         if self.noise_f_max > nyquist:
-            raise SceneError(f"{origin}: noise.f_max: must be <= the step's Nyquist frequency {nyquist:g} Hz "
-                             f"(time.fps x time.substeps / 2), got {self.noise.f_max}")
+            raise SceneError(f"{origin}: noise.f_max: must be <= the noise's Nyquist frequency {nyquist:g} Hz "
+                             f"(noise.rate / 2; noise.rate is {self.noise_rate:g} Hz), got {self.noise.f_max}")
         # Explicit integration: the lattice's fastest mode (checkerboard, ~17.3 k_link) must stay
         # within omega*dt <= 1.5 (stable up to 2).
         omega = math.sqrt(17.3 * self.lattice.k_link + self.lattice.k_tether)
@@ -383,9 +389,25 @@ class Scene:
         return _frames.parse_frames(self.time.frames)
 
     @property
+    def noise_rate(self) -> float:
+        """How often the noise is sampled (Hz): the step rate in paper fidelity; else noise.rate,
+        defaulting to 2 x fps where that divides the step rate."""
+        step_rate = 1.0 / self.dt
+        if self.scene.fidelity == "paper":
+            return step_rate
+        if self.noise.rate is not None:
+            return float(self.noise.rate)
+        return 2.0 * self.time.fps if self.time.substeps % 2 == 0 else step_rate
+
+    @property
+    def noise_stride(self) -> int:
+        """Simulation steps per noise sample."""
+        return max(1, round(1.0 / (self.dt * self.noise_rate)))
+
+    @property
     def noise_f_max(self) -> float:
-        """The noise band's upper edge (Hz), defaulting to 0.2 x the step rate."""
-        return self.noise.f_max if self.noise.f_max is not None else 0.2 / self.dt
+        """The noise band's upper edge (Hz), defaulting to 0.2 x the noise's sample rate."""
+        return self.noise.f_max if self.noise.f_max is not None else 0.2 * self.noise_rate
 
     @property
     def dt(self) -> float:

@@ -88,9 +88,9 @@ class Simulation:
             "leaf_vertex_pos": m.leaf_vertex_rest, "leaf_driver": -np.ones(d["leaves"], np.int32),
             "wind_birth": -np.ones(d["wind_slots"], np.int32)})
         state.write("bone_matrix", identity, back=True)  # the previous step's transforms too
-        noise.init(m, self.params, state)
-        if self.build.gust_on:
-            noise.init(m, self.params, state, bank="gust")
+        for bank in ("noise", "gust") if self.build.gust_on else ("noise",):
+            noise.init(m, self.params, state, bank=bank)
+            noise.current(m, self.params, state, bank=bank)  # both samples: no ramp from zero
         return state
 
     # Checkpoints -------------------------------------------------------------------------
@@ -167,9 +167,11 @@ class Simulation:
             self.backend.finish()
             self._mark_time = time.perf_counter()
         self._mark_bytes = self.backend.bytes_moved
-        noise.advance(m, p, s, self.step_count)                     # F_small's random part
-        if self.build.gust_on:
-            noise.advance(m, p, s, self.step_count, bank="gust")    # and its spatially correlated gusts
+        if self.step_count % p.noise_stride == 0:                   # a new noise sample:
+            interval = self.step_count // p.noise_stride
+            noise.advance(m, p, s, interval)                        # F_small's random part
+            if self.build.gust_on:
+                noise.advance(m, p, s, interval, bank="gust")       # and its spatially correlated gusts
         self._mark("noise_advance")
         if plan is not None:
             wind_step = self.step_count + plan.warmup_steps
@@ -180,7 +182,7 @@ class Simulation:
             self._mark("collide_bin")
             collide.gather(m, p, s)                                 # F_big per voxel particle
             self._mark("collide_gather")
-        lattice.integrate(m, p, s)                                  # F_vp = F_big + F_small; a_vp
+        lattice.integrate(m, p, s, lattice.noise_blend(self.step_count, p.noise_stride))  # F_vp = F_big + F_small; a_vp
         self._mark("lattice_integrate")
         branches.drive(m, p, s)                                     # effectors: F = a_vp / R
         self._mark("branches_drive")

@@ -17,14 +17,17 @@
  *     the depth (plus CONTACT_MARGIN) along their normal (the other bone takes the other half);
  *     the pushes are summed in fixed point (steps of 1/CONTACT_QUANTUM m), each pair once: in
  *     the cell of the low corner of the two boxes' overlap.
- *  4. contacts_leaves: per leaf, in up to CONTACT_ROUNDS rounds: the deepest capsule any of its
- *     vertices lies in (another tree's, or its own tree's but for the bone it grows on and any
- *     capsule that holds the vertex at rest), then the whole leaf turned about its petiole row
- *     (the petiole stays on its twig), or where no turn of up to 90 degrees does it moved along
- *     the contact's normal, until all its vertices are CONTACT_MARGIN out of that capsule
- *     (moved vertex by vertex, a leaf across a branch was torn in two: edge strain 31); then
- *     the leaf moves with its bone's push.
- *  5. contacts_skin: per branch vertex, its bones' pushes blended by the skin weights (a pushed
+ *  4. contacts_shift: each capsule moved by its push (the branches as the frame shows them).
+ *  5. contacts_leaves: per leaf, moved with its bone's push, then in up to CONTACT_ROUNDS rounds:
+ *     the deepest capsule any of its vertices off the petiole row lies in (another tree's, or its
+ *     own tree's but for the bone it grows on and any capsule that holds the vertex at rest),
+ *     then the whole leaf turned about its petiole row until all those vertices are
+ *     CONTACT_MARGIN out of that capsule (the way the contact pushes, else the other way); where
+ *     no turn of up to 90 degrees either way does it, the leaf stays as it is. It is never slid:
+ *     the petiole stays on its twig (slid out along the contact's normal, leaves left their twigs
+ *     by up to 12 cm in the wind corridor; moved vertex by vertex, a leaf across a branch was
+ *     torn in two: edge strain 31). A petiole row inside a capsule is the twig's contact.
+ *  6. contacts_skin: per branch vertex, its bones' pushes blended by the skin weights (a pushed
  *     bone moves alone: carried down to its twigs, the push moved them into other capsules; the
  *     skin weights blend it across the joints).
  *
@@ -38,7 +41,8 @@
  *   tree_scale                 (T,)     float32  uniform scale of each tree
  *   bone_rest_head/tail        (B,3)    float32  world rest pose (m)
  *   bone_matrix                (B,12)   float32  row-major 3x4 SSD transform, rest world -> now
- *   bone_capsule               (B,8)    float32  out of capsules: head xyz, radius, tail xyz, 0 (m)
+ *   bone_capsule               (B,8)    float32  out of capsules: head xyz, radius, tail xyz, 0 (m);
+ *                                                moved by the pushes in contacts_shift
  *   contact_grid_lo            (3,)     float32  grid corner, a multiple of the cell edge (m)
  *   contact_grid_dims          (3,)     int32    cells along x, y, z
  *   contact_cell_count         (C,)     int32    count: in/out (+1 per capsule); scatter: in/out (back to 0)
@@ -336,17 +340,18 @@ inline float exit_turn(float3 x, float3 p, float3 u, float sign, int j, __global
     return hi;
 }
 
-/* How far x must move along n to leave capsule j (within the margin), bisected on
- * [0, 2 (r + margin)] (a line meets a convex body in one interval); 0 for a point outside. */
-inline float exit_distance(float3 x, float3 n, int j, __global const float *bone_capsule)
+/* count = bones: each capsule moved by its bone's push, so that leaves are resolved against the
+ * branches as the frame shows them (the grid keeps the boxes from before the push: a push of a
+ * few millimetres across a cell face can hide a capsule from a leaf vertex there). */
+__kernel void contacts_shift(const int count,
+                             __global const float *bone_contact_push,
+                             __global float *bone_capsule)
 {
-    if (!near_capsule(x, j, bone_capsule)) return 0.0f;
-    float lo = 0.0f, hi = 2.0f * (capsule_radius(j, bone_capsule) + CONTACT_MARGIN);
-    for (int k = 0; k < CONTACT_BISECTIONS; ++k) {
-        const float t = 0.5f * (lo + hi);
-        if (near_capsule(x + t * n, j, bone_capsule)) lo = t; else hi = t;
-    }
-    return hi;
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    const float3 push = vload3(i, bone_contact_push);
+    vstore3(capsule_head(i, bone_capsule) + push, 0, bone_capsule + 8 * i);
+    vstore3(capsule_tail(i, bone_capsule) + push, 0, bone_capsule + 8 * i + 4);
 }
 
 /* count = leaves: a leaf moves as a whole, so that pushing it out does not tear it. */
@@ -387,20 +392,22 @@ __kernel void contacts_leaves(const int count,
     const int first = offset + template_leaf_vertex_start[tl], last = offset + template_leaf_vertex_start[tl + 1];
     /* the hinge: the line through the petiole row's first and last vertices */
     int hinge_a = -1, hinge_b = -1;
+    const float3 push = vload3(own_bone, bone_contact_push);  /* the leaf moves with its twig */
     for (int v = first; v < last; ++v) {
-        vstore3(vload3(v, leaf_vertex_pos), v, leaf_vertex_contact_pos);  /* the working copy */
+        vstore3(vload3(v, leaf_vertex_pos) + push, v, leaf_vertex_contact_pos);  /* the working copy */
         if (template_leaf_vertex_petiole[v - offset]) {
             if (hinge_a < 0) hinge_a = v;
             hinge_b = v;
         }
     }
-    const float3 p = hinge_a >= 0 ? vload3(hinge_a, leaf_vertex_pos) : (float3)(0.0f);
-    const float3 along = hinge_a >= 0 ? vload3(hinge_b, leaf_vertex_pos) - p : (float3)(0.0f);
+    const float3 p = hinge_a >= 0 ? vload3(hinge_a, leaf_vertex_contact_pos) : (float3)(0.0f);
+    const float3 along = hinge_a >= 0 ? vload3(hinge_b, leaf_vertex_contact_pos) - p : (float3)(0.0f);
     const float hinge_length = length(along);
     const float3 u = hinge_length > 1e-6f ? along / hinge_length : (float3)(0.0f);
-    /* Each round: the leaf's deepest contact; the leaf turned about its petiole row until all its
-     * vertices are out of that capsule (the petiole stays on its twig), or, where no turn of up
-     * to 90 degrees does it, moved along the contact's normal. */
+    /* Each round: the leaf's deepest contact off the petiole row; the leaf turned about its
+     * petiole row until all its vertices are out of that capsule (the way the contact pushes,
+     * else the other way), or, where no turn of up to 90 degrees does it, left as it is (the
+     * petiole stays on its twig). */
     for (int round = 0; round < CONTACT_ROUNDS; ++round) {
         float best = 0.0f;
         float3 best_n = (float3)(0.0f);
@@ -414,7 +421,7 @@ __kernel void contacts_leaves(const int count,
                                                     bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start,
                                                     contact_cell_entry, &n, &j);
             if (round == 0) leaf_vertex_contact[v] = depth > 0.0f;
-            if (depth > 0.0f && deeper(depth, n, best, best_n)) {
+            if (depth > 0.0f && !template_leaf_vertex_petiole[v - offset] && deeper(depth, n, best, best_n)) {
                 best = depth;
                 best_n = n;
                 capsule = j;
@@ -423,25 +430,21 @@ __kernel void contacts_leaves(const int count,
         }
         if (capsule < 0) break;
         const float3 lever = cross(u, vload3(deepest, leaf_vertex_contact_pos) - p);
-        float turn = length(lever) > 1e-6f ? 0.0f : -1.0f;
-        const float sign = dot(lever, best_n) >= 0.0f ? 1.0f : -1.0f;
-        for (int v = first; v < last && turn >= 0.0f; ++v) {
-            const float t = exit_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign, capsule, bone_capsule);
-            turn = t < 0.0f ? -1.0f : fmax(turn, t);
+        const float toward = dot(lever, best_n) >= 0.0f ? 1.0f : -1.0f;  /* the way the contact pushes */
+        float turn = -1.0f, sign = toward;
+        for (int way = 0; way < 2 && turn <= 0.0f && length(lever) > 1e-6f; ++way) {
+            sign = way == 0 ? toward : -toward;  /* else the other way round the capsule */
+            turn = 0.0f;
+            for (int v = first; v < last && turn >= 0.0f; ++v) {
+                if (template_leaf_vertex_petiole[v - offset]) continue;
+                const float t = exit_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign, capsule, bone_capsule);
+                turn = t < 0.0f ? -1.0f : fmax(turn, t);
+            }
         }
-        if (turn > 0.0f) {
-            for (int v = first; v < last; ++v)
-                vstore3(hinge_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign * turn), v, leaf_vertex_contact_pos);
-            continue;
-        }
-        float t = 0.0f;
+        if (turn <= 0.0f) break;
         for (int v = first; v < last; ++v)
-            t = fmax(t, exit_distance(vload3(v, leaf_vertex_contact_pos), best_n, capsule, bone_capsule));
-        for (int v = first; v < last; ++v)
-            vstore3(vload3(v, leaf_vertex_contact_pos) + t * best_n, v, leaf_vertex_contact_pos);
+            vstore3(hinge_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign * turn), v, leaf_vertex_contact_pos);
     }
-    const float3 push = vload3(own_bone, bone_contact_push);
-    for (int v = first; v < last; ++v) vstore3(vload3(v, leaf_vertex_contact_pos) + push, v, leaf_vertex_contact_pos);
 }
 
 __kernel void contacts_skin(const int count,

@@ -22,18 +22,20 @@
  *   tree_h                        (T,)     float32  voxel edge of each tree (m)
  *   particle_rest                 (P,3)    float32  rest positions (m)
  *   particle_rest_link            (P,3)    float32  link_force (Pf_m / k_link) on the rest pose (m)
- *   noise_value                   (P,3)    float32  unit-variance 1/f^beta noise this step
+ *   noise_prev, noise_value       (P,3)    float32  unit-variance 1/f^beta noise: the last two samples
  *   tree_gust_node_start          (T+1,)   int32    first gust node of each tree
  *   template_particle_gust_node   (Pt,8)   int32    tree-local gust nodes around each particle
  *   template_particle_gust_weight (Pt,8)   float32  their trilinear weights
- *   gust_value                    (G,3)    float32  unit-variance 1/f^beta noise of every gust node
+ *   gust_prev, gust_value         (G,3)    float32  unit-variance 1/f^beta noise of every gust node: likewise
  *   particle_force_big            (P,3)    float32  wind force per unit mass (m/s^2)
  *   particle_pos, particle_vel    (P,3)    float32  state at the start of the step (m, m/s)
  *   particle_pos_next, particle_vel_next (P,3) float32  out: state at its end
  *   particle_accel                (P,3)    float32  out: a_vp = dv/dt this step (m/s^2)
  * lattice_rest_link writes particle_rest_link (its only output) once, after the build.
  * Scalars: dt (s), lattice_k_link (1/s^2), lattice_k_tether (1/s^2), lattice_damping (1/s),
- *          noise_amplitude and gust_amplitude (m/s^2; gust 0 skips the gust buffers).
+ *          noise_amplitude and gust_amplitude (m/s^2; gust 0 skips the gust buffers), noise_blend w:
+ *          the step's noise is (1 - w) prev + w value (w = 1, exactly the last sample, where the
+ *          noise is sampled every step).
  */
 #include "common.h"
 
@@ -81,6 +83,7 @@ __kernel void lattice_integrate(const int count,
                                 const float lattice_damping,
                                 const float noise_amplitude,
                                 const float gust_amplitude,
+                                const float noise_blend,
                                 __global const int *particle_tree,
                                 __global const int *tree_particle_start,
                                 __global const int *tree_template_particle_start,
@@ -89,10 +92,12 @@ __kernel void lattice_integrate(const int count,
                                 __global const float *tree_h,
                                 __global const float *particle_rest,
                                 __global const float *particle_rest_link,
+                                __global const float *noise_prev,
                                 __global const float *noise_value,
                                 __global const int *tree_gust_node_start,
                                 __global const int *template_particle_gust_node,
                                 __global const float *template_particle_gust_weight,
+                                __global const float *gust_prev,
                                 __global const float *gust_value,
                                 __global const float *particle_force_big,
                                 __global const float *particle_pos,
@@ -115,12 +120,16 @@ __kernel void lattice_integrate(const int count,
         vstore3((float3)(0.0f), i, particle_accel);
         return;
     }
-    float3 f = noise_amplitude * vload3(i, noise_value) + vload3(i, particle_force_big);
+    const float keep = 1.0f - noise_blend;
+    float3 f = noise_amplitude * (keep * vload3(i, noise_prev) + noise_blend * vload3(i, noise_value))
+               + vload3(i, particle_force_big);
     if (gust_amplitude > 0.0f) {
         float3 g = (float3)(0.0f);
-        for (int c = 0; c < GUST_CORNERS; ++c)
+        for (int c = 0; c < GUST_CORNERS; ++c) {
+            const int node = tree_gust_node_start[tree] + template_particle_gust_node[GUST_CORNERS * t + c];
             g += template_particle_gust_weight[GUST_CORNERS * t + c]
-                 * vload3(tree_gust_node_start[tree] + template_particle_gust_node[GUST_CORNERS * t + c], gust_value);
+                 * (keep * vload3(node, gust_prev) + noise_blend * vload3(node, gust_value));
+        }
         f += gust_amplitude * g;
     }
     f += lattice_k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)

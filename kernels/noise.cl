@@ -1,5 +1,7 @@
 /* Stage "noise": 1/f^beta noise, three independent signals (x, y, z) per element of a noise bank,
- * advanced once per simulation step; one work-item per element. Two banks use these kernels: the
+ * advanced once per noise interval (every noise_stride simulation steps: 1 in paper fidelity, the
+ * paper's noise every step; improved fidelity samples it at noise.rate and the lattice interpolates
+ * linearly between the last two samples, noise_prev and noise_value); one work-item per element. Two banks use these kernels: the
  * voxel particles' (noise_*) and, with gusts on, the gust nodes' (gust_*); the host binds the
  * bank's fields to the noise_* parameters.
  *
@@ -19,8 +21,9 @@
  *   noise_zero          (K,)        float32  zero of each section (z-plane, dimensionless)
  *   noise_pole          (K,)        float32  pole of each section
  *   noise_state         (n,3,K+1)   float32  in/out: [k<K] previous input of section k, [K] previous output
- *   noise_value         (n,3)       float32  out: this step's sample per axis, unit standard deviation
- * Scalars: seed (uint32), step (uint32), noise_sections K, noise_rank R, noise_gain (input scale
+ *   noise_value         (n,3)       float32  in/out: the interval's sample per axis, unit standard deviation
+ *   noise_prev          (n,3)       float32  out: the sample before it (noise_value as it was)
+ * Scalars: seed (uint32), step (uint32: the noise interval's number), noise_sections K, noise_rank R, noise_gain (input scale
  *          for unit output variance), stream_base (0: voxel particles, 2: gust nodes; keeps their
  *          random numbers apart). noise_init fills noise_state; noise_advance steps it and writes
  *          noise_value.
@@ -103,10 +106,12 @@ __kernel void noise_advance(const int count,
                             __global const float *noise_zero,
                             __global const float *noise_pole,
                             __global float *noise_state,
-                            __global float *noise_value)
+                            __global float *noise_value,
+                            __global float *noise_prev)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
+    vstore3(vload3(i, noise_value), i, noise_prev);
     const float3 w = white3(noise_key[i], (uint)noise_tree[i], seed, step, stream_base);
     const float white[3] = {w.x, w.y, w.z};
     for (int axis = 0; axis < 3; ++axis) {
@@ -122,15 +127,20 @@ __kernel void noise_advance(const int count,
     }
 }
 
-/* The bank's current value without a step: the filter's last output (its state's last tap), so
- * that the lattice can be settled against the forcing of the moment before the first step. */
+/* The bank's current value without a step: the filter's last output (its state's last tap), as
+ * both samples, so that the lattice can be settled against the forcing of the moment before the
+ * first step. */
 __kernel void noise_current(const int count,
                             const int noise_sections,
                             __global const float *noise_state,
-                            __global float *noise_value)
+                            __global float *noise_value,
+                            __global float *noise_prev)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    for (int axis = 0; axis < 3; ++axis)
-        noise_value[(size_t)i * 3 + axis] = noise_state[((size_t)i * 3 + axis) * (noise_sections + 1) + noise_sections];
+    for (int axis = 0; axis < 3; ++axis) {
+        const float x = noise_state[((size_t)i * 3 + axis) * (noise_sections + 1) + noise_sections];
+        noise_value[(size_t)i * 3 + axis] = x;
+        noise_prev[(size_t)i * 3 + axis] = x;
+    }
 }

@@ -49,7 +49,7 @@ def test_every_kernel_matches_its_reference(row):
         a, b = start[cell], start[cell + 1]
         np.testing.assert_array_equal(np.sort(got[a:b]), want[a:b])
     np.testing.assert_array_equal(device.host("contact_cell_count"), 0)  # back to 0 for the next frame
-    for stage in (contacts.branches, contacts.leaves, contacts.skin):
+    for stage in (contacts.branches, contacts.shift, contacts.leaves, contacts.skin):
         stage(m, p, device)
         stage(ref_model, p, ref_state)
     assert device.host("bone_contact_pairs").sum() > 5  # the crowns do overlap
@@ -104,15 +104,18 @@ def test_a_crossing_pair_and_a_leaf_inside_are_pushed_out_exactly():
 
 def test_frames_show_contacts_resolved_and_the_state_is_untouched(row):
     """What a frame shows has a small share of the contacts the simulated positions have (each
-    resolved once per frame, from the neighbours' simulated positions); the state the next step
-    reads is the simulated one."""
+    resolved once per frame, from the neighbours' simulated positions), and every petiole where
+    its twig shows it: a leaf is only turned about its petiole row, never slid off its twig (the
+    leaves left are those whose petiole row lies in a capsule, the twig's contact, or that no
+    turn of up to 90 degrees frees); the state the next step reads is the simulated one."""
     frame = next(row.run([row.frame_time + 1]))
-    before = (frame.stats["contact_leaf_vertices"], frame.stats["contact_capsule_pairs"])
     simulated = row.state.host("leaf_vertex_pos")
+    before = measure.contacts(row, simulated, pushed=False)
     after = measure.contacts(row, frame.leaf_positions)
-    assert before[0] > 50 and before[1] > 5
-    assert after["leaf_vertices_in_capsules"] <= 0.15 * before[0], (before, after)
-    assert after["capsule_pairs"] <= 0.15 * before[1], (before, after)
+    assert before["leaf_vertices_in_capsules"] > 50 and before["capsule_pairs"] > 5
+    assert after["leaf_vertices_in_capsules"] <= 0.3 * before["leaf_vertices_in_capsules"], (before, after)
+    assert after["capsule_pairs"] <= 0.15 * before["capsule_pairs"], (before, after)
+    np.testing.assert_allclose(measure.petiole_gap(row, frame.leaf_positions), measure.petiole_gap(row), atol=1e-5)
     assert not np.array_equal(frame.leaf_positions, simulated)
     moved = np.linalg.norm(frame.leaf_positions - simulated, axis=1)
     assert np.percentile(moved, 99) < 0.02 and moved.max() < 0.3  # a few vertices move, by cm

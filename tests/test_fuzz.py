@@ -64,7 +64,7 @@ def dotted(path) -> str:
 # Checks that involve two keys name the other one: a bad value may be reported there.
 RELATED = {
     "time.fps": ("noise.f_max", "lattice.k_link"), "time.substeps": ("noise.f_max", "lattice.k_link"),
-    "lattice.k_tether": ("lattice.k_link",), "noise.f_min": ("noise.f_max",),
+    "lattice.k_tether": ("lattice.k_link",), "noise.f_min": ("noise.f_max",), "noise.rate": ("noise.f_max",),
     "lattice.voxel_size": ("wind[0].radius",), "forest.area": ("forest.count",), "forest.min_spacing": ("forest.count",),
 }
 

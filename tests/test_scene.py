@@ -83,10 +83,22 @@ def test_docs_keys_documents_every_key():
         assert f"`{key}`" in keys
 
 
-def test_noise_band_must_fit_the_step(tmp_path):
-    with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be <= the step's Nyquist frequency 12 Hz"):
-        clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n[lattice]\nk_link = 50\n[noise]\nf_max = 20\n"))
-    assert clsway.load_scene(write(tmp_path, "[time]\nfps = 6\nsubsteps = 4\n[lattice]\nk_link = 50\n")).noise_f_max == pytest.approx(4.8)
+def test_noise_band_must_fit_the_noise_rate(tmp_path):
+    """Improved fidelity samples the noise at 2 x fps (12 Hz at 6 fps: Nyquist 6 Hz, f_max 2.4 Hz
+    by default); paper fidelity at the step rate (24 Hz: f_max 4.8 Hz); noise.rate must divide
+    the step rate."""
+    base = "[time]\nfps = 6\nsubsteps = 4\n[lattice]\nk_link = 50\n"
+    with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be <= the noise's Nyquist frequency 6 Hz"):
+        clsway.load_scene(write(tmp_path, base + "[noise]\nf_max = 20\n"))
+    improved = clsway.load_scene(write(tmp_path, base))
+    assert (improved.noise_rate, improved.noise_stride, improved.noise_f_max) == (12.0, 2, pytest.approx(2.4))
+    paper = clsway.load_scene(write(tmp_path, "[scene]\nfidelity = \"paper\"\n" + base))
+    assert (paper.noise_rate, paper.noise_stride, paper.noise_f_max) == (24.0, 1, pytest.approx(4.8))
+    assert clsway.load_scene(write(tmp_path, base + "[noise]\nrate = 24\n")).noise_stride == 1
+    with pytest.raises(clsway.SceneError, match=r"noise.rate: must divide the step rate 24 Hz .* got 10"):
+        clsway.load_scene(write(tmp_path, base + "[noise]\nrate = 10\n"))
+    odd = clsway.load_scene(write(tmp_path, "[time]\nsubsteps = 3\n"))
+    assert odd.noise_rate == 72.0 and odd.noise_stride == 1  # 2 x fps does not divide 72 Hz
     with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be > noise.f_min"):
         clsway.load_scene(write(tmp_path, "[noise]\nf_min = 5\nf_max = 1\n"))
 

@@ -204,8 +204,10 @@ def test_a_whole_step_matches(sim):
     for _ in range(2):
         sim.step()
         reference.step()
-    assert_fields_close(sim.state, reference.state, {"particle_pos": 1e-4, "tip_pos": 1e-3, "branch_vertex_pos": 1e-3,
+    assert_fields_close(sim.state, reference.state, {"tip_pos": 1e-3, "branch_vertex_pos": 1e-3,
                                                     "wind_pos": 1e-4, "wind_birth": 0})
+    # a wind hit flipped in the first step (see below) moves its particle by F_big dt^2 in the second
+    assert_mostly_close(sim.state.host("particle_pos"), reference.state.host("particle_pos"), 1e-4, 5e-3)
     assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 2e-2)
     got, want = sim.state.host("particle_force_big"), reference.state.host("particle_force_big")
     # a hit is a threshold on a distance: positions that differ by ulps may flip a few

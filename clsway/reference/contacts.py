@@ -225,12 +225,11 @@ def _exit_turn(x, p, u, sign, j, bone_capsule):
     return np.where(~near, f32(0), np.where(stuck, f32(-1), t)).astype(f32)
 
 
-def _exit_distance(x, n, j, bone_capsule):
-    near = _near(x, j, bone_capsule)
-    r = _capsules(bone_capsule)[2][j]
-    t = _bisect(lambda t: _near(x + t[:, None] * n, j, bone_capsule), np.zeros(len(x), f32),
-                (f32(2) * (r + f32(CONTACT_MARGIN))).astype(f32))
-    return np.where(near, t, f32(0)).astype(f32)
+def contacts_shift(count, bone_contact_push, bone_capsule):
+    capsule = _rows(bone_capsule, 8)
+    push = _rows(bone_contact_push, 3)[:count].astype(f32)
+    capsule[:count, 0:3] = (capsule[:count, 0:3] + push).astype(f32)
+    capsule[:count, 4:7] = (capsule[:count, 4:7] + push).astype(f32)
 
 
 def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
@@ -245,7 +244,7 @@ def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_te
     size = start[tl + 1] - start[tl]
     leaf = np.repeat(np.arange(count), size)
     vertex = np.repeat(offset + start[tl], size) + np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
-    x = _rows(leaf_vertex_pos, 3)[vertex].astype(f32)
+    x = (_rows(leaf_vertex_pos, 3)[vertex].astype(f32) + _rows(bone_contact_push, 3).astype(f32)[own][leaf]).astype(f32)
     rest = _rows(leaf_vertex_rest, 3)[vertex].astype(f32)
     # the hinge: the line through each leaf's first and last petiole-row vertices
     petiole = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[vertex - offset[leaf]] != 0)
@@ -261,13 +260,16 @@ def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_te
     out = x.copy()
     rules = (tree_bone_start, tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head,
              bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry)
-    active = np.ones(len(vertex), bool)  # vertices of the leaves still in contact (a leaf out of all stays put)
+    on_petiole = np.zeros(len(vertex), bool)
+    on_petiole[petiole] = True
+    # vertices of the leaves still in contact (a leaf out of every capsule, or that no turn frees, stays put)
+    active = np.ones(len(vertex), bool)
     for round in range(CONTACT_ROUNDS):
         at = np.flatnonzero(active)
         depth, n, capsule = _leaf_vertex_deepest(out[at], rest[at], tree[leaf[at]], own[leaf[at]], contact_inv_edge, *rules)
         if round == 0:
             leaf_vertex_contact[vertex] = depth > 0
-        hit = np.flatnonzero(depth > 0)
+        hit = np.flatnonzero((depth > 0) & ~on_petiole[at])  # the hinge cannot move the petiole row
         best, best_n, pick = _deepest(leaf[at][hit], depth[hit], n[hit], count)
         touched = np.flatnonzero(best > 0)
         if not len(touched):
@@ -275,30 +277,32 @@ def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_te
         cap, deepest = np.full(count, -1), np.zeros(count, np.int64)
         cap[touched], deepest[touched] = capsule[hit[pick[touched]]], at[hit[pick[touched]]]
         lever = np.cross(u[touched], out[deepest[touched]] - p[touched]).astype(f32)
-        sign = np.zeros(count, f32)
-        sign[touched] = np.where(_dot(lever, best_n[touched]) >= 0, f32(1), f32(-1))
-        turn = np.full(count, -1.0, f32)
-        turn[touched] = np.where(np.sqrt(_dot(lever, lever)) > f32(1e-6), f32(0), f32(-1))
-        active = np.isin(leaf, touched)
-        moving = np.flatnonzero(active)
+        toward = np.zeros(count, f32)
+        toward[touched] = np.where(_dot(lever, best_n[touched]) >= 0, f32(1), f32(-1))
+        lever_ok = np.zeros(count, bool)
+        lever_ok[touched] = np.sqrt(_dot(lever, lever)) > f32(1e-6)
+        moving = np.flatnonzero(np.isin(leaf, touched))
         lm = leaf[moving]
-        t = _exit_turn(out[moving], p[lm], u[lm], sign[lm], cap[lm], bone_capsule)
-        failed = np.zeros(count, bool)
-        failed[lm[t < 0]] = True
-        most = np.zeros(count, f32)
-        np.maximum.at(most, lm, t)
-        turn = np.where(failed | (turn < 0), f32(-1), np.maximum(turn, most)).astype(f32)
+        turn, sign = np.full(count, -1.0, f32), toward.copy()
+        for way in (f32(1), f32(-1)):  # the way the contact pushes, else the other way round
+            trying = np.flatnonzero(lever_ok[lm] & (turn[lm] <= 0))
+            if not len(trying):
+                break
+            lt = lm[trying]
+            t = np.where(on_petiole[moving[trying]], f32(0),
+                         _exit_turn(out[moving[trying]], p[lt], u[lt], way * toward[lt], cap[lt], bone_capsule))
+            failed = np.zeros(count, bool)
+            failed[lt[t < 0]] = True
+            most = np.zeros(count, f32)
+            np.maximum.at(most, lt, t)
+            leaves_trying = np.unique(lt)
+            turn[leaves_trying] = np.where(failed[leaves_trying], f32(-1), most[leaves_trying])
+            sign[leaves_trying] = way * toward[leaves_trying]
         turned = turn[lm] > 0
         out[moving[turned]] = _hinge_turn(out[moving[turned]], p[lm[turned]], u[lm[turned]],
                                           (sign[lm[turned]] * turn[lm[turned]]).astype(f32))
-        slide = moving[~turned]
-        if len(slide):
-            ls = leaf[slide]
-            d = _exit_distance(out[slide], best_n[ls], cap[ls], bone_capsule)
-            far = np.zeros(count, f32)
-            np.maximum.at(far, ls, d)
-            out[slide] = (out[slide] + far[ls][:, None] * best_n[ls]).astype(f32)
-    out = (out + _rows(bone_contact_push, 3).astype(f32)[own][leaf]).astype(f32)
+        active = np.zeros(len(vertex), bool)
+        active[moving[turned]] = True  # a leaf no turn frees stays as it is
     _rows(leaf_vertex_contact_pos, 3)[vertex] = out
 
 

@@ -56,21 +56,24 @@ def link_force(count, k_link, particle_tree, tree_particle_start, tree_template_
 
 
 def lattice_integrate(count, dt, lattice_k_link, lattice_k_tether, lattice_damping, noise_amplitude, gust_amplitude,
-                      particle_tree, tree_particle_start, tree_template_particle_start, template_particle_neighbors,
-                      template_particle_pinned, tree_h, particle_rest, particle_rest_link, noise_value, tree_gust_node_start,
-                      template_particle_gust_node, template_particle_gust_weight, gust_value, particle_force_big,
+                      noise_blend, particle_tree, tree_particle_start, tree_template_particle_start,
+                      template_particle_neighbors, template_particle_pinned, tree_h, particle_rest, particle_rest_link,
+                      noise_prev, noise_value, tree_gust_node_start, template_particle_gust_node,
+                      template_particle_gust_weight, gust_prev, gust_value, particle_force_big,
                       particle_pos, particle_vel, particle_pos_next, particle_vel_next, particle_accel):
     f64 = np.float64
     tree, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
     x = np.asarray(particle_pos, f64).reshape(-1, 3)[:count]
     v = np.asarray(particle_vel, f64).reshape(-1, 3)[:count]
     rest = np.asarray(particle_rest, f64).reshape(-1, 3)[:count]
-    f = float(noise_amplitude) * np.asarray(noise_value, f64).reshape(-1, 3)[:count] \
+    w, keep = float(noise_blend), 1.0 - float(noise_blend)
+    blend = lambda prev, value: keep * np.asarray(prev, f64).reshape(-1, 3) + w * np.asarray(value, f64).reshape(-1, 3)
+    f = float(noise_amplitude) * blend(noise_prev, noise_value)[:count] \
         + np.asarray(particle_force_big, f64).reshape(-1, 3)[:count]
     if gust_amplitude > 0:
         node = np.asarray(tree_gust_node_start)[tree][:, None] + np.asarray(template_particle_gust_node)[t]
-        w = np.asarray(template_particle_gust_weight, f64)[t]
-        f += float(gust_amplitude) * np.einsum("pc,pck->pk", w, np.asarray(gust_value, f64).reshape(-1, 3)[node])
+        weight = np.asarray(template_particle_gust_weight, f64)[t]
+        f += float(gust_amplitude) * np.einsum("pc,pck->pk", weight, blend(gust_prev, gust_value)[node])
     f += link_force(count, float(lattice_k_link), particle_tree, tree_particle_start, tree_template_particle_start,
                     template_particle_neighbors, tree_h, particle_rest_link, particle_pos)
     f -= float(lattice_k_tether) * (x - rest)

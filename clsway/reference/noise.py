@@ -42,7 +42,8 @@ def noise_init(count, seed, stream_base, noise_sections, noise_rank, noise_key, 
 
 
 def noise_advance(count, seed, stream_base, step, noise_sections, noise_gain, noise_key, noise_tree, noise_zero,
-                  noise_pole, noise_state, noise_value):
+                  noise_pole, noise_state, noise_value, noise_prev):
+    noise_prev.reshape(-1, 3)[:count] = noise_value.reshape(-1, 3)[:count]
     K = int(noise_sections)
     z = np.asarray(noise_zero, np.float32)
     p = np.asarray(noise_pole, np.float32)
@@ -57,6 +58,7 @@ def noise_advance(count, seed, stream_base, step, noise_sections, noise_gain, no
     noise_value.reshape(-1, 3)[:count] = x
 
 
-def noise_current(count, noise_sections, noise_state, noise_value):
+def noise_current(count, noise_sections, noise_state, noise_value, noise_prev):
     K = int(noise_sections)
     noise_value.reshape(-1, 3)[:count] = noise_state.reshape(-1, 3, K + 1)[:count, :, K]
+    noise_prev.reshape(-1, 3)[:count] = noise_value.reshape(-1, 3)[:count]

@@ -95,8 +95,14 @@ def branches(model, params, state) -> None:
     model.backend.launch("contacts", "contacts_branches", model.dims["contact_bones"], params, model, state)
 
 
+def shift(model, params, state) -> None:
+    """Per bone: its capsule moved by its push (the branches as the frame shows them)."""
+    model.backend.launch("contacts", "contacts_shift", model.dims["contact_bones"], params, model, state)
+
+
 def leaves(model, params, state) -> None:
-    """Per leaf, as a whole: out of the capsules its vertices lie in, then moved with its bone's push."""
+    """Per leaf, as a whole: moved with its bone's push, then turned about its petiole row out of
+    the (pushed) capsules its vertices lie in."""
     model.backend.launch("contacts", "contacts_leaves", model.dims["leaves"], params, model, state)
 
 
@@ -114,6 +120,7 @@ def resolve(model, params, state) -> dict[str, int]:
     if entries > params.contact_entry_capacity:  # cannot happen while bones keep their lengths
         raise RuntimeError(f"contact grid: {entries} entries, capacity {params.contact_entry_capacity}")
     branches(model, params, state)
+    shift(model, params, state)
     leaves(model, params, state)
     skin(model, params, state)
     return {"contact_leaf_vertices": int(state.host("leaf_vertex_contact").sum()),

@@ -5,7 +5,12 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-LAUNCH_ARGS: dict = {}
+import numpy as np
+
+from ..fields import Scalar
+
+LAUNCH_ARGS = {"lattice_integrate": {
+    "noise_blend": Scalar(np.float32, "", "w: the step's noise is (1 - w) prev + w value (1: the last sample)")}}
 
 
 def rest_link(model) -> None:
@@ -15,9 +20,18 @@ def rest_link(model) -> None:
     model.backend.launch("lattice", "lattice_rest_link", model.dims["particles"], model)
 
 
-def integrate(model, params, state) -> None:
-    """One step of every voxel particle; records a_vp in particle_accel."""
-    model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state)
+def integrate(model, params, state, noise_blend: float = 1.0) -> None:
+    """One step of every voxel particle; records a_vp in particle_accel. ``noise_blend``: where
+    this step lies between the last two noise samples (see :func:`noise_blend`)."""
+    model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state,
+                         noise_blend=noise_blend)
+
+
+def noise_blend(step: int, stride: int) -> float:
+    """The weight of the newest noise sample at ``step``: the sample drawn at the start of a
+    noise interval is reached at its last step, (j + 1) / stride at its step j (1 every step where
+    the noise is sampled every step)."""
+    return ((step % stride) + 1) / stride
 
 
 def relax(model, params, state, iterations: int) -> None:

@@ -40,7 +40,7 @@ LAUNCH_ARGS = {
 BANKS = {
     "noise": {"count": "particles", "stream_base": 0, "noise_key": "particle_key", "noise_tree": "particle_tree"},
     "gust": {"count": "gust_nodes", "stream_base": 2, "noise_key": "gust_node_key", "noise_tree": "gust_node_tree",
-             "noise_state": "gust_state", "noise_value": "gust_value"},
+             "noise_state": "gust_state", "noise_value": "gust_value", "noise_prev": "gust_prev"},
 }
 
 
@@ -130,8 +130,9 @@ def init(model, params, state, bank: str = "noise") -> None:
 
 
 def advance(model, params, state, step: int, bank: str = "noise") -> None:
-    """One step of a bank: fills its value field (noise_value or gust_value). Steps before the
-    first (the settle's, negative) draw their own numbers: the counter wraps round."""
+    """One noise interval of a bank (``step``: its number): its value field (noise_value or
+    gust_value) moves to its prev field and takes the new sample. Intervals before the first
+    (the settle's, negative) draw their own numbers: the counter wraps round."""
     b = dict(BANKS[bank])
     count = model.dims[b.pop("count")]
     model.backend.launch("noise", "noise_advance", count, params, model, state, step=step & 0xFFFFFFFF, **b)
@@ -141,7 +142,7 @@ def current(model, params, state, bank: str = "noise") -> None:
     """A bank's value field set to its filter's last output, without a step."""
     b = dict(BANKS[bank])
     count = model.dims[b.pop("count")]
-    aliases = {k: v for k, v in b.items() if k in ("noise_state", "noise_value")}
+    aliases = {k: v for k, v in b.items() if k in ("noise_state", "noise_value", "noise_prev")}
     model.backend.launch("noise", "noise_current", count, params, model, state, **aliases)
 
 
@@ -154,6 +155,7 @@ class _Series(Arrays):
     noise_state_factor = Field(("noise_taps", "noise_rank"), np.float32, "", "stationary factor", "noise")
     noise_state = Field(("n", 3, "noise_taps"), np.float32, "", "filter state", "noise")
     noise_value = Field(("n", 3), np.float32, "", "output", "noise")
+    noise_prev = Field(("n", 3), np.float32, "", "the output before", "noise")
 
 
 def bank_arrays(backend, keys, trees, beta: float, dt: float, seed: int, f_min: float = 0.02, f_max: float = 20.0):
