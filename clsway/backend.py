@@ -46,6 +46,10 @@ class Backend:
         """Copy a buffer into a host array; done by the next :meth:`finish` (may return at once)."""
         out[...] = self.download(buffer, out.shape, out.dtype)
 
+    def download_range(self, buffer, byte_offset: int, out: np.ndarray) -> None:
+        """Copy ``out.nbytes`` bytes of a buffer, from ``byte_offset``, into ``out`` (blocking)."""
+        raise NotImplementedError
+
     def write(self, buffer, array: np.ndarray) -> None:
         raise NotImplementedError
 
@@ -148,6 +152,9 @@ class NumpyBackend(Backend):
 
     def download(self, buffer, shape, dtype):
         return np.array(buffer, dtype=dtype, copy=True).reshape(shape)
+
+    def download_range(self, buffer, byte_offset, out):
+        out.reshape(-1).view(np.uint8)[:] = buffer.reshape(-1).view(np.uint8)[byte_offset:byte_offset + out.nbytes]
 
     def write(self, buffer, array):
         buffer[...] = np.asarray(array).reshape(buffer.shape)

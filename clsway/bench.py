@@ -43,22 +43,30 @@ def scene_with_trees(scene: Scene, trees: int) -> Scene:
     s.forest.positions = ()
     s.forest.area = (max(scene.forest.area[0] * scale, 1.0), max(scene.forest.area[1] * scale, 1.0))
     s.time.preroll = 0.0
+    s.time.wind_in = 0.0
     s.time.settle = 0.0  # the steps are timed, not the start (its cost is in the build's stats)
     return s.validate()
 
 
 def stage_seconds(sim: Simulation, steps: int) -> tuple[dict[str, float], dict[str, int]]:
-    """Median seconds per step of each stage (waiting for the device between stages), and the
-    floor of the bytes each stage moves a step."""
+    """Seconds per step of each stage (waiting for the device between stages): the median over
+    groups of ``noise_stride`` steps (the noise advances once a group) of the group's mean; and
+    the floor of the bytes each stage moves a step, averaged likewise."""
+    stride = sim.params.noise_stride
+    groups = max(1, -(-steps // stride))
     sim.stage_bytes = {}
     runs: dict[str, list[float]] = {}
-    for _ in range(steps):
-        sim.stage_seconds = {}
-        sim.step()
-        for k, v in sim.stage_seconds.items():
-            runs.setdefault(k, []).append(v)
+    for _ in range(groups):
+        sums: dict[str, float] = {}
+        for _ in range(stride):
+            sim.stage_seconds = {}
+            sim.step()
+            for k, v in sim.stage_seconds.items():
+                sums[k] = sums.get(k, 0.0) + v
+        for k, v in sums.items():
+            runs.setdefault(k, []).append(v / stride)
     sim.stage_seconds = None
-    moved = {k: int(v / steps) for k, v in sim.stage_bytes.items()}
+    moved = {k: int(v / (groups * stride)) for k, v in sim.stage_bytes.items()}
     return {k: statistics.median(v) for k, v in runs.items()}, moved
 
 

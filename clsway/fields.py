@@ -169,17 +169,34 @@ class Arrays:
         self.backend.write(buffer, self._checked(name, array))
 
     # checkpoints --------------------------------------------------------------------------
-    def checkpoint(self) -> dict[str, np.ndarray]:
-        """Host copies of every field that carries state from one step to the next (the back
-        buffer too where it holds the previous step, as ``X_prev``)."""
-        out = {}
+    def checkpoint_keys(self) -> list[tuple[str, str, bool]]:
+        """(key, field, back buffer) of every field that carries state from one step to the next
+        (the back buffer too where it holds the previous step, as ``X_prev``)."""
+        out = []
         for name, f in self.FIELDS.items():
-            if f.scratch:
-                continue
-            out[name] = self.host(name)
-            if f.keep_previous:
-                out[f"{name}_prev"] = self.host(name, back=True)
+            if not f.scratch:
+                out.append((name, name, False))
+                if f.keep_previous:
+                    out.append((f"{name}_prev", name, True))
         return out
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Host copies of every field of :meth:`checkpoint_keys`."""
+        return {key: self.host(name, back) for key, name, back in self.checkpoint_keys()}
+
+    def host_chunks(self, name: str, back: bool = False, chunk_bytes: int = 64 << 20):
+        """A field's host copy in pieces of whole rows of at most ``chunk_bytes`` (one row at
+        least), in order: for streaming a checkpoint without a whole copy in memory."""
+        f = self.FIELDS[name]
+        shape, dtype = f.resolve(self.dims), np.dtype(f.dtype)
+        buffer = self._back[name] if back else self._front[name]
+        rows = shape[0] if shape else 1
+        row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize if shape else dtype.itemsize
+        step = max(1, chunk_bytes // max(row_bytes, 1))
+        for first in range(0, rows, step):
+            out = np.empty((min(step, rows - first), *shape[1:]), dtype)
+            self.backend.download_range(buffer, first * row_bytes, out)
+            yield out
 
     def restore(self, arrays: dict) -> None:
         """Write a :meth:`checkpoint` back. Raises ValueError, before writing anything, when an
@@ -194,10 +211,26 @@ class Arrays:
         for key, (name, _) in wanted.items():
             if key not in arrays:
                 raise ValueError(f"checkpoint has no {key!r}")
-            a, shape = np.asarray(arrays[key]), self.shape(name)
-            if a.shape != shape or a.dtype != np.dtype(self.FIELDS[name].dtype):
-                raise ValueError(f"checkpoint {key!r} is {a.dtype}{list(a.shape)}, this simulation needs "
+            have_shape, have_dtype = _shape_and_dtype(arrays, key)
+            shape = self.shape(name)
+            if have_shape != shape or have_dtype != np.dtype(self.FIELDS[name].dtype):
+                raise ValueError(f"checkpoint {key!r} is {have_dtype}{list(have_shape)}, this simulation needs "
                                  f"{np.dtype(self.FIELDS[name].dtype)}{list(shape)}")
         for key, (name, back) in wanted.items():
             self.write(name, arrays[key], back=back)
         self.backend.finish()
+
+
+def _shape_and_dtype(arrays, key: str) -> tuple[tuple, np.dtype]:
+    """An array's shape and dtype, from its .npy header where ``arrays`` is an open .npz (without
+    reading the array: a checkpoint's arrays are read one at a time, when they are written)."""
+    archive = getattr(arrays, "zip", None)
+    if archive is not None:
+        with archive.open(f"{key}.npy") as f:
+            major, _ = np.lib.format.read_magic(f)
+            read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read(f)
+        return tuple(shape), np.dtype(dtype)
+    a = np.asarray(arrays[key])
+    return a.shape, a.dtype
+

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write_bytes
-from .cache import Cache, CacheWriter, npz_bytes, open_cache
+from .atomic import atomic_output
+from .cache import Cache, CacheWriter, open_cache
 from .errors import CacheError
 from .frames import Progress, parse_frames
 from .scene import Scene, load_scene
@@ -21,7 +22,7 @@ def _checkpoint_path(out_dir, frame: int) -> Path:
 
 
 def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
-    """(frame, arrays, path) of the newest readable checkpoint of this scene on this device, of this
+    """(frame, path) of the newest readable checkpoint of this scene on this device, of this
     checkpoint version, at a frame before ``before``, or None (older versions are not ours to read:
     the run starts over and gives the same frames)."""
     folder = Path(out_dir) / CHECKPOINTS
@@ -42,20 +43,28 @@ def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
                 if (meta.get("scene_hash") != scene_hash or meta.get("device") != device
                         or meta.get("version") != CHECKPOINT_VERSION):
                     continue
-                return frame, {k: z[k] for k in z.files if k != "meta"}, path
-        except (OSError, ValueError, KeyError):
+                return frame, path
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
             continue  # a checkpoint is only ever written whole; anything unreadable is not ours
     return None
 
 
 def _write_checkpoint(out_dir, sim: Simulation, scene_hash: str) -> None:
-    arrays = sim.checkpoint()
+    """The whole state, streamed field by field into an .npz (uncompressed: the state is mostly
+    random floats), at most 64 MB of it in memory at a time; written whole or not at all."""
     meta = {"scene_hash": scene_hash, "device": sim.backend.description, "frame": sim.frame_time,
             "version": CHECKPOINT_VERSION}
-    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    meta_bytes = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     path = _checkpoint_path(out_dir, sim.frame_time)
+    entries = [*sim.checkpoint_stream(), ("meta", meta_bytes.shape, meta_bytes.dtype, iter([meta_bytes]))]
     try:
-        atomic_write_bytes(path, npz_bytes(arrays))
+        with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+            for key, shape, dtype, pieces in entries:
+                with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array_header_2_0(f, {"descr": np.lib.format.dtype_to_descr(dtype),
+                                                             "fortran_order": False, "shape": tuple(shape)})
+                    for piece in pieces:
+                        f.write(np.ascontiguousarray(piece).data)
     except OSError as exc:
         raise CacheError(f"{path}: cannot write the checkpoint: {exc.strerror or exc}") from None
     for old in path.parent.glob("state.*.npz"):  # keep the newest only: they are big
@@ -88,9 +97,10 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
                                          "branch_vertices": sim.dims["branch_vertices"]})
     resume = _latest_checkpoint(out_dir, scene_hash, sim.backend.description, todo[0]) if checkpoint_every else None
     if resume is not None:
-        frame, arrays, path = resume
+        frame, path = resume
         try:
-            sim.restore(arrays)
+            with np.load(path) as arrays:
+                sim.restore(arrays)
         except (ValueError, KeyError) as exc:  # e.g. left by another build of clsway with the same scene
             raise CacheError(f"{path}: checkpoint does not fit this simulation ({exc}); delete it to start over") from None
         todo = [f for f in todo if f > frame]

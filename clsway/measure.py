@@ -101,7 +101,7 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
     m, s, b = sim.model, sim.state, sim.build
     host = {name: m.host(name) for name in (
         "bone_tree", "tree_bone_start", "tree_template_bone_start", "template_bone_radius", "tree_scale",
-        "bone_rest_head", "bone_rest_tail", "leaf_vertex_rest")}
+        "bone_rest_head", "bone_rest_tail", "leaf_vertex_rest", "template_bone_parent")}
     bones = len(host["bone_tree"])
     capsule = np.zeros((bones, 8), np.float32)
     ref.contacts_capsules(bones, host["bone_tree"], host["tree_bone_start"], host["tree_template_bone_start"],
@@ -123,8 +123,9 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
     ref.contacts_branches(bones, inv, host["bone_tree"], capsule, lo, dims, start, entry, push, pairs)
     positions = np.asarray(leaf_positions, np.float32)
     tree, own, rest = m.host("leaf_vertex_tree"), _leaf_bones(sim), host["leaf_vertex_rest"]
-    rules = (host["tree_bone_start"], host["tree_template_bone_start"], host["bone_tree"], host["template_bone_radius"],
-             host["tree_scale"], host["bone_rest_head"], host["bone_rest_tail"], capsule, lo, dims, start, entry)
+    rules = (host["tree_bone_start"], host["tree_template_bone_start"], host["template_bone_parent"], host["bone_tree"],
+             host["template_bone_radius"], host["tree_scale"], host["bone_rest_head"], host["bone_rest_tail"], capsule, lo,
+             dims, start, entry)
     inside = 0
     for first in range(0, len(positions), chunk):
         part = slice(first, first + chunk)

@@ -227,6 +227,7 @@ class Params:
     leaf_substeps: int = param(int, "", "leaf substeps per step (host only)", 1)
     settle_iterations: int = param(int, "", "equilibrium iterations before the first step (host only; improved only)")
     settle_steps: int = param(int, "steps", "steps simulated before step 0, unseen (host only; improved only)")
+    wind_in_steps: int = param(int, "steps", "damped steps before the settle's, unseen (host only; improved with a wind only)")
     cell_total: int = param(i32, "cells", "collision cells over all winds")
     scan_block_size: int = param(i32, "cells", "cells per scan block")
     path_count: int = param(i32, "", "winds")
@@ -260,4 +261,5 @@ class Params:
                    leaf_petiole_slack=-1.0 if paper else s.leaves.petiole_slack,
                    leaf_limit_iterations=s.leaves.limit_iterations,
                    settle_iterations=0 if paper else s.lattice.settle_iterations,
-                   settle_steps=0 if paper else max(0, round((s.time.settle - s.time.preroll) / s.dt)), **derived)
+                   settle_steps=0 if paper else max(0, round((s.time.settle - s.time.preroll) / s.dt)),
+                   wind_in_steps=0 if paper or not s.wind else round(s.time.wind_in / s.dt), **derived)

@@ -221,6 +221,10 @@ class Runtime(Backend):
         if out.nbytes:
             cl.enqueue_copy(self.queue, out, buffer, is_blocking=False)
 
+    def download_range(self, buffer: cl.Buffer, byte_offset: int, out: np.ndarray) -> None:
+        if out.nbytes:
+            cl.enqueue_copy(self.queue, out, buffer, src_offset=int(byte_offset), is_blocking=True)
+
     def write(self, buffer: cl.Buffer, array: np.ndarray) -> None:
         array = np.ascontiguousarray(array)
         if array.nbytes:

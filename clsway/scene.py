@@ -102,6 +102,7 @@ class TimeSpec:
     substeps: int = key(4, "", "Simulation steps per frame.", at_least_up_to(1, 1000))
     frames: str = key("1-48", "frame range", "Default frames to simulate (`A`, `A-B`, `A-BxS`, comma lists).", frame_range)
     preroll: float = key(1.0, "s", "Simulated before the first frame (from frame 0), so that frame 1 is already swaying.", non_negative_up_to(3600.0))
+    wind_in: float = key(2.0, "s", "Improved fidelity, scenes with a wind: simulated first, unseen, with the voxel particles' and bone tips' damping raised 4x (about critical for the tree's sway), so that the crowns a wind crosses reach their bent mean without swinging; then the `settle` and the preroll. From rest, the crossed trees' leaves moved 3.6x their steady speed at frame 1 of the wind corridor. 0: none.", non_negative_up_to(60.0))
     settle: float = key(1.0, "s", "Improved fidelity: the least time the trees move before frame 1. The simulation starts in equilibrium with the forcing of the moment (voxel particles, bones and leaves; see `lattice.settle_iterations`), then moves this long before frame 1; when `preroll` is shorter, the rest is simulated before it, unseen. 0: from the equilibrium straight into the preroll.", non_negative_up_to(60.0))
 
 

@@ -6,6 +6,7 @@ the NumPy reference); :meth:`Simulation.step` reads top to bottom like the metho
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -26,6 +27,7 @@ class Simulation:
     for the NumPy reference (slow: for tests and small scenes)."""
 
     SPEED_LIMIT = 100.0  # m/s: nothing in a swaying tree moves this fast
+    WIND_IN_DAMPING = 4.0  # the wind-in's damping factor: 1.5 1/s x 4 is about critical for the sway (2 sqrt(k_tether))
 
     def __init__(self, scene: Scene, device=None):
         t0 = time.perf_counter()
@@ -101,10 +103,22 @@ class Simulation:
         arrays["version"] = np.array(CHECKPOINT_VERSION, np.int64)
         return arrays
 
+    def checkpoint_stream(self, chunk_bytes: int = 64 << 20):
+        """The :meth:`checkpoint` as ``(key, shape, dtype, pieces)``, each ``pieces`` an iterator
+        of host arrays of whole rows, downloaded as they are consumed: a checkpoint written from
+        this holds at most ``chunk_bytes`` of the state in memory at a time."""
+        for key, name, back in self.state.checkpoint_keys():
+            f = self.state.FIELDS[name]
+            yield key, f.resolve(self.dims), np.dtype(f.dtype), self.state.host_chunks(name, back, chunk_bytes)
+        for key, value in (("counters", np.array([self.step_count, self.frame_time], np.int64)),
+                           ("version", np.array(CHECKPOINT_VERSION, np.int64))):
+            yield key, value.shape, value.dtype, iter([value])
+
     def restore(self, arrays: dict) -> None:
-        """Continue from a :meth:`checkpoint` of the same scene: the run goes on bit for bit.
-        Raises ValueError, before writing anything, when the checkpoint is of another version or
-        an array is missing or has another shape."""
+        """Continue from a :meth:`checkpoint` of the same scene (a dict, or an open .npz, whose
+        arrays are then read one at a time): the run goes on bit for bit. Raises ValueError,
+        before writing anything, when the checkpoint is of another version or an array is missing
+        or has another shape."""
         version = int(np.asarray(arrays.get("version", 1)))
         if version != CHECKPOINT_VERSION:
             raise ValueError(f"checkpoint version {version}, this clsway reads {CHECKPOINT_VERSION}")
@@ -129,17 +143,30 @@ class Simulation:
 
     def start(self) -> None:
         """Before the first step: the wind has been blowing (its particles fill the paths); in
-        improved fidelity the trees start in equilibrium with the forcing of the moment and move
-        ``time.settle`` seconds before frame 1 (unseen steps before step 0 where the preroll is
-        shorter). Timed in ``stats["build_seconds"]["settle"]``."""
+        improved fidelity the trees start in equilibrium with the forcing of the moment, then,
+        with a wind, move ``time.wind_in`` seconds damped (``WIND_IN_DAMPING`` x) into the wind,
+        then ``time.settle`` seconds before frame 1 (unseen steps before step 0 where the
+        preroll is shorter). Timed in ``stats["build_seconds"]["settle"]``."""
         started = time.perf_counter()
         self._started = True
         m, p, s, plan = self.model, self.params, self.state, self.wind_plan
         if plan is not None:
-            wind.warm_up(m, p, s, plan, plan.warmup_steps - p.settle_steps)
+            wind.warm_up(m, p, s, plan, plan.warmup_steps - p.settle_steps - p.wind_in_steps)
         if p.settle_iterations:
             self._settle()
-        self.step_count = -p.settle_steps
+        self.step_count = -p.settle_steps - p.wind_in_steps
+        if p.wind_in_steps:
+            # The wind's mean force, held, bends the crossed crowns; from there the real wind
+            # (particles that come and go) made them ring 14x harder than from rest: so the
+            # trees are walked into the wind instead, damped about critically for their sway.
+            normal = self.params
+            self.params = replace(normal, lattice_damping=normal.lattice_damping * self.WIND_IN_DAMPING,
+                                  bone_damping=normal.bone_damping * self.WIND_IN_DAMPING)
+            try:
+                for _ in range(p.wind_in_steps):
+                    self.step()
+            finally:
+                self.params = normal
         for _ in range(p.settle_steps):
             self.step()
         self.stats["build_seconds"]["settle"] = round(time.perf_counter() - started, 3)

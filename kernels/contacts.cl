@@ -20,7 +20,8 @@
  *  4. contacts_shift: each capsule moved by its push (the branches as the frame shows them).
  *  5. contacts_leaves: per leaf, moved with its bone's push, then in up to CONTACT_ROUNDS rounds:
  *     the deepest capsule any of its vertices off the petiole row lies in (another tree's, or its
- *     own tree's but for the bone it grows on and any capsule that holds the vertex at rest),
+ *     own tree's but for the bone it grows on, that bone's parent and children (a leaf at a joint
+ *     lies on both of its bones) and any capsule that holds the vertex at rest),
  *     then the whole leaf turned about its petiole row until all those vertices are
  *     CONTACT_MARGIN out of that capsule (the way the contact pushes, else the other way); where
  *     no turn of up to 90 degrees either way does it, the leaf stays as it is. It is never slid:
@@ -57,6 +58,7 @@
  *   template_leaf_vertex_start (Lt+1,)  int32    first vertex of each template leaf (concatenated templates)
  *   template_leaf_vertex_petiole (Nlt,) uint8    1 on the petiole row
  *   template_leaf_bone         (Lt,)    int32    template-local bone each leaf grows on
+ *   template_bone_parent       (Bt,)    int32    template-local parent bone, -1 for the root
  *   tree_leaf_vertex_start     (T+1,)   int32    first leaf vertex of each tree
  *   tree_template_leaf_vertex_start (T,) int32   first template leaf vertex of the tree's template
  *   leaf_vertex_rest           (Nl,3)   float32  world rest positions (m)
@@ -282,9 +284,19 @@ __kernel void contacts_branches(const int count,
 
 /* The deepest capsule that leaf vertex x (rest position `rest`) of tree `tree` lies in, by the
  * leaves' rules; 0 when none. */
+/* Whether bones a and b of one tree meet at a joint (one is the other's parent). */
+inline int joint_neighbours(int a, int b, int tree, __global const int *tree_bone_start,
+                            __global const int *tree_template_bone_start, __global const int *template_bone_parent)
+{
+    const int base = tree_bone_start[tree];
+    const int pa = template_bone_parent[template_index(a, tree, tree_bone_start, tree_template_bone_start)];
+    const int pb = template_bone_parent[template_index(b, tree, tree_bone_start, tree_template_bone_start)];
+    return (pa >= 0 && base + pa == b) || (pb >= 0 && base + pb == a);
+}
+
 inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, float inv_edge,
                                  __global const int *tree_bone_start, __global const int *tree_template_bone_start,
-                                 __global const int *bone_tree, __global const float *template_bone_radius,
+                                 __global const int *template_bone_parent, __global const int *bone_tree, __global const float *template_bone_radius,
                                  __global const float *tree_scale, __global const float *bone_rest_head,
                                  __global const float *bone_rest_tail, __global const float *bone_capsule,
                                  __global const float *contact_grid_lo, __global const int *contact_grid_dims,
@@ -296,6 +308,9 @@ inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, 
     for (int e = contact_cell_start[cell]; e < contact_cell_start[cell + 1]; ++e) {
         const int j = contact_cell_entry[e];
         if (j == own_bone) continue;
+        if (bone_tree[j] == tree && joint_neighbours(j, own_bone, tree, tree_bone_start, tree_template_bone_start,
+                                                     template_bone_parent))
+            continue;  /* a leaf at a joint lies on both of its bones */
         float distance;
         const float3 n = away(x, closest_on_segment(x, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule)), &distance);
         const float depth = capsule_radius(j, bone_capsule) - distance;
@@ -367,6 +382,7 @@ __kernel void contacts_leaves(const int count,
                               __global const int *tree_template_leaf_vertex_start,
                               __global const int *tree_bone_start,
                               __global const int *tree_template_bone_start,
+                              __global const int *template_bone_parent,
                               __global const int *bone_tree,
                               __global const float *template_bone_radius,
                               __global const float *tree_scale,
@@ -417,7 +433,7 @@ __kernel void contacts_leaves(const int count,
             int j = -1;
             const float depth = leaf_vertex_deepest(vload3(v, leaf_vertex_contact_pos), vload3(v, leaf_vertex_rest), tree,
                                                     own_bone, contact_inv_edge, tree_bone_start, tree_template_bone_start,
-                                                    bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
+                                                    template_bone_parent, bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
                                                     bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start,
                                                     contact_cell_entry, &n, &j);
             if (round == 0) leaf_vertex_contact[v] = depth > 0.0f;

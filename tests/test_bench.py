@@ -13,6 +13,7 @@ SCENE = """
 [time]
 preroll = 0.0
 settle = 0.0
+wind_in = 0.0
 [trees]
 preset = "conifer"
 [forest]

@@ -19,7 +19,7 @@ def row_scene(count: int, first: int = 0, fidelity="improved", **contact_keys) -
     return clsway.Scene(scene=clsway.SceneInfo(seed=4, fidelity=fidelity), trees=[clsway.TreeSpec(preset="conifer")],
                         forest=clsway.ForestSpec(count=count, positions=[(SPACING * (first + i), 0.0) for i in range(count)],
                                                  random_yaw=False, scale_variation=0.0),
-                        time=clsway.TimeSpec(preroll=0.0, settle=0.0), noise=clsway.NoiseSpec(amplitude=8.0),
+                        time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0, wind_in=0.0), noise=clsway.NoiseSpec(amplitude=8.0),
                         contacts=ContactSpec(**contact_keys)).validate()
 
 

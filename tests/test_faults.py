@@ -17,6 +17,7 @@ seed = 2
 [time]
 preroll = 0.05
 settle = 0.0
+wind_in = 0.0
 frames = "1-3"
 [trees]
 preset = "conifer"

@@ -23,7 +23,7 @@ CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "al
 def tiny_scene():
     wind = WindSpec(points=[(-10, 5, 0), (10, 5, 0)], kind="linear",
                     stages=[WindStageSpec(births=60, cone=4.0, lifetime=4.0)])
-    return clsway.Scene(scene=clsway.SceneInfo(name="tiny", seed=3), time=clsway.TimeSpec(preroll=0.05, settle=0.0, frames="1-2"),
+    return clsway.Scene(scene=clsway.SceneInfo(name="tiny", seed=3), time=clsway.TimeSpec(preroll=0.05, settle=0.0, wind_in=0.0, frames="1-2"),
                         trees=[clsway.TreeSpec(preset="conifer")], wind=[wind],
                         render=RenderSpec(resolution=(W, H), spp=2, aov_spp=2, leaf_copies=2)).validate()
 

@@ -20,6 +20,7 @@ seed = 9
 [time]
 preroll = 0.1
 settle = 0.0
+wind_in = 0.0
 frames = "1-40"
 [trees]
 preset = "conifer"
@@ -152,3 +153,34 @@ def test_a_checkpoint_of_another_version_is_not_resumed_from(tmp_path, monkeypat
     clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
     assert restored == []
     assert np.array_equal(clsway.open_cache(out).frame(6).leaf_positions, before)
+
+
+def test_checkpoints_stream_field_by_field_and_read_back_whole(tmp_path):
+    """A checkpoint is written from row pieces downloaded one at a time (here of at most 4 kB)
+    and holds exactly what Simulation.checkpoint() returns; read back lazily from the .npz, it
+    restores the run bit for bit."""
+    from clsway import jobs
+
+    scene = tmp_path / "resume.toml"
+    scene.write_text(SCENE)
+    sim = clsway.Simulation(clsway.load_scene(scene))
+    list(sim.run(range(1, 3)))
+    whole = sim.checkpoint()
+    for key, shape, dtype, pieces in sim.checkpoint_stream(chunk_bytes=4096):
+        pieces = list(pieces)
+        if key in ("counters", "version"):
+            continue
+        assert all(p.nbytes <= max(4096, p[:1].nbytes) for p in pieces)
+        assert len(pieces) > 1 or whole[key].nbytes <= 4096
+        got = np.concatenate(pieces) if len(pieces) > 1 else pieces[0]
+        assert got.shape == tuple(shape) and got.dtype == dtype
+        np.testing.assert_array_equal(got, whole[key])
+    jobs._write_checkpoint(tmp_path, sim, "hash")
+    path = jobs._latest_checkpoint(tmp_path, "hash", sim.backend.description, 99)[1]
+    with np.load(path) as z:
+        for key, value in whole.items():
+            np.testing.assert_array_equal(z[key], value)
+        again = clsway.Simulation(clsway.load_scene(scene))
+        again.restore(z)
+    want = next(sim.run([3])).leaf_positions
+    np.testing.assert_array_equal(next(again.run([3])).leaf_positions, want)

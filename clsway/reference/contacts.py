@@ -173,14 +173,28 @@ def contacts_branches(count, contact_inv_edge, bone_tree, bone_capsule, contact_
     _rows(bone_contact_push, 3)[:count] = (total.astype(f32) * f32(1.0 / CONTACT_QUANTUM)).astype(f32)
 
 
-def _leaf_vertex_deepest(x, rest, tree, own, inv_edge, tree_bone_start, tree_template_bone_start, bone_tree,
-                         template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo,
+def _joint_neighbours(a, b, tree, tree_bone_start, tree_template_bone_start, template_bone_parent):
+    """Whether bones a and b of tree ``tree`` meet at a joint (one is the other's parent)."""
+    base = np.asarray(tree_bone_start)[tree]
+    first = np.asarray(tree_template_bone_start)[tree]
+    parent = np.asarray(template_bone_parent)
+    pa, pb = parent[first + a - base], parent[first + b - base]
+    return ((pa >= 0) & (base + pa == b)) | ((pb >= 0) & (base + pb == a))
+
+
+def _leaf_vertex_deepest(x, rest, tree, own, inv_edge, tree_bone_start, tree_template_bone_start, template_bone_parent,
+                         bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo,
                          contact_grid_dims, contact_cell_start, contact_cell_entry):
     """Per vertex (n,): the depth of the deepest capsule it lies in by the leaves' rules (0: none),
     its normal (n,3) and the capsule (-1: none)."""
     cells = _grid_index(_grid_cell(x, contact_grid_lo, inv_edge, contact_grid_dims), contact_grid_dims)
     v, j = _cell_candidates(cells, contact_cell_start, contact_cell_entry)
     keep = j != own[v]
+    v, j = v[keep], j[keep]
+    same = np.flatnonzero(np.asarray(bone_tree)[j] == tree[v])
+    keep = np.ones(len(j), bool)  # a leaf at a joint lies on both of its bones
+    keep[same] = ~_joint_neighbours(j[same], own[v][same], tree[v][same], tree_bone_start, tree_template_bone_start,
+                                    template_bone_parent)
     v, j = v[keep], j[keep]
     head, tail, r = _capsules(bone_capsule)
     n, distance = _away(x[v], _closest_on_segment(x[v], head[j], tail[j]))
@@ -234,9 +248,10 @@ def contacts_shift(count, bone_contact_push, bone_capsule):
 
 def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
                     template_leaf_vertex_petiole, template_leaf_bone, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
-                    tree_bone_start, tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head,
-                    bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry,
-                    bone_contact_push, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_contact_pos, leaf_vertex_contact):
+                    tree_bone_start, tree_template_bone_start, template_bone_parent, bone_tree, template_bone_radius,
+                    tree_scale, bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims,
+                    contact_cell_start, contact_cell_entry, bone_contact_push, leaf_vertex_rest, leaf_vertex_pos,
+                    leaf_vertex_contact_pos, leaf_vertex_contact):
     tree, tl = _tree_local(np.arange(count), leaf_tree, tree_leaf_start, tree_template_leaf_start)
     start = np.asarray(template_leaf_vertex_start)
     own = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
@@ -258,8 +273,9 @@ def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_te
     length = np.sqrt(_dot(along, along)).astype(f32)
     u = np.where(length[:, None] > f32(1e-6), along / np.where(length > 0, length, f32(1))[:, None], f32(0)).astype(f32)
     out = x.copy()
-    rules = (tree_bone_start, tree_template_bone_start, bone_tree, template_bone_radius, tree_scale, bone_rest_head,
-             bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start, contact_cell_entry)
+    rules = (tree_bone_start, tree_template_bone_start, template_bone_parent, bone_tree, template_bone_radius, tree_scale,
+             bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start,
+             contact_cell_entry)
     on_petiole = np.zeros(len(vertex), bool)
     on_petiole[petiole] = True
     # vertices of the leaves still in contact (a leaf out of every capsule, or that no turn frees, stays put)
