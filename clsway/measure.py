@@ -120,7 +120,9 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
     entry = np.zeros(int(start[-1]), np.int32)
     ref.contacts_scatter(bones, inv, len(entry), capsule, lo, dims, start, count, entry)
     push, pairs = np.zeros((bones, 3), np.float32), np.zeros(bones, np.int32)
-    ref.contacts_branches(bones, inv, host["bone_tree"], capsule, lo, dims, start, entry, push, pairs)
+    ref.contacts_branches(bones, inv, host["bone_tree"], host["tree_bone_start"], host["tree_template_bone_start"],
+                          host["template_bone_radius"], host["tree_scale"], host["bone_rest_head"], host["bone_rest_tail"],
+                          capsule, lo, dims, start, entry, push, pairs)
     positions = np.asarray(leaf_positions, np.float32)
     tree, own, rest = m.host("leaf_vertex_tree"), _leaf_bones(sim), host["leaf_vertex_rest"]
     rules = (host["tree_bone_start"], host["tree_template_bone_start"], host["template_bone_parent"], host["bone_tree"],

@@ -14,7 +14,9 @@
  *     the capsules into a world-aligned grid, each capsule into every cell its box touches (a
  *     point only looks in its own cell; a capsule in the cells of its box).
  *  3. contacts_branches: per bone, every capsule of another tree it intersects pushes it half
- *     the depth (plus CONTACT_MARGIN) along their normal (the other bone takes the other half);
+ *     the depth (plus CONTACT_MARGIN) along their normal (the other bone takes the other half),
+ *     and every capsule of its own tree that it did not touch at rest (a twig swung into its
+ *     trunk) pushes it its share r_other / (r_own + r_other) of the depth: the thinner moves;
  *     the pushes are summed in fixed point (steps of 1/CONTACT_QUANTUM m), each pair once: in
  *     the cell of the low corner of the two boxes' overlap.
  *  4. contacts_shift: each capsule moved by its push (the branches as the frame shows them).
@@ -230,9 +232,30 @@ __kernel void contacts_scatter(const int count,
             }
 }
 
+/* Whether bones i and j of one tree touch in the rest pose (joints and forks do). */
+inline int rest_touch(int i, int j, int tree, __global const int *tree_bone_start,
+                      __global const int *tree_template_bone_start, __global const float *template_bone_radius,
+                      __global const float *tree_scale, __global const float *bone_rest_head,
+                      __global const float *bone_rest_tail)
+{
+    float3 c1, c2;
+    closest_between_segments(vload3(i, bone_rest_head), vload3(i, bone_rest_tail), vload3(j, bone_rest_head),
+                             vload3(j, bone_rest_tail), &c1, &c2);
+    const float reach = (template_bone_radius[template_index(i, tree, tree_bone_start, tree_template_bone_start)]
+                         + template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)])
+                        * tree_scale[tree];
+    return length(c1 - c2) < reach;
+}
+
 __kernel void contacts_branches(const int count,
                                 const float contact_inv_edge,
                                 __global const int *bone_tree,
+                                __global const int *tree_bone_start,
+                                __global const int *tree_template_bone_start,
+                                __global const float *template_bone_radius,
+                                __global const float *tree_scale,
+                                __global const float *bone_rest_head,
+                                __global const float *bone_rest_tail,
                                 __global const float *bone_capsule,
                                 __global const float *contact_grid_lo,
                                 __global const int *contact_grid_dims,
@@ -258,7 +281,8 @@ __kernel void contacts_branches(const int count,
                 const int cell = grid_index((int3)(x, y, z), contact_grid_dims);
                 for (int e = contact_cell_start[cell]; e < contact_cell_start[cell + 1]; ++e) {
                     const int j = contact_cell_entry[e];
-                    if (bone_tree[j] == tree) continue;
+                    const int same = bone_tree[j] == tree;
+                    if (j == i) continue;
                     float3 jlo, jhi;
                     capsule_box(j, bone_capsule, &jlo, &jhi);
                     /* a pair is listed in every cell both boxes touch: it counts in one, the cell
@@ -269,10 +293,16 @@ __kernel void contacts_branches(const int count,
                     closest_between_segments(p1, q1, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule), &c1, &c2);
                     float distance;
                     const float3 n = away(c1, c2, &distance);
-                    const float depth = r1 + capsule_radius(j, bone_capsule) - distance;
+                    const float r2 = capsule_radius(j, bone_capsule);
+                    const float depth = r1 + r2 - distance;
                     if (depth <= 0.0f) continue;
-                    pairs += i < j;  /* seen from both bones: counted at the lower */
-                    const float3 push = (0.5f * depth + CONTACT_MARGIN) * n;
+                    if (same && rest_touch(i, j, tree, tree_bone_start, tree_template_bone_start, template_bone_radius,
+                                           tree_scale, bone_rest_head, bone_rest_tail))
+                        continue;  /* bones of one tree that touch at rest (a joint, a fork): as modelled */
+                    pairs += !same && i < j;  /* seen from both bones: counted at the lower */
+                    /* other trees' bones take half the depth each; one tree's, the thinner the more */
+                    const float share = same ? r2 / (r1 + r2) : 0.5f;
+                    const float3 push = (share * depth + CONTACT_MARGIN) * n;
                     px += convert_long_rte(push.x * CONTACT_QUANTUM);
                     py += convert_long_rte(push.y * CONTACT_QUANTUM);
                     pz += convert_long_rte(push.z * CONTACT_QUANTUM);

@@ -15,7 +15,7 @@ def small_scene(fidelity="improved", wind=False, gust=0.0, seed=4, **leaf_keys):
                       stages=[WindStageSpec(births=60, lifetime=3.0),
                               WindStageSpec(births=2, split_age=0.2, cone=15.0, lifetime=1.0)])] if wind else []
     return clsway.Scene(scene=clsway.SceneInfo(seed=seed, fidelity=fidelity), trees=[clsway.TreeSpec(preset="conifer")],
-                        time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0, wind_in=0.0), noise=clsway.NoiseSpec(gust_amplitude=gust),
+                        time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0), noise=clsway.NoiseSpec(gust_amplitude=gust),
                         leaves=clsway.LeafSpec(**leaf_keys), wind=winds).validate()
 
 

@@ -19,7 +19,7 @@ def row_scene(count: int, first: int = 0, fidelity="improved", **contact_keys) -
     return clsway.Scene(scene=clsway.SceneInfo(seed=4, fidelity=fidelity), trees=[clsway.TreeSpec(preset="conifer")],
                         forest=clsway.ForestSpec(count=count, positions=[(SPACING * (first + i), 0.0) for i in range(count)],
                                                  random_yaw=False, scale_variation=0.0),
-                        time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0, wind_in=0.0), noise=clsway.NoiseSpec(amplitude=8.0),
+                        time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0), noise=clsway.NoiseSpec(amplitude=8.0),
                         contacts=ContactSpec(**contact_keys)).validate()
 
 
@@ -97,7 +97,9 @@ def test_a_crossing_pair_and_a_leaf_inside_are_pushed_out_exactly():
     entry = np.zeros(start[-1], np.int32)
     ref.contacts_scatter(2, inv, len(entry), capsule, lo, dims, start, count, entry)
     push, pairs = np.zeros((2, 3), np.float32), np.zeros(2, np.int32)
-    ref.contacts_branches(2, inv, tree, capsule, lo, dims, start, entry, push, pairs)
+    rest = capsule[:, 0:3].copy(), capsule[:, 4:7].copy()
+    ref.contacts_branches(2, inv, tree, np.array([0, 1, 2], np.int32), np.zeros(2, np.int32), np.full(1, 0.05, np.float32),
+                          np.ones(2, np.float32), *rest, capsule, lo, dims, start, entry, push, pairs)
     assert pairs.tolist() == [1, 0]
     np.testing.assert_allclose(push, [[0, -(0.005 + CONTACT_MARGIN), 0], [0, 0.005 + CONTACT_MARGIN, 0]], atol=1e-6)
 

@@ -134,7 +134,7 @@ def test_pinned_base_never_moves(rt):
 def test_gust_noise_is_correlated_over_its_grid_and_the_plain_noise_is_not():
     import clsway
     from clsway.stages import noise
-    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0, wind_in=0.0),
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0),
                          noise=clsway.NoiseSpec(amplitude=0.0, gust_amplitude=1.0, gust_size=3.0)).validate()
     sim = clsway.Simulation(scene)
     lat = sim.build.lattices[0]

@@ -10,7 +10,7 @@ from clsway import cache as cache_mod
 
 @pytest.fixture(scope="module")
 def small_scene():
-    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=4, frames="1-3", preroll=0.1, settle=0.0, wind_in=0.0, wind_in=0.0),
+    return clsway.Scene(scene=clsway.SceneInfo(name="small", seed=2), time=clsway.TimeSpec(substeps=4, frames="1-3", preroll=0.1, settle=0.0, wind_in=0.0),
                         forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8),
                         trees=[clsway.TreeSpec(preset="conifer")]).validate()
 

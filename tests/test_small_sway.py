@@ -80,7 +80,7 @@ def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
     order, which the fixed-point gather makes irrelevant)."""
     wind = clsway.WindSpec(points=[(-10, 5, 0), (10, 5, 0)],
                            stages=[clsway.WindStageSpec(births=80, lifetime=3.0), clsway.WindStageSpec(births=2, split_age=0.2, lifetime=1.0)])
-    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0, wind_in=0.0),
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0),
                          noise=clsway.NoiseSpec(gust_amplitude=2.0), wind=[wind]).validate()
 
     def frames():

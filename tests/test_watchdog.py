@@ -27,7 +27,7 @@ def poison_after(monkeypatch, steps: int, field: str, value: float, element: int
 
 @pytest.fixture
 def scene():
-    return clsway.Scene(scene=clsway.SceneInfo(name="wd"), trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0, wind_in=0.0),
+    return clsway.Scene(scene=clsway.SceneInfo(name="wd"), trees=[clsway.TreeSpec(preset="conifer")], time=clsway.TimeSpec(preroll=0.0, settle=0.0, wind_in=0.0),
                         forest=clsway.ForestSpec(count=2, area=(20, 20), min_spacing=8)).validate()
 
 

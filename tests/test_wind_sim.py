@@ -12,7 +12,7 @@ STAGES = [WindStageSpec(births=120, cone=3.0, lifetime=6.0), WindStageSpec(birth
 def two_conifers(coupling=0.05, wind=True, preroll=0.5):
     """One conifer on the path (x axis, 6 m up), one 14 m beside it."""
     winds = [WindSpec(points=[(-25, 6, 0), (25, 6, 0)], kind="linear", coupling=coupling, stages=STAGES)] if wind else []
-    return clsway.Scene(scene=clsway.SceneInfo(seed=2), time=clsway.TimeSpec(preroll=preroll, settle=0.0, wind_in=0.0, wind_in=0.0),
+    return clsway.Scene(scene=clsway.SceneInfo(seed=2), time=clsway.TimeSpec(preroll=preroll, settle=0.0, wind_in=0.0),
                         trees=[clsway.TreeSpec(preset="conifer")],
                         forest=clsway.ForestSpec(count=2, positions=[(0, 0), (0, 14)], random_yaw=False),
                         wind=winds).validate()

@@ -148,13 +148,26 @@ def contacts_scatter(count, contact_inv_edge, contact_entry_capacity, bone_capsu
     contact_cell_count[index] = 0
 
 
-def contacts_branches(count, contact_inv_edge, bone_tree, bone_capsule, contact_grid_lo, contact_grid_dims,
+def _rest_touch(i, j, tree, tree_bone_start, tree_template_bone_start, template_bone_radius, tree_scale, bone_rest_head,
+                bone_rest_tail):
+    """Whether bones i and j (of tree ``tree`` each) touch in the rest pose."""
+    head, tail = _rows(bone_rest_head, 3).astype(f32), _rows(bone_rest_tail, 3).astype(f32)
+    c1, c2 = _closest_between_segments(head[i], tail[i], head[j], tail[j])
+    radius = np.asarray(template_bone_radius, f32)
+    first, base = np.asarray(tree_template_bone_start)[tree], np.asarray(tree_bone_start)[tree]
+    reach = ((radius[first + i - base] + radius[first + j - base]) * np.asarray(tree_scale, f32)[tree]).astype(f32)
+    d = (c1 - c2).astype(f32)
+    return np.sqrt(_dot(d, d)) < reach
+
+
+def contacts_branches(count, contact_inv_edge, bone_tree, tree_bone_start, tree_template_bone_start, template_bone_radius,
+                      tree_scale, bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo, contact_grid_dims,
                       contact_cell_start, contact_cell_entry, bone_contact_push, bone_contact_pairs):
     owner, cell = _box_cells(count, bone_capsule, contact_grid_lo, contact_inv_edge, contact_grid_dims)
     slot, other = _cell_candidates(_grid_index(cell, contact_grid_dims), contact_cell_start, contact_cell_entry)
     i, j, here = owner[slot], other, cell[slot]
     tree = np.asarray(bone_tree)
-    keep = tree[i] != tree[j]
+    keep = i != j
     i, j, here = i[keep], j[keep], here[keep]
     lo, _ = _boxes(bone_capsule)
     home = _grid_cell(np.maximum(lo[i], lo[j]), contact_grid_lo, contact_inv_edge, contact_grid_dims)
@@ -166,8 +179,15 @@ def contacts_branches(count, contact_inv_edge, bone_tree, bone_capsule, contact_
     depth = (r[i] + r[j] - distance).astype(f32)
     hit = depth > 0
     i, j, n, depth = i[hit], j[hit], n[hit], depth[hit]
-    bone_contact_pairs[:count] = np.bincount(i[i < j], minlength=count)[:count]
-    push = ((f32(0.5) * depth + f32(CONTACT_MARGIN))[:, None] * n).astype(f32)
+    same = tree[i] == tree[j]
+    touch = np.zeros(len(i), bool)
+    at = np.flatnonzero(same)
+    touch[at] = _rest_touch(i[at], j[at], tree[i[at]], tree_bone_start, tree_template_bone_start, template_bone_radius,
+                            tree_scale, bone_rest_head, bone_rest_tail)
+    i, j, n, depth, same = i[~touch], j[~touch], n[~touch], depth[~touch], same[~touch]
+    bone_contact_pairs[:count] = np.bincount(i[(i < j) & ~same], minlength=count)[:count]
+    share = np.where(same, (r[j] / (r[i] + r[j])).astype(f32), f32(0.5))
+    push = ((share * depth + f32(CONTACT_MARGIN))[:, None] * n).astype(f32)
     quantum = np.rint(push * f32(CONTACT_QUANTUM)).astype(np.float64)  # integers: sums exact below 2^53
     total = np.stack([np.bincount(i, quantum[:, k], minlength=count)[:count] for k in range(3)], axis=1)
     _rows(bone_contact_push, 3)[:count] = (total.astype(f32) * f32(1.0 / CONTACT_QUANTUM)).astype(f32)
