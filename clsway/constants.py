@@ -27,6 +27,9 @@ CONTACT_QUANTUM = 1048576.0
 # is bisected in CONTACT_BISECTIONS steps (to 2 r / 2^steps).
 CONTACT_ROUNDS = 4
 CONTACT_BISECTIONS = 16
+# The least turn that takes a whole leaf out of a capsule is looked for at CONTACT_TURN_SAMPLES
+# angles up to 90 degrees, then bisected.
+CONTACT_TURN_SAMPLES = 16
 # The per-frame health check reads its field in blocks of WATCH_BLOCK rows (one work-item each).
 WATCH_BLOCK = 1024
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
@@ -40,6 +43,7 @@ _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
                  "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
+                 "CONTACT_TURN_SAMPLES": "int",
                  "WATCH_BLOCK": "int"}
 
 

@@ -14,7 +14,8 @@
 #if !defined(FORCE_QUANTUM) || !defined(BLOCK_SHIFT) || !defined(STATE_RANK) || !defined(NEIGHBOR_COUNT) || \
     !defined(GUST_CORNERS) || !defined(SKIN_BONES) || !defined(NOISE_KEY) || !defined(NOISE_INIT_KEY) || !defined(WIND_KEY) || \
     !defined(LIMIT_TOLERANCE) || !defined(CONTACT_MARGIN) || !defined(CONTACT_QUANTUM) || \
-    !defined(CONTACT_ROUNDS) || !defined(CONTACT_BISECTIONS) || !defined(WATCH_BLOCK)
+    !defined(CONTACT_ROUNDS) || !defined(CONTACT_BISECTIONS) || !defined(CONTACT_TURN_SAMPLES) || \
+    !defined(WATCH_BLOCK)
 #error "build with the -D defines of clsway.constants.kernel_defines()"
 #endif
 

@@ -19,7 +19,8 @@
  *     trunk) pushes it its share r_other / (r_own + r_other) of the depth: the thinner moves;
  *     the pushes are summed in fixed point (steps of 1/CONTACT_QUANTUM m), each pair once: in
  *     the cell of the low corner of the two boxes' overlap.
- *  4. contacts_shift: each capsule moved by its push (the branches as the frame shows them).
+ *  4. contacts_shift: each capsule moved by its push (the branches as the frame shows them), then
+ *     binned again as in 2.
  *  5. contacts_leaves: per leaf, moved with its bone's push, then in up to CONTACT_ROUNDS rounds:
  *     the deepest capsule any of its vertices off the petiole row lies in (another tree's, or its
  *     own tree's but for the bone it grows on, that bone's parent and children (a leaf at a joint
@@ -370,24 +371,50 @@ inline float3 hinge_turn(float3 x, float3 p, float3 u, float angle)
     return p + c * d + s * cross(u, d) + ((1.0f - c) * dot(u, d)) * u;
 }
 
-/* The turn about the hinge (p, u) that takes x out of capsule j (within the margin): the inside
- * stretch of the arc is taken to start at 0, and bisected on [0, pi/2]; -1 when x is still
- * inside at pi/2. 0 for a point outside. */
-inline float exit_turn(float3 x, float3 p, float3 u, float sign, int j, __global const float *bone_capsule)
+/* Whether, turned by `angle` about the hinge (p, u), every vertex of the leaf [first, last) off
+ * the petiole row is out of capsule j (past it by CONTACT_MARGIN). */
+inline int leaf_out(int first, int last, int offset, __global const uchar *template_leaf_vertex_petiole,
+                    __global const float *leaf_vertex_contact_pos, float3 p, float3 u, float angle, int j,
+                    __global const float *bone_capsule)
 {
-    if (!near_capsule(x, j, bone_capsule)) return 0.0f;
-    if (near_capsule(hinge_turn(x, p, u, sign * M_PI_2_F), j, bone_capsule)) return -1.0f;
-    float lo = 0.0f, hi = M_PI_2_F;
+    for (int v = first; v < last; ++v)
+        if (!template_leaf_vertex_petiole[v - offset]
+            && near_capsule(hinge_turn(vload3(v, leaf_vertex_contact_pos), p, u, angle), j, bone_capsule))
+            return 0;
+    return 1;
+}
+
+/* The least turn about the hinge, the way `sign`, that takes the whole leaf out of capsule j: the
+ * first of CONTACT_TURN_SAMPLES angles up to pi/2 at which it is out (a turn that frees the
+ * deepest vertex can carry another into the capsule), then bisected against the angle before;
+ * -1 when it is still in at pi/2. */
+inline float leaf_exit_turn(int first, int last, int offset, __global const uchar *template_leaf_vertex_petiole,
+                            __global const float *leaf_vertex_contact_pos, float3 p, float3 u, float sign, int j,
+                            __global const float *bone_capsule)
+{
+    float lo = 0.0f, hi = -1.0f;
+    for (int k = 1; k <= CONTACT_TURN_SAMPLES && hi < 0.0f; ++k) {
+        const float t = (float)k * (M_PI_2_F / CONTACT_TURN_SAMPLES);
+        if (leaf_out(first, last, offset, template_leaf_vertex_petiole, leaf_vertex_contact_pos, p, u, sign * t, j,
+                     bone_capsule))
+            hi = t;
+        else
+            lo = t;
+    }
+    if (hi < 0.0f) return -1.0f;
     for (int k = 0; k < CONTACT_BISECTIONS; ++k) {
         const float t = 0.5f * (lo + hi);
-        if (near_capsule(hinge_turn(x, p, u, sign * t), j, bone_capsule)) lo = t; else hi = t;
+        if (leaf_out(first, last, offset, template_leaf_vertex_petiole, leaf_vertex_contact_pos, p, u, sign * t, j,
+                     bone_capsule))
+            hi = t;
+        else
+            lo = t;
     }
     return hi;
 }
 
 /* count = bones: each capsule moved by its bone's push, so that leaves are resolved against the
- * branches as the frame shows them (the grid keeps the boxes from before the push: a push of a
- * few millimetres across a cell face can hide a capsule from a leaf vertex there). */
+ * branches as the frame shows them (the host then bins the moved capsules again). */
 __kernel void contacts_shift(const int count,
                              __global const float *bone_contact_push,
                              __global float *bone_capsule)
@@ -480,12 +507,8 @@ __kernel void contacts_leaves(const int count,
         float turn = -1.0f, sign = toward;
         for (int way = 0; way < 2 && turn <= 0.0f && length(lever) > 1e-6f; ++way) {
             sign = way == 0 ? toward : -toward;  /* else the other way round the capsule */
-            turn = 0.0f;
-            for (int v = first; v < last && turn >= 0.0f; ++v) {
-                if (template_leaf_vertex_petiole[v - offset]) continue;
-                const float t = exit_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign, capsule, bone_capsule);
-                turn = t < 0.0f ? -1.0f : fmax(turn, t);
-            }
+            turn = leaf_exit_turn(first, last, offset, template_leaf_vertex_petiole, leaf_vertex_contact_pos, p, u, sign,
+                                  capsule, bone_capsule);
         }
         if (turn <= 0.0f) break;
         for (int v = first; v < last; ++v)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..constants import CONTACT_BISECTIONS, CONTACT_MARGIN, CONTACT_QUANTUM, CONTACT_ROUNDS, SKIN_BONES
+from ..constants import (CONTACT_BISECTIONS, CONTACT_MARGIN, CONTACT_QUANTUM, CONTACT_ROUNDS, CONTACT_TURN_SAMPLES,
+                         SKIN_BONES)
 
 f32 = np.float32
 
@@ -243,20 +244,29 @@ def _hinge_turn(x, p, u, angle):
     return (p + c * d + s * np.cross(u, d) + ((f32(1) - c) * _dot(u, d)[:, None]) * u).astype(f32)
 
 
-def _bisect(inside_at, lo, hi):
+def _leaf_exit_turn(x, leaf, on_petiole, p, u, sign, cap, count, bone_capsule):
+    """Per leaf (count,): the least turn about its hinge, the way ``sign``, that takes every one of
+    its vertices off the petiole row (rows of x, leaf ids ``leaf``) out of capsule ``cap``: the
+    first of CONTACT_TURN_SAMPLES angles up to pi/2 at which it is out, bisected against the one
+    before; -1 where none is (kernels/contacts.cl, leaf_exit_turn)."""
+    def out_at(angle):
+        turned = _hinge_turn(x, p[leaf], u[leaf], (sign[leaf] * angle[leaf]).astype(f32))
+        inside = _near(turned, cap[leaf], bone_capsule) & ~on_petiole
+        out = np.ones(count, bool)
+        out[leaf[inside]] = False
+        return out
+    lo, hi = np.zeros(count, f32), np.full(count, -1.0, f32)
+    for k in range(1, CONTACT_TURN_SAMPLES + 1):
+        t = np.full(count, f32(k) * (f32(np.pi / 2) / f32(CONTACT_TURN_SAMPLES)), f32)
+        pending, ok = hi < 0, out_at(t)
+        hi = np.where(pending & ok, t, hi)
+        lo = np.where(pending & ~ok, t, lo)
+    found = hi >= 0
     for _ in range(CONTACT_BISECTIONS):
-        t = (f32(0.5) * (lo + hi)).astype(f32)
-        inside = inside_at(t)
-        lo, hi = np.where(inside, t, lo), np.where(inside, hi, t)
-    return hi
-
-
-def _exit_turn(x, p, u, sign, j, bone_capsule):
-    near = _near(x, j, bone_capsule)
-    stuck = _near(_hinge_turn(x, p, u, sign * f32(np.pi / 2)), j, bone_capsule)
-    t = _bisect(lambda t: _near(_hinge_turn(x, p, u, sign * t), j, bone_capsule),
-                np.zeros(len(x), f32), np.full(len(x), np.pi / 2, f32))
-    return np.where(~near, f32(0), np.where(stuck, f32(-1), t)).astype(f32)
+        mid = (f32(0.5) * (lo + hi)).astype(f32)
+        ok = out_at(mid)
+        hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
+    return np.where(found, hi, f32(-1)).astype(f32)
 
 
 def contacts_shift(count, bone_contact_push, bone_capsule):
@@ -325,15 +335,10 @@ def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_te
             if not len(trying):
                 break
             lt = lm[trying]
-            t = np.where(on_petiole[moving[trying]], f32(0),
-                         _exit_turn(out[moving[trying]], p[lt], u[lt], way * toward[lt], cap[lt], bone_capsule))
-            failed = np.zeros(count, bool)
-            failed[lt[t < 0]] = True
-            most = np.zeros(count, f32)
-            np.maximum.at(most, lt, t)
             leaves_trying = np.unique(lt)
-            turn[leaves_trying] = np.where(failed[leaves_trying], f32(-1), most[leaves_trying])
             sign[leaves_trying] = way * toward[leaves_trying]
+            t = _leaf_exit_turn(out[moving[trying]], lt, on_petiole[moving[trying]], p, u, sign, cap, count, bone_capsule)
+            turn[leaves_trying] = t[leaves_trying]
         turned = turn[lm] > 0
         out[moving[turned]] = _hinge_turn(out[moving[turned]], p[lm[turned]], u[lm[turned]],
                                           (sign[lm[turned]] * turn[lm[turned]]).astype(f32))

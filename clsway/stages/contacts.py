@@ -121,6 +121,12 @@ def resolve(model, params, state) -> dict[str, int]:
         raise RuntimeError(f"contact grid: {entries} entries, capacity {params.contact_entry_capacity}")
     branches(model, params, state)
     shift(model, params, state)
+    # binned again as pushed: a twig pushed out of its own trunk moves by centimetres, out of
+    # the cells its box listed it in (leaves near it then missed it: 11% of paper mode's leaf
+    # contacts left on touching_crowns, against 6% binned again)
+    entries = bin_capsules(model, params, state)
+    if entries > params.contact_entry_capacity:
+        raise RuntimeError(f"contact grid: {entries} entries, capacity {params.contact_entry_capacity}")
     leaves(model, params, state)
     skin(model, params, state)
     return {"contact_leaf_vertices": int(state.host("leaf_vertex_contact").sum()),
