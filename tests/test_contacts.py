@@ -164,3 +164,31 @@ def test_a_tile_with_a_one_ring_halo_gives_the_same_frames_bit_for_bit():
         if name == "bone_contact_push":
             assert np.abs(middle_whole).max() > 0.001  # the middle tree is pushed by both neighbours
             assert not np.array_equal(whole.state.host(name)[w[1]:w[2]], tile.state.host(name)[t[0]:t[1]])
+
+
+def test_one_trees_bones_push_apart_where_they_did_not_touch_at_rest():
+    """A twig (r 1 cm) swung into its trunk (r 9 cm), both of tree 0, apart at rest: the twig
+    takes r_trunk / (r_twig + r_trunk) = 90% of the depth, the trunk 10%; the same pair already
+    touching at rest (a fork) is as modelled and pushes nothing; no pair of different trees is
+    counted."""
+    from clsway.constants import CONTACT_MARGIN
+    capsule = np.array([[0, -1, 0, 0.09, 0, 1, 0, 0], [-0.5, 0, 0.09, 0.01, 0.5, 0, 0.09, 0]], np.float32)
+    tree = np.zeros(2, np.int32)
+    lo, dims, inv = np.array([-2, -2, -2], np.float32), np.array([8, 8, 8], np.int32), np.float32(2.0)
+    count = np.zeros(512, np.int32)
+    ref.contacts_count(2, inv, capsule, lo, dims, count)
+    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+    entry = np.zeros(start[-1], np.int32)
+    ref.contacts_scatter(2, inv, len(entry), capsule, lo, dims, start, count, entry)
+    radius, scale = np.array([0.09, 0.01], np.float32), np.ones(1, np.float32)
+    apart = capsule[:, 0:3] + [[0, 0, 0], [0, 0, 0.5]], capsule[:, 4:7] + [[0, 0, 0], [0, 0, 0.5]]
+    touching = capsule[:, 0:3].copy(), capsule[:, 4:7].copy()
+    for rest, moved in ((apart, True), (touching, False)):
+        push, pairs = np.zeros((2, 3), np.float32), np.zeros(2, np.int32)
+        ref.contacts_branches(2, inv, tree, np.array([0, 2], np.int32), np.zeros(1, np.int32), radius, scale,
+                              rest[0].astype(np.float32), rest[1].astype(np.float32), capsule, lo, dims, start, entry,
+                              push, pairs)
+        assert pairs.tolist() == [0, 0]
+        depth = 0.09 + 0.01 - 0.09
+        want = [[0, 0, -(0.1 * depth + CONTACT_MARGIN)], [0, 0, 0.9 * depth + CONTACT_MARGIN]] if moved else [[0] * 3] * 2
+        np.testing.assert_allclose(push, want, atol=2e-6)

@@ -48,7 +48,7 @@ def main() -> int:
         obj = Path(tmp) / "tiny.obj"
         tiny_obj(obj)
         scene = clsway.Scene(
-            scene=clsway.SceneInfo(seed=1), time=clsway.TimeSpec(substeps=3, preroll=0.0, settle=0.0, frames="1-2"),
+            scene=clsway.SceneInfo(seed=1), time=clsway.TimeSpec(substeps=3, preroll=0.0, settle=0.0, wind_in=0.0, frames="1-2"),
             trees=[clsway.TreeSpec(obj=str(obj))], forest=clsway.ForestSpec(count=2, positions=[(0, 0), (1.5, 0)]),
             lattice=clsway.LatticeSpec(voxel_size=0.2), noise=clsway.NoiseSpec(gust_amplitude=1.0, gust_size=0.5),
             wind=[WindSpec(points=[(-3, 1.5, 0), (3, 1.5, 0)], radius=0.2, coupling=0.5,
