@@ -83,6 +83,17 @@ def test_segment_distances_against_sampling():
     np.testing.assert_allclose(np.linalg.norm(x - on, axis=1), np.linalg.norm(x[None] - a, axis=-1).min(0), atol=0.01)
 
 
+def _grid_of(capsule):
+    """Capsules counting-sorted by the reference into an 8^3 grid of 0.5 m cells from -2 m."""
+    lo, dims, inv = np.array([-2, -2, -2], np.float32), np.array([8, 8, 8], np.int32), np.float32(2.0)
+    count = np.zeros(512, np.int32)
+    ref.contacts_count(len(capsule), inv, capsule, lo, dims, count)
+    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+    entry = np.zeros(start[-1], np.int32)
+    ref.contacts_scatter(len(capsule), inv, len(entry), capsule, lo, dims, start, count, entry)
+    return lo, dims, inv, start, entry
+
+
 def test_a_crossing_pair_and_a_leaf_inside_are_pushed_out_exactly():
     """Two capsules of different trees crossing at right angles, 1 cm closer than their radii
     allow: each moves half the depth plus the margin, apart along the common normal; a point
@@ -90,12 +101,7 @@ def test_a_crossing_pair_and_a_leaf_inside_are_pushed_out_exactly():
     from clsway.constants import CONTACT_MARGIN
     capsule = np.array([[-1, 0, 0, 0.05, 1, 0, 0, 0], [0, 0.09, -1, 0.05, 0, 0.09, 1, 0]], np.float32)
     tree = np.array([0, 1], np.int32)
-    lo, dims, inv = np.array([-2, -2, -2], np.float32), np.array([8, 8, 8], np.int32), np.float32(2.0)
-    count = np.zeros(512, np.int32)
-    ref.contacts_count(2, inv, capsule, lo, dims, count)
-    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
-    entry = np.zeros(start[-1], np.int32)
-    ref.contacts_scatter(2, inv, len(entry), capsule, lo, dims, start, count, entry)
+    lo, dims, inv, start, entry = _grid_of(capsule)
     push, pairs = np.zeros((2, 3), np.float32), np.zeros(2, np.int32)
     rest = capsule[:, 0:3].copy(), capsule[:, 4:7].copy()
     ref.contacts_branches(2, inv, tree, np.array([0, 1, 2], np.int32), np.zeros(2, np.int32), np.full(1, 0.05, np.float32),
@@ -174,12 +180,7 @@ def test_one_trees_bones_push_apart_where_they_did_not_touch_at_rest():
     from clsway.constants import CONTACT_MARGIN
     capsule = np.array([[0, -1, 0, 0.09, 0, 1, 0, 0], [-0.5, 0, 0.09, 0.01, 0.5, 0, 0.09, 0]], np.float32)
     tree = np.zeros(2, np.int32)
-    lo, dims, inv = np.array([-2, -2, -2], np.float32), np.array([8, 8, 8], np.int32), np.float32(2.0)
-    count = np.zeros(512, np.int32)
-    ref.contacts_count(2, inv, capsule, lo, dims, count)
-    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
-    entry = np.zeros(start[-1], np.int32)
-    ref.contacts_scatter(2, inv, len(entry), capsule, lo, dims, start, count, entry)
+    lo, dims, inv, start, entry = _grid_of(capsule)
     radius, scale = np.array([0.09, 0.01], np.float32), np.ones(1, np.float32)
     apart = capsule[:, 0:3] + [[0, 0, 0], [0, 0, 0.5]], capsule[:, 4:7] + [[0, 0, 0], [0, 0, 0.5]]
     touching = capsule[:, 0:3].copy(), capsule[:, 4:7].copy()
