@@ -184,6 +184,16 @@ class Arrays:
         """Host copies of every field of :meth:`checkpoint_keys`."""
         return {key: self.host(name, back) for key, name, back in self.checkpoint_keys()}
 
+    def host_rows(self, name: str, first: int, count: int) -> np.ndarray:
+        """A host copy of ``count`` rows of a field from row ``first`` (a few numbers without the
+        whole array: e.g. the last entry of a scan)."""
+        f = self.FIELDS[name]
+        shape, dtype = f.resolve(self.dims), np.dtype(f.dtype)
+        row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+        out = np.empty((count, *shape[1:]), dtype)
+        self.backend.download_range(self._front[name], first * row_bytes, out)
+        return out
+
     def host_chunks(self, name: str, back: bool = False, chunk_bytes: int = 64 << 20):
         """A field's host copy in pieces of whole rows of at most ``chunk_bytes`` (one row at
         least), in order: for streaming a checkpoint without a whole copy in memory."""

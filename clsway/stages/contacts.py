@@ -87,7 +87,7 @@ def bin_capsules(model, params, state) -> int:
                    cell_count=SCAN_BINDINGS["cell_count"], scan_block_sum=SCAN_BINDINGS["scan_block_sum"])
     backend.launch("collide", "collide_scan_cells", blocks, params, model, state, **sizes, **SCAN_BINDINGS)
     backend.launch("contacts", "contacts_scatter", bones, params, model, state)
-    return int(state.host("contact_cell_start")[-1])
+    return int(state.host_rows("contact_cell_start", model.dims["contact_cells"], 1)[0])
 
 
 def branches(model, params, state) -> None:
