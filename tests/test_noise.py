@@ -128,3 +128,19 @@ def test_design_rejects_bad_parameters():
         noise.design(5.0, DT)
     with pytest.raises(ValueError, match="f_min"):
         noise.design(1.0, DT, f_min=2.0, f_max=1.0)
+
+
+@pytest.mark.parametrize("beta", [1.0, 2.5])
+def test_the_interpolated_noise_the_lattice_sees_keeps_its_slope(beta):
+    """Improved fidelity samples the noise at 48 Hz (f_max 9.6 Hz) and each 1/96 s step blends the
+    last two samples (lattice.noise_blend): over the two decades below f_max the spectrum still
+    falls as f^-beta (measured at beta 2.5: -2.466; the 96 Hz noise of paper mode: -2.445)."""
+    from clsway.stages.lattice import noise_blend
+    samples = noise.noise_series(beta, 2 ** 14 + 1, 24, seed=1, dt=1 / 48, f_max=9.6)
+    steps = np.arange(2 ** 15)
+    interval = steps // 2
+    w = np.array([noise_blend(int(n), 2) for n in steps], np.float32)
+    seen = (1 - w) * samples[:, np.maximum(interval - 1, 0)] + w * samples[:, interval]
+    slope, freq, _ = noise.spectrum_slope(seen, 1 / 96, 0.096, 9.6)
+    assert freq[-1] / freq[0] > 75  # the two decades' log-bin centres
+    assert slope == pytest.approx(-beta, abs=0.1)
