@@ -143,7 +143,7 @@ class Build:
         """What Params takes from the build rather than the scene."""
         f = self.noise_filter
         out = dict(noise_sections=f.sections, noise_rank=state_factor(f).shape[1], noise_gain=f.gain,
-                   noise_stride=self.scene.noise_stride, leaf_substeps=self.leaf_substeps)
+                   leaf_substeps=self.leaf_substeps)
         if self.wind_plan is not None:
             p = self.wind_plan
             out.update(cell_total=p.cell_count, scan_block_size=p.scan_block_size, path_count=len(p.paths))

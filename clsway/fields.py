@@ -184,29 +184,21 @@ class Arrays:
         """Host copies of every field of :meth:`checkpoint_keys`."""
         return {key: self.host(name, back) for key, name, back in self.checkpoint_keys()}
 
-    def host_rows(self, name: str, first: int, count: int) -> np.ndarray:
+    def host_rows(self, name: str, first: int, count: int, back: bool = False) -> np.ndarray:
         """A host copy of ``count`` rows of a field from row ``first`` (a few numbers without the
-        whole array: e.g. the last entry of a scan)."""
-        f = self.FIELDS[name]
-        shape, dtype = f.resolve(self.dims), np.dtype(f.dtype)
-        row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
-        out = np.empty((count, *shape[1:]), dtype)
-        self.backend.download_range(self._front[name], first * row_bytes, out)
+        whole array: e.g. the last entry of a scan; or a checkpoint piece by piece)."""
+        out = np.empty((count, *self.shape(name)[1:]), self.FIELDS[name].dtype)
+        buffer = self._back[name] if back else self._front[name]
+        self.backend.download_range(buffer, first * self.sizes(name)[1], out)
         return out
 
     def host_chunks(self, name: str, back: bool = False, chunk_bytes: int = 64 << 20):
         """A field's host copy in pieces of whole rows of at most ``chunk_bytes`` (one row at
         least), in order: for streaming a checkpoint without a whole copy in memory."""
-        f = self.FIELDS[name]
-        shape, dtype = f.resolve(self.dims), np.dtype(f.dtype)
-        buffer = self._back[name] if back else self._front[name]
-        rows = shape[0] if shape else 1
-        row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize if shape else dtype.itemsize
+        rows, row_bytes = self.shape(name)[0], self.sizes(name)[1]
         step = max(1, chunk_bytes // max(row_bytes, 1))
         for first in range(0, rows, step):
-            out = np.empty((min(step, rows - first), *shape[1:]), dtype)
-            self.backend.download_range(buffer, first * row_bytes, out)
-            yield out
+            yield self.host_rows(name, first, min(step, rows - first), back)
 
     def restore(self, arrays: dict) -> None:
         """Write a :meth:`checkpoint` back. Raises ValueError, before writing anything, when an

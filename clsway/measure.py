@@ -90,8 +90,8 @@ def flutter_angles(sim, positions, rows=None) -> tuple[np.ndarray, np.ndarray]:
 
 def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> dict[str, int]:
     """Contacts on what a frame shows, in either fidelity: leaf vertices inside a branch capsule
-    (of another tree, or of their own but for the bone they grow on and the capsules that hold
-    them at rest) and intersecting capsule pairs of different trees. The capsules are the bones'
+    (of another tree, or of their own but for the bone they grow on, its parent and children, and
+    the capsules that hold them at rest) and intersecting capsule pairs of different trees. The capsules are the bones'
     as skinned now, moved by their contact pushes where contacts are on (``pushed=False``: as
     simulated, to count the contacts of the simulated positions). Runs the NumPy reference of
     kernels/contacts.cl on the host (in chunks of leaf vertices)."""

@@ -182,7 +182,7 @@ class State(Arrays):
     bone_contact_push = Field(("contact_bones", 3), f32, "m", "summed pushes out of other trees' capsules", "contacts", scratch=True)
     bone_contact_pairs = Field(("contact_bones",), i32, "", "intersecting capsules of other trees (each pair once)", "contacts", scratch=True)
     leaf_vertex_contact_pos = Field(("contact_leaf_vertices", 3), f32, "m", "leaf vertices as the frame shows them", "contacts", scratch=True)
-    leaf_vertex_contact = Field(("contact_leaf_vertices",), i32, "", "1 where the simulated vertex lay in a capsule", "contacts", scratch=True)
+    leaf_vertex_contact = Field(("contact_leaf_vertices",), i32, "", "1 where the vertex, moved with its twig's push, lay in a (pushed) capsule", "contacts", scratch=True)
     branch_vertex_contact_pos = Field(("contact_branch_vertices", 3), f32, "m", "branch vertices as the frame shows them", "contacts", scratch=True)
     # the frame's health check (NaN, inf, speed), per block of rows of the field checked
     watch_block_norm2 = Field(("watch_blocks",), f32, "m^2/s^2 or m^2", "largest squared row norm of the block's finite rows",
@@ -251,7 +251,7 @@ class Params:
         s = scene
         return cls(dt=s.dt, seed=int(s.scene.seed) & 0xFFFFFFFF,
                    lattice_k_link=s.lattice.k_link, lattice_k_tether=improved(s.lattice.k_tether),
-                   lattice_damping=s.lattice.damping, noise_amplitude=s.noise.amplitude,
+                   lattice_damping=s.lattice.damping, noise_amplitude=s.noise.amplitude, noise_stride=s.noise_stride,
                    gust_amplitude=improved(s.noise.gust_amplitude), drive_r_min=improved(s.leaves.r_min),
                    bone_damping=s.bones.damping, bone_return_rate=improved(s.bones.return_rate),
                    bone_keep_length=0 if paper else 1, leaf_k0=s.leaves.stiffness, leaf_k_petiole=s.leaves.k_petiole,

@@ -98,10 +98,11 @@ class Simulation:
     # Checkpoints -------------------------------------------------------------------------
     def checkpoint(self) -> dict[str, np.ndarray]:
         """The whole simulation state at the current frame, as host arrays (see :meth:`restore`)."""
-        arrays = self.state.checkpoint()
-        arrays["counters"] = np.array([self.step_count, self.frame_time], np.int64)
-        arrays["version"] = np.array(CHECKPOINT_VERSION, np.int64)
-        return arrays
+        return {**self.state.checkpoint(), **self._checkpoint_counters()}
+
+    def _checkpoint_counters(self) -> dict[str, np.ndarray]:
+        return {"counters": np.array([self.step_count, self.frame_time], np.int64),
+                "version": np.array(CHECKPOINT_VERSION, np.int64)}
 
     def checkpoint_stream(self, chunk_bytes: int = 64 << 20):
         """The :meth:`checkpoint` as ``(key, shape, dtype, pieces)``, each ``pieces`` an iterator
@@ -110,8 +111,7 @@ class Simulation:
         for key, name, back in self.state.checkpoint_keys():
             f = self.state.FIELDS[name]
             yield key, f.resolve(self.dims), np.dtype(f.dtype), self.state.host_chunks(name, back, chunk_bytes)
-        for key, value in (("counters", np.array([self.step_count, self.frame_time], np.int64)),
-                           ("version", np.array(CHECKPOINT_VERSION, np.int64))):
+        for key, value in self._checkpoint_counters().items():
             yield key, value.shape, value.dtype, iter([value])
 
     def restore(self, arrays: dict) -> None:
@@ -172,12 +172,10 @@ class Simulation:
         self.stats["build_seconds"]["settle"] = round(time.perf_counter() - started, 3)
 
     def _settle(self) -> None:
-        """Voxel particles in equilibrium with the noise and gusts of the moment, then bones and
-        leaves where their particles carry them, all at rest."""
+        """Voxel particles in equilibrium with the noise and gusts of the moment (each bank's
+        values hold its filter's current output since the build), then bones and leaves where
+        their particles carry them, all at rest."""
         m, p, s = self.model, self.params, self.state
-        noise.current(m, p, s)
-        if self.build.gust_on:
-            noise.current(m, p, s, bank="gust")
         # The wind is left out: against its instantaneous force (spiky: particles come and go)
         # or its mean over the last half second of the warm-up, the crossed trees' leaves whipped
         # twice as hard in the first seconds as from rest (measured on two corridor trees).

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import NEIGHBOR_COUNT
+from ..lattice import NEIGHBOR_REST
 
 
 def _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start):
@@ -13,11 +14,9 @@ def _template_index(count, particle_tree, tree_particle_start, tree_template_par
 
 
 def _nominal_rest(tree, tree_h) -> np.ndarray:
-    """(n,26) float64: h {1, sqrt2, sqrt3} per link class, rounded as the kernel rounds them."""
-    h = np.asarray(tree_h, np.float32)[tree][:, None]
-    unit = np.where(np.arange(NEIGHBOR_COUNT) < 6, np.float32(1.0),
-                    np.where(np.arange(NEIGHBOR_COUNT) < 18, np.float32(1.41421356), np.float32(1.73205081)))
-    return np.where(np.arange(NEIGHBOR_COUNT) < 6, h, h * unit.astype(np.float32)).astype(np.float64)
+    """(n,26) float64: h {1, sqrt2, sqrt3} per link (NEIGHBOR_OFFSETS' order, the kernel's three
+    classes), rounded as the kernel rounds them: float32 h times the float32 class length."""
+    return (np.asarray(tree_h, np.float32)[tree][:, None] * NEIGHBOR_REST).astype(np.float64)
 
 
 def link_sum(count, particle_tree, tree_particle_start, tree_template_particle_start, template_particle_neighbors,

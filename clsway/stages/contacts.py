@@ -78,7 +78,8 @@ def capsules(model, params, state) -> None:
 
 def bin_capsules(model, params, state) -> int:
     """The counting sort of the capsules into the grid's cells (collide's scan in between);
-    returns the entries it needed."""
+    returns the entries it needed. Raises RuntimeError where they overflow the grid's capacity
+    (which cannot happen while bones keep their lengths)."""
     backend, bones = model.backend, model.dims["contact_bones"]
     backend.launch("contacts", "contacts_count", bones, params, model, state)
     sizes = dict(cell_total=params.contact_cell_total, scan_block_size=params.contact_scan_block_size)
@@ -87,7 +88,10 @@ def bin_capsules(model, params, state) -> int:
                    cell_count=SCAN_BINDINGS["cell_count"], scan_block_sum=SCAN_BINDINGS["scan_block_sum"])
     backend.launch("collide", "collide_scan_cells", blocks, params, model, state, **sizes, **SCAN_BINDINGS)
     backend.launch("contacts", "contacts_scatter", bones, params, model, state)
-    return int(state.host_rows("contact_cell_start", model.dims["contact_cells"], 1)[0])
+    entries = int(state.host_rows("contact_cell_start", model.dims["contact_cells"], 1)[0])
+    if entries > params.contact_entry_capacity:
+        raise RuntimeError(f"contact grid: {entries} entries, capacity {params.contact_entry_capacity}")
+    return entries
 
 
 def branches(model, params, state) -> None:
@@ -113,20 +117,17 @@ def skin(model, params, state) -> None:
 
 def resolve(model, params, state) -> dict[str, int]:
     """The frame's contacts: leaf_vertex_contact_pos and branch_vertex_contact_pos are what the
-    frame shows; returns the contacts found on the simulated positions (leaf vertices in a
-    capsule, intersecting capsule pairs of different trees)."""
+    frame shows; returns the contacts found: intersecting capsule pairs of different trees as
+    simulated, and leaf vertices in a capsule once each leaf is moved with its twig's push and
+    the capsules with theirs (before the leaves are turned out)."""
     capsules(model, params, state)
-    entries = bin_capsules(model, params, state)
-    if entries > params.contact_entry_capacity:  # cannot happen while bones keep their lengths
-        raise RuntimeError(f"contact grid: {entries} entries, capacity {params.contact_entry_capacity}")
+    bin_capsules(model, params, state)
     branches(model, params, state)
     shift(model, params, state)
-    # binned again as pushed: a twig pushed out of its own trunk moves by centimetres, out of
-    # the cells its box listed it in (leaves near it then missed it: 11% of paper mode's leaf
-    # contacts left on touching_crowns, against 6% binned again)
-    entries = bin_capsules(model, params, state)
-    if entries > params.contact_entry_capacity:
-        raise RuntimeError(f"contact grid: {entries} entries, capacity {params.contact_entry_capacity}")
+    # Binned again as pushed: a twig pushed out of its own trunk moves by centimetres, and a leaf
+    # vertex looks in its own cell only. (On four touching_crowns frames it changed no count; it
+    # is there for the push that crosses a cell face.)
+    bin_capsules(model, params, state)
     leaves(model, params, state)
     skin(model, params, state)
     return {"contact_leaf_vertices": int(state.host("leaf_vertex_contact").sum()),

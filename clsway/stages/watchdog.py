@@ -33,8 +33,7 @@ def scan(model, state, field: str, rows: int) -> Health:
     if n == 0:
         return Health(0.0, 0, -1)
     model.backend.launch("watchdog", "watchdog_scan", n, model, state, watch_rows=rows, watch_value=field)
-    norm2 = state.host("watch_block_norm2")[:n]
-    bad = state.host("watch_block_bad")[:n]
+    norm2, bad = state.host_rows("watch_block_norm2", 0, n), state.host_rows("watch_block_bad", 0, n)
     flagged = np.flatnonzero(bad[:, 0])
     return Health(float(np.sqrt(norm2.max())), int(bad[:, 0].sum()),
                   int(bad[flagged[0], 1]) if len(flagged) else -1)
