@@ -121,7 +121,8 @@ def test_frames_show_contacts_resolved_and_the_state_is_untouched(row):
     before = measure.contacts(row, simulated, pushed=False)
     after = measure.contacts(row, frame.leaf_positions)
     assert before["leaf_vertices_in_capsules"] > 50 and before["capsule_pairs"] > 5
-    assert after["leaf_vertices_in_capsules"] <= 0.3 * before["leaf_vertices_in_capsules"], (before, after)
+    # measured 16 of 98 (sliding leaves off their twigs, as a first version did, left 5)
+    assert after["leaf_vertices_in_capsules"] <= 0.2 * before["leaf_vertices_in_capsules"], (before, after)
     assert after["capsule_pairs"] <= 0.15 * before["capsule_pairs"], (before, after)
     np.testing.assert_allclose(measure.petiole_gap(row, frame.leaf_positions), measure.petiole_gap(row), atol=1e-5)
     assert not np.array_equal(frame.leaf_positions, simulated)

@@ -201,17 +201,21 @@ def test_a_whole_step_matches(sim):
     from clsway import Simulation
     reference = Simulation(sim.scene, device="numpy")
     reference.restore(sim.checkpoint())
+    flipped = np.zeros(sim.dims["particles"], bool)
     for _ in range(2):
         sim.step()
         reference.step()
+        got, want = sim.state.host("particle_force_big"), reference.state.host("particle_force_big")
+        # a hit is a threshold on a distance: positions that differ by ulps may flip a few
+        differ = np.abs(got - want).max(axis=1) >= 1e-3
+        assert np.mean(differ) < 0.01
+        flipped |= differ
     assert_fields_close(sim.state, reference.state, {"tip_pos": 1e-3, "branch_vertex_pos": 1e-3,
                                                     "wind_pos": 1e-4, "wind_birth": 0})
-    # a wind hit flipped in the first step (see below) moves its particle by F_big dt^2 in the second
-    assert_mostly_close(sim.state.host("particle_pos"), reference.state.host("particle_pos"), 1e-4, 5e-3)
+    # every particle whose wind force agreed in both steps to 1e-4 m; a flipped one is F_big dt^2 off
+    pos, ref_pos = sim.state.host("particle_pos"), reference.state.host("particle_pos")
+    np.testing.assert_allclose(pos[~flipped], ref_pos[~flipped], rtol=0, atol=1e-4)
     assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 2e-2)
-    got, want = sim.state.host("particle_force_big"), reference.state.host("particle_force_big")
-    # a hit is a threshold on a distance: positions that differ by ulps may flip a few
-    assert np.mean(np.abs(got - want).max(axis=1) < 1e-3) > 0.99
 
 
 def test_leaves_limit_matches(sim):
