@@ -11,7 +11,8 @@
  * link costs one square root. Those nominal lengths differ from the float32 rest pose's by
  * round-off; particle_rest_link (the same sum on the rest pose, by lattice_rest_link) is taken
  * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link. An absent neighbour reads the particle itself
- * (r = 0) and adds nothing: no branch in the link loop.
+ * (r = 0) and adds nothing: no branch in the link loop. The links are summed lane-wise then pairwise
+ * (link_force), not in NEIGHBOR_OFFSETS order: the reference (float64) agrees to round-off.
  *
  * Buffers (P particles, T trees, Pt template particles over all templates, G gust nodes):
  *   particle_tree                 (P,)     int32    tree of each particle
@@ -41,20 +42,38 @@
 
 /* Sum of Pf_m / k_link (m) over the links of particle i at the positions pos (the particle's own is x):
  * one inline function for the step and for the rest pose's force, so that both round alike. */
+/* Sum of Pf_m / k_link (m) over the links of particle i at the positions pos (the particle's own is x):
+ * one inline function for the step and for the rest pose's force, so that both round alike.
+ * The 26 links are gathered into lanes of float16 vectors (the last 6 lanes r = 0, which adds
+ * nothing) so that the square roots and divisions, most of the step's cost, run as vector
+ * instructions: PoCL does not vectorise a gather loop across work-items. */
 inline float3 link_force(const int i, const int base, const int t, const float3 x, const float h,
                          __global const int *template_particle_neighbors, __global const float *pos)
 {
-    float3 f = (float3)(0.0f);
     __global const int *nb = template_particle_neighbors + t * NEIGHBOR_COUNT;
-    for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
-        const float rest = k < 6 ? h : (k < 18 ? h * 1.41421356f : h * 1.73205081f);
-        const int j = nb[k];
-        const float3 r = x - vload3(j < 0 ? i : base + j, pos);
-        const float dist2 = dot(r, r);
-        const float dist = sqrt(dist2);
-        f += (dist2 > 0.0f ? rest * (rest - dist) / dist2 : 0.0f) * r;
+    float rx[32], ry[32], rz[32];
+    for (int k = 0; k < 32; ++k) {
+        float3 r = (float3)(0.0f);
+        if (k < NEIGHBOR_COUNT) {
+            const int j = nb[k];
+            r = x - vload3(j < 0 ? i : base + j, pos);
+        }
+        rx[k] = r.x; ry[k] = r.y; rz[k] = r.z;
     }
-    return f;
+    const float s2 = h * 1.41421356f, s3 = h * 1.73205081f;
+    /* lanes 0-5 edges, 6-17 face diagonals, 18-25 body diagonals (NEIGHBOR_OFFSETS' order) */
+    const float16 rest_a = (float16)(h, h, h, h, h, h, s2, s2, s2, s2, s2, s2, s2, s2, s2, s2);
+    const float16 rest_b = (float16)(s2, s2, s3, s3, s3, s3, s3, s3, s3, s3, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f);
+    const float16 ax = vload16(0, rx), ay = vload16(0, ry), az = vload16(0, rz);
+    const float16 bx = vload16(1, rx), by = vload16(1, ry), bz = vload16(1, rz);
+    const float16 a2 = ax * ax + ay * ay + az * az, b2 = bx * bx + by * by + bz * bz;
+    const float16 ca = select((float16)(0.0f), rest_a * (rest_a - sqrt(a2)) / a2, a2 > 0.0f);
+    const float16 cb = select((float16)(0.0f), rest_b * (rest_b - sqrt(b2)) / b2, b2 > 0.0f);
+    const float16 sx = ca * ax + cb * bx, sy = ca * ay + cb * by, sz = ca * az + cb * bz;
+    const float8 x8 = sx.lo + sx.hi, y8 = sy.lo + sy.hi, z8 = sz.lo + sz.hi;
+    const float4 x4 = x8.lo + x8.hi, y4 = y8.lo + y8.hi, z4 = z8.lo + z8.hi;
+    const float2 x2 = x4.lo + x4.hi, y2 = y4.lo + y4.hi, z2 = z4.lo + z4.hi;
+    return (float3)(x2.x + x2.y, y2.x + y2.y, z2.x + z2.y);
 }
 
 __kernel void lattice_rest_link(const int count,
