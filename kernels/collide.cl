@@ -189,20 +189,21 @@ __kernel void collide_gather(const int count,
         const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = path_coupling[w];
+        /* the cells of one row along x are consecutive, and so are their entries: 9 runs */
         for (int z = lo.z; z <= hi.z; ++z)
-            for (int y = lo.y; y <= hi.y; ++y)
-                for (int xx = lo.x; xx <= hi.x; ++xx) {
-                    const int cell = cell_index((int3)(xx, y, z), w, space_dims, space_cell_start);
-                    for (int e = cell_start[cell]; e < cell_start[cell + 1]; ++e) {
-                        const int p = cell_entry[e];
-                        const float3 r = vload3(p, wind_pos) - x;
-                        if (r.x * r.x + r.y * r.y + r.z * r.z >= reach2) continue;
-                        const float3 dv = coupling * (vload3(p, wind_vel) - v);
-                        fx += quantize(dv.x);
-                        fy += quantize(dv.y);
-                        fz += quantize(dv.z);
-                    }
+            for (int y = lo.y; y <= hi.y; ++y) {
+                const int row = cell_index((int3)(0, y, z), w, space_dims, space_cell_start);
+                const int end = cell_start[row + hi.x + 1];
+                for (int e = cell_start[row + lo.x]; e < end; ++e) {
+                    const int p = cell_entry[e];
+                    const float3 r = vload3(p, wind_pos) - x;
+                    if (r.x * r.x + r.y * r.y + r.z * r.z >= reach2) continue;
+                    const float3 dv = coupling * (vload3(p, wind_vel) - v);
+                    fx += quantize(dv.x);
+                    fy += quantize(dv.y);
+                    fz += quantize(dv.z);
                 }
+            }
     }
     vstore3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, particle_force_big);
 }
