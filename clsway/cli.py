@@ -93,15 +93,18 @@ def devices():
 @FRAMES
 @DEVICE
 @click.option("--voxels", is_flag=True, help="Also write voxel particle positions in every frame.")
-@click.option("--checkpoint-every", type=click.IntRange(0), default=24, show_default=True,
-              help="Save the whole state every N frames, so that a rerun after a kill resumes (0: never).")
+@click.option("--checkpoint-every", type=click.IntRange(0), default=0, show_default=True,
+              help="Also save the whole state every N frames (0: by time only).")
+@click.option("--checkpoint-minutes", type=click.FloatRange(0), default=10.0, show_default=True,
+              help="Save the whole state every M minutes of wall time, so that a rerun after a kill resumes; "
+                   "never more than 5% of the run (0, with --checkpoint-every 0: never).")
 @click.option("--quiet", is_flag=True, help="No progress output.")
 @_exits
-def simulate(scene, output, frames, device, voxels, checkpoint_every, quiet):
+def simulate(scene, output, frames, device, voxels, checkpoint_every, checkpoint_minutes, quiet):
     """Simulate SCENE into a frame cache (resumes: rerun the same command after a kill)."""
     from .jobs import simulate as run_simulate
     cache = run_simulate(scene, output, frames=frames, device=device, voxels=voxels, progress=not quiet,
-                         checkpoint_every=checkpoint_every)
+                         checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes)
     if not quiet:
         click.echo(f"wrote {len(cache.frames)} frames to {output}")
 
@@ -163,18 +166,21 @@ def render(scene, cache_dir, **options):
 @SCENE
 @click.option("--cache", "cache_dir", default=None, type=click.Path(file_okay=False), help="Cache folder (default: out/<scene name>_cache).")
 @DEVICE
-@click.option("--checkpoint-every", type=click.IntRange(0), default=24, show_default=True,
-              help="Simulation state saved every N frames, for resuming after a kill (0: never).")
+@click.option("--checkpoint-every", type=click.IntRange(0), default=0, show_default=True,
+              help="Also save the whole state every N frames (0: by time only).")
+@click.option("--checkpoint-minutes", type=click.FloatRange(0), default=10.0, show_default=True,
+              help="Save the whole state every M minutes of wall time, so that a rerun after a kill resumes; "
+                   "never more than 5% of the run (0, with --checkpoint-every 0: never).")
 @render_options
 @_exits
-def run(scene, cache_dir, device, checkpoint_every, **options):
+def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, **options):
     """Simulate SCENE, then render it: the whole job in one command (both halves resume)."""
     from .jobs import simulate as run_simulate
     from .scene import load_scene
     scene_obj = load_scene(scene)
     cache_dir = cache_dir or f"out/{scene_obj.scene.name}_cache"
     run_simulate(scene_obj, cache_dir, frames=options["frames"], device=device, progress=not options["quiet"],
-                 checkpoint_every=checkpoint_every)
+                 checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes)
     _render(scene_obj, cache_dir, **options)
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import time
 import zipfile
 from pathlib import Path
 
@@ -72,15 +73,31 @@ def _write_checkpoint(out_dir, sim: Simulation, scene_hash: str) -> None:
             old.unlink(missing_ok=True)
 
 
+# A checkpoint is written at most once per this many times its own write time: at most 5% of a run.
+CHECKPOINT_COST_RATIO = 19.0
+
+
+def checkpoint_due(frames_since: int, seconds_since: float, last_write_seconds: float,
+                   every: int, minutes: float) -> bool:
+    """Whether to save the state now: ``every`` frames since the last (0: not by count), or
+    ``minutes`` of wall time since the last (or the start; 0: not by time) and at least
+    CHECKPOINT_COST_RATIO times as long as the last one took to write, so that writing them costs
+    at most 1 / (1 + CHECKPOINT_COST_RATIO) = 5% of the run however large the state."""
+    if every and frames_since >= every:
+        return True
+    return bool(minutes) and seconds_since >= max(60.0 * minutes, CHECKPOINT_COST_RATIO * last_write_seconds)
+
+
 def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxels: bool = False,
-             progress: bool = True, checkpoint_every: int = 24) -> Cache:
+             progress: bool = True, checkpoint_every: int = 0, checkpoint_minutes: float = 10.0) -> Cache:
     """Simulate ``frames`` (a list or a range string; default: the scene's) into the cache
     folder ``out_dir`` and return it opened for reading.
 
-    Resumable: frames already in the cache are not simulated again; every ``checkpoint_every``
-    frames (0: never) the whole state is saved, and a rerun after a kill continues from the
-    newest checkpoint before the first missing frame, giving the same bytes as an uninterrupted
-    run on the same device."""
+    Resumable: frames already in the cache are not simulated again; the whole state is saved
+    every ``checkpoint_minutes`` of wall time (never more than 5% of it: see
+    :func:`checkpoint_due`) and, when ``checkpoint_every`` is set, every that many frames (both 0:
+    never); a rerun after a kill continues from the newest checkpoint before the first missing
+    frame, giving the same bytes as an uninterrupted run on the same device."""
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else scene.frame_list)
@@ -95,7 +112,8 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     writer.write_topology(sim.topology, {"fps": scene.time.fps, "substeps": scene.time.substeps,
                                          "trees": sim.dims["trees"], "leaf_vertices": sim.dims["leaf_vertices"],
                                          "branch_vertices": sim.dims["branch_vertices"]})
-    resume = _latest_checkpoint(out_dir, scene_hash, sim.backend.description, todo[0]) if checkpoint_every else None
+    checkpoints = bool(checkpoint_every or checkpoint_minutes)
+    resume = _latest_checkpoint(out_dir, scene_hash, sim.backend.description, todo[0]) if checkpoints else None
     if resume is not None:
         frame, path = resume
         try:
@@ -107,15 +125,18 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     else:
         sim.preroll()  # before the bar starts, so that its time-left estimate is about frames
     bar = Progress(len(todo), enabled=progress)
-    since = 0
+    since, since_time, write_seconds = 0, time.monotonic(), 0.0
     try:
         for frame in sim.run(todo, voxels=voxels):
             writer.write_frame(frame)
             bar.update()
             since += 1
-            if checkpoint_every and since >= checkpoint_every and frame.index != todo[-1]:
+            if frame.index != todo[-1] and checkpoint_due(since, time.monotonic() - since_time, write_seconds,
+                                                          checkpoint_every, checkpoint_minutes):
+                started = time.monotonic()
                 _write_checkpoint(out_dir, sim, scene_hash)
-                since = 0
+                since, since_time = 0, time.monotonic()
+                write_seconds = since_time - started
     finally:
         bar.close()
     return open_cache(out_dir)

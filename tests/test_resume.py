@@ -184,3 +184,40 @@ def test_checkpoints_stream_field_by_field_and_read_back_whole(tmp_path):
         again.restore(z)
     want = next(sim.run([3])).leaf_positions
     np.testing.assert_array_equal(next(again.run([3])).leaf_positions, want)
+
+
+def test_checkpoints_are_due_by_frames_or_by_wall_time_within_five_percent():
+    from clsway.jobs import CHECKPOINT_COST_RATIO, checkpoint_due
+    assert checkpoint_due(4, 0.0, 0.0, every=4, minutes=0)
+    assert not checkpoint_due(3, 1e9, 0.0, every=4, minutes=0)      # by count only
+    assert checkpoint_due(1, 600.0, 0.0, every=0, minutes=10)
+    assert not checkpoint_due(1000, 599.0, 0.0, every=0, minutes=10)
+    # a state that takes 60 s to write waits 19 x 60 s, not 10 min: writing stays 5% of the run
+    assert not checkpoint_due(1, 1000.0, 60.0, every=0, minutes=10)
+    assert checkpoint_due(1, CHECKPOINT_COST_RATIO * 60.0, 60.0, every=0, minutes=10)
+    assert 60.0 / (CHECKPOINT_COST_RATIO * 60.0 + 60.0) == 0.05
+    assert not checkpoint_due(10 ** 6, 1e9, 0.0, every=0, minutes=0)  # never
+
+
+def test_a_checkpoint_by_wall_time_resumes_like_one_by_frames(tmp_path, monkeypatch):
+    """Due by time alone (here after any time at all, so the first is written after frame 1;
+    the next waits 19 times its write time, far longer than this scene's frames), a checkpoint
+    resumes a run cut after it and gives the uninterrupted run's frames."""
+    scene = clsway.load_scene(_scene_file(tmp_path))
+    whole = clsway.simulate(scene, tmp_path / "whole", frames="1-6", progress=False, checkpoint_minutes=0)
+    assert not list((tmp_path / "whole").rglob("state.*.npz"))
+    out = tmp_path / "timed"
+    clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_minutes=1e-9)
+    (ckpt,) = (out / "checkpoints").glob("state.*.npz")
+    frame = int(ckpt.name.split(".")[1])
+    assert 1 <= frame < 6
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["frames"] = list(range(1, frame + 1))
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    restored = []
+    restore = clsway.Simulation.restore
+    monkeypatch.setattr(clsway.Simulation, "restore", lambda self, arrays: (restored.append(True), restore(self, arrays)))
+    clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_minutes=1e-9)
+    assert restored == [True]
+    for f in range(frame + 1, 7):
+        assert np.array_equal(clsway.open_cache(out).frame(f).leaf_positions, whole.frame(f).leaf_positions)
