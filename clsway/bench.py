@@ -1,10 +1,13 @@
 """`clsway bench`: every simulation stage on the chosen device, side by side with the NumPy
-reference backend running the same stages on the same state, with the bytes each stage must
-move and the fraction of this device's memory bandwidth that reaches (the bandwidth is measured
-in the same run, by a streaming copy kernel).
+reference backend running the same stages on the same state, with each stage's floor and the
+fraction of it that the stage reaches: the bytes it must move at this device's memory bandwidth,
+or, where larger, the flops it must do at this device's arithmetic peak (both measured in the
+same run: a streaming copy kernel, and chains of float16 FMAs).
 
 Bytes per step are a floor, derived from the field declarations: every array a launch binds,
-counted once per launch and never for more rows than the launch has work-items. The NumPy side
+counted once per launch and never for more rows than the launch has work-items. Flops per step
+are declared by the stages whose kernels are arithmetic-bound (each module's ``flops``: the
+lattice and the leaves), counted on their kernels. The NumPy side
 restores the device's state into a NumPy-backend simulation, steps it with the very same stage
 functions, and the device is stepped once from the same state: the largest difference of their
 results is reported beside the timings (the two did the same work).
@@ -21,7 +24,8 @@ import numpy as np
 
 from .scene import Scene, load_scene
 from .sim import Simulation
-from .stages.bench import bandwidth
+from .stages import lattice, leaves
+from .stages.bench import bandwidth, fma_peak
 
 COMPARED = {"particle_pos": "m", "particle_force_big": "m/s^2", "tip_pos": "m", "branch_vertex_pos": "m",
             "leaf_vertex_pos": "m"}
@@ -70,6 +74,11 @@ def stage_seconds(sim: Simulation, steps: int) -> tuple[dict[str, float], dict[s
     return {k: statistics.median(v) for k, v in runs.items()}, moved
 
 
+def stage_flops(sim: Simulation) -> dict[str, float]:
+    """Floor of the flops of one step, per stage mark (only the arithmetic-bound stages declare them)."""
+    return {**lattice.flops(sim.model, sim.params), **leaves.flops(sim.model, sim.params)}
+
+
 def reference_comparison(sim: Simulation, steps: int = 3) -> tuple[dict[str, float], dict[str, float]]:
     """Median seconds per step of each stage on the NumPy backend, from the device's current
     state; and the largest difference (per compared field) between one NumPy step and one device
@@ -88,7 +97,7 @@ def reference_comparison(sim: Simulation, steps: int = 3) -> tuple[dict[str, flo
 
 def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True, device=None, log=None) -> dict:
     """The benchmark as one dict: device, bandwidth, then per tree count the stage table."""
-    results = {"bandwidth_gb_s": None, "cache_bandwidth_gb_s": None, "counts": []}
+    results = {"bandwidth_gb_s": None, "cache_bandwidth_gb_s": None, "fma_peak_gflop_s": None, "counts": []}
     for i, count in enumerate(tree_counts):
         s = scene_with_trees(scene, count)
         t0 = time.perf_counter()
@@ -99,7 +108,9 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
             results["bandwidth_gb_s"] = round(bandwidth(sim.backend), 2)
             # the same copy on a buffer that stays in cache: the fastest this device moves bytes at all
             results["cache_bandwidth_gb_s"] = round(bandwidth(sim.backend, megabytes=4, repeats=20), 2)
-        bw = results["bandwidth_gb_s"] * 1e9
+            results["fma_peak_gflop_s"] = round(fma_peak(sim.backend), 2)
+        bw, peak = results["bandwidth_gb_s"] * 1e9, results["fma_peak_gflop_s"] * 1e9
+        flops = stage_flops(sim)
         sim.step()  # programs built, caches warm
         dev, sizes = stage_seconds(sim, steps)
         entry = {"trees": count, "particles": sim.dims["particles"], "leaf_vertices": sim.dims["leaf_vertices"],
@@ -109,14 +120,19 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
             ref, agreement = reference_comparison(sim)
             entry["numpy_agreement"] = {k: float(f"{v:.3g}") for k, v in agreement.items()}
         rows = []
+        total = sum(dev.values())
         for stage, seconds in dev.items():  # in the order Simulation.step marked them
-            row = {"stage": stage, "ms_per_step": round(1000 * seconds, 3), "bytes_per_step": sizes.get(stage, 0),
-                   "bandwidth_fraction": round(sizes.get(stage, 0) / seconds / bw, 3) if seconds > 0 else None}
+            moved, work = sizes.get(stage, 0), flops.get(stage, 0.0)
+            floor = max(moved / bw, work / peak)
+            row = {"stage": stage, "ms_per_step": round(1000 * seconds, 3), "share_of_step": round(seconds / total, 3),
+                   "bytes_per_step": moved, "flops_per_step": work,
+                   "bandwidth_fraction": round(moved / seconds / bw, 3) if seconds > 0 else None,
+                   "floor_ms": round(1000 * floor, 3), "floor_bound": "flops" if work / peak > moved / bw else "bytes",
+                   "floor_fraction": round(floor / seconds, 3) if seconds > 0 else None}
             if stage in ref:
                 row["numpy_ms_per_step"] = round(1000 * ref[stage], 3)
                 row["speedup_vs_numpy"] = round(ref[stage] / seconds, 1) if seconds > 0 else None
             rows.append(row)
-        total = sum(dev.values())
         entry.update({"ms_per_step": round(1000 * total, 2), "s_per_frame": round(total * s.time.substeps, 3),
                       "stages": rows, "device_memory_estimate_gb": round(sim.memory_estimate["total"] / 1e9, 3)})
         results["counts"].append(entry)
@@ -128,7 +144,8 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
 
 def format_table(results: dict) -> str:
     lines = [f"device: {results['device']}; streaming copy {results['bandwidth_gb_s']} GB/s (256 MB; "
-             f"{results['cache_bandwidth_gb_s']} GB/s on 4 MB, in cache), measured in this run"]
+             f"{results['cache_bandwidth_gb_s']} GB/s on 4 MB, in cache), FMA peak {results['fma_peak_gflop_s']} "
+             "GFLOP/s, measured in this run"]
     for entry in results["counts"]:
         lines.append("")
         lines.append(f"{entry['trees']} trees: {entry['particles']:,} voxel particles, {entry['leaf_vertices']:,} leaf "
@@ -137,11 +154,14 @@ def format_table(results: dict) -> str:
         if "numpy_agreement" in entry:
             lines.append("NumPy and device, one step from the same state, largest difference: " + ", ".join(
                 f"{k} {v:.2g} {COMPARED[k]}" for k, v in entry["numpy_agreement"].items()))
-        lines.append("| stage | ms/step | MB/step | of bandwidth | NumPy ms/step | x NumPy |")
-        lines.append("| --- | --- | --- | --- | --- | --- |")
+        lines.append("| stage | ms/step | of step | MB/step | GFLOP/step | floor ms (bound) | of floor | NumPy ms/step | x NumPy |")
+        lines.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         for r in entry["stages"]:
-            frac = f"{100 * r['bandwidth_fraction']:.0f}%" if r["bandwidth_fraction"] is not None else "-"
+            frac = f"{100 * r['floor_fraction']:.0f}%" if r["floor_fraction"] is not None else "-"
             npy = f"{r['numpy_ms_per_step']:.1f}" if "numpy_ms_per_step" in r else "-"
             ratio = f"{r['speedup_vs_numpy']:.1f}" if r.get("speedup_vs_numpy") else "-"
-            lines.append(f"| {r['stage']} | {r['ms_per_step']:.2f} | {r['bytes_per_step'] / 1e6:.1f} | {frac} | {npy} | {ratio} |")
+            gflop = f"{r['flops_per_step'] / 1e9:.2f}" if r["flops_per_step"] else "-"
+            lines.append(f"| {r['stage']} | {r['ms_per_step']:.2f} | {100 * r['share_of_step']:.0f}% | "
+                         f"{r['bytes_per_step'] / 1e6:.1f} | {gflop} | {r['floor_ms']:.2f} ({r['floor_bound']}) | {frac} | "
+                         f"{npy} | {ratio} |")
     return "\n".join(lines)

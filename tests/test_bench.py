@@ -7,7 +7,7 @@ from click.testing import CliRunner
 
 from clsway.backend import NumpyBackend
 from clsway.cli import main
-from clsway.stages.bench import copy
+from clsway.stages.bench import copy, fma, fma_peak
 
 SCENE = """
 [time]
@@ -39,6 +39,24 @@ def test_bench_copy_matches_reference(rt):
     np.testing.assert_array_equal(out[1], a)
 
 
+def test_bench_fma_matches_reference(rt):
+    """The FMA chains the arithmetic peak is timed on compute what their float64 reference does
+    (fused float32 against float64: within float32 round-off over 50 rounds)."""
+    out = []
+    for backend in (rt, NumpyBackend()):
+        dst = backend.zeros((100, 16), np.float32)
+        fma(backend, 100, 50, dst)
+        out.append(backend.download(dst, (100, 16), np.float32))
+    assert np.ptp(out[1][7]) == 0 and out[1][7, 0] != out[1][8, 0]  # lanes alike, items apart
+    np.testing.assert_allclose(out[0], out[1], rtol=2e-6)
+
+
+def test_fma_peak_is_at_least_one_scalar_fma_per_cycle(rt):
+    """At least a scalar FMA per nanosecond (a 1 GHz core without vector units), so that the
+    floors it gives are not inflated by a peak measured wrong by orders of magnitude."""
+    assert fma_peak(rt, items=1 << 10, rounds=256, repeats=2) > 2.0
+
+
 def test_bench_reports_every_stage_side_by_side(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(SCENE)
@@ -59,6 +77,14 @@ def test_bench_reports_every_stage_side_by_side(tmp_path):
         assert r["bytes_per_step"] / (r["ms_per_step"] / 1000) < 2 * fastest, r
         rate = r["bytes_per_step"] / (r["ms_per_step"] / 1000) / (data["bandwidth_gb_s"] * 1e9)
         assert abs(r["bandwidth_fraction"] - rate) < 0.01 * rate + 0.002  # (ms are rounded to the microsecond)
+        # the floor is the nearer of bytes at the bandwidth and flops at the peak, and a stage
+        # cannot run faster than it by much (the same allowance as for the bytes)
+        floor = max(r["bytes_per_step"] / (data["bandwidth_gb_s"] * 1e9), r["flops_per_step"] / (data["fma_peak_gflop_s"] * 1e9))
+        assert abs(r["floor_ms"] - 1000 * floor) < 1e-3 + 1e-3 * 1000 * floor, r
+        assert r["floor_fraction"] < 2.0, r
+    assert stages["lattice_integrate"]["flops_per_step"] == entry["particles"] * (26 * 18 + 42)
+    assert stages["leaves_integrate"]["flops_per_step"] > 0 and stages["noise_advance"]["flops_per_step"] == 0
+    assert abs(sum(r["share_of_step"] for r in stages.values()) - 1.0) < 0.01
     assert abs(sum(r["ms_per_step"] for r in stages.values()) - entry["ms_per_step"]) < 0.05 * entry["ms_per_step"] + 0.1
     # the NumPy rows did the same work: one step of each from the same state gives the same state
     agree = entry["numpy_agreement"]

@@ -1,4 +1,5 @@
-"""The streaming copy that measures a device's memory bandwidth (kernels/bench.cl)."""
+"""The streaming copy and the FMA chains that measure a device's memory bandwidth and arithmetic
+peak (kernels/bench.cl)."""
 from __future__ import annotations
 
 import math
@@ -6,12 +7,16 @@ import time
 
 import numpy as np
 
-from ..fields import Field
+from ..fields import Field, Scalar
 
 LAUNCH_ARGS = {"bench_copy": {
     "bench_src": Field(("n", 4), np.float32, "", "in", "bench"),
     "bench_dst": Field(("n", 4), np.float32, "", "out: a copy of bench_src", "bench"),
+}, "bench_fma": {
+    "bench_fma_rounds": Scalar(np.int32, "", "iterations of the FMA loop"),
+    "bench_fma_out": Field(("m", 16), np.float32, "", "out: the FMA chains' sums", "bench"),
 }}
+FMA_CHAINS, FMA_LANES = 8, 16  # per iteration of bench_fma's loop
 
 
 def copy(backend, count: int, src, dst) -> None:
@@ -31,3 +36,22 @@ def bandwidth(backend, megabytes: int = 256, repeats: int = 5) -> float:
         backend.finish()
         best = min(best, time.perf_counter() - t)
     return 2 * n * 16 / best / 1e9
+
+
+def fma(backend, count: int, rounds: int, out) -> None:
+    backend.launch("bench", "bench_fma", count, bench_fma_rounds=rounds, bench_fma_out=out, local_size=64)
+
+
+def fma_peak(backend, items: int = 1 << 14, rounds: int = 2048, repeats: int = 5) -> float:
+    """Arithmetic peak (GFLOP/s, an FMA counted as 2 flops) of independent float32 FMA chains,
+    best of ``repeats``."""
+    out = backend.zeros((items, FMA_LANES), np.float32)
+    fma(backend, items, 8, out)
+    backend.finish()
+    best = math.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fma(backend, items, rounds, out)
+        backend.finish()
+        best = min(best, time.perf_counter() - t)
+    return 2.0 * items * rounds * FMA_CHAINS * FMA_LANES / best / 1e9

@@ -7,10 +7,24 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..constants import NEIGHBOR_COUNT
 from ..fields import Scalar
 
 LAUNCH_ARGS = {"lattice_integrate": {
     "noise_blend": Scalar(np.float32, "", "w: the step's noise is (1 - w) prev + w value (1: the last sample)")}}
+
+
+# Arithmetic floor of lattice_integrate (clsway bench), counted on kernels/lattice.cl, a square
+# root or a division as one flop (they cost more: a floor), a multiply-add as two, like the
+# measured peak. Per link: r (3), |r|^2 (5), the square root (1), rest - d, rest * that, / d^2
+# (3), the sum (6); per particle: the noise blend (9), + F_big (3), k_link (link sum - rest link)
+# (6), tether (6), damping (6), v and x (12).
+LINK_FLOPS, PARTICLE_FLOPS = 18, 42
+
+
+def flops(model, params) -> dict[str, float]:
+    """Floor of the flops each of this stage's launches does in one step (kernel -> flops)."""
+    return {"lattice_integrate": float(model.dims["particles"]) * (NEIGHBOR_COUNT * LINK_FLOPS + PARTICLE_FLOPS)}
 
 
 def rest_link(model) -> None:

@@ -16,6 +16,19 @@ _SUBSTEP = {
 }
 LAUNCH_ARGS = {"leaves_integrate": _SUBSTEP, "leaves_limit": _SUBSTEP}
 
+# Arithmetic floor of leaves_integrate per substep (clsway bench), counted like the lattice's: per
+# spring end, r and |r| (9), the rest length (9), k and D (4), the spring (9), the damper (9); per
+# vertex, v and x (12) and the sum's start (8). The strain limiter's passes depend on the strain
+# and are not counted (leaves_limit is in the same stage: the fraction is a floor's).
+SPRING_FLOPS, VERTEX_FLOPS = 40, 20
+
+
+def flops(model, params) -> dict[str, float]:
+    """Floor of the flops of this stage's launches in one step (kernel -> flops)."""
+    springs_per_vertex = model.dims["template_springs"] / max(model.dims["template_leaf_vertices"], 1)
+    per_substep = model.dims["leaf_vertices"] * (springs_per_vertex * SPRING_FLOPS + VERTEX_FLOPS)
+    return {"leaves_integrate": float(params.leaf_substeps * per_substep)}
+
 
 def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-vertex CSR of a template's leaf springs, each spring seen from both ends (gathers need
