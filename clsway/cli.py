@@ -203,6 +203,30 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
 
 
 @main.command()
+@SCENE
+@click.option("--cache", "cache_dir", required=True, type=click.Path(file_okay=False), help="The frame cache to export.")
+@click.option("-o", "--output", "output", default="out/forest.usd", show_default=True,
+              help="The top layer (.usd, .usdc or .usda); the per-frame clips go beside it in <stem>.clips/.")
+@click.option("--frames", default=None, callback=_frames, help="Frames (default: every frame in the cache).")
+@click.option("--leaves", type=click.Choice(["simulated", "rendered"]), default="simulated", show_default=True,
+              help="The simulation's leaves, or the leaf copies the renderer draws (render.leaf_copies as many).")
+@click.option("--no-velocities", is_flag=True, help="Leave out the per-vertex velocities (m/s; half the size).")
+@click.option("--quiet", is_flag=True, help="No progress output.")
+@_exits
+def usd(scene, cache_dir, output, frames, leaves, no_velocities, quiet):
+    """Export cached frames as a USD geometry cache: per tree bark and leaves meshes, the camera,
+    the wind paths, one value clip per frame (ranges exported on different machines stitch)."""
+    from .scene import load_scene
+    from .usd import export_usd
+    stats = export_usd(load_scene(scene), cache_dir, output, frames=frames, leaves=leaves,
+                       velocities=not no_velocities, progress=not quiet)
+    if not quiet and stats.frames:
+        click.echo(f"wrote {len(stats.frames)} frames to {output}: {stats.vertices:,} vertices, "
+                   f"{sum(stats.clip_bytes) / len(stats.frames) / 1e6:.1f} MB and "
+                   f"{sum(stats.seconds) / len(stats.frames):.2f} s a frame")
+
+
+@main.command()
 @click.argument("scene", type=click.Path(dir_okay=False), default=None, required=False)
 @click.option("--trees", default="1", callback=_counts, help="Comma list of tree counts, e.g. 1,10,50,200 (same density as the scene).")
 @click.option("--steps", type=click.IntRange(1), default=8, show_default=True, help="Timed steps per count.")

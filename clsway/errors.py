@@ -52,3 +52,7 @@ class OutputError(ClswayError):
 
 class RenderSetupError(ClswayError):
     """Mitsuba cannot be set up as asked (variant, library)."""
+
+
+class UsdError(InputError, ValueError):
+    """A USD export that cannot be done as asked (options, or a top layer of another export)."""
