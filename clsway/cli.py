@@ -129,7 +129,7 @@ def render_options(f):
         click.option("--spp", type=click.IntRange(1, 1 << 20), default=None, help="Samples per pixel (default: render.spp)."),
         click.option("--resolution", default=None, callback=_resolution, help="WIDTHxHEIGHT (default: render.resolution)."),
         click.option("--float", "full_float", is_flag=True, help="Write RGBA and AOVs as 32-bit float (default: half; Z is always float)."),
-        click.option("--aovs", default=None, callback=_aovs, help="Comma list of Z,N,albedo,tree,wind, or none (default: render.aovs)."),
+        click.option("--aovs", default=None, callback=_aovs, help="Comma list of Z,N,albedo,tree,wind,vectors, or none (default: render.aovs)."),
         click.option("--compression", default="zip", type=click.Choice(["zip", "zips", "piz", "none", "dwaa", "dwab", "zstd"]),
                      help="EXR compression."),
         click.option("--skip-existing", is_flag=True, help="Keep frames whose EXR is already complete (resume a render)."),
@@ -179,9 +179,14 @@ def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, **option
     from .scene import load_scene
     scene_obj = load_scene(scene)
     cache_dir = cache_dir or f"out/{scene_obj.scene.name}_cache"
-    run_simulate(scene_obj, cache_dir, frames=options["frames"], device=device, progress=not options["quiet"],
+    frames = list(options["frames"] or scene_obj.frame_list)
+    aovs = scene_obj.render.aovs if options["aovs"] is None else options["aovs"]
+    simulated = frames
+    if "vectors" in aovs:  # one frame past each end, so that every rendered frame has both motion vectors
+        simulated = sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
+    run_simulate(scene_obj, cache_dir, frames=simulated, device=device, progress=not options["quiet"],
                  checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes)
-    _render(scene_obj, cache_dir, **options)
+    _render(scene_obj, cache_dir, **{**options, "frames": frames})
 
 
 @main.command()

@@ -123,6 +123,8 @@ class MitsubaForest:
         p["faces"] = self._array(triangles, "u")
         mesh.add_attribute("vertex_tree", 1, self._array(tree, "f"))
         mesh.add_attribute("vertex_wind", 1, self._array(np.zeros(len(positions), np.float32), "f"))
+        mesh.add_attribute("vertex_next", 3, self._array(positions, "f"))  # this surface point next frame
+        mesh.add_attribute("vertex_prev", 3, self._array(positions, "f"))  # and the frame before
         p.update()
         return mesh
 
@@ -158,10 +160,18 @@ class MitsubaForest:
         }
 
     # per frame -----------------------------------------------------------------------------
-    def set_frame(self, leaf_positions, branch_positions, leaf_wind, branch_wind, pose) -> None:
+    def set_frame(self, leaf_positions, branch_positions, leaf_wind, branch_wind, pose, near=None) -> None:
+        """``near``: {"next": (leaf, branch) positions, "prev": ...} for motion vectors, either
+        missing (None or absent: that pass stands still)."""
         p, mi = self.params, self.mi
-        p["leaves.vertex_positions"] = self._array(self.foliage.positions(leaf_positions), "f")
-        p["bark.vertex_positions"] = self._array(branch_positions, "f")
+        leaves = self._array(self.foliage.positions(leaf_positions), "f")
+        bark = self._array(branch_positions, "f")
+        p["leaves.vertex_positions"] = leaves
+        p["bark.vertex_positions"] = bark
+        for when in ("next", "prev"):
+            other = (near or {}).get(when)
+            p[f"leaves.vertex_{when}"] = leaves if other is None else self._array(self.foliage.positions(other[0]), "f")
+            p[f"bark.vertex_{when}"] = bark if other is None else self._array(other[1], "f")
         p["leaves.vertex_wind"] = self._array(self.foliage.replicate(leaf_wind), "f")
         p["bark.vertex_wind"] = self._array(branch_wind, "f")
         p["sensor.to_world"] = mi.ScalarTransform4f().look_at(origin=[float(x) for x in pose.position],

@@ -1,5 +1,8 @@
-"""The AOV integrator: coverage, hit distance, shading normal, diffuse albedo, and the forest's
-mesh attributes ``vertex_tree`` and ``vertex_wind``, from the first hit. Mitsuba 3.9.1's own
+"""The AOV integrator: coverage, hit distance, shading normal, diffuse albedo, the forest's
+mesh attributes ``vertex_tree`` and ``vertex_wind``, and for motion vectors the hit point with
+where the same surface point is in the next and the previous frame (the meshes' ``vertex_next``
+and ``vertex_prev``: same topology every frame, so the hit's barycentrics carry over; anything
+without them, the ground, stands still), from the first hit. Mitsuba 3.9.1's own
 ``aov`` integrator renders its nested integrator twice and has no per-object mattes.
 
 A Mitsuba plugin class derives from the classes of one variant: import this module after
@@ -15,7 +18,8 @@ VARIANT = mi.variant()
 if VARIANT is None:
     raise ImportError("choose a Mitsuba variant (mi.set_variant) before importing clsway.render.mitsuba_aov")
 
-AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree"]
+AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree",
+                "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z"]
 
 
 class ClswayAov(mi.SamplingIntegrator):
@@ -35,8 +39,12 @@ class ClswayAov(mi.SamplingIntegrator):
         tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
         wind = dr.select(forest, si.shape.eval_attribute_1("vertex_wind", si, forest), 0.0)
         t = dr.select(hit, si.t, 0.0)
+        p = dr.select(hit, si.p, mi.Point3f(0.0))  # a miss's p is not finite: select, not multiply
+        moving = hit & si.shape.has_attribute("vertex_next")
+        nxt = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_next", si, moving)), p)
+        prev = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_prev", si, moving)), p)
         aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
-                wind, tree]
+                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z]
         return mi.Spectrum(0.0), hit, aovs
 
     def aov_names(self):

@@ -18,7 +18,7 @@ from ..cache import Cache, open_cache
 from ..errors import CacheError, SceneError
 from ..frames import Progress, parse_frames
 from ..scene import Scene, check_aovs, load_scene
-from .camera import CameraPose, pose_at
+from .camera import CameraPose, pose_at, project
 from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
 from .foliage import Foliage
 
@@ -85,6 +85,30 @@ def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: Came
     return out
 
 
+def motion_vectors(first: dict, pose: CameraPose, pose_next: CameraPose, pose_prev: CameraPose, width: int,
+                   height: int, has_next: bool, has_prev: bool) -> dict:
+    """``forward.u/v`` (the surface point's screen position at frame f+1 minus at f) and
+    ``backward.u/v`` (at f-1 minus at f), in pixels, +u right, +v up (Nuke's convention), from a
+    one-sample pass (``first``: the AOV integrator's p, next and prev, unfiltered); zero on the
+    sky and where the neighbour frame is missing."""
+    hit = first["coverage"] > 0
+    p = np.stack([first["p.x"], first["p.y"], first["p.z"]], -1)[hit].astype(np.float64)
+    here, _ = project(p, pose.world_to_ndc(width, height), width, height)
+    out = {}
+    for name, when, other_pose, present in (("forward", "next", pose_next, has_next),
+                                            ("backward", "prev", pose_prev, has_prev)):
+        u = np.zeros((height, width), np.float32)
+        v = np.zeros((height, width), np.float32)
+        if present and len(p):
+            q = np.stack([first[f"{when}.x"], first[f"{when}.y"], first[f"{when}.z"]], -1)[hit].astype(np.float64)
+            there, front = project(q, other_pose.world_to_ndc(width, height), width, height)
+            d = np.where(front[:, None], there - here, 0.0)
+            u[hit] = d[:, 0]
+            v[hit] = -d[:, 1]  # project() counts rows down; the vectors' +v is up
+        out[f"{name}.u"], out[f"{name}.v"] = u, v
+    return out
+
+
 def _vertex_wind(frame, topology):
     if frame.particle_wind_force is None:
         return np.zeros(len(topology.leaf_vertex_tree), np.float32), np.zeros(len(topology.branch_vertex_tree), np.float32)
@@ -129,15 +153,24 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     scene, spec = job.scene, job.scene.render
     t0 = time.perf_counter()
     frame = cache.frame(index)
-    pose = pose_at(scene.camera, index, points, job.width / job.height)
+    aspect = job.width / job.height
+    pose = pose_at(scene.camera, index, points, aspect)
     leaf_wind, branch_wind = _vertex_wind(frame, cache.topology)
-    forest.set_frame(frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose)
+    near = {}
+    if "vectors" in job.aovs:
+        cached = set(cache.frames)
+        for when, other in (("next", index + 1), ("prev", index - 1)):
+            if other in cached:
+                f = cache.frame(other)
+                near[when] = (f.leaf_positions, f.branch_positions)
+    forest.set_frame(frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
     t1 = time.perf_counter()
     seed = frame_seed(scene.scene.seed, index)
     beauty = forest.beauty(job.spp, seed)
     t2 = time.perf_counter()
     aov = forest.aovs(spec.aov_spp, seed + 1) if job.aovs else None
-    tree = forest.aovs(1, seed + 2)["tree"] if "tree" in job.aovs else None
+    first = forest.aovs(1, seed + 2) if ("tree" in job.aovs or "vectors" in job.aovs) else None
+    tree = first["tree"] if "tree" in job.aovs else None
     t3 = time.perf_counter()
     channels = compose_channels(beauty, aov, tree, pose, job.aovs, job.half) if aov is not None else \
         compose_channels(beauty, {"coverage": beauty[..., 3]}, None, pose, [], job.half)
@@ -148,6 +181,13 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         "worldToCamera": pose.world_to_camera().astype(np.float32),
         "worldToNDC": pose.world_to_ndc(job.width, job.height).astype(np.float32),
     }
+    if "vectors" in job.aovs:
+        channels.update(motion_vectors(first, pose, pose_at(scene.camera, index + 1, points, aspect),
+                                       pose_at(scene.camera, index - 1, points, aspect), job.width, job.height,
+                                       "next" in near, "prev" in near))
+        attributes["clsway/vectors"] = "pixels; forward = at f+1 minus at f, backward = at f-1 minus at f; +u right, +v up"
+        attributes["clsway/vectors_forward"] = int("next" in near)   # 0: frame f+1 not in the cache, zeros
+        attributes["clsway/vectors_backward"] = int("prev" in near)
     write_exr(frame_path(job.output, index), channels, attributes, job.compression)
     t4 = time.perf_counter()
     return {"frame": index, "update": round(t1 - t0, 3), "beauty": round(t2 - t1, 3), "aov": round(t3 - t2, 3),

@@ -17,7 +17,8 @@ from clsway.scene import CameraKey, CameraSpec, RenderSpec, WindSpec, WindStageS
 import exr_reader
 
 W, H = 64, 36
-CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B", "tree.id", "wind.matte"])
+CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B", "tree.id", "wind.matte",
+                   "forward.u", "forward.v", "backward.u", "backward.v"])
 
 
 def tiny_scene():
@@ -320,6 +321,9 @@ def test_run_simulates_then_renders(tmp_path):
                                        str(tmp_path / "r.####.exr"), "--frames", "1", "--resolution", "32x18",
                                        "--spp", "1", "--quiet"])
     assert result.exit_code == 0, result.output
-    assert clsway.open_cache(tmp_path / "cache").frames == [1]
+    # the motion vectors (a default AOV) need one frame past each end: simulated, not rendered
+    assert clsway.open_cache(tmp_path / "cache").frames == [0, 1, 2]
+    assert not (tmp_path / "r.0000.exr").exists() and not (tmp_path / "r.0002.exr").exists()
     header, _ = exr_reader.read(tmp_path / "r.0001.exr")
     assert header["clsway/frame"] == 1
+    assert header["clsway/vectors_forward"] == 1 and header["clsway/vectors_backward"] == 1
