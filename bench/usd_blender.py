@@ -51,7 +51,7 @@ def check(args) -> None:
     meshes = [o for o in bpy.data.objects if o.type == "MESH"]
     report = {"blender": bpy.app.version_string, "objects": len(bpy.data.objects), "meshes": len(meshes),
               "cameras": sum(o.type == "CAMERA" for o in bpy.data.objects),
-              "curves": sum(o.type == "CURVE" for o in bpy.data.objects),
+              "curves": sum(o.type in ("CURVE", "CURVES") for o in bpy.data.objects),  # the wind paths
               "fps": scene.render.fps, "frame_range": [scene.frame_start, scene.frame_end], "compared": []}
     by_path = {}
     for o in meshes:  # named after its prim (".001" added to repeats); the parent is the tree's Xform
