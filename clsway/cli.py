@@ -129,7 +129,7 @@ def render_options(f):
         click.option("--spp", type=click.IntRange(1, 1 << 20), default=None, help="Samples per pixel (default: render.spp)."),
         click.option("--resolution", default=None, callback=_resolution, help="WIDTHxHEIGHT (default: render.resolution)."),
         click.option("--float", "full_float", is_flag=True, help="Write RGBA and AOVs as 32-bit float (default: half; Z is always float)."),
-        click.option("--aovs", default=None, callback=_aovs, help="Comma list of Z,N,albedo,tree,wind,vectors, or none (default: render.aovs)."),
+        click.option("--aovs", default=None, callback=_aovs, help="Comma list of Z,N,albedo,tree,wind,vectors,crypto, or none (default: render.aovs)."),
         click.option("--compression", default="zip", type=click.Choice(["zip", "zips", "piz", "none", "dwaa", "dwab", "zstd"]),
                      help="EXR compression."),
         click.option("--skip-existing", is_flag=True, help="Keep frames whose EXR is already complete (resume a render)."),

@@ -55,6 +55,19 @@ def build_templates(scene: Scene) -> tuple[list[TreeTemplate], list[int]]:
     return templates, species
 
 
+def template_species(scene: Scene) -> list[str]:
+    """The species name of each template, in build_templates' order (the trees' species name,
+    OBJ stem or preset; a second species of the same name gets its index after it)."""
+    species, names = [], []
+    for s, spec in enumerate(scene.trees):
+        name = spec.name or (Path(spec.obj).stem if spec.obj else spec.preset)
+        if name in species:
+            name = f"{name}_{s}"
+        species.append(name)
+        names += [name] * (spec.variants if not spec.obj else 1)
+    return names
+
+
 def poisson_disk(width: float, depth: float, radius: float, rng: np.random.Generator, k: int = 30) -> np.ndarray:
     """Bridson's Poisson-disk sampling of a width x depth rectangle centred on the origin:
     (N,2) points no two closer than ``radius``, as many as fit."""

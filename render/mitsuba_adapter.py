@@ -123,6 +123,7 @@ class MitsubaForest:
         p["faces"] = self._array(triangles, "u")
         mesh.add_attribute("vertex_tree", 1, self._array(tree, "f"))
         mesh.add_attribute("vertex_wind", 1, self._array(np.zeros(len(positions), np.float32), "f"))
+        mesh.add_attribute("vertex_part", 1, self._array(np.full(len(positions), 1.0 if name == "leaves" else 0.0, np.float32), "f"))
         mesh.add_attribute("vertex_next", 3, self._array(positions, "f"))  # this surface point next frame
         mesh.add_attribute("vertex_prev", 3, self._array(positions, "f"))  # and the frame before
         p.update()

@@ -1,5 +1,6 @@
 """The AOV integrator: coverage, hit distance, shading normal, diffuse albedo, the forest's
-mesh attributes ``vertex_tree`` and ``vertex_wind``, and for motion vectors the hit point with
+mesh attributes ``vertex_tree``, ``vertex_wind`` and ``vertex_part`` (1 on leaves: the
+Cryptomatte material), and for motion vectors the hit point with
 where the same surface point is in the next and the previous frame (the meshes' ``vertex_next``
 and ``vertex_prev``: same topology every frame, so the hit's barycentrics carry over; anything
 without them, the ground, stands still), from the first hit. Mitsuba 3.9.1's own
@@ -19,7 +20,7 @@ if VARIANT is None:
     raise ImportError("choose a Mitsuba variant (mi.set_variant) before importing clsway.render.mitsuba_aov")
 
 AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree",
-                "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z"]
+                "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z", "part"]
 
 
 class ClswayAov(mi.SamplingIntegrator):
@@ -38,13 +39,14 @@ class ClswayAov(mi.SamplingIntegrator):
         forest = hit & si.shape.has_attribute("vertex_tree")
         tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
         wind = dr.select(forest, si.shape.eval_attribute_1("vertex_wind", si, forest), 0.0)
+        part = dr.select(forest, si.shape.eval_attribute_1("vertex_part", si, forest), 0.0)  # 1 leaf, 0 bark
         t = dr.select(hit, si.t, 0.0)
         p = dr.select(hit, si.p, mi.Point3f(0.0))  # a miss's p is not finite: select, not multiply
         moving = hit & si.shape.has_attribute("vertex_next")
         nxt = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_next", si, moving)), p)
         prev = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_prev", si, moving)), p)
         aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
-                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z]
+                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z, part]
         return mi.Spectrum(0.0), hit, aovs
 
     def aov_names(self):

@@ -109,6 +109,41 @@ def motion_vectors(first: dict, pose: CameraPose, pose_next: CameraPose, pose_pr
     return out
 
 
+LOSSY_COMPRESSIONS = ("dwaa", "dwab")
+CRYPTO_SAMPLES = 16  # ID samples a pixel for the Cryptomatte coverage (at least render.aov_spp)
+
+
+def cryptomatte_names(scene: Scene, topology) -> dict[str, list[str]]:
+    """The names each Cryptomatte layer numbers: trees (as the USD's prims), materials, species."""
+    from ..forest import template_species
+    from ..usd import tree_name
+    species = sorted(set(template_species(scene)))
+    return {"CryptoObject": [tree_name(t) for t in range(topology.tree_count)], "CryptoMaterial": ["bark", "leaf"],
+            "CryptoAsset": species, "_template_species": template_species(scene)}
+
+
+def cryptomatte_layers(forest, first: dict, topology, names: dict, samples: int, seed: int) -> tuple[dict, dict]:
+    """CryptoObject, CryptoMaterial and CryptoAsset from ``samples`` one-sample ID passes (the
+    first is ``first``, the vectors' and tree.id's pass), each its own seed."""
+    from .cryptomatte import layer
+    passes = [first] + [forest.aovs(1, seed + 1000 + k) for k in range(1, samples)]
+    tree = np.stack([np.rint(p["tree"]).astype(np.int64) - 1 for p in passes])   # -1: no tree
+    part = np.stack([np.rint(p["part"]).astype(np.int64) for p in passes])
+    template = topology.tree_template.astype(np.int64)
+    species_index = {n: i for i, n in enumerate(names["CryptoAsset"])}
+    template_asset = np.array([species_index[n] for n in names["_template_species"]], np.int64)
+    hit = tree >= 0
+    safe = np.where(hit, tree, 0)
+    by_layer = {"CryptoObject": np.where(hit, tree, -1), "CryptoMaterial": np.where(hit, part, -1),
+                "CryptoAsset": np.where(hit, template_asset[template[safe]], -1)}
+    channels, header = {}, {}
+    for name, index in by_layer.items():
+        c, h = layer(name, index, names[name])
+        channels.update(c)
+        header.update(h)
+    return channels, header
+
+
 def _vertex_wind(frame, topology):
     if frame.particle_wind_force is None:
         return np.zeros(len(topology.leaf_vertex_tree), np.float32), np.zeros(len(topology.branch_vertex_tree), np.float32)
@@ -146,6 +181,7 @@ class _Job:
     aovs: list
     half: bool
     compression: str
+    crypto_names: dict = field(default_factory=dict)
 
 
 def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software: str, variant: str) -> dict:
@@ -169,7 +205,7 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     beauty = forest.beauty(job.spp, seed)
     t2 = time.perf_counter()
     aov = forest.aovs(spec.aov_spp, seed + 1) if job.aovs else None
-    first = forest.aovs(1, seed + 2) if ("tree" in job.aovs or "vectors" in job.aovs) else None
+    first = forest.aovs(1, seed + 2) if {"tree", "vectors", "crypto"} & set(job.aovs) else None
     tree = first["tree"] if "tree" in job.aovs else None
     t3 = time.perf_counter()
     channels = compose_channels(beauty, aov, tree, pose, job.aovs, job.half) if aov is not None else \
@@ -181,6 +217,13 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         "worldToCamera": pose.world_to_camera().astype(np.float32),
         "worldToNDC": pose.world_to_ndc(job.width, job.height).astype(np.float32),
     }
+    if "crypto" in job.aovs:
+        t_crypto = time.perf_counter()
+        crypto_channels, crypto_header = cryptomatte_layers(forest, first, cache.topology, job.crypto_names,
+                                                            max(CRYPTO_SAMPLES, spec.aov_spp), seed)
+        channels.update(crypto_channels)
+        attributes.update(crypto_header)
+        t3 += time.perf_counter() - t_crypto
     if "vectors" in job.aovs:
         channels.update(motion_vectors(first, pose, pose_at(scene.camera, index + 1, points, aspect),
                                        pose_at(scene.camera, index - 1, points, aspect), job.width, job.height,
@@ -214,6 +257,11 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
         raise SceneError(f"--aovs: {problem}")
     if compression not in COMPRESSIONS:
         raise SceneError(f"--compression: {compression!r} is not one of {', '.join(COMPRESSIONS)}")
+    if "crypto" in job.aovs and compression in LOSSY_COMPRESSIONS:
+        raise SceneError(f"--compression: {compression} is lossy, and Cryptomatte IDs are exact float bits: "
+                         "choose zip, zips, piz, zstd or none, or drop crypto from --aovs")
+    if "crypto" in job.aovs:
+        job.crypto_names = cryptomatte_names(scene, cache.topology)
     todo = [f for f in frame_list if not (skip_existing and is_complete(frame_path(output, f)))]
     stats = RenderStats()
     if skip_existing and len(todo) < len(frame_list):

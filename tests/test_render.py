@@ -18,7 +18,9 @@ import exr_reader
 
 W, H = 64, 36
 CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B", "tree.id", "wind.matte",
-                   "forward.u", "forward.v", "backward.u", "backward.v"])
+                   "forward.u", "forward.v", "backward.u", "backward.v",
+                   *(f"{layer}{k:02d}.{c}" for layer in ("CryptoObject", "CryptoMaterial", "CryptoAsset")
+                     for k in range(3) for c in "RGBA")])
 
 
 def tiny_scene():
