@@ -215,16 +215,17 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
 @click.option("--frames", default=None, callback=_frames, help="Frames (default: every frame in the cache).")
 @click.option("--leaves", type=click.Choice(["simulated", "rendered"]), default="simulated", show_default=True,
               help="The simulation's leaves, or the leaf copies the renderer draws (render.leaf_copies as many).")
-@click.option("--no-velocities", is_flag=True, help="Leave out the per-vertex velocities (m/s; half the size).")
+@click.option("--velocities/--no-velocities", default=False, show_default=True,
+              help="Per-vertex velocities (m/s) beside the points: 12 more bytes a vertex and frame.")
 @click.option("--quiet", is_flag=True, help="No progress output.")
 @_exits
-def usd(scene, cache_dir, output, frames, leaves, no_velocities, quiet):
+def usd(scene, cache_dir, output, frames, leaves, velocities, quiet):
     """Export cached frames as a USD geometry cache: per tree bark and leaves meshes, the camera,
     the wind paths, one value clip per frame (ranges exported on different machines stitch)."""
     from .scene import load_scene
     from .usd import export_usd
     stats = export_usd(load_scene(scene), cache_dir, output, frames=frames, leaves=leaves,
-                       velocities=not no_velocities, progress=not quiet)
+                       velocities=velocities, progress=not quiet)
     if not quiet and stats.frames:
         click.echo(f"wrote {len(stats.frames)} frames to {output}: {stats.vertices:,} vertices, "
                    f"{sum(stats.clip_bytes) / len(stats.frames) / 1e6:.1f} MB and "

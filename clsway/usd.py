@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +45,8 @@ from .scene import Scene, load_scene
 LEAVES = ("simulated", "rendered")
 # Densely sampled wind paths (USD's catmullRom is uniform, ours centripetal): a point every this many metres.
 PATH_SAMPLE_SPACING = 0.25
+# A clip's bytes per vertex without velocities: points (12) and the wind matte (4).
+BYTES_PER_VERTEX = 16
 
 
 def tree_name(tree: int) -> str:
@@ -372,12 +375,15 @@ def _write_clip(forest: _Forest, cache: Cache, f: int, path: Path, velocities: b
 
 
 def export_usd(scene: Scene | str | Path, cache, output, frames=None, leaves: str = "simulated",
-               velocities: bool = True, progress: bool = True, log=None) -> UsdStats:
+               velocities: bool = False, progress: bool = True, log=None) -> UsdStats:
     """Write ``frames`` (default: every frame in the cache) of ``cache`` (folder or Cache) as the
     USD cache ``output`` (its top layer; the clips go beside it in ``<stem>.clips/``).
     ``leaves``: ``simulated`` (the simulation's leaves) or ``rendered`` (the leaf copies the
-    renderer draws, render.leaf_copies of each). A top layer left by an export with other
-    options or of another scene is an error (delete it or choose another output)."""
+    renderer draws, render.leaf_copies of each). ``velocities``: also per-vertex velocities
+    (m/s), 12 more bytes a vertex and frame: off by default, so that the paper's 300 frames of 200
+    trees (133 MB a frame without them, 261 MB with) fit on a disk. A top layer left by an export
+    with other options or of another scene is an error (delete it or choose another output); so
+    is an export that would not fit on the output's disk (checked before anything is written)."""
     try:
         import pxr  # noqa: F401
     except ImportError:
@@ -400,6 +406,13 @@ def export_usd(scene: Scene | str | Path, cache, output, frames=None, leaves: st
     stats = UsdStats()
     forest = _Forest(scene, cache, leaves)
     stats.vertices = forest.vertices
+    need = len(todo) * forest.vertices * (BYTES_PER_VERTEX + (12 if velocities else 0))
+    where = next(p for p in (output.parent, *output.parent.parents) if p.exists())
+    free = shutil.disk_usage(where).free
+    if need > free:
+        raise UsdError(f"{output}: {len(todo)} frames of {forest.vertices:,} vertices need about {need / 1e9:.1f} GB, "
+                       f"and {where} has {free / 1e9:.1f} GB free: export fewer frames"
+                       + (", or leave out --velocities" if velocities else ""))
     folder = _clip_paths(output)[0]
     if output.exists():
         from pxr import Sdf

@@ -44,7 +44,7 @@ def cached(tmp_path_factory):
 def exported(cached):
     scene, cache, folder = cached
     out = folder / "a" / "forest.usd"
-    stats = export_usd(scene, cache, out, progress=False)
+    stats = export_usd(scene, cache, out, velocities=True, progress=False)
     return scene, cache, out, stats
 
 
@@ -142,13 +142,13 @@ def test_ranges_exported_apart_stitch_into_one_cache(cached, exported):
     scene, cache, folder = cached
     _, _, whole, _ = exported
     out = folder / "split" / "forest.usd"
-    export_usd(scene, cache, out, frames="1-2", progress=False)
+    export_usd(scene, cache, out, frames="1-2", velocities=True, progress=False)
     top = out.read_bytes()
     stage = Usd.Stage.Open(str(out))
     leaves = f"/forest/{tree_name(1)}/leaves"
     held = np.array(UsdGeom.Mesh(stage.GetPrimAtPath(leaves)).GetPointsAttr().Get(4))
     np.testing.assert_array_equal(held, _tree_points(cache, 2, 1, "leaves"))  # not exported yet: USD holds frame 2
-    export_usd(scene, cache, out, frames="3-4", progress=False)
+    export_usd(scene, cache, out, frames="3-4", velocities=True, progress=False)
     assert out.read_bytes() == top
     a, b = Usd.Stage.Open(str(out)), Usd.Stage.Open(str(whole))
     for f in (1, 2, 3, 4):
@@ -160,7 +160,7 @@ def test_ranges_exported_apart_stitch_into_one_cache(cached, exported):
 def test_rendered_leaves_are_the_renderers_copies(cached):
     scene, cache, folder = cached
     out = folder / "rendered" / "forest.usdc"
-    stats = export_usd(scene, cache, out, frames="2", leaves="rendered", velocities=False, progress=False)
+    stats = export_usd(scene, cache, out, frames="2", leaves="rendered", progress=False)
     foliage = Foliage(cache.topology, 2, scene.render.leaf_spread, seed=scene.scene.seed)
     drawn = foliage.positions(cache.frame(2).leaf_positions)
     tree = foliage.replicate(cache.topology.leaf_vertex_tree)
@@ -178,8 +178,10 @@ def test_bad_requests_are_clear_errors_and_leave_earlier_output(cached, exported
     _, _, out, _ = exported
     before = out.read_bytes()
     with pytest.raises(UsdError, match="another export"):
-        export_usd(scene, cache, out, leaves="rendered", progress=False)
+        export_usd(scene, cache, out, leaves="rendered", velocities=True, progress=False)
     assert out.read_bytes() == before
+    with pytest.raises(UsdError, match="another export"):
+        export_usd(scene, cache, out, progress=False)  # the same, without velocities: another export too
     with pytest.raises(clsway.CacheError, match="not in the cache"):
         export_usd(scene, cache, tmp_path / "x.usd", frames="5", progress=False)
     runner = CliRunner()
@@ -212,3 +214,14 @@ def test_the_cli_exports_and_reports_sizes(tmp_path):
     assert stage.GetPrimAtPath(f"/forest/{tree_name(0)}/leaves") and (tmp_path / "f.clips" / "frame.0002.usdc").is_file()
     missing = CliRunner().invoke(main, ["usd", str(toml), "--cache", str(tmp_path / "none"), "-o", str(tmp_path / "g.usd")])
     assert missing.exit_code != 0 and "clsway: error" in missing.output and not (tmp_path / "g.usd").exists()
+
+
+def test_an_export_that_would_not_fit_on_the_disk_is_refused_first(cached, tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+    scene, cache, _ = cached
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10 ** 9, 10 ** 9, 1000))
+    with pytest.raises(UsdError, match=r"4 frames of [\d,]+ vertices need about .* GB.*free"):
+        export_usd(scene, cache, tmp_path / "u" / "f.usd", progress=False)
+    assert not (tmp_path / "u").exists() or not any((tmp_path / "u").rglob("*"))
