@@ -183,7 +183,15 @@ def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, **option
     aovs = scene_obj.render.aovs if options["aovs"] is None else options["aovs"]
     simulated = frames
     if "vectors" in aovs:  # one frame past each end, so that every rendered frame has both motion vectors
-        simulated = sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
+        from .cache import open_cache
+        try:
+            cached = set(open_cache(cache_dir).frames)
+        except ClswayError:
+            cached = set()
+        # not where the range is cached already: a frame added to a cache that holds the range
+        # would simulate the range again (from the start or its last checkpoint) for one vector
+        if not set(frames) <= cached:
+            simulated = sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
     run_simulate(scene_obj, cache_dir, frames=simulated, device=device, progress=not options["quiet"],
                  checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes)
     _render(scene_obj, cache_dir, **{**options, "frames": frames})

@@ -329,3 +329,11 @@ def test_run_simulates_then_renders(tmp_path):
     header, _ = exr_reader.read(tmp_path / "r.0001.exr")
     assert header["clsway/frame"] == 1
     assert header["clsway/vectors_forward"] == 1 and header["clsway/vectors_backward"] == 1
+    # a range already cached is not extended (that would simulate it again for one vector): the
+    # frame past its end renders with the forward vectors flagged missing
+    again = CliRunner().invoke(main, ["run", str(toml), "--cache", str(tmp_path / "cache"), "-o",
+                                      str(tmp_path / "r.####.exr"), "--frames", "1-2", "--resolution", "32x18",
+                                      "--spp", "1", "--quiet"])
+    assert again.exit_code == 0, again.output
+    assert clsway.open_cache(tmp_path / "cache").frames == [0, 1, 2]
+    assert exr_reader.read(tmp_path / "r.0002.exr")[0]["clsway/vectors_forward"] == 0

@@ -23,19 +23,24 @@ def copy(backend, count: int, src, dst) -> None:
     backend.launch("bench", "bench_copy", count, bench_src=src, bench_dst=dst, local_size=256)
 
 
-def bandwidth(backend, megabytes: int = 256, repeats: int = 5) -> float:
-    """Memory bandwidth (GB/s: bytes read + written per second) of a streaming copy, best of ``repeats``."""
-    n = megabytes * 2**20 // 16
-    src, dst = backend.zeros((n, 4), np.float32), backend.zeros((n, 4), np.float32)
-    copy(backend, n, src, dst)
+def _best_seconds(backend, launch, repeats: int) -> float:
+    """The fastest of ``repeats`` timed calls of ``launch`` (after one untimed, which builds the program)."""
+    launch()
     backend.finish()
     best = math.inf
     for _ in range(repeats):
         t = time.perf_counter()
-        copy(backend, n, src, dst)
+        launch()
         backend.finish()
         best = min(best, time.perf_counter() - t)
-    return 2 * n * 16 / best / 1e9
+    return best
+
+
+def bandwidth(backend, megabytes: int = 256, repeats: int = 5) -> float:
+    """Memory bandwidth (GB/s: bytes read + written per second) of a streaming copy, best of ``repeats``."""
+    n = megabytes * 2**20 // 16
+    src, dst = backend.zeros((n, 4), np.float32), backend.zeros((n, 4), np.float32)
+    return 2 * n * 16 / _best_seconds(backend, lambda: copy(backend, n, src, dst), repeats) / 1e9
 
 
 def fma(backend, count: int, rounds: int, out) -> None:
@@ -46,12 +51,5 @@ def fma_peak(backend, items: int = 1 << 14, rounds: int = 2048, repeats: int = 5
     """Arithmetic peak (GFLOP/s, an FMA counted as 2 flops) of independent float32 FMA chains,
     best of ``repeats``."""
     out = backend.zeros((items, FMA_LANES), np.float32)
-    fma(backend, items, 8, out)
-    backend.finish()
-    best = math.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fma(backend, items, rounds, out)
-        backend.finish()
-        best = min(best, time.perf_counter() - t)
-    return 2.0 * items * rounds * FMA_CHAINS * FMA_LANES / best / 1e9
+    seconds = _best_seconds(backend, lambda: fma(backend, items, rounds, out), repeats)
+    return 2.0 * items * rounds * FMA_CHAINS * FMA_LANES / seconds / 1e9
