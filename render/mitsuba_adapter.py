@@ -93,6 +93,7 @@ class MitsubaForest:
         if mitsuba_aov.VARIANT != variant:  # its plugin class belongs to the variant it was imported under
             mitsuba_aov = importlib.reload(mitsuba_aov)
         self.aov_channels = mitsuba_aov.AOV_CHANNELS
+        self.id_channels = mitsuba_aov.ID_CHANNELS
         leaf_tree = foliage.replicate(topology.leaf_vertex_tree.astype(np.float32) + 1)
         leaf_triangles = foliage.triangles(topology.leaf_triangles)
         self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions), leaf_triangles,
@@ -103,6 +104,8 @@ class MitsubaForest:
         self.params = mi.traverse(self.scene)
         self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
         self.aov = mi.load_dict({"type": "clsway_aov"})
+        self.ids = mi.load_dict({"type": "clsway_ids"})
+        self._id_sensors = {}
         self.triangles = len(topology.branch_triangles) + len(leaf_triangles)
 
     # construction -------------------------------------------------------------------------
@@ -186,6 +189,29 @@ class MitsubaForest:
         """(H, W, 4) float32 linear RGBA (alpha: 0 where only sky is seen)."""
         img = self.mi.render(self.scene, integrator=self.path, spp=int(spp), seed=int(seed))
         return np.array(img, dtype=np.float32).reshape(self.height, self.width, -1)[..., :4]
+
+    def id_samples(self, side: int, seed: int) -> dict[str, np.ndarray]:
+        """(side^2, H, W) float32 per ID channel (mitsuba_aov.ID_CHANNELS): side x side samples a
+        pixel, each unfiltered and stratified in its pixel, from one render on a film of side^2
+        pixels a pixel (Mitsuba's film keeps no per-sample values; this keeps the call count at one)."""
+        mi = self.mi
+        sensor = self._id_sensors.get(side)
+        if sensor is None:
+            sensor = self._id_sensors[side] = mi.load_dict({
+                "type": "perspective", "fov": 40.0, "fov_axis": "x", "near_clip": 0.05, "far_clip": 20000.0,
+                "film": {"type": "hdrfilm", "width": self.width * side, "height": self.height * side,
+                         "pixel_format": "rgba", "rfilter": {"type": "box"}},
+                "sampler": {"type": "independent", "sample_count": 1}})
+        main = self.params
+        p = mi.traverse(sensor)
+        p["to_world"] = main["sensor.to_world"]
+        p["x_fov"] = main["sensor.x_fov"]
+        p.update()
+        img = np.array(mi.render(self.scene, sensor=sensor, integrator=self.ids, spp=1, seed=int(seed)), dtype=np.float32)
+        img = img.reshape(self.height, side, self.width, side, -1)
+        first = img.shape[-1] - len(self.id_channels)
+        return {name: img[..., first + k].transpose(1, 3, 0, 2).reshape(side * side, self.height, self.width)
+                for k, name in enumerate(self.id_channels)}
 
     def aovs(self, spp: int, seed: int) -> dict[str, np.ndarray]:
         """Raw AOV channels (H, W) float32, as pixel means over ``spp`` samples (mitsuba_aov.AOV_CHANNELS)."""

@@ -56,4 +56,29 @@ class ClswayAov(mi.SamplingIntegrator):
         return "ClswayAov[]"
 
 
+ID_CHANNELS = ["tree", "part"]
+
+
+class ClswayIds(mi.SamplingIntegrator):
+    """The IDs alone (tree index + 1, 0 for none; part: 1 leaf, 0 bark), from the first hit: the
+    Cryptomatte pass, drawn on a film of many pixels a pixel, one sample each."""
+
+    def __init__(self, props):
+        super().__init__(props)
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        si = scene.ray_intersect(ray, active)
+        forest = si.is_valid() & si.shape.has_attribute("vertex_tree")
+        tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
+        part = dr.select(forest, si.shape.eval_attribute_1("vertex_part", si, forest), 0.0)
+        return mi.Spectrum(0.0), si.is_valid(), [tree, part]
+
+    def aov_names(self):
+        return ID_CHANNELS
+
+    def to_string(self):
+        return "ClswayIds[]"
+
+
 mi.register_integrator("clsway_aov", lambda props: ClswayAov(props))
+mi.register_integrator("clsway_ids", lambda props: ClswayIds(props))

@@ -110,7 +110,7 @@ def motion_vectors(first: dict, pose: CameraPose, pose_next: CameraPose, pose_pr
 
 
 LOSSY_COMPRESSIONS = ("dwaa", "dwab")
-CRYPTO_SAMPLES = 16  # ID samples a pixel for the Cryptomatte coverage (at least render.aov_spp)
+CRYPTO_SIDE = 4  # the Cryptomatte coverage counts CRYPTO_SIDE^2 = 16 ID samples a pixel (at least render.aov_spp)
 
 
 def cryptomatte_names(scene: Scene, topology) -> dict[str, list[str]]:
@@ -122,13 +122,12 @@ def cryptomatte_names(scene: Scene, topology) -> dict[str, list[str]]:
             "CryptoAsset": species, "_template_species": template_species(scene)}
 
 
-def cryptomatte_layers(forest, first: dict, topology, names: dict, samples: int, seed: int) -> tuple[dict, dict]:
-    """CryptoObject, CryptoMaterial and CryptoAsset from ``samples`` one-sample ID passes (the
-    first is ``first``, the vectors' and tree.id's pass), each its own seed."""
+def cryptomatte_layers(forest, topology, names: dict, side: int, seed: int) -> tuple[dict, dict]:
+    """CryptoObject, CryptoMaterial and CryptoAsset from side x side one-sample ID samples a pixel."""
     from .cryptomatte import layer
-    passes = [first] + [forest.aovs(1, seed + 1000 + k) for k in range(1, samples)]
-    tree = np.stack([np.rint(p["tree"]).astype(np.int64) - 1 for p in passes])   # -1: no tree
-    part = np.stack([np.rint(p["part"]).astype(np.int64) for p in passes])
+    ids = forest.id_samples(side, seed)
+    tree = np.rint(ids["tree"]).astype(np.int64) - 1   # -1: no tree
+    part = np.rint(ids["part"]).astype(np.int64)
     template = topology.tree_template.astype(np.int64)
     species_index = {n: i for i, n in enumerate(names["CryptoAsset"])}
     template_asset = np.array([species_index[n] for n in names["_template_species"]], np.int64)
@@ -205,7 +204,7 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     beauty = forest.beauty(job.spp, seed)
     t2 = time.perf_counter()
     aov = forest.aovs(spec.aov_spp, seed + 1) if job.aovs else None
-    first = forest.aovs(1, seed + 2) if {"tree", "vectors", "crypto"} & set(job.aovs) else None
+    first = forest.aovs(1, seed + 2) if {"tree", "vectors"} & set(job.aovs) else None
     tree = first["tree"] if "tree" in job.aovs else None
     t3 = time.perf_counter()
     channels = compose_channels(beauty, aov, tree, pose, job.aovs, job.half) if aov is not None else \
@@ -219,8 +218,8 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     }
     if "crypto" in job.aovs:
         t_crypto = time.perf_counter()
-        crypto_channels, crypto_header = cryptomatte_layers(forest, first, cache.topology, job.crypto_names,
-                                                            max(CRYPTO_SAMPLES, spec.aov_spp), seed)
+        side = max(CRYPTO_SIDE, math.ceil(math.sqrt(spec.aov_spp)))
+        crypto_channels, crypto_header = cryptomatte_layers(forest, cache.topology, job.crypto_names, side, seed + 3)
         channels.update(crypto_channels)
         attributes.update(crypto_header)
         t3 += time.perf_counter() - t_crypto

@@ -1,6 +1,6 @@
 """Cryptomatte in the EXR, decoded by a reader written here from the specification (v1.2), with
 its own MurmurHash3_32, not by the writer's code: every tree's matte is where the one-sample
-tree.id pass saw it, coverages add up as the specification says, the three layers partition the
+tree.id pass saw it (an independent sample), coverages add up as the specification says, the three layers partition the
 same samples, and the header carries what a decoder needs."""
 import json
 import struct
@@ -112,10 +112,13 @@ def test_every_trees_matte_is_where_tree_id_saw_it(rendered):
         matte = decode(header, channels, "CryptoObject", f"tree_{t:04d}")
         mattes.append(matte)
         assert matte.max() == 1.0 and (matte > 0).sum() > 20
-        # tree.id's one sample is one of the 16: where it saw this tree, the matte is not 0;
-        # where the matte is whole, every sample (that one too) saw it
-        assert np.all(matte[tree_id == t + 1] > 0)
-        assert np.all(tree_id[matte == 1.0] == t + 1)
+        # tree.id is one more sample of each pixel, drawn apart: where it saw this tree the matte
+        # is almost always > 0, and where the matte is whole (16 of 16) tree.id almost always agrees
+        seen = tree_id == t + 1
+        assert (matte[seen] > 0).mean() > 0.93     # measured 0.972-0.974: thin twigs are missed by all 16 at times
+        assert (tree_id[matte == 1.0] == t + 1).mean() > 0.97  # measured 1.0
+        # both estimate the tree's covered area: the matte's sum and tree.id's count agree
+        assert abs(matte.sum() - seen.sum()) < 0.08 * seen.sum()
     total = np.sum(mattes, axis=0)
     assert total.max() <= 1.0 + 1e-6
     # antialiased edges: partial coverage in 1/16 steps
