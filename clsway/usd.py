@@ -119,8 +119,8 @@ def _leaf_uv(rest: np.ndarray, leaf: np.ndarray, petiole: np.ndarray) -> np.ndar
 
 
 def _bark_uv(rest: np.ndarray, vertex_tree: np.ndarray, trees: int) -> np.ndarray:
-    """(N,2) UVs of the bark: u the angle about the tree's vertical axis through its base (0..1),
-    v the height in metres (bark textures tile along the trunk)."""
+    """(N,2) UVs of the bark: u the angle about the tree's vertical axis through the mean of its
+    bark in x and z (about its trunk; 0..1), v the height in metres (bark textures tile along the trunk)."""
     lo = np.full((trees, 3), np.inf)
     np.minimum.at(lo, vertex_tree, rest)
     base = np.zeros((trees, 3))
@@ -138,7 +138,6 @@ class _Forest:
     def __init__(self, scene: Scene, cache: Cache, leaves: str):
         top = cache.topology
         self.trees = top.tree_count
-        self.leaves = leaves
         self.foliage = None
         leaf_tree = top.leaf_vertex_tree.astype(np.int64)
         leaf_rest = top.leaf_rest_positions
@@ -160,7 +159,6 @@ class _Forest:
         self.bark = _split(branch_tree, top.branch_triangles.astype(np.int64), self.trees)
         self.bark_rest = top.branch_rest_positions.astype(np.float32)
         self.bark_uv = _bark_uv(self.bark_rest.astype(np.float64), branch_tree, self.trees)
-        self.leaf_source = top.leaf_vertex_leaf  # only its length matters for the wind matte's copies
         self.topology = top
 
     def positions(self, frame) -> tuple[np.ndarray, np.ndarray]:

@@ -75,7 +75,12 @@ def test_the_stage_reads_back_with_every_trees_points_at_every_frame(exported):
             api = UsdGeom.PrimvarsAPI(mesh)
             rest = np.array(api.GetPrimvar("rest").Get())
             assert api.GetPrimvar("tree_id").Get() == tree
-            assert len(api.GetPrimvar("st").Get()) == len(rest)
+            st = np.array(api.GetPrimvar("st").Get())
+            assert len(st) == len(rest) and np.isfinite(st).all()
+            if part == "leaves":  # petiole (v 0) to tip (v 1), across 0..1 with the midrib at 0.5
+                assert st.min() >= 0 and st.max() <= 1 and st[:, 1].max() == 1.0 and st[:, 1].min() < 0.05
+            else:  # around the trunk 0..1, up it in metres
+                assert 0 <= st[:, 0].min() and st[:, 0].max() <= 1 and st[:, 1].max() > 5.0
             assert (counts == 3).all() and indices.max() < len(rest) and len(indices) == 3 * len(counts)
             for f in (1, 2, 3, 4):
                 points = np.array(mesh.GetPointsAttr().Get(f))
