@@ -25,6 +25,7 @@ from .topology import Frame, Topology
 
 FORMAT = "clsway-cache"
 FORMAT_VERSION = 3  # 2: wind arrays in frames, vertex particles in the topology; 3: encoded positions
+RECENT_FRAMES = 3  # decoded frames a Cache keeps: one and its two neighbours
 QUANTUM_STEPS = 32767  # int16 offsets: the largest offset of an array and frame maps to +-32767
 
 
@@ -139,6 +140,7 @@ class Cache:
     def __init__(self, directory):
         self.dir = Path(directory)
         self.manifest = _read_manifest(self.dir)
+        self._recent: dict[int, Frame] = {}
         path = self.dir / "topology.npz"
         try:
             with np.load(path) as z:
@@ -155,6 +157,16 @@ class Cache:
         return self.manifest["scene_hash"]
 
     def frame(self, index: int) -> Frame:
+        """Frame ``index``, decoded; the last few are kept (a renderer with motion vectors, or a USD
+        export with velocities, reads each frame beside both neighbours). Treat it as read-only."""
+        index = int(index)
+        if index not in self._recent:
+            self._recent[index] = self._read_frame(index)
+            while len(self._recent) > RECENT_FRAMES:
+                del self._recent[next(iter(self._recent))]  # the oldest read
+        return self._recent[index]
+
+    def _read_frame(self, index: int) -> Frame:
         path = self.dir / "frames" / frame_name(int(index))
         try:
             with np.load(path) as z:

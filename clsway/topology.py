@@ -42,3 +42,11 @@ class Frame:
     wind_stage: np.ndarray | None = None           # (W,) int32, 1 = born on the path
     wind_speed: np.ndarray | None = None           # (W,) float32 m/s
     particle_wind_force: np.ndarray | None = None  # (P,) float32 |F_big| per voxel particle (m/s^2)
+
+
+def vertex_wind(force, topology: Topology) -> tuple[np.ndarray, np.ndarray]:
+    """(leaf, branch) |F_big| of each vertex's voxel particle (m/s^2) from a frame's
+    ``particle_wind_force`` (None without a wind: zeros)."""
+    if force is None:
+        return np.zeros(len(topology.leaf_vertex_tree), np.float32), np.zeros(len(topology.branch_vertex_tree), np.float32)
+    return force[topology.leaf_vertex_particle], force[topology.branch_vertex_particle]

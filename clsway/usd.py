@@ -41,6 +41,7 @@ from .errors import CacheError, UsdError
 from .frames import Progress
 from .path import WindPath
 from .scene import Scene, load_scene
+from .topology import vertex_wind
 
 LEAVES = ("simulated", "rendered")
 # Densely sampled wind paths (USD's catmullRom is uniform, ours centripetal): a point every this many metres.
@@ -139,6 +140,7 @@ class _Forest:
         top = cache.topology
         self.trees = top.tree_count
         self.foliage = None
+        self._recent: dict[int, tuple] = {}  # frame -> (leaf, bark, wind force): see positions
         leaf_tree = top.leaf_vertex_tree.astype(np.int64)
         leaf_rest = top.leaf_rest_positions
         leaf_uv = _leaf_uv(leaf_rest.astype(np.float64), top.leaf_vertex_leaf.astype(np.int64),
@@ -161,18 +163,22 @@ class _Forest:
         self.bark_uv = _bark_uv(self.bark_rest.astype(np.float64), branch_tree, self.trees)
         self.topology = top
 
-    def positions(self, frame) -> tuple[np.ndarray, np.ndarray]:
-        """(leaf, bark) exported vertex positions of a cached frame (float32: the cache's decode)."""
-        leaf = frame.leaf_positions if self.foliage is None else self.foliage.positions(frame.leaf_positions)
-        return leaf.astype(np.float32, copy=False), frame.branch_positions
+    def positions(self, cache: Cache, f: int) -> tuple[np.ndarray, np.ndarray]:
+        """(leaf, bark) exported vertex positions of cached frame f (float32: the cache's decode).
+        A clip reads its frame and both neighbours (velocities): the last three are kept, so that
+        each frame is decoded, and its leaf copies placed, once."""
+        if f not in self._recent:
+            frame = cache.frame(f)
+            leaf = frame.leaf_positions if self.foliage is None else self.foliage.positions(frame.leaf_positions)
+            self._recent[f] = (leaf.astype(np.float32, copy=False), frame.branch_positions, frame.particle_wind_force)
+            while len(self._recent) > 3:
+                del self._recent[min(self._recent)]
+        return self._recent[f][:2]
 
-    def wind(self, frame) -> tuple[np.ndarray, np.ndarray]:
-        """(leaf, bark) |F_big| of each vertex's voxel particle (m/s^2; zeros without a wind)."""
-        top = self.topology
-        if frame.particle_wind_force is None:
-            leaf, bark = np.zeros(len(top.leaf_vertex_tree), np.float32), np.zeros(len(top.branch_vertex_tree), np.float32)
-        else:
-            leaf, bark = frame.particle_wind_force[top.leaf_vertex_particle], frame.particle_wind_force[top.branch_vertex_particle]
+    def wind(self, cache: Cache, f: int) -> tuple[np.ndarray, np.ndarray]:
+        """(leaf, bark) |F_big| of each vertex's voxel particle at cached frame f (m/s^2; zeros without a wind)."""
+        self.positions(cache, f)
+        leaf, bark = vertex_wind(self._recent[f][2], self.topology)
         if self.foliage is not None:
             leaf = self.foliage.replicate(leaf)
         return leaf.astype(np.float32), bark.astype(np.float32)
@@ -344,11 +350,10 @@ def _velocity(prev, now, nxt, fps: float):
 
 def _write_clip(forest: _Forest, cache: Cache, f: int, path: Path, velocities: bool, fps: float, cached: set) -> int:
     from pxr import Sdf, Vt
-    frame = cache.frame(f)
-    leaf, bark = forest.positions(frame)
-    leaf_wind, bark_wind = forest.wind(frame)
+    leaf, bark = forest.positions(cache, f)
+    leaf_wind, bark_wind = forest.wind(cache, f)
     if velocities:
-        near = {g: forest.positions(cache.frame(g)) if g in cached else None for g in (f - 1, f + 1)}
+        near = {g: forest.positions(cache, g) if g in cached else None for g in (f - 1, f + 1)}
         leaf_vel = _velocity(None if near[f - 1] is None else near[f - 1][0], leaf,
                              None if near[f + 1] is None else near[f + 1][0], fps)
         bark_vel = _velocity(None if near[f - 1] is None else near[f - 1][1], bark,

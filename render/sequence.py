@@ -18,6 +18,7 @@ from ..cache import Cache, open_cache
 from ..errors import CacheError, SceneError
 from ..frames import Progress, parse_frames
 from ..scene import Scene, check_aovs, load_scene
+from ..topology import vertex_wind
 from .camera import CameraPose, pose_at, project
 from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
 from .foliage import Foliage
@@ -113,41 +114,39 @@ LOSSY_COMPRESSIONS = ("dwaa", "dwab")
 CRYPTO_SIDE = 4  # the Cryptomatte coverage counts CRYPTO_SIDE^2 = 16 ID samples a pixel (at least render.aov_spp)
 
 
-def cryptomatte_names(scene: Scene, topology) -> dict[str, list[str]]:
-    """The names each Cryptomatte layer numbers: trees (as the USD's prims), materials, species."""
+@dataclass
+class CryptoNames:
+    """What the Cryptomatte layers number, resolved once per sequence."""
+    layers: dict          # layer -> names: trees (as the USD's prims), materials, species
+    tree_asset: np.ndarray  # (T,) int64 index into layers["CryptoAsset"] of each tree's species
+
+
+def cryptomatte_names(scene: Scene, topology) -> CryptoNames:
     from ..forest import template_species
     from ..usd import tree_name
-    species = sorted(set(template_species(scene)))
-    return {"CryptoObject": [tree_name(t) for t in range(topology.tree_count)], "CryptoMaterial": ["bark", "leaf"],
-            "CryptoAsset": species, "_template_species": template_species(scene)}
+    per_template = template_species(scene)
+    species = sorted(set(per_template))
+    template_asset = np.array([species.index(n) for n in per_template], np.int64)
+    return CryptoNames({"CryptoObject": [tree_name(t) for t in range(topology.tree_count)],
+                        "CryptoMaterial": ["bark", "leaf"], "CryptoAsset": species},
+                       template_asset[topology.tree_template.astype(np.int64)])
 
 
-def cryptomatte_layers(forest, topology, names: dict, side: int, seed: int) -> tuple[dict, dict]:
+def cryptomatte_layers(forest, names: CryptoNames, side: int, seed: int) -> tuple[dict, dict]:
     """CryptoObject, CryptoMaterial and CryptoAsset from side x side one-sample ID samples a pixel."""
     from .cryptomatte import layer
     ids = forest.id_samples(side, seed)
     tree = np.rint(ids["tree"]).astype(np.int64) - 1   # -1: no tree
     part = np.rint(ids["part"]).astype(np.int64)
-    template = topology.tree_template.astype(np.int64)
-    species_index = {n: i for i, n in enumerate(names["CryptoAsset"])}
-    template_asset = np.array([species_index[n] for n in names["_template_species"]], np.int64)
     hit = tree >= 0
-    safe = np.where(hit, tree, 0)
     by_layer = {"CryptoObject": np.where(hit, tree, -1), "CryptoMaterial": np.where(hit, part, -1),
-                "CryptoAsset": np.where(hit, template_asset[template[safe]], -1)}
+                "CryptoAsset": np.where(hit, names.tree_asset[np.where(hit, tree, 0)], -1)}
     channels, header = {}, {}
     for name, index in by_layer.items():
-        c, h = layer(name, index, names[name])
+        c, h = layer(name, index, names.layers[name])
         channels.update(c)
         header.update(h)
     return channels, header
-
-
-def _vertex_wind(frame, topology):
-    if frame.particle_wind_force is None:
-        return np.zeros(len(topology.leaf_vertex_tree), np.float32), np.zeros(len(topology.branch_vertex_tree), np.float32)
-    force = frame.particle_wind_force
-    return force[topology.leaf_vertex_particle], force[topology.branch_vertex_particle]
 
 
 def _frames_to_render(cache: Cache, frames) -> list[int]:
@@ -180,7 +179,7 @@ class _Job:
     aovs: list
     half: bool
     compression: str
-    crypto_names: dict = field(default_factory=dict)
+    crypto_names: "CryptoNames | None" = None
 
 
 def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software: str, variant: str) -> dict:
@@ -190,7 +189,7 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     frame = cache.frame(index)
     aspect = job.width / job.height
     pose = pose_at(scene.camera, index, points, aspect)
-    leaf_wind, branch_wind = _vertex_wind(frame, cache.topology)
+    leaf_wind, branch_wind = vertex_wind(frame.particle_wind_force, cache.topology)
     near = {}
     if "vectors" in job.aovs:
         cached = set(cache.frames)
@@ -219,7 +218,7 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     if "crypto" in job.aovs:
         t_crypto = time.perf_counter()
         side = max(CRYPTO_SIDE, math.ceil(math.sqrt(spec.aov_spp)))
-        crypto_channels, crypto_header = cryptomatte_layers(forest, cache.topology, job.crypto_names, side, seed + 3)
+        crypto_channels, crypto_header = cryptomatte_layers(forest, job.crypto_names, side, seed + 3)
         channels.update(crypto_channels)
         attributes.update(crypto_header)
         t3 += time.perf_counter() - t_crypto
