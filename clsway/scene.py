@@ -233,7 +233,7 @@ def _resolution(v):
     return None if all(8 <= x <= 16384 for x in v) else f"must be [width, height], each in [8, 16384], got {_show(v)}"
 
 
-AOVS = ("Z", "N", "albedo", "tree", "wind", "vectors", "crypto")
+AOVS = ("Z", "N", "albedo", "tree", "wind", "vectors", "crypto", "sky")
 
 
 def check_aovs(v):
@@ -246,18 +246,24 @@ class RenderSpec:
     resolution: tuple[int, int] = key([960, 540], "pixels", "Image `[width, height]` (`clsway render --resolution` overrides).", _resolution)
     spp: int = key(32, "samples", "Samples per pixel of the beauty pass (`--spp` overrides).", at_least(1))
     max_depth: int = key(6, "bounces", "Longest light path of the path tracer.", at_least(1))
-    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15), `vectors` (motion vectors `forward.u/v`, `backward.u/v`: pixels to the same surface point at frame f+1 / f-1, +u right, +v up; zeros where that frame is not in the cache), `crypto` (Cryptomatte 1.2: `CryptoObject` per tree, `CryptoMaterial` bark/leaf, `CryptoAsset` per species; 6 ranks, coverage from 16 ID samples a pixel).", check_aovs)
+    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15), `vectors` (motion vectors `forward.u/v`, `backward.u/v`: pixels to the same surface point at frame f+1 / f-1, +u right, +v up; zeros where that frame is not in the cache), `crypto` (Cryptomatte 1.2: `CryptoObject` per tree, `CryptoMaterial` bark/leaf, `CryptoAsset` per species; 6 ranks, coverage from 16 ID samples a pixel), `sky` (`sky.R/G/B`: the sun and sky behind everything, exposed as the beauty, below the horizon the horizon's sky: the background plate, and the colour distance fades to).", check_aovs)
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
     leaf_copies: int = key(4, "", "Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)
-    leaf_color: tuple[float, float, float] = key([0.16, 0.30, 0.07], "linear RGB", "Leaf base colour.", _unit_colour)
+    leaf_color: tuple[float, float, float] = key([0.16, 0.30, 0.07], "linear RGB", "Leaf base colour (broadleaf species and OBJ trees).", _unit_colour)
+    conifer_color: tuple[float, float, float] = key([0.055, 0.12, 0.06], "linear RGB", "Needle base colour of `conifer`-preset species: darker and bluer than broadleaf crowns.", _unit_colour)
+    leaf_color_variation: float = key(0.15, "", "Spread of leaf colour: each tree's crown shifts in value and hue (lighter and yellower, or darker and bluer) by about this share, and each leaf by about half of it. 0: every leaf its species' colour.", in_range(0.0, 1.0))
     leaf_translucency: float = key(0.45, "", "Share of the light a leaf lets through (diffuse transmission).", in_range(0.0, 1.0))
     bark_color: tuple[float, float, float] = key([0.22, 0.16, 0.11], "linear RGB", "Bark colour.", _unit_colour)
-    ground_color: tuple[float, float, float] = key([0.17, 0.20, 0.09], "linear RGB", "Ground colour (a plane at y = 0).", _unit_colour)
+    ground_color: tuple[float, float, float] = key([0.17, 0.20, 0.09], "linear RGB", "Mean albedo of the grass on the ground (a plane at y = 0, 4 km across).", _unit_colour)
+    ground_variation: float = key(1.0, "", "Contrast of the ground's procedural meadow (render/look.py): dry patches of 5-60 m and clumps of grass and soil of 2 cm-1 m, in albedo and roughness. 0: a flat diffuse `ground_color`.", in_range(0.0, 1.0))
     sun_elevation: float = key(38.0, "deg", "Sun height above the horizon.", in_range(1.0, 90.0))
     sun_azimuth: float = key(135.0, "deg", "Sun direction about +Y, from +Z towards +X.", in_range(-360.0, 360.0))
-    sun_intensity: float = key(3.0, "W/m^2", "Sun irradiance (white-ish, slightly warm).", non_negative)
-    sky_intensity: float = key(0.5, "", "Sky brightness: a dome deep blue at the zenith, pale and hazy at the horizon (render/sky.py).", non_negative)
+    turbidity: float = key(3.0, "", "Haze of the atmosphere (Hosek-Wilkie sky of Mitsuba's `sunsky`): 2 very clear, 3 clear, 6 hazy, up to 10.", in_range(1.0, 10.0))
+    sun_scale: float = key(1.0, "", "Multiplier on the physical sun's radiance.", non_negative)
+    sky_scale: float = key(1.0, "", "Multiplier on the physical sky's radiance.", non_negative)
+    exposure: float | None = key(None, "EV", "The beauty and sky layers are the scene's physical radiance times 2^exposure. Unset: metered per scene, so that an 18% grey ground lit by the sun and sky renders 0.18 (written as `clsway/exposure` in every EXR: divide by 2^that for physical radiance).", in_range(-40.0, 40.0))
+    haze_distance: float = key(1500.0, "m", "Previews: distance over which the scene fades to the horizon's sky (aerial perspective, exp(-Z / this), from the `Z` and `sky` layers; docs/method.md has the same recipe for comp). 0: no haze. The EXRs' beauty has none.", non_negative)
 
 
 @dataclass
@@ -524,11 +530,19 @@ def _did_you_mean(word, options) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
+REPLACED_KEYS = {
+    "render.sun_intensity": "replaced by render.sun_scale (a multiplier on the physical sun of Mitsuba's sunsky; the exposure is metered)",
+    "render.sky_intensity": "replaced by render.sky_scale (a multiplier on the physical sky of Mitsuba's sunsky; the exposure is metered)",
+}
+
+
 def _section_from_dict(cls, data, origin: str, path: str):
     if not isinstance(data, dict):
         raise SceneError(f"{origin}: {path}: must be a table, got {_type_name(data)}")
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
+        if f"{path}.{k}" in REPLACED_KEYS:
+            raise SceneError(f"{origin}: {path}.{k}: {REPLACED_KEYS[f'{path}.{k}']}")
         if k not in names:
             raise SceneError(f"{origin}: {path}.{k}: unknown key{_did_you_mean(k, names)}")
     obj = cls(**data)

@@ -72,6 +72,10 @@ class Foliage:
         """(copies * T, 3) triangles over the copies' vertices (copy k's vertices follow copy k-1's)."""
         return np.concatenate([leaf_triangles + k * self.vertex_count for k in range(self.copies)]).astype(np.int32)
 
+    def rendered_leaf(self) -> np.ndarray:
+        """(copies * N,) int64: per rendered vertex, its rendered leaf (copy k of leaf l: k * leaf_count + l)."""
+        return np.concatenate([self.leaf + k * self.leaf_count for k in range(self.copies)])
+
     def replicate(self, per_vertex: np.ndarray) -> np.ndarray:
         """A per-vertex attribute repeated for every copy."""
         return np.concatenate([per_vertex] * self.copies)

@@ -7,6 +7,11 @@ instanced. The forest is two flat meshes, all leaves and all bark, whose vertex 
 written in place each frame; the ground, sun and sky never change; the camera moves through its
 parameters (no rebuild). Update cost is then one BVH build over the forest's triangles.
 
+Light is Mitsuba's physical ``sunsky`` (Hosek-Wilkie sky and sun, one emitter, so the sky's
+colour, the sun's and the shadows agree). Its radiance is physical and small; the exposure
+(``render.exposure``, or metered: an 18% grey ground lit by this sun and sky renders 0.18) scales
+the emitter itself, so the beauty, the sky layer and the path tracer's noise all see one scale.
+
 Two integrators render the same scene: ``path`` for the beauty pass, and the small Python
 integrator of :mod:`.mitsuba_aov` for the AOVs. The film's reconstruction filter is a box, so
 that the one-sample ID pass gives whole tree indices. This module and :mod:`.mitsuba_aov` are
@@ -30,6 +35,9 @@ LLVM_SEARCH = [
     "/usr/lib/llvm-{v}/lib/libLLVM*.so*", "/usr/lib64/libLLVM.so.{v}*", "/usr/lib64/libLLVM-{v}.so*",
     "/opt/homebrew/opt/llvm@{v}/lib/libLLVM*.dylib", "/usr/local/opt/llvm@{v}/lib/libLLVM*.dylib",
 ]
+GROUND_HALF_SIZE = 2000.0  # m: the ground plane runs 4 km on a side, centred on the origin
+REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Mitsuba's RGB is linear Rec.709 / sRGB primaries, D65
+REC709_CHROMATICITIES = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)  # red, green, blue, white (x, y)
 LLVM_VERSIONS = (21, 20, 19, 18, 17, 16)  # drjit 1.5 crashes on Debian's LLVM 15 ("Cannot select fminimum")
 
 
@@ -81,7 +89,9 @@ class MitsubaForest:
     ``set_frame(leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
     ``beauty(spp, seed)`` and ``aovs(spp, seed)``."""
 
-    def __init__(self, topology, spec, width: int, height: int, variant: str, foliage):
+    def __init__(self, topology, spec, width: int, height: int, variant: str, foliage, leaf_colour=None, ground=None):
+        """``leaf_colour``: (rendered leaf vertices, 3) linear RGB, or None for ``spec.leaf_color``;
+        ``ground``: look.GroundTextures, or None for a flat ``spec.ground_color``."""
         import drjit as dr
         import mitsuba as mi
         mi.set_variant(variant)
@@ -94,13 +104,15 @@ class MitsubaForest:
             mitsuba_aov = importlib.reload(mitsuba_aov)
         self.aov_channels = mitsuba_aov.AOV_CHANNELS
         self.id_channels = mitsuba_aov.ID_CHANNELS
+        self.exposure, self.exposure_metered = (float(spec.exposure), False) if spec.exposure is not None else \
+            (self.metered_exposure(), True)
         leaf_tree = foliage.replicate(topology.leaf_vertex_tree.astype(np.float32) + 1)
         leaf_triangles = foliage.triangles(topology.leaf_triangles)
         self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions), leaf_triangles,
-                                    self._leaf_bsdf(), leaf_tree)
+                                    self._leaf_bsdf(leaf_colour is not None), leaf_tree, leaf_colour)
         self.bark_mesh = self._mesh("bark", topology.branch_rest_positions, topology.branch_triangles, self._bark_bsdf(),
                                     topology.branch_vertex_tree.astype(np.float32) + 1)
-        self.scene = mi.load_dict(self._scene_dict())
+        self.scene = mi.load_dict(self._scene_dict(ground))
         self.params = mi.traverse(self.scene)
         self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
         self.aov = mi.load_dict({"type": "clsway_aov"})
@@ -116,7 +128,7 @@ class MitsubaForest:
             return dr.scalar.ArrayXf(values.astype(np.float32)) if kind == "f" else dr.scalar.ArrayXu(values.astype(np.uint32))
         return mi.Float(values.astype(np.float32)) if kind == "f" else mi.UInt32(values.astype(np.uint32))
 
-    def _mesh(self, name, positions, triangles, bsdf, tree):
+    def _mesh(self, name, positions, triangles, bsdf, tree, colour=None):
         mi = self.mi
         props = mi.Properties()
         props["bsdf"] = bsdf
@@ -129,24 +141,73 @@ class MitsubaForest:
         mesh.add_attribute("vertex_part", 1, self._array(np.full(len(positions), 1.0 if name == "leaves" else 0.0, np.float32), "f"))
         mesh.add_attribute("vertex_next", 3, self._array(positions, "f"))  # this surface point next frame
         mesh.add_attribute("vertex_prev", 3, self._array(positions, "f"))  # and the frame before
+        if colour is not None:
+            mesh.add_attribute("vertex_color", 3, self._array(colour, "f"))
         p.update()
         return mesh
 
-    def _leaf_bsdf(self):
+    def _leaf_bsdf(self, coloured: bool):
         s = self.spec
-        return self.mi.load_dict({"type": "principledthin", "base_color": {"type": "rgb", "value": list(s.leaf_color)},
+        colour = {"type": "mesh_attribute", "name": "vertex_color"} if coloured else \
+            {"type": "rgb", "value": list(s.leaf_color)}
+        return self.mi.load_dict({"type": "principledthin", "base_color": colour,
                                   "diff_trans": float(s.leaf_translucency), "roughness": 0.55, "spec_tint": 0.0})
 
     def _bark_bsdf(self):
         return self.mi.load_dict({"type": "twosided", "material": {
             "type": "diffuse", "reflectance": {"type": "rgb", "value": list(self.spec.bark_color)}}})
 
-    def _scene_dict(self):
-        mi, s = self.mi, self.spec
+    def _sunsky(self, scale: float) -> dict:
+        s = self.spec
         el, az = math.radians(s.sun_elevation), math.radians(s.sun_azimuth)
         towards_sun = [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
-        warm = np.array([1.0, 0.93, 0.82]) * s.sun_intensity
-        from .sky import latlong
+        albedo = float(np.clip(np.mean(s.ground_color), 0.0, 1.0))
+        # sunsky's sky is Z-up: its to_world turns it Y-up; sun_direction is in world space
+        return {"type": "sunsky", "sun_direction": towards_sun, "turbidity": float(s.turbidity),
+                "albedo": albedo, "sun_scale": float(s.sun_scale) * scale, "sky_scale": float(s.sky_scale) * scale,
+                "to_world": self.mi.ScalarTransform4f().rotate([1, 0, 0], -90)}
+
+    def metered_exposure(self) -> float:
+        """EV at which an 18% grey Lambertian ground lit by this sun and sky renders 0.18: its
+        radiance is 0.18 E / pi, E the irradiance at the ground, read here from a white plane seen
+        from above (direct light only, 16 pixels x 256 samples: the estimate's spread is well
+        under 1%)."""
+        mi = self.mi
+        T = mi.ScalarTransform4f
+        meter = mi.load_dict({
+            "type": "scene", "sky": self._sunsky(1.0),
+            "plane": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(100.0),
+                      "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 1.0}}},
+            "sensor": {"type": "orthographic", "to_world": T().look_at(origin=[0, 1, 0], target=[0, 0, 0], up=[0, 0, 1]).scale(0.1),
+                       "film": {"type": "hdrfilm", "width": 4, "height": 4, "rfilter": {"type": "box"}},
+                       "sampler": {"type": "independent", "sample_count": 256}}})
+        rgb = np.array(mi.render(meter, integrator=mi.load_dict({"type": "path", "max_depth": 2}), seed=0),
+                       np.float64).reshape(-1, 3).mean(0)
+        white = float(rgb @ REC709_LUMINANCE)
+        if not white > 0:
+            raise RenderSetupError("render: the sun and sky give no light at the ground (sun_scale and sky_scale 0?): "
+                                   "set render.exposure")
+        return math.log2(1.0 / white)
+
+    def _ground_bsdf(self, ground) -> dict:
+        s = self.spec
+        if ground is None:
+            return {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(s.ground_color)}}
+        mi = self.mi
+
+        def texture(image, tile, raw):
+            repeats = 2.0 * GROUND_HALF_SIZE / tile  # the rectangle's uv run 0-1 over its whole side
+            return {"type": "bitmap", "bitmap": mi.Bitmap(image), "raw": raw, "filter_type": "bilinear",
+                    "wrap_mode": "repeat", "to_uv": mi.ScalarTransform4f().scale([repeats, repeats, 1.0])}
+
+        layer = lambda albedo, rough, tile: {"type": "principled", "base_color": texture(albedo, tile, False),
+                                             "roughness": texture(rough, tile, True), "specular": 0.3}
+        return {"type": "blendbsdf", "weight": texture(ground.dry_mask, ground.mask_tile, True),
+                "bsdf_0": layer(ground.grass_albedo, ground.grass_roughness, ground.grass_tile),
+                "bsdf_1": layer(ground.soil_albedo, ground.soil_roughness, ground.soil_tile)}
+
+    def _scene_dict(self, ground):
+        mi = self.mi
         T = mi.ScalarTransform4f
         return {
             "type": "scene",
@@ -155,11 +216,9 @@ class MitsubaForest:
                        "film": {"type": "hdrfilm", "width": self.width, "height": self.height,
                                 "pixel_format": "rgba", "rfilter": {"type": "box"}},
                        "sampler": {"type": "independent", "sample_count": 1}},
-            "sun": {"type": "directional", "direction": [-x for x in towards_sun],
-                    "irradiance": {"type": "rgb", "value": warm.tolist()}},
-            "sky": {"type": "envmap", "bitmap": mi.Bitmap(latlong(s.sky_intensity))},
-            "ground": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2000.0),
-                       "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(s.ground_color)}}},
+            "sky": self._sunsky(2.0 ** self.exposure),
+            "ground": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(GROUND_HALF_SIZE),
+                       "bsdf": self._ground_bsdf(ground)},
             "leaves": self.leaf_mesh, "bark": self.bark_mesh,
         }
 

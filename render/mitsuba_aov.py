@@ -1,6 +1,6 @@
 """The AOV integrator: coverage, hit distance, shading normal, diffuse albedo, the forest's
 mesh attributes ``vertex_tree``, ``vertex_wind`` and ``vertex_part`` (1 on leaves: the
-Cryptomatte material), and for motion vectors the hit point with
+Cryptomatte material), the sky behind the pixel (``sky``), and for motion vectors the hit point with
 where the same surface point is in the next and the previous frame (the meshes' ``vertex_next``
 and ``vertex_prev``: same topology every frame, so the hit's barycentrics carry over; anything
 without them, the ground, stands still), from the first hit. Mitsuba 3.9.1's own
@@ -20,7 +20,9 @@ if VARIANT is None:
     raise ImportError("choose a Mitsuba variant (mi.set_variant) before importing clsway.render.mitsuba_aov")
 
 AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree",
-                "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z", "part"]
+                "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z", "part",
+                "sky.r", "sky.g", "sky.b"]
+SKY_HORIZON_Y = 0.01  # the sky layer below the horizon: the sky just above it, in the same azimuth
 
 
 class ClswayAov(mi.SamplingIntegrator):
@@ -45,9 +47,22 @@ class ClswayAov(mi.SamplingIntegrator):
         moving = hit & si.shape.has_attribute("vertex_next")
         nxt = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_next", si, moving)), p)
         prev = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_prev", si, moving)), p)
+        sky = self._sky(scene, ray, active)
         aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
-                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z, part]
+                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z, part, sky[0], sky[1], sky[2]]
         return mi.Spectrum(0.0), hit, aovs
+
+    @staticmethod
+    def _sky(scene, ray, active):
+        """The environment seen along the ray whatever is in front of it (a background plate);
+        below the horizon, the horizon's sky, the colour distance fades the ground to."""
+        env = scene.environment()
+        if env is None:
+            return mi.Color3f(0.0)
+        d = dr.normalize(mi.Vector3f(ray.d.x, dr.maximum(ray.d.y, SKY_HORIZON_Y), ray.d.z))
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.wi = -d
+        return mi.Color3f(env.eval(si, active))
 
     def aov_names(self):
         return AOV_CHANNELS

@@ -17,11 +17,23 @@ from ..atomic import atomic_output, atomic_write_bytes
 from ..errors import ExrError, InputError, OutputError
 from .camera import project
 from .exr import existing_frames, frame_path, read_exr
-from .sky import radiance as sky_radiance
-from .sky import view_up
 
 STAGE_COLOURS = np.array([[0.2, 0.55, 1.0], [1.0, 0.6, 0.1], [0.3, 0.9, 0.3], [0.95, 0.2, 0.2]])
 PATH_COLOUR = np.array([0.2, 1.0, 1.0])
+
+
+def with_haze(rgba: np.ndarray, depth: np.ndarray, sky: np.ndarray, distance: float) -> np.ndarray:
+    """Aerial perspective from the EXR's own layers (the comp recipe in docs/method.md): what is
+    seen at depth Z keeps exp(-Z / distance) of its light and takes the rest from the sky layer
+    (the horizon's sky below the horizon); pixels only partly covered fade by their alpha."""
+    if distance <= 0:
+        return rgba
+    keep = np.exp(-np.asarray(depth, np.float64) / distance)[..., None]
+    out = rgba.astype(np.float64).copy()
+    out[..., :3] = out[..., :3] * keep + sky * (1.0 - keep) * out[..., 3:4]
+    return out
+
+
 def tonemap(rgba: np.ndarray, exposure: float = 0.0, sky=None) -> np.ndarray:
     """Linear RGBA -> sRGB float (H, W, 3) in [0, 1]; ``sky`` (H, W, 3) linear radiance is
     composited behind alpha."""
@@ -80,18 +92,19 @@ def write_png(path, image: np.ndarray) -> None:
 
 
 def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None, wind_stage=None,
-                  sky_intensity: float = 0.5) -> np.ndarray:
-    """sRGB float image (H, W, 3) of one rendered EXR over the renderer's sky, with the wind drawn
-    over it on request."""
+                  haze_distance: float = 0.0) -> np.ndarray:
+    """sRGB float image (H, W, 3) of one rendered EXR over its sky layer (when it has one), faded
+    by distance (``haze_distance`` > 0 and a Z layer), with the wind drawn over it on request."""
     channels, header = read_exr(exr_path)
     try:
         rgba = np.stack([channels[c] for c in "RGBA"], -1).astype(np.float32)
     except KeyError:
         raise ExrError(f"{exr_path}: no R, G, B, A channels: not a clsway render") from None
     sky = None
-    if header.get("worldToNDC") is not None:
-        h, w = rgba.shape[:2]
-        sky = sky_radiance(view_up(header["worldToNDC"], w, h), sky_intensity)
+    if all(f"sky.{c}" in channels for c in "RGB"):
+        sky = np.stack([channels[f"sky.{c}"] for c in "RGB"], -1).astype(np.float64)
+        if "Z" in channels:
+            rgba = with_haze(rgba, channels["Z"], sky, haze_distance)
     image = tonemap(rgba, exposure, sky)
     if paths or wind_positions is not None:
         m = header.get("worldToNDC")
@@ -157,7 +170,7 @@ def preview_sequence(scene, exr_pattern: str, cache=None, frames=None, png_patte
             image = preview_frame(frame_path(exr_pattern, f), exposure, paths,
                                   frame.wind_positions if frame is not None else None,
                                   frame.wind_stage if frame is not None else None,
-                                  sky_intensity=scene.render.sky_intensity)
+                                  haze_distance=scene.render.haze_distance)
             if png_pattern:
                 write_png(frame_path(png_pattern, f), image)
             yield image

@@ -83,7 +83,26 @@ def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: Came
     if "wind" in aovs:
         mean = aov["wind"] / safe
         out["wind.matte"] = (cov * (1.0 - np.exp(-mean / WIND_MATTE_SCALE))).astype(f16)
+    if "sky" in aovs:
+        for c, k in zip("RGB", "rgb"):
+            out[f"sky.{c}"] = aov[f"sky.{k}"].astype(f16)
     return out
+
+
+def forest_look(scene: Scene, topology, foliage: Foliage):
+    """(rendered leaf vertex colours, ground textures or None for a flat ground) for the renderer."""
+    from .look import ground_textures, leaf_colours
+    spec = scene.render
+    # templates in build_templates' order, as forest.template_species lists them
+    presets = [t.preset if not t.obj else "" for t in scene.trees for _ in range(t.variants if not t.obj else 1)]
+    base = np.array([spec.conifer_color if p == "conifer" else spec.leaf_color for p in presets], np.float64)
+    by_tree = base[topology.tree_template.astype(np.int64)]
+    leaf_tree = np.zeros(foliage.leaf_count, np.int64)
+    leaf_tree[foliage.leaf] = topology.leaf_vertex_tree
+    colour = leaf_colours(by_tree, leaf_tree, foliage.leaf_count, foliage.copies, spec.leaf_color_variation,
+                          scene.scene.seed)[foliage.rendered_leaf()]
+    ground = ground_textures(spec.ground_color, spec.ground_variation, scene.scene.seed) if spec.ground_variation > 0 else None
+    return colour, ground
 
 
 def motion_vectors(first: dict, pose: CameraPose, pose_next: CameraPose, pose_prev: CameraPose, width: int,
@@ -183,6 +202,7 @@ class _Job:
 
 
 def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software: str, variant: str) -> dict:
+    from .mitsuba_adapter import REC709_CHROMATICITIES
     """Render and write one frame; returns its timings."""
     scene, spec = job.scene, job.scene.render
     t0 = time.perf_counter()
@@ -212,6 +232,8 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         "software": software, "clsway/frame": int(index), "clsway/spp": int(job.spp), "clsway/seed": int(seed),
         "clsway/scene": scene.scene.name, "clsway/scene_hash": scene.hash(), "clsway/render_hash": scene.hash(render=True),
         "clsway/fps": float(scene.time.fps), "clsway/fov": float(pose.fov), "clsway/variant": variant,
+        "chromaticities": REC709_CHROMATICITIES,  # scene-linear Rec.709 primaries, D65 white
+        "clsway/exposure": float(forest.exposure), "clsway/exposure_metered": int(forest.exposure_metered),
         "worldToCamera": pose.world_to_camera().astype(np.float32),
         "worldToNDC": pose.world_to_ndc(job.width, job.height).astype(np.float32),
     }
@@ -272,7 +294,9 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     started = time.perf_counter()
     topology = cache.topology
     foliage = Foliage(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed)
-    forest = adapter.MitsubaForest(topology, spec, job.width, job.height, stats.variant, foliage)
+    leaf_colour, ground = forest_look(scene, topology, foliage)
+    forest = adapter.MitsubaForest(topology, spec, job.width, job.height, stats.variant, foliage, leaf_colour, ground)
+    log(f"render: exposure {forest.exposure:+.2f} EV ({'metered: 18% grey ground at 0.18' if forest.exposure_metered else 'render.exposure'})")
     stats.triangles = forest.triangles
     stats.build_seconds = round(time.perf_counter() - started, 3)
     # the automatic camera only reads the forest's extent: its two corners stand for every vertex

@@ -28,6 +28,8 @@ def _attribute(kind: str, data: bytes):
         return struct.unpack("<4i", data)
     if kind == "m44f":
         return np.frombuffer(data, "<f4").reshape(4, 4)
+    if kind == "chromaticities":
+        return ("chromaticities", struct.unpack("<8f", data))
     if kind == "chlist":
         out, i = [], 0
         while data[i] != 0:

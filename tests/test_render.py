@@ -20,7 +20,7 @@ W, H = 64, 36
 CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B", "tree.id", "wind.matte",
                    "forward.u", "forward.v", "backward.u", "backward.v",
                    *(f"{layer}{k:02d}.{c}" for layer in ("CryptoObject", "CryptoMaterial", "CryptoAsset")
-                     for k in range(3) for c in "RGBA")])
+                     for k in range(3) for c in "RGBA"), "sky.R", "sky.G", "sky.B"])
 
 
 def tiny_scene():
@@ -28,7 +28,7 @@ def tiny_scene():
                     stages=[WindStageSpec(births=60, cone=4.0, lifetime=4.0)])
     return clsway.Scene(scene=clsway.SceneInfo(name="tiny", seed=3), time=clsway.TimeSpec(preroll=0.05, settle=0.0, wind_in=0.0, frames="1-2"),
                         trees=[clsway.TreeSpec(preset="conifer")], wind=[wind],
-                        render=RenderSpec(resolution=(W, H), spp=2, aov_spp=2, leaf_copies=2)).validate()
+                        render=RenderSpec(resolution=(W, H), spp=2, aov_spp=2, leaf_copies=2, ground_variation=0.0)).validate()
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +57,9 @@ def test_exrs_open_in_an_independent_reader(rendered):
         assert header["clsway/scene_hash"] == scene.hash() == cache.scene_hash
         assert header["software"].startswith(f"clsway {clsway.__version__} (Mitsuba 3.9.1")
         assert header["worldToCamera"].shape == (4, 4) and header["worldToNDC"].shape == (4, 4)
+        kind, xy = header["chromaticities"]  # scene-linear Rec.709, D65
+        assert kind == "chromaticities" and np.allclose(xy, [0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290])
+        assert header["clsway/exposure_metered"] == 1 and -10 < header["clsway/exposure"] < 20
         a = channels["A"].astype(float)
         assert 0 <= a.min() and a.max() <= 1 and a.max() == 1.0  # the tree and ground cover some pixels
         ids = channels["tree.id"]

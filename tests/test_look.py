@@ -1,0 +1,132 @@
+"""The render's look: the procedural ground and the leaves' colours (NumPy, no renderer), and
+the physical sun and sky through Mitsuba: the metered exposure puts the ground at mid-grey with
+the sun high and low, the exposure key scales by 2^EV, the sky layer is the sky."""
+import math
+
+import numpy as np
+import pytest
+
+import clsway
+from clsway.render import render_sequence
+from clsway.render.look import DRY_SHARE, ground_textures, leaf_colours, periodic_noise
+from clsway.scene import CameraKey, CameraSpec
+
+import exr_reader
+
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def test_periodic_noise_tiles_without_a_seam_and_has_its_slope():
+    n = periodic_noise(256, 2.0, seed=5)
+    assert abs(n.mean()) < 1e-9 and n.std() == pytest.approx(1.0)
+    # across the tile's edge the field steps like anywhere inside it (no seam)
+    inside = np.abs(np.diff(n, axis=1)).mean()
+    seam = np.abs(n[:, 0] - n[:, -1]).mean()
+    assert 0.7 * inside < seam < 1.3 * inside
+    # radially averaged power falls as f^-2 (fit over the middle of the band)
+    p = np.abs(np.fft.rfft2(n)) ** 2
+    f = np.sqrt(np.fft.fftfreq(256)[:, None] ** 2 + np.fft.rfftfreq(256)[None, :] ** 2)
+    band = (f > 0.02) & (f < 0.2)
+    slope = np.polyfit(np.log(f[band]), np.log(p[band]), 1)[0]
+    assert slope == pytest.approx(-2.0, abs=0.15)
+    # a band-limited tile has nothing at the tile's own scale
+    cut = periodic_noise(256, 2.0, seed=5, largest=32)
+    q = np.abs(np.fft.rfft2(cut)) ** 2
+    assert q[(f > 0) & (f < 1 / 32 - 1e-9)].max() < 1e-20 * q.max()
+
+
+def test_the_ground_keeps_its_colour_and_its_share_of_dry_patches():
+    colour = np.array([0.17, 0.20, 0.09])
+    g = ground_textures(colour, 1.0, seed=7, size=256, mask_size=256)
+    grass = g.grass_albedo.reshape(-1, 3)
+    np.testing.assert_allclose(grass.mean(0), colour, rtol=0.12)       # the key is the grass's mean
+    assert 0.15 < grass[:, 1].std() / grass[:, 1].mean() < 0.5         # clumps show
+    assert abs((g.dry_mask > 0.5).mean() - DRY_SHARE) < 0.05
+    assert g.soil_albedo[..., 0].mean() > g.soil_albedo[..., 1].mean()  # dry reads warmer than grass
+    flat = ground_textures(colour, 0.0, seed=7, size=64, mask_size=64)
+    np.testing.assert_allclose(flat.grass_albedo, np.broadcast_to(colour, flat.grass_albedo.shape), atol=1e-7)
+    assert flat.dry_mask.max() == 0
+    again = ground_textures(colour, 1.0, seed=7, size=256, mask_size=256)
+    assert np.array_equal(again.grass_albedo, g.grass_albedo)          # every process draws the same ground
+    assert not np.array_equal(ground_textures(colour, 1.0, seed=8, size=256, mask_size=256).grass_albedo, g.grass_albedo)
+
+
+def test_leaf_colours_vary_more_between_trees_than_within_a_crown():
+    base = np.tile([0.16, 0.30, 0.07], (40, 1))
+    leaf_tree = np.repeat(np.arange(40), 200)
+    c = leaf_colours(base, leaf_tree, len(leaf_tree), copies=2, variation=0.15, seed=1)
+    assert c.shape == (2 * len(leaf_tree), 3)
+    g = np.log(c[:, 1]).reshape(2, 40, 200)
+    between = g.mean(axis=(0, 2)).std()
+    within = g.std(axis=(0, 2)).mean()
+    assert 0.08 < between < 0.2 and 0.04 < within < 0.12 and between > 1.4 * within
+    assert np.abs(np.log(c[:, 1]).mean() - np.log(0.30)) < 0.05           # centred on the key
+    np.testing.assert_array_equal(leaf_colours(base, leaf_tree, len(leaf_tree), 2, 0.0, 1),
+                                  np.tile(base[leaf_tree], (2, 1)).astype(np.float32))
+
+
+@pytest.fixture(scope="module")
+def ground_scene(tmp_path_factory):
+    """The render tests' tiny scene seen from above the ground, and its cache."""
+    from test_render import tiny_scene
+    folder = tmp_path_factory.mktemp("look")
+    scene = tiny_scene()
+    scene.time.frames = "1"
+    cache = clsway.simulate(scene, folder / "cache", progress=False)
+    scene.camera = CameraSpec(keys=[CameraKey(frame=1, position=(0.0, 6.0, 14.0), target=(0.0, 0.0, 2.0), fov=50.0)])
+    return scene, cache, folder
+
+
+def _render(scene, cache, folder, name, **render):
+    for k, v in render.items():
+        setattr(scene.render, k, v)
+    out = str(folder / name / "f.####.exr")
+    render_sequence(scene, cache, out, frames=[1], spp=16, aovs=["Z", "tree", "sky"], progress=False, log=lambda _: None)
+    return exr_reader.read(folder / name / "f.0001.exr")
+
+
+def test_the_metered_ground_reads_mid_grey_with_the_sun_high_and_low(ground_scene):
+    scene, cache, folder = ground_scene
+    albedo = float(np.dot(scene.render.ground_color, LUMA))
+    metered = {}
+    for elevation in (60.0, 10.0):
+        header, ch = _render(scene, cache, folder, f"sun{elevation:g}", sun_elevation=elevation, sun_azimuth=0.0,
+                             exposure=None)
+        ground = (ch["tree.id"] == 0) & (ch["A"].astype(float) > 0.999) & (ch["Z"] < 100)
+        y = np.stack([ch[c].astype(float) for c in "RGB"], -1)[ground] @ LUMA
+        assert ground.sum() > 500
+        # sunlit ground (the tree's shadow is a few pixels): an 18% card would read 0.18, so the
+        # ground reads its own albedo; the issue asks +-1 stop, metering holds it within 10%
+        lit = np.median(y)
+        assert albedo / 2 < lit < albedo * 2 and lit == pytest.approx(albedo, rel=0.1), (elevation, lit, albedo)
+        metered[elevation] = header["clsway/exposure"]
+        assert header["clsway/exposure_metered"] == 1
+    # physically the low sun lights the ground 2-3 stops less (sin 10 / sin 60 and a longer air path)
+    assert 1.5 < metered[10.0] - metered[60.0] < 3.5, metered
+    # render.exposure fixes the scale: one stop more doubles every pixel
+    h1, a = _render(scene, cache, folder, "ev_a", sun_elevation=60.0, exposure=metered[60.0])
+    h2, b = _render(scene, cache, folder, "ev_b", sun_elevation=60.0, exposure=metered[60.0] + 1.0)
+    assert h1["clsway/exposure_metered"] == 0 and h2["clsway/exposure"] == pytest.approx(metered[60.0] + 1.0)
+    for c in ("R", "G", "sky.B"):
+        x, z = a[c].astype(float), b[c].astype(float)
+        assert np.median(z[x > 0.01] / x[x > 0.01]) == pytest.approx(2.0, rel=0.01)
+
+
+def test_the_sky_layer_is_the_sky_and_is_blue_overhead(ground_scene):
+    scene, cache, folder = ground_scene
+    scene.camera = CameraSpec(keys=[CameraKey(frame=1, position=(0.0, 2.0, 14.0), target=(0.0, 12.0, 0.0), fov=60.0)])
+    header, ch = _render(scene, cache, folder, "sky", sun_elevation=40.0, sun_azimuth=180.0, exposure=None)
+    sky = np.stack([ch[f"sky.{c}"].astype(float) for c in "RGB"], -1)
+    top, low = sky[0].mean(0), sky[-1].mean(0)
+    assert top[2] > top[0] * 1.3  # blue overhead
+    assert low[2] / low[0] < top[2] / top[0]  # paler towards the horizon
+    # where only sky is seen, the beauty (emitters hidden) is empty and the sky layer carries it
+    open_sky = ch["A"].astype(float) == 0
+    assert open_sky.sum() > 100 and np.all(sky[open_sky].sum(-1) > 0)
+
+
+def test_old_light_keys_say_what_replaced_them(tmp_path):
+    path = tmp_path / "old.toml"
+    path.write_text("[render]\nsun_intensity = 3.0\n")
+    with pytest.raises(clsway.SceneError, match=r"old.toml: render.sun_intensity: replaced by render.sun_scale"):
+        clsway.load_scene(path)
