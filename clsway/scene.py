@@ -233,7 +233,7 @@ def _resolution(v):
     return None if all(8 <= x <= 16384 for x in v) else f"must be [width, height], each in [8, 16384], got {_show(v)}"
 
 
-AOVS = ("Z", "N", "albedo", "tree", "wind", "vectors", "crypto", "sky")
+AOVS = ("Z", "N", "albedo", "tree", "wind", "vectors", "crypto", "sky", "shadow")
 
 
 def check_aovs(v):
@@ -246,7 +246,9 @@ class RenderSpec:
     resolution: tuple[int, int] = key([960, 540], "pixels", "Image `[width, height]` (`clsway render --resolution` overrides).", _resolution)
     spp: int = key(32, "samples", "Samples per pixel of the beauty pass (`--spp` overrides).", at_least(1))
     max_depth: int = key(6, "bounces", "Longest light path of the path tracer.", at_least(1))
-    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15), `vectors` (motion vectors `forward.u/v`, `backward.u/v`: pixels to the same surface point at frame f+1 / f-1, +u right, +v up; zeros where that frame is not in the cache), `crypto` (Cryptomatte 1.2: `CryptoObject` per tree, `CryptoMaterial` bark/leaf, `CryptoAsset` per species; 6 ranks, coverage from 16 ID samples a pixel), `sky` (`sky.R/G/B`: the sun and sky behind everything, exposed as the beauty, below the horizon the horizon's sky: the background plate, and the colour distance fades to).", check_aovs)
+    aovs: tuple[str, ...] = key(list(AOVS), "", "Extra EXR layers: `Z` (camera depth, m), `N` (world normal), `albedo`, `tree` (ID matte: tree index + 1), `wind` (matte of large sway, 0-1, paper Fig. 15), `vectors` (motion vectors `forward.u/v`, `backward.u/v`: pixels to the same surface point at frame f+1 / f-1, +u right, +v up; zeros where that frame is not in the cache), `crypto` (Cryptomatte 1.2: `CryptoObject` per tree, `CryptoMaterial` bark/leaf, `CryptoAsset` per species; 6 ranks, coverage from 16 ID samples a pixel), `sky` (`sky.R/G/B`: the sun and sky behind everything, exposed as the beauty, below the horizon the horizon's sky: the background plate, and the colour distance fades to), `shadow` (`ground.matte`: share of the pixel where the ground is seen, the holdout of a plate; `ground.shadow`: share where it is seen and the forest hides the sun from it).", check_aovs)
+    light_groups: bool = key(False, "", "Render the beauty as two light groups, `sun.R/G/B` and `skylight.R/G/B` (the sun's and the sky's light, each with its bounces), whose sum is `R G B`; costs a second beauty render.")
+    denoise: bool = key(False, "", "Also write `denoised.R/G/B`: the beauty through Intel Open Image Denoise (CPU), guided by the albedo and normal passes (needs `pip install 'clsway[denoise]'`; previews show it).")
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
     leaf_copies: int = key(4, "", "Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)

@@ -115,7 +115,8 @@ class MitsubaForest:
         self.scene = mi.load_dict(self._scene_dict(ground))
         self.params = mi.traverse(self.scene)
         self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
-        self.aov = mi.load_dict({"type": "clsway_aov"})
+        sun = self.towards_sun()
+        self.aov = mi.load_dict({"type": "clsway_aov", "sun_x": sun[0], "sun_y": sun[1], "sun_z": sun[2]})
         self.ids = mi.load_dict({"type": "clsway_ids"})
         self._id_sensors = {}
         self.triangles = len(topology.branch_triangles) + len(leaf_triangles)
@@ -157,10 +158,13 @@ class MitsubaForest:
         return self.mi.load_dict({"type": "twosided", "material": {
             "type": "diffuse", "reflectance": {"type": "rgb", "value": list(self.spec.bark_color)}}})
 
+    def towards_sun(self) -> list[float]:
+        el, az = math.radians(self.spec.sun_elevation), math.radians(self.spec.sun_azimuth)
+        return [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
+
     def _sunsky(self, scale: float) -> dict:
         s = self.spec
-        el, az = math.radians(s.sun_elevation), math.radians(s.sun_azimuth)
-        towards_sun = [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
+        towards_sun = self.towards_sun()
         albedo = float(np.clip(np.mean(s.ground_color), 0.0, 1.0))
         # sunsky's sky is Z-up: its to_world turns it Y-up; sun_direction is in world space
         return {"type": "sunsky", "sun_direction": towards_sun, "turbidity": float(s.turbidity),
@@ -244,8 +248,17 @@ class MitsubaForest:
         self.dr.eval()
         self.dr.sync_thread()
 
-    def beauty(self, spp: int, seed: int) -> np.ndarray:
-        """(H, W, 4) float32 linear RGBA (alpha: 0 where only sky is seen)."""
+    def beauty(self, spp: int, seed: int, light: str = "all") -> np.ndarray:
+        """(H, W, 4) float32 linear RGBA (alpha: 0 where only sky is seen), lit by ``light``:
+        ``all``, or the light group ``sun`` or ``sky`` alone (the emitter's other half at 0;
+        the two groups add up to ``all``)."""
+        p = self.params
+        scale = 2.0 ** self.exposure
+        sun, sky = {"all": (1, 1), "sun": (1, 0), "sky": (0, 1)}[light]
+        if (p["sky.sun_scale"], p["sky.sky_scale"]) != (sun * self.spec.sun_scale * scale, sky * self.spec.sky_scale * scale):
+            p["sky.sun_scale"] = float(sun * self.spec.sun_scale * scale)
+            p["sky.sky_scale"] = float(sky * self.spec.sky_scale * scale)
+            p.update()
         img = self.mi.render(self.scene, integrator=self.path, spp=int(spp), seed=int(seed))
         return np.array(img, dtype=np.float32).reshape(self.height, self.width, -1)[..., :4]
 

@@ -1,6 +1,7 @@
 """The AOV integrator: coverage, hit distance, shading normal, diffuse albedo, the forest's
 mesh attributes ``vertex_tree``, ``vertex_wind`` and ``vertex_part`` (1 on leaves: the
-Cryptomatte material), the sky behind the pixel (``sky``), and for motion vectors the hit point with
+Cryptomatte material), the sky behind the pixel (``sky``), whether the ground is seen and
+whether the forest hides the sun from it (``ground``, ``shadow``), and for motion vectors the hit point with
 where the same surface point is in the next and the previous frame (the meshes' ``vertex_next``
 and ``vertex_prev``: same topology every frame, so the hit's barycentrics carry over; anything
 without them, the ground, stands still), from the first hit. Mitsuba 3.9.1's own
@@ -21,7 +22,7 @@ if VARIANT is None:
 
 AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree",
                 "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z", "part",
-                "sky.r", "sky.g", "sky.b"]
+                "sky.r", "sky.g", "sky.b", "ground", "shadow"]
 SKY_HORIZON_Y = 0.01  # the sky layer below the horizon: the sky just above it, in the same azimuth
 
 
@@ -30,6 +31,8 @@ class ClswayAov(mi.SamplingIntegrator):
 
     def __init__(self, props):
         super().__init__(props)
+        # towards the sun's centre: the ground's shadow pass tests the forest against it
+        self.sun = mi.ScalarVector3f(props.get("sun_x", 0.0), props.get("sun_y", 1.0), props.get("sun_z", 0.0))
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         si = scene.ray_intersect(ray, active)
@@ -48,8 +51,11 @@ class ClswayAov(mi.SamplingIntegrator):
         nxt = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_next", si, moving)), p)
         prev = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_prev", si, moving)), p)
         sky = self._sky(scene, ray, active)
+        ground = hit & ~si.shape.has_attribute("vertex_tree")  # the only other shape is the ground
+        blocked = scene.ray_test(si.spawn_ray(mi.Vector3f(self.sun)), ground)
         aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
-                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z, part, sky[0], sky[1], sky[2]]
+                wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z, part, sky[0], sky[1], sky[2],
+                dr.select(ground, 1.0, 0.0), dr.select(ground & blocked, 1.0, 0.0)]
         return mi.Spectrum(0.0), hit, aovs
 
     @staticmethod

@@ -93,13 +93,16 @@ def write_png(path, image: np.ndarray) -> None:
 
 def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None, wind_stage=None,
                   haze_distance: float = 0.0) -> np.ndarray:
-    """sRGB float image (H, W, 3) of one rendered EXR over its sky layer (when it has one), faded
+    """sRGB float image (H, W, 3) of one rendered EXR (its denoised layer when it has one) over
+    its sky layer (when it has one), faded
     by distance (``haze_distance`` > 0 and a Z layer), with the wind drawn over it on request."""
     channels, header = read_exr(exr_path)
     try:
         rgba = np.stack([channels[c] for c in "RGBA"], -1).astype(np.float32)
     except KeyError:
         raise ExrError(f"{exr_path}: no R, G, B, A channels: not a clsway render") from None
+    if all(f"denoised.{c}" in channels for c in "RGB"):
+        rgba[..., :3] = np.stack([channels[f"denoised.{c}"] for c in "RGB"], -1)
     sky = None
     if all(f"sky.{c}" in channels for c in "RGB"):
         sky = np.stack([channels[f"sky.{c}"] for c in "RGB"], -1).astype(np.float64)

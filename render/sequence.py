@@ -86,6 +86,9 @@ def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: Came
     if "sky" in aovs:
         for c, k in zip("RGB", "rgb"):
             out[f"sky.{c}"] = aov[f"sky.{k}"].astype(f16)
+    if "shadow" in aovs:
+        out["ground.matte"] = aov["ground"].astype(f16)
+        out["ground.shadow"] = aov["shadow"].astype(f16)
     return out
 
 
@@ -220,7 +223,14 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     forest.set_frame(frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
     t1 = time.perf_counter()
     seed = frame_seed(scene.scene.seed, index)
-    beauty = forest.beauty(job.spp, seed)
+    groups = {}
+    if spec.light_groups:
+        # one seed for both: the same camera samples, so both alphas are the beauty's
+        groups = {"sun": forest.beauty(job.spp, seed, "sun"), "skylight": forest.beauty(job.spp, seed, "sky")}
+        beauty = groups["sun"].copy()
+        beauty[..., :3] += groups["skylight"][..., :3]
+    else:
+        beauty = forest.beauty(job.spp, seed)
     t2 = time.perf_counter()
     aov = forest.aovs(spec.aov_spp, seed + 1) if job.aovs else None
     first = forest.aovs(1, seed + 2) if {"tree", "vectors"} & set(job.aovs) else None
@@ -228,6 +238,14 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
     t3 = time.perf_counter()
     channels = compose_channels(beauty, aov, tree, pose, job.aovs, job.half) if aov is not None else \
         compose_channels(beauty, {"coverage": beauty[..., 3]}, None, pose, [], job.half)
+    for name, rgba in groups.items():
+        for k, c in enumerate("RGB"):
+            channels[f"{name}.{c}"] = rgba[..., k].astype(np.float16 if job.half else np.float32)
+    if spec.denoise:
+        from .denoise import denoise
+        clean = denoise(beauty[..., :3], aov)
+        for k, c in enumerate("RGB"):
+            channels[f"denoised.{c}"] = clean[..., k].astype(np.float16 if job.half else np.float32)
     attributes = {
         "software": software, "clsway/frame": int(index), "clsway/spp": int(job.spp), "clsway/seed": int(seed),
         "clsway/scene": scene.scene.name, "clsway/scene_hash": scene.hash(), "clsway/render_hash": scene.hash(render=True),
@@ -282,6 +300,11 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
                          "choose zip, zips, piz, zstd or none, or drop crypto from --aovs")
     if "crypto" in job.aovs:
         job.crypto_names = cryptomatte_names(scene, cache.topology)
+    if spec.denoise:
+        if not {"albedo", "N"} <= set(job.aovs):
+            raise SceneError("render.denoise: needs the albedo and N passes in --aovs (the denoiser is guided by them)")
+        from .denoise import check_available
+        check_available()
     todo = [f for f in frame_list if not (skip_existing and is_complete(frame_path(output, f)))]
     stats = RenderStats()
     if skip_existing and len(todo) < len(frame_list):

@@ -130,3 +130,50 @@ def test_old_light_keys_say_what_replaced_them(tmp_path):
     path.write_text("[render]\nsun_intensity = 3.0\n")
     with pytest.raises(clsway.SceneError, match=r"old.toml: render.sun_intensity: replaced by render.sun_scale"):
         clsway.load_scene(path)
+
+
+def test_light_groups_add_up_and_the_shadow_pass_is_where_the_sun_is_blocked(ground_scene):
+    scene, cache, folder = ground_scene
+    scene.camera = CameraSpec(keys=[CameraKey(frame=1, position=(0.0, 6.0, 14.0), target=(0.0, 0.0, 2.0), fov=50.0)])
+    out = str(folder / "groups" / "f.####.exr")
+    # the sun behind the tree: its shadow falls towards the camera, across the view
+    for k, v in dict(sun_elevation=40.0, sun_azimuth=180.0, exposure=None, light_groups=True, aov_spp=16).items():
+        setattr(scene.render, k, v)
+    render_sequence(scene, cache, out, frames=[1], spp=16, aovs=["shadow", "tree"], half=False, progress=False,
+                    log=lambda _: None)
+    scene.render.light_groups, scene.render.aov_spp = False, 2
+    _, ch = exr_reader.read(folder / "groups" / "f.0001.exr")
+    for c in "RGB":  # the beauty is the two groups' sum
+        np.testing.assert_allclose(ch[c], ch[f"sun.{c}"] + ch[f"skylight.{c}"], rtol=1e-6, atol=1e-7)
+    ground, shadow = ch["ground.matte"], ch["ground.shadow"]
+    assert np.all(shadow <= ground + 1e-6) and ground.max() == 1.0
+    lit, dark = (ground == 1) & (shadow == 0), (ground == 1) & (shadow == 1)
+    assert lit.sum() > 200 and dark.sum() > 20, (lit.sum(), dark.sum())
+    sun = np.stack([ch[f"sun.{c}"] for c in "RGB"], -1) @ LUMA
+    sky = np.stack([ch[f"skylight.{c}"] for c in "RGB"], -1) @ LUMA
+    # in the forest's shadow the sun's group keeps only what the sparse crown lets through and
+    # its bounces, and falls with the shadow's share of the pixel; the sky's barely changes
+    seen = ground == 1
+    assert np.median(sun[dark]) < 0.35 * np.median(sun[lit])
+    assert np.corrcoef(shadow[seen], sun[seen])[0, 1] < -0.6
+    assert np.median(sky[dark]) > 0.5 * np.median(sky[lit])
+    assert np.mean(ch["tree.id"][seen] != 0) < 0.01  # (the ID pass is one other sample: a twig now and then)
+
+
+def test_denoise_brings_a_few_samples_near_many(ground_scene):
+    pytest.importorskip("pyoidn")  # the test extra installs it; a user without the denoise extra gets the error below
+    scene, cache, folder = ground_scene
+    scene.camera = CameraSpec(keys=[CameraKey(frame=1, position=(0.0, 6.0, 14.0), target=(0.0, 3.0, 0.0), fov=50.0)])
+    scene.render.sun_elevation, scene.render.exposure = 40.0, None
+    args = dict(frames=[1], resolution=(128, 72), aovs=["albedo", "N"], half=False, progress=False, log=lambda _: None)
+    scene.render.denoise = True
+    render_sequence(scene, cache, str(folder / "dn" / "f.####.exr"), spp=4, **args)
+    scene.render.denoise = False
+    render_sequence(scene, cache, str(folder / "ref" / "f.####.exr"), spp=256, **args)
+    _, noisy = exr_reader.read(folder / "dn" / "f.0001.exr")
+    _, ref = exr_reader.read(folder / "ref" / "f.0001.exr")
+    rgb = lambda ch, prefix="": np.stack([ch[f"{prefix}{c}"] for c in "RGB"], -1).astype(float)
+    err_raw = np.sqrt(np.mean((rgb(noisy) - rgb(ref)) ** 2))
+    err_dn = np.sqrt(np.mean((rgb(noisy, "denoised.") - rgb(ref)) ** 2))
+    assert err_dn < 0.6 * err_raw, (err_dn, err_raw)
+    assert abs(rgb(noisy, "denoised.").mean() - rgb(ref).mean()) < 0.05 * rgb(ref).mean()  # no shift in level

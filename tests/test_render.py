@@ -20,7 +20,7 @@ W, H = 64, 36
 CHANNELS = sorted(["R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B", "tree.id", "wind.matte",
                    "forward.u", "forward.v", "backward.u", "backward.v",
                    *(f"{layer}{k:02d}.{c}" for layer in ("CryptoObject", "CryptoMaterial", "CryptoAsset")
-                     for k in range(3) for c in "RGBA"), "sky.R", "sky.G", "sky.B"])
+                     for k in range(3) for c in "RGBA"), "sky.R", "sky.G", "sky.B", "ground.matte", "ground.shadow"])
 
 
 def tiny_scene():
