@@ -54,24 +54,34 @@ def project(points: np.ndarray, world_to_ndc: np.ndarray, width: int, height: in
     return np.column_stack([(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]), front
 
 
+FRAME_FILL = 0.96  # share of the frame the forest's box fills on its binding axis
+
+
 def auto_pose(points: np.ndarray, fov: float, azimuth: float, elevation: float, aspect: float) -> CameraPose:
-    """Look at the forest from ``azimuth`` and ``elevation`` (deg), from as close as keeps its
-    whole width in the horizontal field of view and its height in the vertical one."""
+    """Look at the forest from ``azimuth`` and ``elevation`` (deg), from where its bounding box
+    fills the frame: the frustum's left and right planes (or top and bottom, whichever needs
+    the camera further back) touch the box, and the box is centred on the other axis (to about
+    1% of the frame: the centring is linear in the planes, not in the projection)."""
     lo, hi = points.min(0), points.max(0)
-    centre = (lo + hi) / 2
-    centre[1] = lo[1] + 0.45 * (hi[1] - lo[1])
     az, el = math.radians(azimuth), math.radians(elevation)
     view = np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])  # towards the camera
-    right = np.cross([0.0, 1.0, 0.0], view)
+    forward = -view
+    right = np.cross(forward, [0.0, 1.0, 0.0])
     right /= np.linalg.norm(right)
-    corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T - centre
-    half_width = float(np.abs(corners @ right).max())
-    half_height = float(np.abs(corners[:, 1]).max())
-    depth = float(np.abs(corners @ view).max())
-    tan_x = math.tan(math.radians(fov) / 2)
-    tan_y = tan_x / aspect
-    distance = max(half_width / tan_x, half_height / tan_y) + 0.35 * depth
-    return CameraPose(centre + distance * view, centre, fov)
+    up = np.cross(right, forward)
+    corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T
+    a, b, z = corners @ right, corners @ up, corners @ forward
+    tan_x = math.tan(math.radians(fov) / 2) * FRAME_FILL
+    tan_y = math.tan(math.radians(fov) / 2) / aspect * FRAME_FILL
+    # a camera at (ca, cb, cz) in these axes sees a corner when |a - ca| <= tan_x (z - cz), and
+    # likewise for b: each pair of planes touching the box fixes its centre and a depth
+    depth = min(((a + tan_x * z).min() - (a - tan_x * z).max()) / (2 * tan_x),
+                ((b + tan_y * z).min() - (b - tan_y * z).max()) / (2 * tan_y))
+    ca = ((a - tan_x * (z - depth)).max() + (a + tan_x * (z - depth)).min()) / 2
+    cb = ((b - tan_y * (z - depth)).max() + (b + tan_y * (z - depth)).min()) / 2
+    position = ca * right + cb * up + depth * forward
+    centre = (lo + hi) / 2
+    return CameraPose(position, position + forward * float(np.linalg.norm(centre - position)), fov)
 
 
 def pose_at(camera, frame: float, points: np.ndarray, aspect: float) -> CameraPose:

@@ -130,21 +130,39 @@ class MitsubaForest:
         return mi.Float(values.astype(np.float32)) if kind == "f" else mi.UInt32(values.astype(np.uint32))
 
     def _mesh(self, name, positions, triangles, bsdf, tree, colour=None):
+        """A mesh built at one triangle and grown to its size through its parameters: Mitsuba
+        3.9.1's ``add_attribute`` copies value by value (0.4 us a value: 145 s for the paper
+        forest's leaf attributes), a parameter update moves whole buffers (0.13 s for 9 M
+        values), and ``parameters_changed`` takes the vertex and face counts from the buffers. The
+        scalar variant's parameters refuse a buffer of another size, so it takes the slow way."""
         mi = self.mi
         props = mi.Properties()
         props["bsdf"] = bsdf
-        mesh = mi.Mesh(name, len(positions), len(triangles), props=props, has_vertex_normals=False)
+        n = len(positions)
+        attributes = {"vertex_tree": (1, tree), "vertex_wind": (1, np.zeros(n, np.float32)),
+                      "vertex_part": (1, np.full(n, 1.0 if name == "leaves" else 0.0, np.float32)),
+                      "vertex_next": (3, positions),   # this surface point next frame
+                      "vertex_prev": (3, positions)}   # and the frame before
+        if colour is not None:
+            attributes["vertex_color"] = (3, colour)
+        if self.scalar:  # its parameters refuse a buffer of another size: the slow way
+            mesh = mi.Mesh(name, n, len(triangles), props=props, has_vertex_normals=False)
+            for key, (dims, values) in attributes.items():
+                mesh.add_attribute(key, dims, self._array(values, "f"))
+            attributes = {}
+        else:
+            mesh = mi.Mesh(name, 3, 1, props=props, has_vertex_normals=False)
+            for key, (dims, _) in attributes.items():
+                mesh.add_attribute(key, dims, self._array(np.zeros(3 * dims, np.float32), "f"))
         p = mi.traverse(mesh)
         p["vertex_positions"] = self._array(positions, "f")
         p["faces"] = self._array(triangles, "u")
-        mesh.add_attribute("vertex_tree", 1, self._array(tree, "f"))
-        mesh.add_attribute("vertex_wind", 1, self._array(np.zeros(len(positions), np.float32), "f"))
-        mesh.add_attribute("vertex_part", 1, self._array(np.full(len(positions), 1.0 if name == "leaves" else 0.0, np.float32), "f"))
-        mesh.add_attribute("vertex_next", 3, self._array(positions, "f"))  # this surface point next frame
-        mesh.add_attribute("vertex_prev", 3, self._array(positions, "f"))  # and the frame before
-        if colour is not None:
-            mesh.add_attribute("vertex_color", 3, self._array(colour, "f"))
+        for key, (_, values) in attributes.items():
+            p[key] = self._array(values, "f")
         p.update()
+        if mesh.vertex_count() != n or mesh.face_count() != len(triangles):
+            raise RenderSetupError(f"Mitsuba {mi.__version__}: a mesh grown through its parameters kept "
+                                   f"{mesh.vertex_count()} vertices and {mesh.face_count()} faces")
         return mesh
 
     def _leaf_bsdf(self, coloured: bool):

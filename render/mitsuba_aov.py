@@ -23,6 +23,27 @@ if VARIANT is None:
 AOV_CHANNELS = ["coverage", "distance", "n.x", "n.y", "n.z", "albedo.r", "albedo.g", "albedo.b", "wind", "tree",
                 "p.x", "p.y", "p.z", "next.x", "next.y", "next.z", "prev.x", "prev.y", "prev.z", "part",
                 "sky.r", "sky.g", "sky.b", "ground", "shadow"]
+SCALAR = VARIANT.startswith("scalar")
+
+
+def _attribute(si, name: str, dims: int, active, default):
+    """A mesh attribute at the hit where ``active``, else ``default``. The JIT variants select
+    lanewise; the scalar variant has one lane and raises on a shape without the attribute, so it
+    asks first."""
+    if SCALAR:
+        if not (active and si.shape is not None and si.shape.has_attribute(name)):
+            return default
+        return si.shape.eval_attribute_1(name, si) if dims == 1 else mi.Point3f(si.shape.eval_attribute_3(name, si))
+    value = si.shape.eval_attribute_1(name, si, active) if dims == 1 else mi.Point3f(si.shape.eval_attribute_3(name, si, active))
+    return dr.select(active, value, default)
+
+
+def _has(si, name: str, hit):
+    if SCALAR:
+        return bool(hit) and si.shape is not None and si.shape.has_attribute(name)
+    return hit & si.shape.has_attribute(name)
+
+
 SKY_HORIZON_Y = 0.01  # the sky layer below the horizon: the sky just above it, in the same azimuth
 
 
@@ -39,20 +60,20 @@ class ClswayAov(mi.SamplingIntegrator):
         hit = si.is_valid()
         one = dr.select(hit, 1.0, 0.0)
         n = si.sh_frame.n
-        bsdf = si.bsdf(ray)
-        albedo = bsdf.eval_diffuse_reflectance(si, hit)
-        forest = hit & si.shape.has_attribute("vertex_tree")
-        tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
-        wind = dr.select(forest, si.shape.eval_attribute_1("vertex_wind", si, forest), 0.0)
-        part = dr.select(forest, si.shape.eval_attribute_1("vertex_part", si, forest), 0.0)  # 1 leaf, 0 bark
+        # (the scalar variant has no shape, hence no BSDF, on a miss)
+        albedo = mi.Color3f(0.0) if SCALAR and not hit else si.bsdf(ray).eval_diffuse_reflectance(si, hit)
+        forest = _has(si, "vertex_tree", hit)
+        tree = _attribute(si, "vertex_tree", 1, forest, 0.0)
+        wind = _attribute(si, "vertex_wind", 1, forest, 0.0)
+        part = _attribute(si, "vertex_part", 1, forest, 0.0)  # 1 leaf, 0 bark
         t = dr.select(hit, si.t, 0.0)
         p = dr.select(hit, si.p, mi.Point3f(0.0))  # a miss's p is not finite: select, not multiply
-        moving = hit & si.shape.has_attribute("vertex_next")
-        nxt = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_next", si, moving)), p)
-        prev = dr.select(moving, mi.Point3f(si.shape.eval_attribute_3("vertex_prev", si, moving)), p)
+        moving = _has(si, "vertex_next", hit)
+        nxt = _attribute(si, "vertex_next", 3, moving, p)
+        prev = _attribute(si, "vertex_prev", 3, moving, p)
         sky = self._sky(scene, ray, active)
-        ground = hit & ~si.shape.has_attribute("vertex_tree")  # the only other shape is the ground
-        blocked = scene.ray_test(si.spawn_ray(mi.Vector3f(self.sun)), ground)
+        ground = (bool(hit) and not forest) if SCALAR else hit & ~forest  # the only other shape is the ground
+        blocked = False if SCALAR and not ground else scene.ray_test(si.spawn_ray(mi.Vector3f(self.sun)), ground)
         aovs = [one, t, n.x * one, n.y * one, n.z * one, albedo[0] * one, albedo[1] * one, albedo[2] * one,
                 wind, tree, p.x, p.y, p.z, nxt.x, nxt.y, nxt.z, prev.x, prev.y, prev.z, part, sky[0], sky[1], sky[2],
                 dr.select(ground, 1.0, 0.0), dr.select(ground & blocked, 1.0, 0.0)]
@@ -89,9 +110,9 @@ class ClswayIds(mi.SamplingIntegrator):
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         si = scene.ray_intersect(ray, active)
-        forest = si.is_valid() & si.shape.has_attribute("vertex_tree")
-        tree = dr.select(forest, si.shape.eval_attribute_1("vertex_tree", si, forest), 0.0)
-        part = dr.select(forest, si.shape.eval_attribute_1("vertex_part", si, forest), 0.0)
+        forest = _has(si, "vertex_tree", si.is_valid())
+        tree = _attribute(si, "vertex_tree", 1, forest, 0.0)
+        part = _attribute(si, "vertex_part", 1, forest, 0.0)
         return mi.Spectrum(0.0), si.is_valid(), [tree, part]
 
     def aov_names(self):

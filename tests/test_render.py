@@ -221,6 +221,19 @@ def test_auto_camera_sees_the_whole_forest():
     assert front.all() and (xy[:, 0] >= 0).all() and (xy[:, 0] <= 1600).all()
     assert (xy[:, 1] >= 0).all() and (xy[:, 1] <= 900).all()
     assert xy[:, 0].max() - xy[:, 0].min() > 0.6 * 1600  # ... and fills the frame
+    # its bounding box touches the frame's edges on one axis (to FRAME_FILL) and is centred on the other (to 1%)
+    from clsway.render.camera import FRAME_FILL
+    lo, hi = pts.min(0), pts.max(0)
+    box = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T
+    for elevation in (6.0, 25.0):
+        pose = pose_at(CameraSpec(elevation=elevation), 1, pts, 16 / 9)
+        xy, front = project(box, pose.world_to_ndc(1600, 900), 1600, 900)
+        ndc = np.column_stack([xy[:, 0] / 800 - 1, 1 - xy[:, 1] / 450])
+        assert front.all() and np.abs(ndc).max() <= FRAME_FILL + 1e-6
+        span = ndc.max(0) - ndc.min(0)
+        binding = int(np.argmax(span))
+        assert span[binding] == pytest.approx(2 * FRAME_FILL, abs=1e-3)
+        assert ndc[:, 1 - binding].max() + ndc[:, 1 - binding].min() == pytest.approx(0, abs=0.02)
 
 
 def test_leaf_copies_ride_with_their_leaf(conifer):
@@ -340,3 +353,15 @@ def test_run_simulates_then_renders(tmp_path):
     assert again.exit_code == 0, again.output
     assert clsway.open_cache(tmp_path / "cache").frames == [0, 1, 2]
     assert exr_reader.read(tmp_path / "r.0002.exr")[0]["clsway/vectors_forward"] == 0
+
+
+def test_the_scalar_fallback_renders_every_pass(rendered, tmp_path):
+    """Without libLLVM the renderer falls back to Mitsuba's scalar variant: one lane, no
+    lanewise select, no shape on a miss. Every pass must still come out (tiny: it is slow)."""
+    scene, _, cache, _, _ = rendered
+    render_sequence(scene, cache, str(tmp_path / "s.####.exr"), frames=[1], spp=1, resolution=(16, 9),
+                    variant="scalar_rgb", progress=False, log=lambda _: None)
+    header, ch = exr_reader.read(tmp_path / "s.0001.exr")
+    assert sorted(ch) == CHANNELS and header["clsway/variant"] == "scalar_rgb"
+    assert ch["A"].astype(float).max() == 1.0 and ch["tree.id"].max() == 1.0
+    assert np.all(ch["sky.B"].astype(float) > 0)
