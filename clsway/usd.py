@@ -240,7 +240,7 @@ def _camera_matrix(pose):
 
 def _write_topology(scene: Scene, cache: Cache, forest: _Forest, path: Path) -> int:
     from pxr import Gf, Kind, Sdf, Usd, UsdGeom, Vt
-    from .render.camera import pose_at
+    from .render.camera import framing_points, pose_at
 
     frames = scene.frame_list
     stage = Usd.Stage.CreateInMemory("topology.usdc")
@@ -272,8 +272,7 @@ def _write_topology(scene: Scene, cache: Cache, forest: _Forest, path: Path) -> 
         api.CreatePrimvar("wind_matte", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
     # the camera the renderer uses, every frame of the scene (it depends only on the scene and the rest pose)
     aspect = scene.render.resolution[0] / scene.render.resolution[1]
-    rest = np.concatenate([cache.topology.leaf_rest_positions, cache.topology.branch_rest_positions])
-    corners = np.stack([rest.min(0), rest.max(0)])
+    points = framing_points(cache.topology)  # what the renderer's automatic camera frames
     camera = UsdGeom.Camera.Define(stage, "/forest/camera")
     aperture = 36.0  # mm, a full-frame width: focal lengths then read as on a 35 mm camera
     camera.CreateHorizontalApertureAttr(aperture)
@@ -282,7 +281,7 @@ def _write_topology(scene: Scene, cache: Cache, forest: _Forest, path: Path) -> 
     transform = camera.AddTransformOp()
     focal = camera.CreateFocalLengthAttr()
     for f in frames if scene.camera.keys else frames[:1]:
-        pose = pose_at(scene.camera, f, corners, aspect)
+        pose = pose_at(scene.camera, f, points, aspect)
         when = Usd.TimeCode(f) if scene.camera.keys else Usd.TimeCode.Default()
         transform.Set(_camera_matrix(pose), when)
         focal.Set(0.5 * aperture / math.tan(math.radians(pose.fov) / 2), when)

@@ -58,10 +58,12 @@ FRAME_FILL = 0.96  # share of the frame the forest's box fills on its binding ax
 
 
 def auto_pose(points: np.ndarray, fov: float, azimuth: float, elevation: float, aspect: float) -> CameraPose:
-    """Look at the forest from ``azimuth`` and ``elevation`` (deg), from where its bounding box
-    fills the frame: the frustum's left and right planes (or top and bottom, whichever needs
-    the camera further back) touch the box, and the box is centred on the other axis (to about
-    1% of the frame: the centring is linear in the planes, not in the projection)."""
+    """Look at the forest (``points``: its vertices, or a sample of them) from ``azimuth`` and
+    ``elevation`` (deg), from where it fills the frame: the frustum's left and right planes (or
+    top and bottom, whichever needs the camera further back) touch the points, which are
+    centred on the other axis (to about 1% of the frame: the centring is linear in the planes,
+    not in the projection)."""
+    points = np.asarray(points, np.float64)
     lo, hi = points.min(0), points.max(0)
     az, el = math.radians(azimuth), math.radians(elevation)
     view = np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])  # towards the camera
@@ -69,11 +71,10 @@ def auto_pose(points: np.ndarray, fov: float, azimuth: float, elevation: float, 
     right = np.cross(forward, [0.0, 1.0, 0.0])
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
-    corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T
-    a, b, z = corners @ right, corners @ up, corners @ forward
+    a, b, z = points @ right, points @ up, points @ forward
     tan_x = math.tan(math.radians(fov) / 2) * FRAME_FILL
     tan_y = math.tan(math.radians(fov) / 2) / aspect * FRAME_FILL
-    # a camera at (ca, cb, cz) in these axes sees a corner when |a - ca| <= tan_x (z - cz), and
+    # a camera at (ca, cb, cz) in these axes sees a point when |a - ca| <= tan_x (z - cz), and
     # likewise for b: each pair of planes touching the box fixes its centre and a depth
     depth = min(((a + tan_x * z).min() - (a - tan_x * z).max()) / (2 * tan_x),
                 ((b + tan_y * z).min() - (b - tan_y * z).max()) / (2 * tan_y))
@@ -82,6 +83,16 @@ def auto_pose(points: np.ndarray, fov: float, azimuth: float, elevation: float, 
     position = ca * right + cb * up + depth * forward
     centre = (lo + hi) / 2
     return CameraPose(position, position + forward * float(np.linalg.norm(centre - position)), fov)
+
+
+FRAMING_POINTS = 20000
+
+
+def framing_points(topology) -> np.ndarray:
+    """The rest vertices the automatic camera frames (an even sample, at most FRAMING_POINTS:
+    the silhouette of a crown needs far fewer than its vertices)."""
+    rest = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
+    return rest[:: max(1, len(rest) // FRAMING_POINTS)]
 
 
 def pose_at(camera, frame: float, points: np.ndarray, aspect: float) -> CameraPose:

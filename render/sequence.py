@@ -19,7 +19,7 @@ from ..errors import CacheError, SceneError
 from ..frames import Progress, parse_frames
 from ..scene import Scene, check_aovs, load_scene
 from ..topology import vertex_wind
-from .camera import CameraPose, pose_at, project
+from .camera import CameraPose, framing_points, pose_at, project
 from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
 from .foliage import Foliage
 
@@ -322,9 +322,7 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     log(f"render: exposure {forest.exposure:+.2f} EV ({'metered: 18% grey ground at 0.18' if forest.exposure_metered else 'render.exposure'})")
     stats.triangles = forest.triangles
     stats.build_seconds = round(time.perf_counter() - started, 3)
-    # the automatic camera only reads the forest's extent: its two corners stand for every vertex
-    rest = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
-    points = np.stack([rest.min(0), rest.max(0)])
+    points = framing_points(topology)
     software = f"clsway {__version__} ({adapter.versions()}, {stats.variant})"
     bar = Progress(len(todo), enabled=progress)
     try:

@@ -221,17 +221,15 @@ def test_auto_camera_sees_the_whole_forest():
     assert front.all() and (xy[:, 0] >= 0).all() and (xy[:, 0] <= 1600).all()
     assert (xy[:, 1] >= 0).all() and (xy[:, 1] <= 900).all()
     assert xy[:, 0].max() - xy[:, 0].min() > 0.6 * 1600  # ... and fills the frame
-    # its bounding box touches the frame's edges on one axis (to FRAME_FILL) and is centred on the other (to 1%)
+    # the points touch the frame's edges on one axis (to FRAME_FILL) and are centred on the other (to 1%)
     from clsway.render.camera import FRAME_FILL
-    lo, hi = pts.min(0), pts.max(0)
-    box = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T
     for elevation in (6.0, 25.0):
         pose = pose_at(CameraSpec(elevation=elevation), 1, pts, 16 / 9)
-        xy, front = project(box, pose.world_to_ndc(1600, 900), 1600, 900)
+        xy, front = project(pts, pose.world_to_ndc(1600, 900), 1600, 900)
         ndc = np.column_stack([xy[:, 0] / 800 - 1, 1 - xy[:, 1] / 450])
         assert front.all() and np.abs(ndc).max() <= FRAME_FILL + 1e-6
         span = ndc.max(0) - ndc.min(0)
-        binding = int(np.argmax(span))
+        binding = int(np.argmin(np.abs(span - 2 * FRAME_FILL)))
         assert span[binding] == pytest.approx(2 * FRAME_FILL, abs=1e-3)
         assert ndc[:, 1 - binding].max() + ndc[:, 1 - binding].min() == pytest.approx(0, abs=0.02)
 
