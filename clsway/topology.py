@@ -50,3 +50,17 @@ def vertex_wind(force, topology: Topology) -> tuple[np.ndarray, np.ndarray]:
     if force is None:
         return np.zeros(len(topology.leaf_vertex_tree), np.float32), np.zeros(len(topology.branch_vertex_tree), np.float32)
     return force[topology.leaf_vertex_particle], force[topology.branch_vertex_particle]
+
+
+def bark_uv(rest: np.ndarray, vertex_tree: np.ndarray, trees: int) -> np.ndarray:
+    """(N,2) UVs of the bark: u the angle about the tree's vertical axis through the mean of its
+    bark in x and z (about its trunk; 0..1), v the height in metres (bark textures tile along the trunk)."""
+    lo = np.full((trees, 3), np.inf)
+    np.minimum.at(lo, vertex_tree, rest)
+    base = np.zeros((trees, 3))
+    for k in (0, 2):
+        base[:, k] = np.bincount(vertex_tree, rest[:, k], trees) / np.maximum(np.bincount(vertex_tree, None, trees), 1)
+    r = rest - base[vertex_tree]
+    u = (np.arctan2(r[:, 2], r[:, 0]) / (2 * np.pi)) % 1.0
+    v = rest[:, 1] - lo[vertex_tree, 1]
+    return np.column_stack([u, v]).astype(np.float32)

@@ -41,7 +41,7 @@ from .errors import CacheError, UsdError
 from .frames import Progress
 from .path import WindPath
 from .scene import Scene, load_scene
-from .topology import vertex_wind
+from .topology import bark_uv, vertex_wind
 
 LEAVES = ("simulated", "rendered")
 # Densely sampled wind paths (USD's catmullRom is uniform, ours centripetal): a point every this many metres.
@@ -119,20 +119,6 @@ def _leaf_uv(rest: np.ndarray, leaf: np.ndarray, petiole: np.ndarray) -> np.ndar
     return np.column_stack([u, v]).astype(np.float32)
 
 
-def _bark_uv(rest: np.ndarray, vertex_tree: np.ndarray, trees: int) -> np.ndarray:
-    """(N,2) UVs of the bark: u the angle about the tree's vertical axis through the mean of its
-    bark in x and z (about its trunk; 0..1), v the height in metres (bark textures tile along the trunk)."""
-    lo = np.full((trees, 3), np.inf)
-    np.minimum.at(lo, vertex_tree, rest)
-    base = np.zeros((trees, 3))
-    for k in (0, 2):
-        base[:, k] = np.bincount(vertex_tree, rest[:, k], trees) / np.maximum(np.bincount(vertex_tree, None, trees), 1)
-    r = rest - base[vertex_tree]
-    u = (np.arctan2(r[:, 2], r[:, 0]) / (2 * math.pi)) % 1.0
-    v = rest[:, 1] - lo[vertex_tree, 1]
-    return np.column_stack([u, v]).astype(np.float32)
-
-
 class _Forest:
     """What the export writes, split per tree, for the chosen leaves."""
 
@@ -160,7 +146,7 @@ class _Forest:
         branch_tree = top.branch_vertex_tree.astype(np.int64)
         self.bark = _split(branch_tree, top.branch_triangles.astype(np.int64), self.trees)
         self.bark_rest = top.branch_rest_positions.astype(np.float32)
-        self.bark_uv = _bark_uv(self.bark_rest.astype(np.float64), branch_tree, self.trees)
+        self.bark_uv = bark_uv(self.bark_rest.astype(np.float64), branch_tree, self.trees)
         self.topology = top
 
     def positions(self, cache: Cache, f: int) -> tuple[np.ndarray, np.ndarray]:

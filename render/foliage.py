@@ -3,6 +3,11 @@ itself and copies turned about its petiole and spread around it, all carried by 
 leaf's own frame every frame (so they flutter and sway with it). The paper's leaf count (2,884
 leaves of 12 cm on a 12 m tree) renders as a bare early-spring crown; a summer crown needs
 several times the leaf area, and the simulation need not pay for it.
+
+Leaves of the generated species are 3 x 4 grids (three vertices across, four rows from the
+petiole to the tip) whose outline is a blunt hexagon; the renderer draws them with a narrow
+base and a pointed tip (``OUTLINE``: each row's side vertices pulled towards its midrib vertex),
+a cut-out by geometry, so every pass (beauty, AOVs, IDs) sees the same leaf at no cost.
 """
 from __future__ import annotations
 
@@ -30,6 +35,10 @@ def _rotations(axis_angle: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * K + (1 - c) * (K @ K)
 
 
+GRID_ACROSS, GRID_ROWS = 3, 4
+OUTLINE = np.array([0.5, 1.0, 0.8, 0.0])  # per row, petiole first: share of the leaf's width kept
+
+
 class Foliage:
     """Built once from the topology; ``positions(leaf_positions)`` per frame."""
 
@@ -54,6 +63,7 @@ class Foliage:
         r = rest - anchor[leaf]
         side = np.linalg.norm(r - (r * t).sum(1, keepdims=True) * t, axis=1)
         self.side = _argmax_per(leaf, side, L)
+        self._outline = self._grid_outline(leaf, petiole, L)
         rng = np.random.default_rng(seed)
         K = self.copies - 1
         # copy k of a leaf: turned by up to ~70 degrees, mostly about the leaf's normal, and moved
@@ -63,6 +73,29 @@ class Foliage:
         self.turn = _rotations((axis / np.linalg.norm(axis, axis=2, keepdims=True) * angle).reshape(-1, 3)).reshape(K, L, 3, 3)
         self.offset = rng.uniform(-1, 1, (K, L, 3)) * np.array([1.0, 1.0, 0.4]) * spread
         self.scale = rng.uniform(0.8, 1.15, (K, L, 1, 1))
+
+    @staticmethod
+    def _grid_outline(leaf, petiole, L):
+        """(side vertex indices, their midrib vertex, the width they keep) when every leaf is a
+        generated 3 x 4 grid, else None (OBJ leaves keep the outline they were modelled with)."""
+        per = GRID_ACROSS * GRID_ROWS
+        if L == 0 or len(leaf) != per * L or not np.array_equal(leaf, np.repeat(np.arange(L), per)):
+            return None
+        local = np.tile(np.arange(per), L)
+        if not np.array_equal(petiole, local < GRID_ACROSS):
+            return None
+        row, col = local // GRID_ACROSS, local % GRID_ACROSS
+        side = np.nonzero(col != GRID_ACROSS // 2)[0]
+        mid = side - col[side] + GRID_ACROSS // 2
+        return side, mid, OUTLINE[row[side]][:, None]
+
+    def outlined(self, leaf_positions: np.ndarray) -> np.ndarray:
+        """The simulated leaves as drawn: grid leaves narrowed at the base and pointed at the tip."""
+        v = np.array(leaf_positions, np.float64)
+        if self._outline is not None:
+            side, mid, keep = self._outline
+            v[side] = v[mid] + keep * (v[side] - v[mid])
+        return v
 
     def _anchor(self, positions):
         return np.stack([np.bincount(self.leaf, positions[:, k] * self._petiole_weight, self.leaf_count)
@@ -82,11 +115,12 @@ class Foliage:
 
     def positions(self, leaf_positions: np.ndarray) -> np.ndarray:
         """(copies * N, 3) float32 positions of the rendered leaves for one frame."""
-        v = leaf_positions.astype(np.float64)
+        simulated = leaf_positions.astype(np.float64)
+        v = self.outlined(simulated)
         if self.copies == 1:
-            return leaf_positions.astype(np.float32)
-        a = self._anchor(v)
-        F = _frame(a, v[self.tip], v[self.side])                     # (L,3,3) leaf frame this frame
+            return v.astype(np.float32)
+        a = self._anchor(simulated)
+        F = _frame(a, simulated[self.tip], simulated[self.side])    # (L,3,3) leaf frame this frame
         local = np.einsum("lji,lj->li", F[self.leaf], v - a[self.leaf])  # vertices in their leaf's frame
         out = [v]
         for k in range(self.copies - 1):

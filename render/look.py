@@ -24,11 +24,13 @@ SOIL_TILE = 9.0     # m
 DRY_SHARE = 0.25    # of the ground mostly dry
 
 
-def periodic_noise(size: int, slope: float, seed: int, smallest: float = 1.0, largest: float | None = None) -> np.ndarray:
+def periodic_noise(size: int, slope: float, seed: int, smallest: float = 1.0, largest: float | None = None,
+                   stretch: float = 1.0) -> np.ndarray:
     """(size, size) tileable noise, zero mean and unit standard deviation, with a power spectrum
-    falling as 1/f^slope between wavelengths of ``smallest`` and ``largest`` texels (default: the tile)."""
+    falling as 1/f^slope between wavelengths of ``smallest`` and ``largest`` texels (default: the
+    tile); ``stretch`` > 1 draws features that many times longer down the rows (axis 0) than across."""
     rng = np.random.default_rng(seed)
-    f = np.fft.fftfreq(size)[:, None] ** 2 + np.fft.rfftfreq(size)[None, :] ** 2
+    f = (np.fft.fftfreq(size)[:, None] * stretch) ** 2 + np.fft.rfftfreq(size)[None, :] ** 2
     f = np.sqrt(f)
     amplitude = np.where(f > 0, np.maximum(f, 1.0 / size) ** (-slope / 2), 0.0)
     amplitude[f > 1.0 / max(smallest, 1.0)] = 0.0
@@ -80,6 +82,19 @@ def ground_textures(colour, variation: float, seed: int, size: int = 512, mask_s
     f32 = lambda a: np.ascontiguousarray(np.clip(a, 0.0, 0.95), np.float32)
     return GroundTextures(f32(grass), f32(grass_rough[..., None]), f32(soil), f32(soil_rough[..., None]),
                           f32(mask[..., None]))
+
+
+BARK_TILE = (1.0, 2.0)  # the bark texture: once around a trunk, and 2 m up it
+
+
+def bark_texture(colour, variation: float, seed: int, size: int = 256) -> np.ndarray:
+    """(size, size, 3) linear albedo of bark, rows up the trunk: furrows (features 6x longer up
+    than across, darker in the cracks) around ``colour``; ``variation`` 0: flat."""
+    seeds = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0x6261726B]).generate_state(2)
+    furrows = periodic_noise(size, 2.2, seeds[0], smallest=1.5, stretch=6.0)
+    grain = periodic_noise(size, 1.0, seeds[1], smallest=1.5)
+    shade = np.exp(float(variation) * (0.45 * furrows - 0.25 * np.maximum(-furrows - 1.0, 0.0) + 0.12 * grain))
+    return np.ascontiguousarray(np.clip(np.asarray(colour, np.float64) * shade[..., None], 0.0, 0.95), np.float32)
 
 
 def leaf_colours(base_by_tree: np.ndarray, leaf_tree: np.ndarray, leaf_count: int, copies: int,

@@ -89,9 +89,12 @@ class MitsubaForest:
     ``set_frame(leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
     ``beauty(spp, seed)`` and ``aovs(spp, seed)``."""
 
-    def __init__(self, topology, spec, width: int, height: int, variant: str, foliage, leaf_colour=None, ground=None):
+    def __init__(self, topology, spec, width: int, height: int, variant: str, foliage, leaf_colour=None, ground=None,
+                 bark=None):
         """``leaf_colour``: (rendered leaf vertices, 3) linear RGB, or None for ``spec.leaf_color``;
-        ``ground``: look.GroundTextures, or None for a flat ``spec.ground_color``."""
+        ``ground``: look.GroundTextures, or None for a flat ``spec.ground_color``; ``bark``: an
+        albedo image (look.bark_texture, tiled by look.BARK_TILE over topology.bark_uv), or None
+        for a flat ``spec.bark_color``."""
         import drjit as dr
         import mitsuba as mi
         mi.set_variant(variant)
@@ -110,8 +113,12 @@ class MitsubaForest:
         leaf_triangles = foliage.triangles(topology.leaf_triangles)
         self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions), leaf_triangles,
                                     self._leaf_bsdf(leaf_colour is not None), leaf_tree, leaf_colour)
-        self.bark_mesh = self._mesh("bark", topology.branch_rest_positions, topology.branch_triangles, self._bark_bsdf(),
-                                    topology.branch_vertex_tree.astype(np.float32) + 1)
+        from ..topology import bark_uv
+        self.bark_mesh = self._mesh("bark", topology.branch_rest_positions, topology.branch_triangles, self._bark_bsdf(bark),
+                                    topology.branch_vertex_tree.astype(np.float32) + 1,
+                                    texcoords=None if bark is None else bark_uv(topology.branch_rest_positions.astype(np.float64),
+                                                                                topology.branch_vertex_tree.astype(np.int64),
+                                                                                topology.tree_count))
         self.scene = mi.load_dict(self._scene_dict(ground))
         self.params = mi.traverse(self.scene)
         self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
@@ -129,7 +136,7 @@ class MitsubaForest:
             return dr.scalar.ArrayXf(values.astype(np.float32)) if kind == "f" else dr.scalar.ArrayXu(values.astype(np.uint32))
         return mi.Float(values.astype(np.float32)) if kind == "f" else mi.UInt32(values.astype(np.uint32))
 
-    def _mesh(self, name, positions, triangles, bsdf, tree, colour=None):
+    def _mesh(self, name, positions, triangles, bsdf, tree, colour=None, texcoords=None):
         """A mesh built at one triangle and grown to its size through its parameters: Mitsuba
         3.9.1's ``add_attribute`` copies value by value (0.4 us a value: 145 s for the paper
         forest's leaf attributes), a parameter update moves whole buffers (0.13 s for 9 M
@@ -146,17 +153,20 @@ class MitsubaForest:
         if colour is not None:
             attributes["vertex_color"] = (3, colour)
         if self.scalar:  # its parameters refuse a buffer of another size: the slow way
-            mesh = mi.Mesh(name, n, len(triangles), props=props, has_vertex_normals=False)
+            mesh = mi.Mesh(name, n, len(triangles), props=props, has_vertex_normals=False,
+                           has_vertex_texcoords=texcoords is not None)
             for key, (dims, values) in attributes.items():
                 mesh.add_attribute(key, dims, self._array(values, "f"))
             attributes = {}
         else:
-            mesh = mi.Mesh(name, 3, 1, props=props, has_vertex_normals=False)
+            mesh = mi.Mesh(name, 3, 1, props=props, has_vertex_normals=False, has_vertex_texcoords=texcoords is not None)
             for key, (dims, _) in attributes.items():
                 mesh.add_attribute(key, dims, self._array(np.zeros(3 * dims, np.float32), "f"))
         p = mi.traverse(mesh)
         p["vertex_positions"] = self._array(positions, "f")
         p["faces"] = self._array(triangles, "u")
+        if texcoords is not None:
+            p["vertex_texcoords"] = self._array(texcoords, "f")
         for key, (_, values) in attributes.items():
             p[key] = self._array(values, "f")
         p.update()
@@ -172,9 +182,12 @@ class MitsubaForest:
         return self.mi.load_dict({"type": "principledthin", "base_color": colour,
                                   "diff_trans": float(s.leaf_translucency), "roughness": 0.55, "spec_tint": 0.0})
 
-    def _bark_bsdf(self):
-        return self.mi.load_dict({"type": "twosided", "material": {
-            "type": "diffuse", "reflectance": {"type": "rgb", "value": list(self.spec.bark_color)}}})
+    def _bark_bsdf(self, bark):
+        from .look import BARK_TILE
+        reflectance = {"type": "rgb", "value": list(self.spec.bark_color)} if bark is None else \
+            {"type": "bitmap", "bitmap": self.mi.Bitmap(bark), "raw": False, "filter_type": "bilinear", "wrap_mode": "repeat",
+             "to_uv": self.mi.ScalarTransform4f().scale([1.0 / BARK_TILE[0], 1.0 / BARK_TILE[1], 1.0])}
+        return self.mi.load_dict({"type": "twosided", "material": {"type": "diffuse", "reflectance": reflectance}})
 
     def towards_sun(self) -> list[float]:
         el, az = math.radians(self.spec.sun_elevation), math.radians(self.spec.sun_azimuth)

@@ -93,8 +93,9 @@ def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: Came
 
 
 def forest_look(scene: Scene, topology, foliage: Foliage):
-    """(rendered leaf vertex colours, ground textures or None for a flat ground) for the renderer."""
-    from .look import ground_textures, leaf_colours
+    """(rendered leaf vertex colours, ground textures or None for a flat ground, bark albedo or
+    None for flat bark) for the renderer."""
+    from .look import bark_texture, ground_textures, leaf_colours
     spec = scene.render
     # templates in build_templates' order, as forest.template_species lists them
     presets = [t.preset if not t.obj else "" for t in scene.trees for _ in range(t.variants if not t.obj else 1)]
@@ -105,7 +106,8 @@ def forest_look(scene: Scene, topology, foliage: Foliage):
     colour = leaf_colours(by_tree, leaf_tree, foliage.leaf_count, foliage.copies, spec.leaf_color_variation,
                           scene.scene.seed)[foliage.rendered_leaf()]
     ground = ground_textures(spec.ground_color, spec.ground_variation, scene.scene.seed) if spec.ground_variation > 0 else None
-    return colour, ground
+    bark = bark_texture(spec.bark_color, spec.bark_variation, scene.scene.seed) if spec.bark_variation > 0 else None
+    return colour, ground, bark
 
 
 def motion_vectors(first: dict, pose: CameraPose, pose_next: CameraPose, pose_prev: CameraPose, width: int,
@@ -317,8 +319,8 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     started = time.perf_counter()
     topology = cache.topology
     foliage = Foliage(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed)
-    leaf_colour, ground = forest_look(scene, topology, foliage)
-    forest = adapter.MitsubaForest(topology, spec, job.width, job.height, stats.variant, foliage, leaf_colour, ground)
+    leaf_colour, ground, bark = forest_look(scene, topology, foliage)
+    forest = adapter.MitsubaForest(topology, spec, job.width, job.height, stats.variant, foliage, leaf_colour, ground, bark)
     log(f"render: exposure {forest.exposure:+.2f} EV ({'metered: 18% grey ground at 0.18' if forest.exposure_metered else 'render.exposure'})")
     stats.triangles = forest.triangles
     stats.build_seconds = round(time.perf_counter() - started, 3)

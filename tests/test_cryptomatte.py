@@ -3,6 +3,7 @@ its own MurmurHash3_32, not by the writer's code: every tree's matte is where th
 tree.id pass saw it (an independent sample), coverages add up as the specification says, the three layers partition the
 same samples, and the header carries what a decoder needs."""
 import json
+import math
 import struct
 
 import numpy as np
@@ -117,8 +118,10 @@ def test_every_trees_matte_is_where_tree_id_saw_it(rendered):
         seen = tree_id == t + 1
         assert (matte[seen] > 0).mean() > 0.93     # measured 0.972-0.974: thin twigs are missed by all 16 at times
         assert (tree_id[matte == 1.0] == t + 1).mean() > 0.97  # measured 1.0
-        # both estimate the tree's covered area: the matte's sum and tree.id's count agree
-        assert abs(matte.sum() - seen.sum()) < 0.08 * seen.sum()
+        # both estimate the tree's covered area: the matte's sum and tree.id's count agree to
+        # within the count's own spread (one Bernoulli sample a pixel, of probability ~ the matte)
+        spread = math.sqrt(float((matte * (1 - matte)).sum()))
+        assert abs(matte.sum() - seen.sum()) < 4 * spread + 2, (matte.sum(), seen.sum(), spread)
     total = np.sum(mattes, axis=0)
     assert total.max() <= 1.0 + 1e-6
     # antialiased edges: partial coverage in 1/16 steps

@@ -177,3 +177,15 @@ def test_denoise_brings_a_few_samples_near_many(ground_scene):
     err_dn = np.sqrt(np.mean((rgb(noisy, "denoised.") - rgb(ref)) ** 2))
     assert err_dn < 0.6 * err_raw, (err_dn, err_raw)
     assert abs(rgb(noisy, "denoised.").mean() - rgb(ref).mean()) < 0.05 * rgb(ref).mean()  # no shift in level
+
+
+def test_bark_has_furrows_running_up_the_trunk():
+    from clsway.render.look import bark_texture
+    colour = np.array([0.22, 0.16, 0.11])
+    bark = bark_texture(colour, 1.0, seed=3, size=128)
+    np.testing.assert_allclose(np.exp(np.log(bark).mean(axis=(0, 1))), colour, rtol=0.15)
+    shade = np.log(bark[..., 0])
+    up = np.abs(np.diff(shade, axis=0)).mean()      # rows run up the trunk
+    around = np.abs(np.diff(shade, axis=1)).mean()
+    assert around > 2.0 * up, (around, up)
+    np.testing.assert_allclose(bark_texture(colour, 0.0, seed=3, size=32), np.broadcast_to(colour, (32, 32, 3)), atol=1e-7)

@@ -250,7 +250,15 @@ def test_leaf_copies_ride_with_their_leaf(conifer):
     b = fol.positions(moved.astype(np.float32)).astype(np.float64)
     np.testing.assert_allclose(a @ R.T + [1.0, 2.0, 3.0], b, atol=2e-4)
     N = len(rest)
-    np.testing.assert_allclose(a[:N], rest, atol=1e-6)
+    # copy 0 is the simulated leaf as drawn: its midrib where it is, each row's sides pulled
+    # towards it (the tip to a point), so the outline is the grid's, narrowed
+    np.testing.assert_allclose(a[:N], fol.outlined(rest), atol=1e-6)
+    from clsway.render.foliage import OUTLINE
+    grid = rest.reshape(-1, 4, 3, 3)                      # leaf, row (petiole first), across, xyz
+    drawn = a[:N].astype(np.float64).reshape(-1, 4, 3, 3)
+    np.testing.assert_allclose(drawn[:, :, 1], grid[:, :, 1], atol=1e-6)
+    width = np.linalg.norm(drawn[:, :, 2] - drawn[:, :, 0], axis=-1) / np.linalg.norm(grid[:, :, 2] - grid[:, :, 0], axis=-1)
+    np.testing.assert_allclose(width, np.broadcast_to(OUTLINE, width.shape), atol=1e-4)
     # copies stay within spread + a leaf length of their leaf
     anchor = np.repeat(rest, 1, axis=0)
     far = np.linalg.norm(a[N:].reshape(3, N, 3) - anchor[None], axis=2).max()
