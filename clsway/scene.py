@@ -252,6 +252,7 @@ class RenderSpec:
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
     leaf_copies: int = key(4, "", "Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)
+    leaf_lod_pixels: float = key(2.0, "pixels", "Level of detail by distance: where a leaf is shorter than this on screen, its copies shrink away (the last copy from twice this, each over an octave) and the leaves that remain grow to keep the crown's leaf area; shrunk copies leave the BVH, so far trees cost less to update and trace (render/foliage.py). 0: every copy everywhere.", non_negative)
     leaf_color: tuple[float, float, float] = key([0.16, 0.30, 0.07], "linear RGB", "Leaf base colour (broadleaf species and OBJ trees).", _unit_colour)
     conifer_color: tuple[float, float, float] = key([0.055, 0.12, 0.06], "linear RGB", "Needle base colour of `conifer`-preset species: darker and bluer than broadleaf crowns.", _unit_colour)
     leaf_color_variation: float = key(0.15, "", "Spread of leaf colour: each tree's crown shifts in value and hue (lighter and yellower, or darker and bluer) by about this share, and each leaf by about half of it. 0: every leaf its species' colour.", in_range(0.0, 1.0))

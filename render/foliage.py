@@ -8,8 +8,19 @@ Leaves of the generated species are 3 x 4 grids (three vertices across, four row
 petiole to the tip) whose outline is a blunt hexagon; the renderer draws them with a narrow
 base and a pointed tip (``OUTLINE``: each row's side vertices pulled towards its midrib vertex),
 a cut-out by geometry, so every pass (beauty, AOVs, IDs) sees the same leaf at no cost.
+
+Level of detail by distance (``LeafLod``): where a leaf's image is small, its copies shrink to
+nothing, the last copy first (each over an octave of the leaf's size in pixels), and the leaves
+that remain grow so that the leaf area of every leaf's group stays what it was (the crown keeps
+its density, so a tree does not thin out as it recedes). A copy shrunk to nothing is written as
+NaN: Embree leaves such triangles out of the BVH it rebuilds every frame (measured: half the
+triangles NaN, 0.42 of the build time), while the mesh keeps every triangle, so the topology,
+the USD and the motion vectors never change. Everything varies smoothly with the distance: no
+leaf appears or vanishes at a visible size.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,6 +50,15 @@ GRID_ACROSS, GRID_ROWS = 3, 4
 OUTLINE = np.array([0.5, 1.0, 0.8, 0.0])  # per row, petiole first: share of the leaf's width kept
 
 
+@dataclass
+class LeafLod:
+    """Per frame: the camera (m) and its focal length in pixels; copies start to fade where a
+    leaf is ``pixels`` long on screen (the last copy at twice that)."""
+    position: np.ndarray
+    focal_px: float
+    pixels: float
+
+
 class Foliage:
     """Built once from the topology; ``positions(leaf_positions)`` per frame."""
 
@@ -64,6 +84,7 @@ class Foliage:
         side = np.linalg.norm(r - (r * t).sum(1, keepdims=True) * t, axis=1)
         self.side = _argmax_per(leaf, side, L)
         self._outline = self._grid_outline(leaf, petiole, L)
+        self.leaf_length = np.maximum(_max_per(leaf, d, L), 1e-6)  # anchor to tip, m
         rng = np.random.default_rng(seed)
         K = self.copies - 1
         # copy k of a leaf: turned by up to ~70 degrees, mostly about the leaf's normal, and moved
@@ -113,21 +134,49 @@ class Foliage:
         """A per-vertex attribute repeated for every copy."""
         return np.concatenate([per_vertex] * self.copies)
 
-    def positions(self, leaf_positions: np.ndarray) -> np.ndarray:
-        """(copies * N, 3) float32 positions of the rendered leaves for one frame."""
+    def lod_factors(self, anchor: np.ndarray, lod: LeafLod | None) -> tuple[np.ndarray, np.ndarray]:
+        """(K, L) size of each copy (1 whole, 0 gone) and (L,) growth of every leaf that remains,
+        so that sum over the group of (copy scale x size x growth)^2 keeps its value without LOD."""
+        K, L = self.copies - 1, self.leaf_count
+        if lod is None or K == 0:
+            return np.ones((K, L)), np.ones(L)
+        distance = np.maximum(np.linalg.norm(anchor - np.asarray(lod.position, np.float64), axis=1), 1e-6)
+        pixels = self.leaf_length * float(lod.focal_px) / distance
+        # copy k (1..K) fades from start_k down to start_k / 2 pixels; the last copy starts at 2x
+        start = float(lod.pixels) * (1.0 + np.arange(1, K + 1) / K)[:, None]
+        t = np.clip(np.log2(pixels[None, :] / (start / 2)), 0.0, 1.0)
+        size = t * t * (3 - 2 * t)
+        scale2 = self.scale[:, :, 0, 0] ** 2
+        full = 1.0 + scale2.sum(0)
+        kept = 1.0 + (scale2 * size ** 2).sum(0)
+        return size, np.sqrt(full / kept)
+
+    def positions(self, leaf_positions: np.ndarray, lod: LeafLod | None = None) -> np.ndarray:
+        """(copies * N, 3) float32 positions of the rendered leaves for one frame; with ``lod``,
+        copies shrink with distance (NaN where gone) and the rest grow to keep the leaf area."""
         simulated = leaf_positions.astype(np.float64)
         v = self.outlined(simulated)
-        if self.copies == 1:
-            return v.astype(np.float32)
         a = self._anchor(simulated)
+        size, grow = self.lod_factors(a, lod)
+        drawn = v if lod is None else a[self.leaf] + grow[self.leaf, None] * (v - a[self.leaf])
+        if self.copies == 1:
+            return drawn.astype(np.float32)
         F = _frame(a, simulated[self.tip], simulated[self.side])    # (L,3,3) leaf frame this frame
         local = np.einsum("lji,lj->li", F[self.leaf], v - a[self.leaf])  # vertices in their leaf's frame
-        out = [v]
+        out = [drawn]
         for k in range(self.copies - 1):
-            M = F @ (self.scale[k] * self.turn[k])                     # (L,3,3)
+            M = F @ (self.scale[k] * (size[k] * grow)[:, None, None] * self.turn[k])  # (L,3,3)
             moved = np.einsum("lij,lj->li", M[self.leaf], local) + a[self.leaf] + np.einsum("lij,lj->li", F, self.offset[k])[self.leaf]
+            if lod is not None:
+                moved[size[k][self.leaf] == 0] = np.nan  # gone: out of the BVH
             out.append(moved)
         return np.concatenate(out).astype(np.float32)
+
+
+def _max_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:
+    out = np.zeros(groups)
+    np.maximum.at(out, group, value)
+    return out
 
 
 def _argmax_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:

@@ -262,13 +262,18 @@ class MitsubaForest:
         """``near``: {"next": (leaf, branch) positions, "prev": ...} for motion vectors, either
         missing (None or absent: that pass stands still)."""
         p, mi = self.params, self.mi
-        leaves = self._array(self.foliage.positions(leaf_positions), "f")
+        lod = None
+        if self.spec.leaf_lod_pixels > 0:
+            from .foliage import LeafLod
+            lod = LeafLod(np.asarray(pose.position, np.float64), self.width / (2 * math.tan(math.radians(pose.fov) / 2)),
+                          float(self.spec.leaf_lod_pixels))
+        leaves = self._array(self.foliage.positions(leaf_positions, lod), "f")
         bark = self._array(branch_positions, "f")
         p["leaves.vertex_positions"] = leaves
         p["bark.vertex_positions"] = bark
-        for when in ("next", "prev"):
+        for when in ("next", "prev"):  # the same camera's level of detail: the same copies, the same sizes
             other = (near or {}).get(when)
-            p[f"leaves.vertex_{when}"] = leaves if other is None else self._array(self.foliage.positions(other[0]), "f")
+            p[f"leaves.vertex_{when}"] = leaves if other is None else self._array(self.foliage.positions(other[0], lod), "f")
             p[f"bark.vertex_{when}"] = bark if other is None else self._array(other[1], "f")
         p["leaves.vertex_wind"] = self._array(self.foliage.replicate(leaf_wind), "f")
         p["bark.vertex_wind"] = self._array(branch_wind, "f")

@@ -371,3 +371,56 @@ def test_the_scalar_fallback_renders_every_pass(rendered, tmp_path):
     assert sorted(ch) == CHANNELS and header["clsway/variant"] == "scalar_rgb"
     assert ch["A"].astype(float).max() == 1.0 and ch["tree.id"].max() == 1.0
     assert np.all(ch["sky.B"].astype(float) > 0)
+
+
+def _top(template):
+    class Top:
+        leaf_vertex_leaf = template.leaf_vertex_leaf
+        leaf_rest_positions = template.leaf_vertex_rest
+        leaf_vertex_petiole = template.leaf_vertex_petiole
+    return Top
+
+
+def _leaf_area(positions, triangles):
+    t = positions.astype(np.float64)[triangles]
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    return np.nansum(area)
+
+
+def test_leaf_lod_keeps_the_leaf_area_and_never_pops(conifer):
+    """Copies shrink with distance (NaN once gone: out of the BVH) and the leaves left grow: the
+    leaf area of every leaf's group is what it was at any distance, near the camera nothing
+    changes, and as the camera backs away by 2% a step no vertex jumps and nothing vanishes at a
+    visible size."""
+    from clsway.render.foliage import LeafLod
+    fol = Foliage(_top(conifer), copies=4, spread=0.2, seed=1)
+    rest = conifer.leaf_vertex_rest.astype(np.float32)
+    tris = fol.triangles(conifer.leaf_triangles)
+    full = fol.positions(rest)
+    area = _leaf_area(full, tris)
+    centre = rest.astype(np.float64).mean(0)
+    lod = lambda d: LeafLod(centre + [0.0, 0.0, d], focal_px=1000.0, pixels=2.0)
+    near = fol.positions(rest, lod(1.0))
+    np.testing.assert_allclose(near, full, atol=1e-6)            # a leaf of ~14 cm is 140 px at 1 m
+    far = fol.positions(rest, lod(1e5))
+    N = len(rest)
+    assert np.isnan(far[N:]).all() and np.isfinite(far[:N]).all()  # only the simulated leaf is left, grown
+    assert _leaf_area(far, tris) == pytest.approx(area, rel=1e-4)
+    previous, gone_before = None, 0
+    length = float(np.median(fol.leaf_length))
+    rendered = fol.rendered_leaf()
+    for d in 20.0 * 1.02 ** np.arange(120):                        # 20 m to 210 m
+        now = fol.positions(rest, lod(d))
+        assert _leaf_area(now, tris) == pytest.approx(area, rel=1e-4), d
+        if previous is not None:
+            both = np.isfinite(now[:, 0]) & np.isfinite(previous[:, 0])
+            assert np.abs(now[both] - previous[both]).max() < 0.1 * length, d
+            vanished = np.isnan(now[:, 0]) & np.isfinite(previous[:, 0])
+            if vanished.any():  # what vanished was already a speck: each such leaf under 3% of a leaf across
+                which = rendered[vanished]
+                for leaf in np.unique(which)[:50]:
+                    pts = previous[rendered == leaf].astype(np.float64)
+                    assert np.linalg.norm(pts.max(0) - pts.min(0)) < 0.03 * length, (d, leaf)
+                gone_before += int(vanished.sum())
+        previous = now
+    assert gone_before > 0 and np.isnan(previous[N:]).mean() > 0.9
