@@ -45,7 +45,7 @@ def _template_cached(preset, seed, height, leaf_length, leaf_grid, name, obj, le
 def build_templates(scene: Scene) -> tuple[list[TreeTemplate], list[int]]:
     templates, species = [], []
     for s, spec in enumerate(scene.trees):
-        for v in range(spec.variants if not spec.obj else 1):
+        for v in range(_templates_of(spec)):
             name = spec.name or (Path(spec.obj).stem if spec.obj else spec.preset)
             obj = str(scene.resolve(spec.obj)) if spec.obj else ""
             templates.append(_template_cached(spec.preset, _seed(scene.scene.seed, spec.seed + v, s), spec.height,
@@ -53,6 +53,15 @@ def build_templates(scene: Scene) -> tuple[list[TreeTemplate], list[int]]:
                                               tuple(spec.leaf_names)))
             species.append(s)
     return templates, species
+
+
+def _templates_of(spec) -> int:
+    return spec.variants if not spec.obj else 1
+
+
+def template_presets(scene: Scene) -> list[str]:
+    """The preset of each template, in build_templates' order ("" for an OBJ)."""
+    return [spec.preset if not spec.obj else "" for spec in scene.trees for _ in range(_templates_of(spec))]
 
 
 def template_species(scene: Scene) -> list[str]:
@@ -64,7 +73,7 @@ def template_species(scene: Scene) -> list[str]:
         if name in species:
             name = f"{name}_{s}"
         species.append(name)
-        names += [name] * (spec.variants if not spec.obj else 1)
+        names += [name] * _templates_of(spec)
     return names
 
 

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..cache import RECENT_FRAMES
+
 
 def _frame(a, b, c):
     """Orthonormal frames (n,3,3), columns tip t, width w, normal n, from anchor a, tip b, side c."""
@@ -84,6 +86,7 @@ class Foliage:
         side = np.linalg.norm(r - (r * t).sum(1, keepdims=True) * t, axis=1)
         self.side = _argmax_per(leaf, side, L)
         self._outline = self._grid_outline(leaf, petiole, L)
+        self._recent = {}
         self.leaf_length = np.maximum(_max_per(leaf, d, L), 1e-6)  # anchor to tip, m
         rng = np.random.default_rng(seed)
         K = self.copies - 1
@@ -133,6 +136,17 @@ class Foliage:
     def replicate(self, per_vertex: np.ndarray) -> np.ndarray:
         """A per-vertex attribute repeated for every copy."""
         return np.concatenate([per_vertex] * self.copies)
+
+    def placed(self, index: int, leaf_positions: np.ndarray, lod: LeafLod | None = None) -> np.ndarray:
+        """``positions`` of cached frame ``index``, kept for the last RECENT_FRAMES calls: with
+        motion vectors each frame is drawn beside both neighbours, and placing the paper forest's
+        31 M rendered vertices takes about 11 s, so each frame is placed once, not three times."""
+        key = (int(index), None if lod is None else (tuple(np.asarray(lod.position, float)), float(lod.focal_px), float(lod.pixels)))
+        if key not in self._recent:
+            self._recent[key] = self.positions(leaf_positions, lod)
+            while len(self._recent) > RECENT_FRAMES:
+                del self._recent[next(iter(self._recent))]  # the oldest placed
+        return self._recent[key]
 
     def lod_factors(self, anchor: np.ndarray, lod: LeafLod | None) -> tuple[np.ndarray, np.ndarray]:
         """(K, L) size of each copy (1 whole, 0 gone) and (L,) growth of every leaf that remains,

@@ -86,7 +86,7 @@ def choose_variant(requested: str | None = None) -> tuple[str, str]:
 
 class MitsubaForest:
     """``MitsubaForest(topology, render_spec, width, height, variant)``; per frame
-    ``set_frame(leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
+    ``set_frame(index, leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
     ``beauty(spp, seed)`` and ``aovs(spp, seed)``."""
 
     def __init__(self, topology, spec, width: int, height: int, variant: str, foliage, leaf_colour=None, ground=None,
@@ -258,23 +258,23 @@ class MitsubaForest:
         }
 
     # per frame -----------------------------------------------------------------------------
-    def set_frame(self, leaf_positions, branch_positions, leaf_wind, branch_wind, pose, near=None) -> None:
-        """``near``: {"next": (leaf, branch) positions, "prev": ...} for motion vectors, either
-        missing (None or absent: that pass stands still)."""
+    def set_frame(self, index, leaf_positions, branch_positions, leaf_wind, branch_wind, pose, near=None) -> None:
+        """Cached frame ``index``; ``near``: {"next": (index, leaf, branch positions), "prev": ...}
+        for motion vectors, either missing (None or absent: that pass stands still)."""
         p, mi = self.params, self.mi
         lod = None
         if self.spec.leaf_lod_pixels > 0:
             from .foliage import LeafLod
             lod = LeafLod(np.asarray(pose.position, np.float64), self.width / (2 * math.tan(math.radians(pose.fov) / 2)),
                           float(self.spec.leaf_lod_pixels))
-        leaves = self._array(self.foliage.positions(leaf_positions, lod), "f")
+        leaves = self._array(self.foliage.placed(index, leaf_positions, lod), "f")
         bark = self._array(branch_positions, "f")
         p["leaves.vertex_positions"] = leaves
         p["bark.vertex_positions"] = bark
         for when in ("next", "prev"):  # the same camera's level of detail: the same copies, the same sizes
             other = (near or {}).get(when)
-            p[f"leaves.vertex_{when}"] = leaves if other is None else self._array(self.foliage.positions(other[0], lod), "f")
-            p[f"bark.vertex_{when}"] = bark if other is None else self._array(other[1], "f")
+            p[f"leaves.vertex_{when}"] = leaves if other is None else self._array(self.foliage.placed(other[0], other[1], lod), "f")
+            p[f"bark.vertex_{when}"] = bark if other is None else self._array(other[2], "f")
         p["leaves.vertex_wind"] = self._array(self.foliage.replicate(leaf_wind), "f")
         p["bark.vertex_wind"] = self._array(branch_wind, "f")
         p["sensor.to_world"] = mi.ScalarTransform4f().look_at(origin=[float(x) for x in pose.position],

@@ -95,11 +95,10 @@ def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: Came
 def forest_look(scene: Scene, topology, foliage: Foliage):
     """(rendered leaf vertex colours, ground textures or None for a flat ground, bark albedo or
     None for flat bark) for the renderer."""
+    from ..forest import template_presets
     from .look import bark_texture, ground_textures, leaf_colours
     spec = scene.render
-    # templates in build_templates' order, as forest.template_species lists them
-    presets = [t.preset if not t.obj else "" for t in scene.trees for _ in range(t.variants if not t.obj else 1)]
-    base = np.array([spec.conifer_color if p == "conifer" else spec.leaf_color for p in presets], np.float64)
+    base = np.array([spec.conifer_color if p == "conifer" else spec.leaf_color for p in template_presets(scene)], np.float64)
     by_tree = base[topology.tree_template.astype(np.int64)]
     leaf_tree = np.zeros(foliage.leaf_count, np.int64)
     leaf_tree[foliage.leaf] = topology.leaf_vertex_tree
@@ -221,8 +220,8 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         for when, other in (("next", index + 1), ("prev", index - 1)):
             if other in cached:
                 f = cache.frame(other)
-                near[when] = (f.leaf_positions, f.branch_positions)
-    forest.set_frame(frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
+                near[when] = (other, f.leaf_positions, f.branch_positions)
+    forest.set_frame(index, frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
     t1 = time.perf_counter()
     seed = frame_seed(scene.scene.seed, index)
     groups = {}

@@ -424,3 +424,18 @@ def test_leaf_lod_keeps_the_leaf_area_and_never_pops(conifer):
                 gone_before += int(vanished.sum())
         previous = now
     assert gone_before > 0 and np.isnan(previous[N:]).mean() > 0.9
+
+
+def test_each_frame_is_placed_once(conifer):
+    """A frame drawn beside its neighbours (motion vectors) is placed once and kept for the next
+    two frames; another camera's level of detail is another placement."""
+    from clsway.render.foliage import LeafLod
+    fol = Foliage(_top(conifer), copies=2, spread=0.2, seed=1)
+    rest = conifer.leaf_vertex_rest.astype(np.float32)
+    first = fol.placed(5, rest)
+    assert fol.placed(5, rest) is first
+    np.testing.assert_array_equal(first, fol.positions(rest))
+    lod = LeafLod(rest.mean(0) + [0.0, 0.0, 50.0], 1000.0, 2.0)
+    assert fol.placed(5, rest, lod) is not first
+    fol.placed(6, rest), fol.placed(7, rest)
+    assert fol.placed(5, rest) is not first  # evicted: only the last three are kept
