@@ -63,7 +63,9 @@ def test_bench_reports_every_stage_side_by_side(tmp_path):
     result = CliRunner().invoke(main, ["bench", str(path), "--trees", "1", "--steps", "2", "--json"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.output.strip().splitlines()[-1])
-    assert data["cache_bandwidth_gb_s"] >= data["bandwidth_gb_s"] > 0.1
+    # two separate timings on a shared machine: the cache-resident copy is not slower than the
+    # DRAM one beyond their noise (a fresh-clone CI run measured 14.0 against 15.5 GB/s)
+    assert data["cache_bandwidth_gb_s"] >= 0.7 * data["bandwidth_gb_s"] and data["bandwidth_gb_s"] > 0.1
     (entry,) = data["counts"]
     stages = {r["stage"]: r for r in entry["stages"]}
     assert set(stages) == {"noise_advance", "wind_emit_advance", "collide_bin", "collide_gather", "lattice_integrate",
