@@ -59,12 +59,15 @@ class Backend:
     def finish(self) -> None:
         """Wait until everything launched so far is done."""
 
-    def run(self, sig, count: int, values: dict, local_size: int) -> None:
+    def run(self, sig, count: int, values: dict, local_size: int, items: int | None = None) -> None:
         raise NotImplementedError
 
     # launching --------------------------------------------------------------------------------
-    def launch(self, stage: str, kernel: str, count: int, *sources, local_size: int = 64, **args) -> None:
-        """Run ``kernel`` of ``kernels/<stage>.cl`` over ``count`` work-items."""
+    def launch(self, stage: str, kernel: str, count: int, *sources, local_size: int = 64, items: int | None = None,
+               **args) -> None:
+        """Run ``kernel`` of ``kernels/<stage>.cl`` over ``count`` elements: one work-item each, or
+        ``items`` work-items (each then steps several elements; the kernel's ``count`` is still
+        the elements', which the byte floor counts)."""
         key = (stage, kernel, os.environ.get("CLSWAY_KERNEL_DIR"), *map(type, sources),
                *((k, v) if v.__class__ is str else k for k, v in args.items()))
         plan = _plans.get(key)
@@ -85,7 +88,7 @@ class Backend:
                 swaps |= swap
             values[name] = value if scalar_type is None else scalar_type(value)
         if count > 0:
-            self.run(sig, int(count), values, local_size)
+            self.run(sig, int(count), values, local_size, items)
         self.bytes_moved += moved
         if swaps:
             for name, where, field, back, swap, scalar_type in steps:
@@ -162,7 +165,7 @@ class NumpyBackend(Backend):
     def fill_zero(self, buffer):
         buffer[...] = 0
 
-    def run(self, sig, count, values, local_size):
+    def run(self, sig, count, values, local_size, items=None):
         module = importlib.import_module(f"clsway.reference.{sig.stage}")
         getattr(module, sig.name)(count, **values)
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from .errors import SceneError
 from .forest import Forest, build_forest
-from .lattice import Lattice, LatticeError, build_lattice, gust_grid
+from .constants import LATTICE_LANES
+from .lattice import Lattice, LatticeError, block_table, build_lattice, gust_grid
 from .scene import Scene
 from .stages import contacts as contact_stage
 from .stages import watchdog
@@ -71,6 +72,7 @@ class Build:
         self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
         f, tpl, lat = self.forest, self.forest.templates, self.lattices
         self.particles = _entity(f, [la.particle_count for la in lat])
+        self.lattice_blocks = _entity(f, [-(-la.particle_count // LATTICE_LANES) for la in lat])
         self.bones = _entity(f, [t.bone_count for t in tpl])
         self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
         self.leaves = _entity(f, [t.leaf_count for t in tpl])
@@ -120,6 +122,8 @@ class Build:
         out = {
             "trees": self.forest.tree_count,
             "particles": self.particles.count, "template_particles": template_particles,
+            "lattice_blocks": self.lattice_blocks.count,
+            "template_lattice_blocks": sum(-(-la.particle_count // LATTICE_LANES) for la in lat),
             "bones": self.bones.count, "template_bones": sum(t.bone_count for t in tpl),
             "branch_vertices": self.branch_vertices.count,
             "template_branch_vertices": sum(len(t.branch_vertex_rest) for t in tpl),
@@ -162,6 +166,12 @@ class Build:
             d[f"{entity}_tree"], d[f"tree_{entity}_start"] = e.element_tree, e.tree_start
             d[f"tree_template_{entity}_start"] = e.tree_template_start
         d["template_particle_neighbors"] = _cat([la.particle_neighbors for la in lat], np.int32)
+        blocks = [block_table(la.particle_neighbors, LATTICE_LANES) for la in lat]
+        d["template_lattice_block_first"] = _cat([b[0] for b in blocks], np.int32)
+        d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint8)
+        d["lattice_block_tree"] = self.lattice_blocks.element_tree
+        d["tree_lattice_block_start"] = self.lattice_blocks.tree_start
+        d["tree_template_lattice_block_start"] = self.lattice_blocks.tree_template_start
         d["template_particle_pinned"] = _cat([la.particle_pinned for la in lat], np.uint8)
         d["particle_key"] = _cat([lat[k].particle_key for k in f.tree_template], np.uint32)
         nf = self.noise_filter

@@ -14,6 +14,11 @@ STATE_RANK = 4
 # Lattice neighbours per particle (6 face, 12 edge, 8 body diagonal); gust grid corners per
 # particle (trilinear); bones per skinned branch vertex.
 NEIGHBOR_COUNT = 26
+# The lattice steps blocks of this many consecutive particles of a tree per work-item, as the lanes of
+# float8 vectors; a block's neighbour slot whose indices do not run on with the lanes is marked
+# LATTICE_BLOCK_GATHER (a neighbour that runs on is never below 0).
+LATTICE_LANES = 8
+LATTICE_BLOCK_GATHER = -1
 GUST_CORNERS = 8
 SKIN_BONES = 4
 # The leaf strain limiter stops once no edge is beyond its limit by more than this fraction of
@@ -39,7 +44,7 @@ NOISE_INIT_KEY = 0x696E6974  # "init"
 WIND_KEY = 0x77696E64    # "wind"
 
 
-_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int",
+_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int", "LATTICE_BLOCK_GATHER": "int",
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
                  "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constants import NEIGHBOR_COUNT
+from .constants import LATTICE_BLOCK_GATHER, NEIGHBOR_COUNT
 from .trees import TreeTemplate
 
 # The 26 neighbours: 6 face, 12 edge, 8 body-diagonal, in this fixed order.
@@ -82,6 +82,26 @@ def neighbor_table(ijk: np.ndarray, index: np.ndarray) -> np.ndarray:
     inside = np.all((n_ijk >= 0) & (n_ijk < shape), axis=2)
     c = np.clip(n_ijk, 0, shape - 1)
     return np.where(inside, index[c[..., 0], c[..., 1], c[..., 2]], -1).astype(np.int32)
+
+
+def block_table(neighbors: np.ndarray, lanes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The neighbour table (P,26) by blocks of ``lanes`` consecutive particles (the last block
+    partial): first (B,26) int32, the neighbour index of lane 0 where every present lane's is
+    first + lane (LATTICE_BLOCK_GATHER where not, or where first .. first + lanes - 1 leaves the lattice),
+    and present (B,26) uint8, bit e set where lane e has that neighbour."""
+    P = len(neighbors)
+    blocks = -(-P // lanes)
+    padded = -np.ones((blocks * lanes, neighbors.shape[1]), np.int64)
+    padded[:P] = neighbors
+    nb = padded.reshape(blocks, lanes, -1)
+    lane = np.arange(lanes)[None, :, None]
+    present = nb >= 0
+    start = np.where(present, nb - lane, np.iinfo(np.int64).min)
+    first = start.max(axis=1)
+    low = np.where(present, nb - lane, np.iinfo(np.int64).max).min(axis=1)
+    runs_on = (first == low) & (first >= 0) & (first + lanes <= P)
+    mask = (present.astype(np.int64) << lane).sum(axis=1)
+    return np.where(runs_on, first, LATTICE_BLOCK_GATHER).astype(np.int32), mask.astype(np.uint8)
 
 
 def _box_dilate(grid: np.ndarray, r: int) -> np.ndarray:

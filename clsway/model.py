@@ -22,16 +22,16 @@ from .fields import Arrays, Field
 f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 
 # The dimensions of a built simulation (its dims table):
-#   trees; particles, bones, branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
-#   template_particles, template_bones, template_branch_vertices, template_leaves,
+#   trees; particles, lattice_blocks (LATTICE_LANES particles of one tree each), bones, branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
+#   template_particles, template_lattice_blocks, template_bones, template_branch_vertices, template_leaves,
 #   template_leaf_vertices, template_springs (over all templates); gust_template_particles
 #   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
 #   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks;
 #   contact_bones, contact_leaf_vertices, contact_branch_vertices (bones, leaf and branch vertices
 #   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks; watch_blocks
 #   (blocks of WATCH_BLOCK rows of the largest entity the frame's health check reads).
-DIMENSIONS = ("trees", "particles", "template_particles", "bones", "template_bones", "branch_vertices",
-              "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
+DIMENSIONS = ("trees", "particles", "template_particles", "lattice_blocks", "template_lattice_blocks", "bones",
+              "template_bones", "branch_vertices", "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
               "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
               "paths", "path_samples", "segments", "wind_slots", "cells", "blocks", "scan_blocks",
               "contact_bones", "contact_leaf_vertices", "contact_branch_vertices", "contact_cells", "contact_entries",
@@ -58,6 +58,16 @@ class Model(Arrays):
     tree_template_particle_start = Field(("trees",), i32, "", "first template particle of the tree's template", "lattice")
     template_particle_neighbors = Field(("template_particles", NEIGHBOR_COUNT), i32, "",
                                         "template-local neighbour per lattice.NEIGHBOR_OFFSETS, -1 where absent", "lattice")
+    lattice_block_tree = Field(("lattice_blocks",), i32, "", "tree of each lattice block", "lattice")
+    tree_lattice_block_start = Field(("trees+1",), i32, "", "first lattice block (LATTICE_LANES particles) of each tree",
+                                     "lattice")
+    tree_template_lattice_block_start = Field(("trees",), i32, "", "first template lattice block of the tree's template",
+                                              "lattice")
+    template_lattice_block_first = Field(("template_lattice_blocks", NEIGHBOR_COUNT), i32, "",
+                                         "per block and slot: template-local neighbour of lane 0 where the lanes' run on, "
+                                         "else LATTICE_BLOCK_GATHER", "lattice")
+    template_lattice_block_present = Field(("template_lattice_blocks", NEIGHBOR_COUNT), u8, "",
+                                           "per block and slot: bit e set where lane e has that neighbour", "lattice")
     template_particle_pinned = Field(("template_particles",), u8, "", "1 for the pinned bottom layer", "lattice")
     particle_rest = Field(("particles", 3), f32, "m", "world rest positions", "lattice")
     particle_rest_link = Field(("particles", 3), f32, "m", "link sum (Pf_m / k_link) of the nominal rest lengths on the rest pose",

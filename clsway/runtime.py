@@ -237,14 +237,15 @@ class Runtime(Backend):
         self.queue.finish()
 
     # Backend: kernels ---------------------------------------------------------------------
-    def run(self, sig, count: int, values: dict, local_size: int) -> None:
-        """One work-item per element, global size rounded up (no non-uniform groups on PoCL):
-        every kernel guards ``if (i >= count) return;``."""
+    def run(self, sig, count: int, values: dict, local_size: int, items: int | None = None) -> None:
+        """One work-item per element (or ``items`` work-items), global size rounded up (no
+        non-uniform groups on PoCL): every kernel guards ``if (i >= count) return;``."""
         self.enqueue(self.kernel(sig.stage, sig.name), count, *(values[p.name] for p in sig.params),
-                     local_size=local_size)
+                     local_size=local_size, items=items)
 
-    def enqueue(self, kernel: cl.Kernel, count: int, *args, local_size: int = 64) -> None:
-        global_size = ((count + local_size - 1) // local_size) * local_size
+    def enqueue(self, kernel: cl.Kernel, count: int, *args, local_size: int = 64, items: int | None = None) -> None:
+        items = count if items is None else items
+        global_size = ((items + local_size - 1) // local_size) * local_size
         kernel(self.queue, (global_size,), (local_size,), np.int32(count), *args)
 
 

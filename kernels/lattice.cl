@@ -10,15 +10,23 @@
  * the 6 edges, then the 12 face and the 8 body diagonals), so no rest position is gathered and a
  * link costs one square root. Those nominal lengths differ from the float32 rest pose's by
  * round-off; particle_rest_link (the same sum on the rest pose, by lattice_rest_link) is taken
- * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link. An absent neighbour reads the particle itself
- * (r = 0) and adds nothing: no branch in the link loop. The links are summed lane-wise then pairwise
- * (link_force), not in NEIGHBOR_OFFSETS order: the reference (float64) agrees to round-off.
+ * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link.
+ *
+ * One work-item steps LATTICE_LANES consecutive particles, one per lane of float8 vectors. The
+ * particles of a lattice are numbered in C order of their corners (z fastest), so along most of
+ * a column a neighbour slot's indices run on with the lanes' (the build measured 72% of the slot
+ * loads of the paper's trees): such a slot is one contiguous load of 8 packed triples, split into
+ * x, y, z by swizzles, instead of 8 gathers; the other slots gather lane by lane. The neighbour
+ * table is stored slot-major, (26, Pt), so that a slot's 8 indices are one load too. A block that
+ * straddles two trees (or the end) steps lane by lane through the very same sequence of
+ * operations (links summed in NEIGHBOR_OFFSETS order, no fused multiply-adds), so both paths
+ * round alike and the result does not depend on which one a particle took.
  *
  * Buffers (P particles, T trees, Pt template particles over all templates, G gust nodes):
  *   particle_tree                 (P,)     int32    tree of each particle
  *   tree_particle_start           (T+1,)   int32    first particle of each tree
  *   tree_template_particle_start  (T,)     int32    first template particle of the tree's template
- *   template_particle_neighbors   (Pt,26)  int32    template-local neighbour index, -1 if absent
+ *   template_particle_neighbors   (26,Pt)  int32    template-local neighbour index per slot, -1 if absent
  *   template_particle_pinned      (Pt,)    uint8    1 for the pinned bottom layer
  *   tree_h                        (T,)     float32  voxel edge of each tree (m)
  *   particle_rest                 (P,3)    float32  rest positions (m)
@@ -33,69 +41,165 @@
  *   particle_pos_next, particle_vel_next (P,3) float32  out: state at its end
  *   particle_accel                (P,3)    float32  out: a_vp = dv/dt this step (m/s^2)
  * lattice_rest_link writes particle_rest_link (its only output) once, after the build.
- * Scalars: dt (s), lattice_k_link (1/s^2), lattice_k_tether (1/s^2), lattice_damping (1/s),
+ * Scalars: lattice_blocks (the work-items), dt (s), lattice_k_link (1/s^2), lattice_k_tether (1/s^2), lattice_damping (1/s),
  *          noise_amplitude and gust_amplitude (m/s^2; gust 0 skips the gust buffers), noise_blend w:
  *          the step's noise is (1 - w) prev + w value (w = 1, exactly the last sample, where the
  *          noise is sampled every step).
  */
 #include "common.h"
 
-/* Sum of Pf_m / k_link (m) over the links of particle i at the positions pos (the particle's own is x):
- * one inline function for the step and for the rest pose's force, so that both round alike. */
-/* Sum of Pf_m / k_link (m) over the links of particle i at the positions pos (the particle's own is x):
- * one inline function for the step and for the rest pose's force, so that both round alike.
- * The 26 links are gathered into lanes of float16 vectors (the last 6 lanes r = 0, which adds
- * nothing) so that the square roots and divisions, most of the step's cost, run as vector
- * instructions: PoCL does not vectorise a gather loop across work-items. */
+/* Nominal rest length of neighbour slot k in voxel edges (NEIGHBOR_OFFSETS' classes). */
+inline float slot_rest(const int k, const float h)
+{
+    return k < 6 ? h : (k < 18 ? h * 1.41421356f : h * 1.73205081f);
+}
+
+/* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
+ * neighbour reads the particle itself). The one formula of both paths below. */
+inline float link_coefficient(const float d2, const float rest)
+{
+    return d2 > 0.0f ? rest * (rest - sqrt(d2)) / d2 : 0.0f;
+}
+
+/* Sum of Pf_m / k_link (m) over the links of one particle i (template entry t, own position x). */
 inline float3 link_force(const int i, const int base, const int t, const float3 x, const float h,
                          __global const int *template_particle_neighbors, __global const float *pos)
 {
     __global const int *nb = template_particle_neighbors + t * NEIGHBOR_COUNT;
-    float rx[32], ry[32], rz[32];
-    for (int k = 0; k < 32; ++k) {
-        float3 r = (float3)(0.0f);
-        if (k < NEIGHBOR_COUNT) {
-            const int j = nb[k];
-            r = x - vload3(j < 0 ? i : base + j, pos);
-        }
-        rx[k] = r.x; ry[k] = r.y; rz[k] = r.z;
+    float3 f = (float3)(0.0f);
+    for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
+        const int j = nb[k];
+        const float3 r = x - vload3(j < 0 ? i : base + j, pos);
+        const float c = link_coefficient(r.x * r.x + r.y * r.y + r.z * r.z, slot_rest(k, h));
+        f += c * r;
     }
-    const float s2 = h * 1.41421356f, s3 = h * 1.73205081f;
-    /* lanes 0-5 edges, 6-17 face diagonals, 18-25 body diagonals (NEIGHBOR_OFFSETS' order) */
-    const float16 rest_a = (float16)(h, h, h, h, h, h, s2, s2, s2, s2, s2, s2, s2, s2, s2, s2);
-    const float16 rest_b = (float16)(s2, s2, s3, s3, s3, s3, s3, s3, s3, s3, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f);
-    const float16 ax = vload16(0, rx), ay = vload16(0, ry), az = vload16(0, rz);
-    const float16 bx = vload16(1, rx), by = vload16(1, ry), bz = vload16(1, rz);
-    const float16 a2 = ax * ax + ay * ay + az * az, b2 = bx * bx + by * by + bz * bz;
-    const float16 ca = select((float16)(0.0f), rest_a * (rest_a - sqrt(a2)) / a2, a2 > 0.0f);
-    const float16 cb = select((float16)(0.0f), rest_b * (rest_b - sqrt(b2)) / b2, b2 > 0.0f);
-    const float16 sx = ca * ax + cb * bx, sy = ca * ay + cb * by, sz = ca * az + cb * bz;
-    const float8 x8 = sx.lo + sx.hi, y8 = sy.lo + sy.hi, z8 = sz.lo + sz.hi;
-    const float4 x4 = x8.lo + x8.hi, y4 = y8.lo + y8.hi, z4 = z8.lo + z8.hi;
-    const float2 x2 = x4.lo + x4.hi, y2 = y4.lo + y4.hi, z2 = z4.lo + z4.hi;
-    return (float3)(x2.x + x2.y, y2.x + y2.y, z2.x + z2.y);
+    return f;
+}
+
+/* 8 packed triples from row i0 on, as x, y, z lanes. */
+inline void load_lanes(__global const float *a, const int i0, float8 *x, float8 *y, float8 *z)
+{
+    const float16 p = vload16(0, a + 3 * i0);
+    const float8 q = vload8(0, a + 3 * i0 + 16);
+    *x = (float8)(p.s0369, p.scf, q.s25);
+    *y = (float8)(p.s147a, p.sd, q.s036);
+    *z = (float8)(p.s258b, p.se, q.s147);
+}
+
+inline void store_lanes(__global float *a, const int i0, const float8 x, const float8 y, const float8 z)
+{
+    vstore16((float16)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2, z.s2, x.s3, y.s3, z.s3,
+                       x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0);
+    vstore8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
+}
+
+/* The link sums of the LATTICE_LANES particles i0.. of one block (template block tb, template
+ * entries t0.., the tree's first particle base), own positions x, y, z. */
+inline void link_force_lanes(const int i0, const int base, const int tb, const int t0, const float8 x, const float8 y,
+                             const float8 z, const float h, __global const int *template_particle_neighbors,
+                             __global const int *template_lattice_block_first,
+                             __global const uchar *template_lattice_block_present, __global const float *pos,
+                             float8 *fx, float8 *fy, float8 *fz)
+{
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    float8 sx = (float8)(0.0f), sy = (float8)(0.0f), sz = (float8)(0.0f);
+    __global const int *first = template_lattice_block_first + tb * NEIGHBOR_COUNT;
+    __global const uchar *mask = template_lattice_block_present + tb * NEIGHBOR_COUNT;
+    for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
+        const int m = mask[k];
+        if (m == 0)
+            continue;
+        const int8 present = ((((int8)(m)) >> lane) & 1) != 0;
+        float8 nx, ny, nz;
+        if (first[k] != LATTICE_BLOCK_GATHER) {
+            load_lanes(pos, base + first[k], &nx, &ny, &nz);
+            nx = select(x, nx, present);   /* an absent neighbour is the particle itself: r = 0 */
+            ny = select(y, ny, present);
+            nz = select(z, nz, present);
+        } else {
+            __global const int *nb = template_particle_neighbors + t0 * NEIGHBOR_COUNT + k;
+            float3 p[LATTICE_LANES];
+            for (int e = 0; e < LATTICE_LANES; ++e) {
+                const int j = nb[e * NEIGHBOR_COUNT];
+                p[e] = vload3(j < 0 ? i0 + e : base + j, pos);
+            }
+            nx = (float8)(p[0].x, p[1].x, p[2].x, p[3].x, p[4].x, p[5].x, p[6].x, p[7].x);
+            ny = (float8)(p[0].y, p[1].y, p[2].y, p[3].y, p[4].y, p[5].y, p[6].y, p[7].y);
+            nz = (float8)(p[0].z, p[1].z, p[2].z, p[3].z, p[4].z, p[5].z, p[6].z, p[7].z);
+        }
+        const float8 rx = x - nx, ry = y - ny, rz = z - nz;
+        const float8 d2 = rx * rx + ry * ry + rz * rz;
+        const float rest = slot_rest(k, h);
+        const float8 c = select((float8)(0.0f), rest * (rest - sqrt(d2)) / d2, d2 > 0.0f);
+        sx += c * rx; sy += c * ry; sz += c * rz;
+    }
+    *fx = sx; *fy = sy; *fz = sz;
+}
+
+/* Where block b lies: its tree, the tree's first particle, the block's first particle i0, its
+ * template block tb and template entry t0; returns how many of its lanes hold particles. */
+inline int block_place(const int b, __global const int *lattice_block_tree, __global const int *tree_lattice_block_start,
+                       __global const int *tree_template_lattice_block_start, __global const int *tree_particle_start,
+                       __global const int *tree_template_particle_start, int *tree, int *base, int *i0, int *tb, int *t0)
+{
+    *tree = lattice_block_tree[b];
+    const int in_tree = b - tree_lattice_block_start[*tree];
+    *base = tree_particle_start[*tree];
+    *i0 = *base + in_tree * LATTICE_LANES;
+    *tb = tree_template_lattice_block_start[*tree] + in_tree;
+    *t0 = tree_template_particle_start[*tree] + in_tree * LATTICE_LANES;
+    return min(LATTICE_LANES, tree_particle_start[*tree + 1] - *i0);
 }
 
 __kernel void lattice_rest_link(const int count,
-                                 __global const int *particle_tree,
+                                 const int lattice_blocks,
                                  __global const int *tree_particle_start,
                                  __global const int *tree_template_particle_start,
                                  __global const int *template_particle_neighbors,
+                                 __global const int *lattice_block_tree,
+                                 __global const int *tree_lattice_block_start,
+                                 __global const int *tree_template_lattice_block_start,
+                                 __global const int *template_lattice_block_first,
+                                 __global const uchar *template_lattice_block_present,
                                  __global const float *tree_h,
                                  __global const float *particle_rest,
                                  __global float *particle_rest_link)
 {
-    const int i = get_global_id(0);
-    if (i >= count) return;
-    const int tree = particle_tree[i];
-    const int base = tree_particle_start[tree];
-    const int t = template_index(i, tree, tree_particle_start, tree_template_particle_start);
-    const float3 f = link_force(i, base, t, vload3(i, particle_rest), tree_h[tree], template_particle_neighbors,
-                                particle_rest);
-    vstore3(f, i, particle_rest_link);
+    const int b = get_global_id(0);
+    if (b >= lattice_blocks) return;
+    int tree, base, i0, tb, t0;
+    const int lanes = block_place(b, lattice_block_tree, tree_lattice_block_start, tree_template_lattice_block_start,
+                                  tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
+    if (lanes == LATTICE_LANES) {
+        float8 x, y, z, fx, fy, fz;
+        load_lanes(particle_rest, i0, &x, &y, &z);
+        link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
+                         template_lattice_block_first, template_lattice_block_present, particle_rest, &fx, &fy, &fz);
+        store_lanes(particle_rest_link, i0, fx, fy, fz);
+        return;
+    }
+    for (int e = 0; e < lanes; ++e)
+        vstore3(link_force(i0 + e, base, t0 + e, vload3(i0 + e, particle_rest), tree_h[tree], template_particle_neighbors,
+                           particle_rest), i0 + e, particle_rest_link);
+}
+
+/* The gust force (before gust_amplitude) on particle i of tree `tree`, template entry t. */
+inline float3 gust_force(const int tree, const int t, const float keep, const float noise_blend,
+                         __global const int *tree_gust_node_start, __global const int *template_particle_gust_node,
+                         __global const float *template_particle_gust_weight, __global const float *gust_prev,
+                         __global const float *gust_value)
+{
+    float3 g = (float3)(0.0f);
+    for (int c = 0; c < GUST_CORNERS; ++c) {
+        const int node = tree_gust_node_start[tree] + template_particle_gust_node[GUST_CORNERS * t + c];
+        g += template_particle_gust_weight[GUST_CORNERS * t + c]
+             * (keep * vload3(node, gust_prev) + noise_blend * vload3(node, gust_value));
+    }
+    return g;
 }
 
 __kernel void lattice_integrate(const int count,
+                                const int lattice_blocks,
                                 const float dt,
                                 const float lattice_k_link,
                                 const float lattice_k_tether,
@@ -103,10 +207,14 @@ __kernel void lattice_integrate(const int count,
                                 const float noise_amplitude,
                                 const float gust_amplitude,
                                 const float noise_blend,
-                                __global const int *particle_tree,
                                 __global const int *tree_particle_start,
                                 __global const int *tree_template_particle_start,
                                 __global const int *template_particle_neighbors,
+                                __global const int *lattice_block_tree,
+                                __global const int *tree_lattice_block_start,
+                                __global const int *tree_template_lattice_block_start,
+                                __global const int *template_lattice_block_first,
+                                __global const uchar *template_lattice_block_present,
                                 __global const uchar *template_particle_pinned,
                                 __global const float *tree_h,
                                 __global const float *particle_rest,
@@ -125,38 +233,81 @@ __kernel void lattice_integrate(const int count,
                                 __global float *particle_vel_next,
                                 __global float *particle_accel)
 {
-    const int i = get_global_id(0);
-    if (i >= count) return;
-    const int tree = particle_tree[i];
-    const int base = tree_particle_start[tree];
-    const int t = template_index(i, tree, tree_particle_start, tree_template_particle_start);
-    const float3 x = vload3(i, particle_pos);
-    const float3 v = vload3(i, particle_vel);
-    const float3 x0 = vload3(i, particle_rest);
-    if (template_particle_pinned[t]) {
-        vstore3(x0, i, particle_pos_next);
-        vstore3((float3)(0.0f), i, particle_vel_next);
-        vstore3((float3)(0.0f), i, particle_accel);
+    const int b = get_global_id(0);
+    if (b >= lattice_blocks) return;
+    int tree, base, i0, tb, t0;
+    const int lanes = block_place(b, lattice_block_tree, tree_lattice_block_start, tree_template_lattice_block_start,
+                                  tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
+    const float keep = 1.0f - noise_blend;
+    if (lanes == LATTICE_LANES) {
+        float8 x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz;
+        load_lanes(particle_pos, i0, &x, &y, &z);
+        load_lanes(particle_vel, i0, &vx, &vy, &vz);
+        load_lanes(noise_prev, i0, &ax, &ay, &az);
+        load_lanes(noise_value, i0, &bx, &by, &bz);
+        load_lanes(particle_force_big, i0, &fx, &fy, &fz);
+        fx = noise_amplitude * (keep * ax + noise_blend * bx) + fx;
+        fy = noise_amplitude * (keep * ay + noise_blend * by) + fy;
+        fz = noise_amplitude * (keep * az + noise_blend * bz) + fz;
+        if (gust_amplitude > 0.0f) {
+            float gx[LATTICE_LANES], gy[LATTICE_LANES], gz[LATTICE_LANES];
+            for (int e = 0; e < LATTICE_LANES; ++e) {
+                const float3 g = gust_force(tree, t0 + e, keep, noise_blend, tree_gust_node_start,
+                                            template_particle_gust_node, template_particle_gust_weight, gust_prev,
+                                            gust_value);
+                gx[e] = g.x; gy[e] = g.y; gz[e] = g.z;
+            }
+            fx += gust_amplitude * vload8(0, gx);
+            fy += gust_amplitude * vload8(0, gy);
+            fz += gust_amplitude * vload8(0, gz);
+        }
+        link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
+                         template_lattice_block_first, template_lattice_block_present, particle_pos, &lx, &ly, &lz);
+        load_lanes(particle_rest_link, i0, &ax, &ay, &az);
+        fx += lattice_k_link * (lx - ax);
+        fy += lattice_k_link * (ly - ay);
+        fz += lattice_k_link * (lz - az);
+        load_lanes(particle_rest, i0, &rx, &ry, &rz);
+        fx -= lattice_k_tether * (x - rx);
+        fy -= lattice_k_tether * (y - ry);
+        fz -= lattice_k_tether * (z - rz);
+        fx -= lattice_damping * vx;
+        fy -= lattice_damping * vy;
+        fz -= lattice_damping * vz;
+        const int8 free = convert_int8(vload8(0, template_particle_pinned + t0)) == 0;
+        const float8 zero = (float8)(0.0f);
+        vx = select(zero, vx + dt * fx, free);
+        vy = select(zero, vy + dt * fy, free);
+        vz = select(zero, vz + dt * fz, free);
+        store_lanes(particle_pos_next, i0, select(rx, x + dt * vx, free), select(ry, y + dt * vy, free),
+                    select(rz, z + dt * vz, free));
+        store_lanes(particle_vel_next, i0, vx, vy, vz);
+        store_lanes(particle_accel, i0, select(zero, fx, free), select(zero, fy, free), select(zero, fz, free));
         return;
     }
-    const float keep = 1.0f - noise_blend;
-    float3 f = noise_amplitude * (keep * vload3(i, noise_prev) + noise_blend * vload3(i, noise_value))
-               + vload3(i, particle_force_big);
-    if (gust_amplitude > 0.0f) {
-        float3 g = (float3)(0.0f);
-        for (int c = 0; c < GUST_CORNERS; ++c) {
-            const int node = tree_gust_node_start[tree] + template_particle_gust_node[GUST_CORNERS * t + c];
-            g += template_particle_gust_weight[GUST_CORNERS * t + c]
-                 * (keep * vload3(node, gust_prev) + noise_blend * vload3(node, gust_value));
+    for (int e = 0; e < lanes; ++e) {
+        const int i = i0 + e, t = t0 + e;
+        const float3 x = vload3(i, particle_pos);
+        const float3 v = vload3(i, particle_vel);
+        const float3 x0 = vload3(i, particle_rest);
+        if (template_particle_pinned[t]) {
+            vstore3(x0, i, particle_pos_next);
+            vstore3((float3)(0.0f), i, particle_vel_next);
+            vstore3((float3)(0.0f), i, particle_accel);
+            continue;
         }
-        f += gust_amplitude * g;
+        float3 f = noise_amplitude * (keep * vload3(i, noise_prev) + noise_blend * vload3(i, noise_value))
+                   + vload3(i, particle_force_big);
+        if (gust_amplitude > 0.0f)
+            f += gust_amplitude * gust_force(tree, t, keep, noise_blend, tree_gust_node_start, template_particle_gust_node,
+                                             template_particle_gust_weight, gust_prev, gust_value);
+        f += lattice_k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)
+                               - vload3(i, particle_rest_link));
+        f -= lattice_k_tether * (x - x0);
+        f -= lattice_damping * v;
+        const float3 v_new = v + dt * f;
+        vstore3(x + dt * v_new, i, particle_pos_next);
+        vstore3(v_new, i, particle_vel_next);
+        vstore3(f, i, particle_accel);
     }
-    f += lattice_k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)
-                           - vload3(i, particle_rest_link));
-    f -= lattice_k_tether * (x - x0);
-    f -= lattice_damping * v;
-    const float3 v_new = v + dt * f;
-    vstore3(x + dt * v_new, i, particle_pos_next);
-    vstore3(v_new, i, particle_vel_next);
-    vstore3(f, i, particle_accel);
 }

@@ -83,3 +83,25 @@ def test_a_lattice_too_large_for_the_noise_key_is_a_scene_error():
     scene = clsway.Scene(trees=[clsway.TreeSpec(preset="conifer")], lattice=clsway.LatticeSpec(voxel_size=0.005)).validate()
     with pytest.raises(clsway.SceneError, match=r"lattice.voxel_size: tree template .* its box would be .* raise lattice.voxel_size"):
         clsway.Simulation(scene)
+
+
+def test_block_table_describes_the_neighbours_of_every_lane(lattice):
+    """Every block slot not marked for gathering loads lanes first .. first + 7 and they are the
+    present lanes' neighbours; the mask's bits are exactly the present lanes; most slots run on
+    (C order along z), which is what the kernel's vector loads rely on for their speed."""
+    from clsway.constants import LATTICE_BLOCK_GATHER, LATTICE_LANES
+    from clsway.lattice import block_table
+    nb = lattice.particle_neighbors
+    first, present = block_table(nb, LATTICE_LANES)
+    P = len(nb)
+    assert first.shape == present.shape == (-(-P // LATTICE_LANES), 26)
+    padded = -np.ones((len(first) * LATTICE_LANES, 26), np.int64)
+    padded[:P] = nb
+    lanes = padded.reshape(len(first), LATTICE_LANES, 26)
+    bits = ((present[:, None, :].astype(np.int64) >> np.arange(LATTICE_LANES)[None, :, None]) & 1) == 1
+    np.testing.assert_array_equal(bits, lanes >= 0)
+    runs = first != LATTICE_BLOCK_GATHER
+    expect = first[:, None, :] + np.arange(LATTICE_LANES)[None, :, None]
+    assert np.all(np.where(bits & runs[:, None, :], lanes == expect, True))
+    assert np.all(first[runs] >= 0) and np.all(first[runs] + LATTICE_LANES <= P)
+    assert 0.6 < runs[present > 0].mean() < 1.0

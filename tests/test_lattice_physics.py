@@ -4,7 +4,8 @@ exact equilibrium; the base stays pinned. (Kernel against reference: tests/test_
 import numpy as np
 import pytest
 
-from clsway.lattice import box_lattice
+from clsway.constants import LATTICE_LANES
+from clsway.lattice import block_table, box_lattice
 from clsway.model import Model, Params, State, dims
 from clsway.reference import lattice as ref
 from clsway.stages import lattice as lattice_stage
@@ -18,8 +19,14 @@ class OneTree:
     def __init__(self, backend, lattice, k_link=400.0, k_tether=0.0, damping=1.0, amplitude=0.0):
         self.lat = lattice
         P = lattice.particle_count
-        self.dims = dims(trees=1, particles=P, template_particles=P, noise_taps=1, noise_rank=1)
+        first, present = block_table(lattice.particle_neighbors, LATTICE_LANES)
+        B = len(first)
+        self.dims = dims(trees=1, particles=P, template_particles=P, lattice_blocks=B, template_lattice_blocks=B,
+                         noise_taps=1, noise_rank=1)
         self.host = dict(particle_tree=np.zeros(P, np.int32), tree_particle_start=np.array([0, P], np.int32),
+                         lattice_block_tree=np.zeros(B, np.int32), tree_lattice_block_start=np.array([0, B], np.int32),
+                         tree_template_lattice_block_start=np.zeros(1, np.int32), template_lattice_block_first=first,
+                         template_lattice_block_present=present,
                          tree_template_particle_start=np.zeros(1, np.int32),
                          template_particle_neighbors=lattice.particle_neighbors,
                          template_particle_pinned=lattice.particle_pinned, particle_rest=lattice.particle_rest,
@@ -50,8 +57,11 @@ class OneTree:
                           h["particle_rest"], self.model.host("particle_rest_link"), pos, vel, dt=DT)
 
 
-def test_rest_is_an_equilibrium(rt):
-    sim = OneTree(rt, box_lattice(3, 4, 3, 0.12), k_tether=4)
+@pytest.mark.parametrize("box", [(3, 4, 3), (3, 4, 4)], ids=["whole-blocks", "a-partial-block"])
+def test_rest_is_an_equilibrium(rt, box):
+    """Whole blocks of LATTICE_LANES particles step as vector lanes, a tree's last partial block
+    particle by particle: both round as the rest link does (100 particles: a block of 4 at the end)."""
+    sim = OneTree(rt, box_lattice(*box, 0.12), k_tether=4)
     for _ in range(20):
         sim.step()
     pos, vel = sim.positions()

@@ -117,7 +117,7 @@ def test_same_seed_same_bits_whatever_the_work_group_size(rt, monkeypatch):
     b = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
     np.testing.assert_array_equal(a, b)
     enqueue = type(rt).enqueue
-    monkeypatch.setattr(type(rt), "enqueue", lambda self, k, n, *args, local_size=64: enqueue(self, k, n, *args, local_size=8))
+    monkeypatch.setattr(type(rt), "enqueue", lambda self, k, n, *args, local_size=64, items=None: enqueue(self, k, n, *args, local_size=8, items=items))
     c = noise.noise_series(2.5, 64, 30, seed=7, device=rt)
     np.testing.assert_array_equal(a, c)
     assert not np.array_equal(a, noise.noise_series(2.5, 64, 30, seed=8, device=rt))

@@ -92,7 +92,7 @@ def test_bit_identical_across_runs_and_work_group_sizes(monkeypatch):
     a, b = frames(), frames()
     from clsway.runtime import Runtime
     enqueue = Runtime.enqueue
-    monkeypatch.setattr(Runtime, "enqueue", lambda self, k, n, *args, local_size=64: enqueue(self, k, n, *args, local_size=1 if local_size == 1 else 16))
+    monkeypatch.setattr(Runtime, "enqueue", lambda self, k, n, *args, local_size=64, items=None: enqueue(self, k, n, *args, local_size=1 if local_size == 1 else 16, items=items))
     c = frames()
     for run_a, run_b, run_c in zip(a, b, c):  # leaves, branches, |F_big|
         for x, y, z in zip(run_a, run_b, run_c):

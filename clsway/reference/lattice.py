@@ -39,9 +39,16 @@ def link_sum(count, particle_tree, tree_particle_start, tree_template_particle_s
     return f
 
 
-def lattice_rest_link(count, particle_tree, tree_particle_start, tree_template_particle_start,
-                      template_particle_neighbors, tree_h, particle_rest, particle_rest_link):
-    particle_rest_link.reshape(-1, 3)[:count] = link_sum(count, particle_tree, tree_particle_start,
+def _particle_tree(count, tree_particle_start) -> np.ndarray:
+    return (np.searchsorted(np.asarray(tree_particle_start), np.arange(count), side="right") - 1).astype(np.int32)
+
+
+def lattice_rest_link(count, lattice_blocks, tree_particle_start, tree_template_particle_start,
+                      template_particle_neighbors, lattice_block_tree, tree_lattice_block_start,
+                      tree_template_lattice_block_start, template_lattice_block_first, template_lattice_block_present,
+                      tree_h, particle_rest, particle_rest_link):
+    """The kernel's blocks are how it loads; the sums are the same per particle."""
+    particle_rest_link.reshape(-1, 3)[:count] = link_sum(count, _particle_tree(count, tree_particle_start), tree_particle_start,
                                                          tree_template_particle_start, template_particle_neighbors,
                                                          tree_h, particle_rest)
 
@@ -54,13 +61,16 @@ def link_force(count, k_link, particle_tree, tree_particle_start, tree_template_
                      - np.asarray(particle_rest_link, np.float64).reshape(-1, 3)[:count])
 
 
-def lattice_integrate(count, dt, lattice_k_link, lattice_k_tether, lattice_damping, noise_amplitude, gust_amplitude,
-                      noise_blend, particle_tree, tree_particle_start, tree_template_particle_start,
-                      template_particle_neighbors, template_particle_pinned, tree_h, particle_rest, particle_rest_link,
+def lattice_integrate(count, lattice_blocks, dt, lattice_k_link, lattice_k_tether, lattice_damping, noise_amplitude, gust_amplitude,
+                      noise_blend, tree_particle_start, tree_template_particle_start,
+                      template_particle_neighbors, lattice_block_tree, tree_lattice_block_start,
+                      tree_template_lattice_block_start, template_lattice_block_first, template_lattice_block_present,
+                      template_particle_pinned, tree_h, particle_rest, particle_rest_link,
                       noise_prev, noise_value, tree_gust_node_start, template_particle_gust_node,
                       template_particle_gust_weight, gust_prev, gust_value, particle_force_big,
                       particle_pos, particle_vel, particle_pos_next, particle_vel_next, particle_accel):
     f64 = np.float64
+    particle_tree = _particle_tree(count, tree_particle_start)
     tree, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
     x = np.asarray(particle_pos, f64).reshape(-1, 3)[:count]
     v = np.asarray(particle_vel, f64).reshape(-1, 3)[:count]
@@ -98,7 +108,7 @@ def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_p
     tree, base, t = _template_index(count, particle_tree, tree_particle_start, tree_template_particle_start)
     x = np.asarray(pos, np.float64)
     X = np.asarray(particle_rest, np.float64)
-    nb = np.asarray(template_particle_neighbors)[t]
+    nb = np.asarray(template_particle_neighbors).reshape(-1, NEIGHBOR_COUNT)[t]
     rest = _nominal_rest(tree, tree_h)
     U = 0.0
     for k in range(NEIGHBOR_COUNT):

@@ -10,8 +10,9 @@ import numpy as np
 from ..constants import NEIGHBOR_COUNT
 from ..fields import Scalar
 
-LAUNCH_ARGS = {"lattice_integrate": {
-    "noise_blend": Scalar(np.float32, "", "w: the step's noise is (1 - w) prev + w value (1: the last sample)")}}
+_TABLE = {"lattice_blocks": Scalar(np.int32, "", "lattice blocks (work-items: LATTICE_LANES particles each)")}
+LAUNCH_ARGS = {"lattice_rest_link": _TABLE, "lattice_integrate": {
+    **_TABLE, "noise_blend": Scalar(np.float32, "", "w: the step's noise is (1 - w) prev + w value (1: the last sample)")}}
 
 
 # Arithmetic floor of lattice_integrate (clsway bench), counted on kernels/lattice.cl, a square
@@ -31,14 +32,15 @@ def rest_link(model) -> None:
     """The link sum of the nominal rest lengths h {1, sqrt2, sqrt3} on the float32 rest pose: round-
     off, which integrate takes off so that rest is an exact equilibrium. Once, after the build
     (and after the trees are placed)."""
-    model.backend.launch("lattice", "lattice_rest_link", model.dims["particles"], model)
+    blocks = model.dims["lattice_blocks"]
+    model.backend.launch("lattice", "lattice_rest_link", model.dims["particles"], model, items=blocks, lattice_blocks=blocks)
 
 
 def integrate(model, params, state, noise_blend: float = 1.0) -> None:
     """One step of every voxel particle; records a_vp in particle_accel. ``noise_blend``: where
     this step lies between the last two noise samples (see :func:`noise_blend`)."""
     model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state,
-                         noise_blend=noise_blend)
+                         items=model.dims["lattice_blocks"], lattice_blocks=model.dims["lattice_blocks"], noise_blend=noise_blend)
 
 
 def noise_blend(step: int, stride: int) -> float:
