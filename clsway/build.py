@@ -132,7 +132,7 @@ class Build:
             "template_springs": sum(len(s[1]) for s in self.springs),
             "gust_nodes": self.gust_nodes.count, "gust_template_particles": template_particles if self.gust_on else 0,
             "noise_sections": self.noise_filter.sections, "noise_taps": self.noise_filter.sections + 1, "noise_rank": rank,
-            "paths": 0, "path_samples": 0, "segments": 0, "wind_slots": 0, "cells": 0, "blocks": 0, "scan_blocks": 0,
+            "paths": 0, "path_samples": 0, "segments": 0, "wind_slots": 0, "cells": 0, "cell_rows": 0, "scan_blocks": 0,
         }
         if self.wind_plan is not None:
             out.update(self.wind_plan.dims())

@@ -5,9 +5,6 @@ from __future__ import annotations
 # Wind forces are summed in fixed point, steps of 1 / FORCE_QUANTUM m/s^2, so that the order in
 # which atomics filled the collision cells cannot change a bit of F_big.
 FORCE_QUANTUM = 65536.0
-# Collision cells are grouped in blocks of 2^BLOCK_SHIFT cells a side; a voxel particle whose
-# neighbourhood touches no occupied block tests nothing.
-BLOCK_SHIFT = 2
 # The noise filters' stationary start is drawn from the top STATE_RANK eigenvectors of their
 # state covariance (over 99.999% of its variance for every beta we support).
 STATE_RANK = 4
@@ -44,7 +41,7 @@ NOISE_INIT_KEY = 0x696E6974  # "init"
 WIND_KEY = 0x77696E64    # "wind"
 
 
-_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "BLOCK_SHIFT": "int", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int", "LATTICE_BLOCK_GATHER": "int",
+_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int", "LATTICE_BLOCK_GATHER": "int",
                  "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
                  "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",

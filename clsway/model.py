@@ -22,18 +22,19 @@ from .fields import Arrays, Field
 f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 
 # The dimensions of a built simulation (its dims table):
-#   trees; particles, lattice_blocks (LATTICE_LANES particles of one tree each), bones, branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
+#   trees; particles, lattice_blocks (LATTICE_LANES particles of one tree each), bones,
+#   branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
 #   template_particles, template_lattice_blocks, template_bones, template_branch_vertices, template_leaves,
 #   template_leaf_vertices, template_springs (over all templates); gust_template_particles
 #   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
-#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, blocks, scan_blocks;
+#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, cell_rows (rows of cells along x), scan_blocks;
 #   contact_bones, contact_leaf_vertices, contact_branch_vertices (bones, leaf and branch vertices
 #   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks; watch_blocks
 #   (blocks of WATCH_BLOCK rows of the largest entity the frame's health check reads).
 DIMENSIONS = ("trees", "particles", "template_particles", "lattice_blocks", "template_lattice_blocks", "bones",
               "template_bones", "branch_vertices", "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
               "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
-              "paths", "path_samples", "segments", "wind_slots", "cells", "blocks", "scan_blocks",
+              "paths", "path_samples", "segments", "wind_slots", "cells", "cell_rows", "scan_blocks",
               "contact_bones", "contact_leaf_vertices", "contact_branch_vertices", "contact_cells", "contact_entries",
               "contact_scan_blocks", "watch_blocks")
 
@@ -138,8 +139,6 @@ class Model(Arrays):
     space_inv_edge = Field(("paths",), f32, "1/m", "1 / cell edge", "wind")
     space_dims = Field(("paths", 3), i32, "cells", "cells along x, y, z", "wind")
     space_cell_start = Field(("paths+1",), i32, "", "first cell of each wind's space", "wind")
-    space_block_dims = Field(("paths", 3), i32, "blocks", "occupancy blocks along x, y, z", "wind")
-    space_block_start = Field(("paths+1",), i32, "", "first block of each wind's space", "wind")
     # contacts: the forest-wide capsule grid
     contact_grid_lo = Field((3,), f32, "m", "grid corner, a multiple of the cell edge", "contacts")
     contact_grid_dims = Field((3,), i32, "cells", "cells along x, y, z", "contacts")
@@ -181,7 +180,7 @@ class State(Arrays):
     cell_count = Field(("cells",), i32, "", "binning counts (0 between steps)", "wind", scratch=True)
     cell_start = Field(("cells+1",), i32, "", "first entry of each cell", "wind", scratch=True)
     cell_entry = Field(("wind_slots",), i32, "", "slots grouped by cell", "wind", scratch=True)
-    block_occupied = Field(("blocks",), i32, "", "1 where an occupancy block holds a wind particle", "wind", scratch=True)
+    cell_near = Field(("cells",), u8, "", "1 where the 3x3x3 cells around a cell hold a wind particle", "wind", scratch=True)
     scan_block_sum = Field(("scan_blocks",), i32, "", "wind particles per scan block", "wind", scratch=True)
     # contacts: resolved per frame from the above, never read back by the dynamics
     bone_capsule = Field(("contact_bones", 8), f32, "m", "capsule head xyz, radius, tail xyz, 0", "contacts", scratch=True)

@@ -9,30 +9,28 @@
  * Wind particles outside every space are never binned; voxel particles outside test nothing.
  * The order of particles within a cell depends on the atomics, so the gather sums fixed-point
  * integers (steps of 1/FORCE_QUANTUM m/s^2): the sum, and so the run, is the same whatever that
- * order. Cells are grouped in blocks of 2^BLOCK_SHIFT cells a side; counting marks the blocks
- * that hold a wind particle, and a voxel particle whose neighbourhood touches no marked block
- * tests nothing (most of a forest is far from the wind).
+ * order. After the scan every cell notes whether its 3x3x3 neighbourhood holds a wind particle
+ * (cell_near), so that a voxel particle with none around it (most of a forest: 76% of the paper
+ * trees' particles near a wind road) tests nothing after one load.
  *
- * Buffers (N wind slots, W winds (paths), C cells over all winds, Bk occupancy blocks, Sb scan
- * blocks, P voxel particles, T trees):
+ * Buffers (N wind slots, W winds (paths), C cells over all winds, Sb scan blocks, P voxel
+ * particles, T trees):
  *   wind_path         (N,)    int32    wind of each slot
  *   space_lo          (W,3)   float32  collision space corner (m)
  *   space_inv_edge    (W,)    float32  1 / cell edge (1/m)
  *   space_dims        (W,3)   int32    cells along x, y, z
  *   space_cell_start  (W+1,)  int32    first cell of each wind's space
- *   space_block_dims  (W,3)   int32    occupancy blocks along x, y, z
- *   space_block_start (W+1,)  int32    first block of each wind's space
  *   path_radius       (W,)    float32  wind particle radius (m)
  *   path_coupling     (W,)    float32  c (1/s)
  *   wind_birth        (N,)    int32    birth step, -1 when dead
  *   wind_pos          (N,3)   float32  positions (m)
  *   wind_vel          (N,3)   float32  velocities (m/s)
  *   wind_cell         (N,)    int32    out of count: cell of each slot, -1 if not binned
- *   block_occupied    (Bk,)   int32    out of count (zeroed before it): 1 where a block holds a wind particle
  *   cell_count        (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
  *   scan_block_sum    (Sb,)   int32    particles in each scan block of scan_block_size cells
  *   cell_start        (C+1,)  int32    first entry of each cell; [C] = entries in all
  *   cell_entry        (N,)    int32    slots, grouped by cell
+ *   cell_near         (C,)    uint8    out of near: 1 where the 3x3x3 cells around a cell (in its space) hold a wind particle
  *   particle_tree     (P,)    int32    tree of each voxel particle
  *   tree_h            (T,)    float32  voxel edge of each tree (m); a voxel particle's radius is h/2
  *   particle_pos      (P,3)   float32  voxel particle positions (m)
@@ -46,13 +44,6 @@ inline int cell_index(int3 c, int w, __global const int *space_dims, __global co
 {
     const int3 n = vload3(w, space_dims);
     return space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
-}
-
-inline int block_index(int3 c, int w, __global const int *space_block_dims, __global const int *space_block_start)
-{
-    const int3 b = c >> BLOCK_SHIFT;
-    const int3 n = vload3(w, space_block_dims);
-    return space_block_start[w] + (b.z * n.y + b.y) * n.x + b.x;
 }
 
 /* Cell (x, y, z) of point p in wind w's space; 0 when outside it. */
@@ -72,13 +63,10 @@ __kernel void collide_count(const int count,
                             __global const float *space_inv_edge,
                             __global const int *space_dims,
                             __global const int *space_cell_start,
-                            __global const int *space_block_dims,
-                            __global const int *space_block_start,
                             __global const int *wind_birth,
                             __global const float *wind_pos,
                             __global int *wind_cell,
-                            __global int *cell_count,
-                            __global int *block_occupied)
+                            __global int *cell_count)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
@@ -91,7 +79,6 @@ __kernel void collide_count(const int count,
     const int cell = cell_index(c, w, space_dims, space_cell_start);
     wind_cell[i] = cell;
     atomic_inc(&cell_count[cell]);
-    block_occupied[block_index(c, w, space_block_dims, space_block_start)] = 1;  /* every writer writes 1 */
 }
 
 /* count = blocks; each work-item sums block_size cells. */
@@ -142,6 +129,45 @@ __kernel void collide_scatter(const int count,
     cell_entry[cell_start[cell] + atomic_dec(&cell_count[cell]) - 1] = i;
 }
 
+/* count = cells; one work-item per row of cells along x (cell_rows of them over all winds' spaces):
+ * whether each cell's 3x3x3 neighbourhood (clipped to its space) holds a wind particle, after the
+ * scan. The 9 rows around are summed per x, then a window of 3 along x: no division per cell. */
+__kernel void collide_near(const int count,
+                           const int cell_rows,
+                           const int path_count,
+                           __global const int *space_dims,
+                           __global const int *space_cell_start,
+                           __global const int *cell_start,
+                           __global uchar *cell_near)
+{
+    int r = get_global_id(0);
+    if (r >= cell_rows) return;
+    int w = 0;
+    int3 n = vload3(0, space_dims);
+    while (w + 1 < path_count && r >= n.y * n.z) {
+        r -= n.y * n.z;
+        n = vload3(++w, space_dims);
+    }
+    const int y = r % n.y, z = r / n.y;
+    const int base = space_cell_start[w];
+    int rows[9], k = 0;
+    for (int zz = max(z - 1, 0); zz <= min(z + 1, n.z - 1); ++zz)
+        for (int yy = max(y - 1, 0); yy <= min(y + 1, n.y - 1); ++yy)
+            rows[k++] = base + (zz * n.y + yy) * n.x;
+    int before = 0;  /* the 9 rows' entries at x - 1 */
+    int here = 0;
+    for (int j = 0; j < k; ++j) here += cell_start[rows[j] + 1] - cell_start[rows[j]];
+    const int row = base + (z * n.y + y) * n.x;
+    for (int x = 0; x < n.x; ++x) {
+        int after = 0;
+        if (x + 1 < n.x)
+            for (int j = 0; j < k; ++j) after += cell_start[rows[j] + x + 2] - cell_start[rows[j] + x + 1];
+        cell_near[row + x] = before + here + after > 0;
+        before = here;
+        here = after;
+    }
+}
+
 inline long quantize(float x)
 {
     return convert_long_rte(x * FORCE_QUANTUM);
@@ -155,10 +181,8 @@ __kernel void collide_gather(const int count,
                              __global const int *space_cell_start,
                              __global const float *path_radius,
                              __global const float *path_coupling,
-                             __global const int *space_block_dims,
-                             __global const int *space_block_start,
-                             __global const int *block_occupied,
                              __global const int *cell_start,
+                             __global const uchar *cell_near,
                              __global const int *cell_entry,
                              __global const float *wind_pos,
                              __global const float *wind_vel,
@@ -177,15 +201,10 @@ __kernel void collide_gather(const int count,
     for (int w = 0; w < path_count; ++w) {
         int3 c;
         if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
+        if (!cell_near[cell_index(c, w, space_dims, space_cell_start)]) continue;
         const int3 n = vload3(w, space_dims);
         const int3 lo = max(c - 1, (int3)(0));
         const int3 hi = min(c + 1, n - 1);
-        int any = 0;
-        for (int bz = lo.z >> BLOCK_SHIFT; bz <= hi.z >> BLOCK_SHIFT; ++bz)
-            for (int by = lo.y >> BLOCK_SHIFT; by <= hi.y >> BLOCK_SHIFT; ++by)
-                for (int bx = lo.x >> BLOCK_SHIFT; bx <= hi.x >> BLOCK_SHIFT; ++bx)
-                    any |= block_occupied[block_index((int3)(bx, by, bz) << BLOCK_SHIFT, w, space_block_dims, space_block_start)];
-        if (!any) continue;
         const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = path_coupling[w];

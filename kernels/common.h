@@ -11,7 +11,7 @@
 #ifndef CLSWAY_COMMON_H
 #define CLSWAY_COMMON_H
 
-#if !defined(FORCE_QUANTUM) || !defined(BLOCK_SHIFT) || !defined(STATE_RANK) || !defined(NEIGHBOR_COUNT) || \
+#if !defined(FORCE_QUANTUM) || !defined(LATTICE_LANES) || !defined(LATTICE_BLOCK_GATHER) || !defined(STATE_RANK) || !defined(NEIGHBOR_COUNT) || \
     !defined(GUST_CORNERS) || !defined(SKIN_BONES) || !defined(NOISE_KEY) || !defined(NOISE_INIT_KEY) || !defined(WIND_KEY) || \
     !defined(LIMIT_TOLERANCE) || !defined(CONTACT_MARGIN) || !defined(CONTACT_QUANTUM) || \
     !defined(CONTACT_ROUNDS) || !defined(CONTACT_BISECTIONS) || !defined(CONTACT_TURN_SAMPLES) || \

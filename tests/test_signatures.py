@@ -78,7 +78,7 @@ def test_every_declared_field_is_read_by_some_kernel():
 def test_constants_reach_the_kernels_as_defines():
     defines = dict(d.split("=") for d in constants.kernel_defines())
     assert float.fromhex(defines["FORCE_QUANTUM"][:-1]) == constants.FORCE_QUANTUM
-    assert int(defines["BLOCK_SHIFT"]) == constants.BLOCK_SHIFT
+    assert int(defines["LATTICE_LANES"]) == constants.LATTICE_LANES
     assert defines["WIND_KEY"] == "0x77696E64u" and int(defines["NOISE_KEY"][:-1], 16) == constants.NOISE_KEY
     source = "".join(p.read_text() for p in kernel_dir().glob("*.c*")) + (kernel_dir() / "common.h").read_text()
     for name in defines:

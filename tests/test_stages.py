@@ -72,10 +72,10 @@ def test_wind_births_splits_and_motion_match(sim):
 
 def test_binning_and_gather_match_exactly(sim):
     device, reference = on_both(sim, collide.bin_wind)
-    assert_fields_close(device, reference, {"wind_cell": 0, "block_occupied": 0, "cell_start": 0, "cell_count": 0,
+    assert_fields_close(device, reference, {"wind_cell": 0, "cell_near": 0, "cell_start": 0, "cell_count": 0,
                                             "scan_block_sum": 0})
-    occupied = device.host("block_occupied")
-    assert 0 < occupied.sum() < len(occupied)  # some blocks empty: the gather's skip is exercised
+    near = device.host("cell_near")
+    assert 0 < near.sum() < len(near)  # some cells with no wind around: the gather's skip is exercised
     start, got, want = device.host("cell_start"), device.host("cell_entry"), reference.host("cell_entry")
     for c in np.flatnonzero(np.diff(start)):  # within a cell the order is the atomics'
         assert sorted(got[start[c]:start[c + 1]]) == sorted(want[start[c]:start[c + 1]])

@@ -96,12 +96,12 @@ def test_collide_matches_reference_on_random_particles(rt):
     reference.__dict__.update(rig.__dict__, model=rig.model.clone(NumpyBackend()), state=rig.state.clone(NumpyBackend()))
     rig.collide()
     reference.collide()
-    assert_fields_close(rig.state, reference.state, {"wind_cell": 0, "block_occupied": 0, "cell_start": 0, "cell_count": 0,
+    assert_fields_close(rig.state, reference.state, {"wind_cell": 0, "cell_near": 0, "cell_start": 0, "cell_count": 0,
                                                      "particle_force_big": 0})
     cell, birth = rig.state.host("wind_cell"), rig.state.host("wind_birth")
     assert 0 < (cell >= 0).sum() < (birth >= 0).sum()  # outside particles are not binned
-    occupied = rig.state.host("block_occupied")
-    assert 0 < occupied.sum() < len(occupied)
+    near = rig.state.host("cell_near")
+    assert 0 < near.sum() < len(near)
     assert np.count_nonzero(rig.state.host("particle_force_big").any(axis=1)) > 500
 
 

@@ -7,7 +7,7 @@ import itertools
 
 import numpy as np
 
-from ..constants import BLOCK_SHIFT, FORCE_QUANTUM
+from ..constants import FORCE_QUANTUM
 
 QUANTUM = np.float32(FORCE_QUANTUM)
 f32 = np.float32
@@ -28,18 +28,14 @@ def _cell_index(c, w, space_dims, space_cell_start):
     return np.asarray(space_cell_start)[w] + (c[..., 2] * n[..., 1] + c[..., 1]) * n[..., 0] + c[..., 0]
 
 
-def collide_count(count, wind_path, space_lo, space_inv_edge, space_dims, space_cell_start, space_block_dims,
-                  space_block_start, wind_birth, wind_pos, wind_cell, cell_count, block_occupied):
+def collide_count(count, wind_path, space_lo, space_inv_edge, space_dims, space_cell_start, wind_birth, wind_pos,
+                  wind_cell, cell_count):
     w = np.asarray(wind_path)[:count]
     c, inside = cell_of(np.asarray(wind_pos).reshape(-1, 3)[:count], w, space_lo, space_inv_edge, space_dims)
     inside &= np.asarray(wind_birth)[:count] >= 0
     cell = _cell_index(c, w, space_dims, space_cell_start)
     wind_cell[:count] = np.where(inside, cell, -1)
     cell_count += np.bincount(cell[inside], minlength=len(cell_count)).astype(np.int32)
-    b = c >> BLOCK_SHIFT
-    nb = np.asarray(space_block_dims).reshape(-1, 3)[w]
-    block = np.asarray(space_block_start)[w] + (b[:, 2] * nb[:, 1] + b[:, 1]) * nb[:, 0] + b[:, 0]
-    block_occupied[block[inside]] = 1
 
 
 def collide_scan_blocks(count, cell_total, scan_block_size, cell_count, scan_block_sum):
@@ -63,6 +59,18 @@ def collide_scatter(count, wind_cell, cell_start, cell_count, cell_entry):
     cell_count[:] = 0
 
 
+def collide_near(count, cell_rows, path_count, space_dims, space_cell_start, cell_start, cell_near):
+    """Per wind's space: the cells' counts, summed over each 3x3x3 neighbourhood (zero outside)."""
+    counts = np.diff(np.asarray(cell_start)[:count + 1])
+    for w in range(int(path_count)):
+        a, b = int(space_cell_start[w]), int(space_cell_start[w + 1])
+        nx, ny, nz = (int(v) for v in np.asarray(space_dims).reshape(-1, 3)[w])
+        grid = np.pad(counts[a:b].reshape(nz, ny, nx), 1)
+        total = sum(grid[1 + dz:1 + dz + nz, 1 + dy:1 + dy + ny, 1 + dx:1 + dx + nx]
+                    for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
+        cell_near[a:b] = (total > 0).reshape(-1)
+
+
 def _quantized_sum(dv, owner, count):
     total = np.zeros((count, 3), np.int64)
     np.add.at(total, owner, np.rint((dv * QUANTUM).astype(f32)).astype(np.int64))
@@ -77,11 +85,11 @@ def _hits(x, wind_pos, reach):
 
 
 def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, space_cell_start, path_radius,
-                   path_coupling, space_block_dims, space_block_start, block_occupied, cell_start, cell_entry,
+                   path_coupling, cell_start, cell_near, cell_entry,
                    wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel, particle_force_big,
                    chunk: int = 200_000):
-    """Blocks with no wind particle hold no hit, so skipping them (as the kernel does) changes
-    nothing: this walks the 3x3x3 cells of every particle inside a space."""
+    """A cell with no wind particle around it holds no hit, so skipping it (as the kernel does)
+    changes nothing: this walks the 3x3x3 cells of every particle inside a space."""
     x_all = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
     r_all = f32(0.5) * np.asarray(tree_h, f32)[np.asarray(particle_tree)[:count]]

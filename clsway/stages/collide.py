@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import math
 
-LAUNCH_ARGS: dict = {}
+import numpy as np
+
+from ..fields import Scalar
+
+LAUNCH_ARGS = {"collide_near": {"cell_rows": Scalar(np.int32, "", "rows of cells along x over all winds' spaces (the work-items)")}}
 
 
 def scan_layout(cells: int) -> tuple[int, int]:
@@ -16,14 +20,16 @@ def scan_layout(cells: int) -> tuple[int, int]:
 
 def bin_wind(model, params, state) -> None:
     """A counting sort of the live wind particles into the cells of their wind's collision space:
-    count (and mark occupied blocks), scan the counts in two deterministic passes, scatter."""
+    count, scan the counts in two deterministic passes, scatter; and mark the cells with a wind
+    particle around them (the gather's early out)."""
     backend = model.backend
     slots = model.dims["wind_slots"]
-    state.zero("block_occupied")
     backend.launch("collide", "collide_count", slots, params, model, state)
     backend.launch("collide", "collide_scan_blocks", model.dims["scan_blocks"], params, model, state)
     backend.launch("collide", "collide_scan_cells", model.dims["scan_blocks"], params, model, state)
     backend.launch("collide", "collide_scatter", slots, params, model, state)
+    rows = model.dims["cell_rows"]
+    backend.launch("collide", "collide_near", model.dims["cells"], params, model, state, items=rows, cell_rows=rows)
 
 
 def gather(model, params, state) -> None:

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import BLOCK_SHIFT
 from ..errors import SceneError
 from ..fields import Scalar
 from ..path import WindPath, collision_space
@@ -85,18 +84,12 @@ class WindPlan:
     space_edge: np.ndarray      # (W,) float32 m
     space_dims: np.ndarray      # (W,3) int32
     space_cell_start: np.ndarray  # (W+1,) int32
-    space_block_dims: np.ndarray  # (W,3) int32 occupancy blocks (4x4x4 cells) along x, y, z
-    space_block_start: np.ndarray  # (W+1,) int32
     radius: np.ndarray          # (W,) float32 m
     coupling: np.ndarray        # (W,) float32 1/s
 
     @property
     def cell_count(self) -> int:
         return int(self.space_cell_start[-1])
-
-    @property
-    def block_count(self) -> int:
-        return int(self.space_block_start[-1])
 
     @property
     def scan_block_size(self) -> int:
@@ -108,7 +101,8 @@ class WindPlan:
 
     def dims(self) -> dict:
         return {"paths": len(self.paths), "path_samples": len(self.path_pos), "segments": len(self.segments),
-                "wind_slots": self.slot_count, "cells": self.cell_count, "blocks": self.block_count,
+                "wind_slots": self.slot_count, "cells": self.cell_count,
+                "cell_rows": int(sum(int(n[1]) * int(n[2]) for n in self.space_dims)),
                 "scan_blocks": self.scan_blocks}
 
     def model_arrays(self) -> dict[str, np.ndarray]:
@@ -127,7 +121,6 @@ class WindPlan:
             "path_tangent": self.path_tangent, "path_radius": self.radius, "path_coupling": self.coupling,
             "space_lo": self.space_lo, "space_inv_edge": (1.0 / self.space_edge).astype(np.float32),
             "space_dims": self.space_dims, "space_cell_start": self.space_cell_start,
-            "space_block_dims": self.space_block_dims, "space_block_start": self.space_block_start,
         }
 
     def slot_stage(self) -> np.ndarray:
@@ -237,8 +230,6 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
         space_hi=np.array([lo + n * e for lo, e, n in grids], f32).reshape(-1, 3),
         space_edge=np.array([g[1] for g in grids], f32), space_dims=np.array(dims, i32).reshape(-1, 3),
         space_cell_start=np.array([0] + list(np.cumsum([int(np.prod(n)) for n in dims])), i32),
-        space_block_dims=(((np.array(dims, np.int64).reshape(-1, 3) - 1) >> BLOCK_SHIFT) + 1).astype(i32),
-        space_block_start=np.array([0] + list(np.cumsum([int(np.prod(((np.array(n) - 1) >> BLOCK_SHIFT) + 1)) for n in dims])), i32),
         radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))
 
 
