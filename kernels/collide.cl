@@ -154,10 +154,16 @@ __kernel void collide_near(const int count,
     for (int zz = max(z - 1, 0); zz <= min(z + 1, n.z - 1); ++zz)
         for (int yy = max(y - 1, 0); yy <= min(y + 1, n.y - 1); ++yy)
             rows[k++] = base + (zz * n.y + yy) * n.x;
+    const int row = base + (z * n.y + y) * n.x;
+    int around = 0;  /* most rows of a forest's space have no wind particle in the 9 rows around */
+    for (int j = 0; j < k; ++j) around += cell_start[rows[j] + n.x] - cell_start[rows[j]];
+    if (around == 0) {
+        for (int x = 0; x < n.x; ++x) cell_near[row + x] = 0;
+        return;
+    }
     int before = 0;  /* the 9 rows' entries at x - 1 */
     int here = 0;
     for (int j = 0; j < k; ++j) here += cell_start[rows[j] + 1] - cell_start[rows[j]];
-    const int row = base + (z * n.y + y) * n.x;
     for (int x = 0; x < n.x; ++x) {
         int after = 0;
         if (x + 1 < n.x)
