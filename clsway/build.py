@@ -72,7 +72,8 @@ class Build:
         self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
         f, tpl, lat = self.forest, self.forest.templates, self.lattices
         self.particles = _entity(f, [la.particle_count for la in lat])
-        self.lattice_blocks = _entity(f, [-(-la.particle_count // LATTICE_LANES) for la in lat])
+        self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
+        self.lattice_blocks = _entity(f, self.template_lattice_blocks)
         self.bones = _entity(f, [t.bone_count for t in tpl])
         self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
         self.leaves = _entity(f, [t.leaf_count for t in tpl])
@@ -123,7 +124,7 @@ class Build:
             "trees": self.forest.tree_count,
             "particles": self.particles.count, "template_particles": template_particles,
             "lattice_blocks": self.lattice_blocks.count,
-            "template_lattice_blocks": sum(-(-la.particle_count // LATTICE_LANES) for la in lat),
+            "template_lattice_blocks": sum(self.template_lattice_blocks),
             "bones": self.bones.count, "template_bones": sum(t.bone_count for t in tpl),
             "branch_vertices": self.branch_vertices.count,
             "template_branch_vertices": sum(len(t.branch_vertex_rest) for t in tpl),

@@ -89,6 +89,8 @@ def block_table(neighbors: np.ndarray, lanes: int) -> tuple[np.ndarray, np.ndarr
     partial): first (B,26) int32, the neighbour index of lane 0 where every present lane's is
     first + lane (LATTICE_BLOCK_GATHER where not, or where first .. first + lanes - 1 leaves the lattice),
     and present (B,26) uint8, bit e set where lane e has that neighbour."""
+    if not 0 < lanes <= 8:
+        raise ValueError(f"lanes must be 1..8 (the lane mask is a uint8), got {lanes}")
     P = len(neighbors)
     blocks = -(-P // lanes)
     padded = -np.ones((blocks * lanes, neighbors.shape[1]), np.int64)

@@ -24,15 +24,17 @@ f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 # The dimensions of a built simulation (its dims table):
 #   trees; particles, lattice_blocks (LATTICE_LANES particles of one tree each), bones,
 #   branch_vertices, leaves, leaf_vertices, gust_nodes (forest-wide);
-#   template_particles, template_lattice_blocks, template_bones, template_branch_vertices, template_leaves,
-#   template_leaf_vertices, template_springs (over all templates); gust_template_particles
+#   template_particles, template_lattice_blocks, template_bones, template_branch_vertices,
+#   template_leaves, template_leaf_vertices, template_springs (over all templates); gust_template_particles
 #   (template_particles with gusts on, else 0); noise_sections, noise_taps (sections + 1),
-#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, cell_rows (rows of cells along x), scan_blocks;
+#   noise_rank; paths (winds), path_samples, segments, wind_slots, cells, cell_rows (rows of cells
+#   along x), scan_blocks;
 #   contact_bones, contact_leaf_vertices, contact_branch_vertices (bones, leaf and branch vertices
 #   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks; watch_blocks
 #   (blocks of WATCH_BLOCK rows of the largest entity the frame's health check reads).
 DIMENSIONS = ("trees", "particles", "template_particles", "lattice_blocks", "template_lattice_blocks", "bones",
-              "template_bones", "branch_vertices", "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices", "template_leaf_vertices",
+              "template_bones", "branch_vertices", "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices",
+              "template_leaf_vertices",
               "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
               "paths", "path_samples", "segments", "wind_slots", "cells", "cell_rows", "scan_blocks",
               "contact_bones", "contact_leaf_vertices", "contact_branch_vertices", "contact_cells", "contact_entries",

@@ -239,7 +239,8 @@ class Runtime(Backend):
     # Backend: kernels ---------------------------------------------------------------------
     def run(self, sig, count: int, values: dict, local_size: int, items: int | None = None) -> None:
         """One work-item per element (or ``items`` work-items), global size rounded up (no
-        non-uniform groups on PoCL): every kernel guards ``if (i >= count) return;``."""
+        non-uniform groups on PoCL): every kernel guards its work-items (``if (i >= count)
+        return;``, or against its own item count when it steps several elements each)."""
         self.enqueue(self.kernel(sig.stage, sig.name), count, *(values[p.name] for p in sig.params),
                      local_size=local_size, items=items)
 

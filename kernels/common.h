@@ -2,7 +2,9 @@
  *
  * Conventions: positions and vectors are packed float triples (vload3/vstore3 on float*),
  * metres and seconds; indices are int32; every kernel takes the element count first and
- * guards `if (i >= count) return;` because the host rounds the global size up. Parameters are
+ * guards `if (i >= count) return;` because the host rounds the global size up (a kernel whose
+ * work-item steps several elements, launched with `items`, guards on its own work-item count,
+ * a scalar parameter beside it). Parameters are
  * named after the host's declared fields (clsway/model.py), which bind to them by name; inputs
  * (const) come before outputs. A parameter X_next is the back buffer of a double-buffered X.
  *

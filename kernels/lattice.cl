@@ -1,6 +1,6 @@
 /* Stage "lattice": voxel particles under F_vp = F_big + F_small (paper eq. 7), with
  * F_small = f_n + Pf_m (eq. 3), plus the tether (improved fidelity), damping and pinned base;
- * semi-implicit Euler. One work-item per particle; gathers its neighbours (no atomics).
+ * semi-implicit Euler. One work-item per block of particles; gathers their neighbours (no atomics).
  *
  * Inter-particle force Pf_m on i from neighbour j, d = |x_i - x_j| / L_ij (L_ij its rest length):
  *   f = k_link * L_ij * (1 - d) / d  along (x_i - x_j)/|x_i - x_j|  =  k_link L (L - |r|) / |r|^2  r
@@ -12,21 +12,28 @@
  * round-off; particle_rest_link (the same sum on the rest pose, by lattice_rest_link) is taken
  * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link.
  *
- * One work-item steps LATTICE_LANES consecutive particles, one per lane of float8 vectors. The
- * particles of a lattice are numbered in C order of their corners (z fastest), so along most of
- * a column a neighbour slot's indices run on with the lanes' (the build measured 72% of the slot
- * loads of the paper's trees): such a slot is one contiguous load of 8 packed triples, split into
- * x, y, z by swizzles, instead of 8 gathers; the other slots gather lane by lane. The neighbour
- * table is stored slot-major, (26, Pt), so that a slot's 8 indices are one load too. A block that
- * straddles two trees (or the end) steps lane by lane through the very same sequence of
- * operations (links summed in NEIGHBOR_OFFSETS order, no fused multiply-adds), so both paths
- * round alike and the result does not depend on which one a particle took.
+ * One work-item steps a block of LATTICE_LANES consecutive particles of one tree, one per lane of
+ * float8 vectors (blocks never straddle trees: a tree steps the same wherever it lies in the
+ * forest). The particles of a lattice are numbered in C order of their corners (z fastest), so
+ * along most of a column a neighbour slot's indices run on with the lanes' (72% of the slot loads
+ * of the paper's trees): such a slot is one contiguous load of 8 packed triples, split into x, y, z
+ * by swizzles, instead of 8 gathers; the other slots gather lane by lane through the per-particle
+ * table. Which slots run on is decided once per template block at the build (clsway.lattice.
+ * block_table). A tree's last block, when partial, steps particle by particle through the very
+ * same sequence of operations (links summed in NEIGHBOR_OFFSETS order, one link_coefficient, no
+ * fused multiply-adds), so both paths round alike.
  *
- * Buffers (P particles, T trees, Pt template particles over all templates, G gust nodes):
- *   particle_tree                 (P,)     int32    tree of each particle
+ * Buffers (P particles, T trees, Pt template particles over all templates, B lattice blocks, Bt
+ * template lattice blocks over all templates, G gust nodes):
  *   tree_particle_start           (T+1,)   int32    first particle of each tree
  *   tree_template_particle_start  (T,)     int32    first template particle of the tree's template
- *   template_particle_neighbors   (26,Pt)  int32    template-local neighbour index per slot, -1 if absent
+ *   template_particle_neighbors   (Pt,26)  int32    template-local neighbour index, -1 if absent
+ *   lattice_block_tree            (B,)     int32    tree of each block
+ *   tree_lattice_block_start      (T+1,)   int32    first block of each tree
+ *   tree_template_lattice_block_start (T,) int32    first template block of the tree's template
+ *   template_lattice_block_first  (Bt,26)  int32    per slot: template-local neighbour of lane 0 where every
+ *                                                   present lane's is it + lane, else LATTICE_BLOCK_GATHER
+ *   template_lattice_block_present (Bt,26) uint8    per slot: bit e set where lane e has that neighbour
  *   template_particle_pinned      (Pt,)    uint8    1 for the pinned bottom layer
  *   tree_h                        (T,)     float32  voxel edge of each tree (m)
  *   particle_rest                 (P,3)    float32  rest positions (m)
@@ -41,12 +48,17 @@
  *   particle_pos_next, particle_vel_next (P,3) float32  out: state at its end
  *   particle_accel                (P,3)    float32  out: a_vp = dv/dt this step (m/s^2)
  * lattice_rest_link writes particle_rest_link (its only output) once, after the build.
- * Scalars: lattice_blocks (the work-items), dt (s), lattice_k_link (1/s^2), lattice_k_tether (1/s^2), lattice_damping (1/s),
+ * Scalars: count (P, for the byte floor), lattice_blocks (B: the work-items), dt (s),
+ *          lattice_k_link (1/s^2), lattice_k_tether (1/s^2), lattice_damping (1/s),
  *          noise_amplitude and gust_amplitude (m/s^2; gust 0 skips the gust buffers), noise_blend w:
  *          the step's noise is (1 - w) prev + w value (w = 1, exactly the last sample, where the
  *          noise is sampled every step).
  */
 #include "common.h"
+
+#if LATTICE_LANES != 8
+#error "the lattice kernels are written for blocks of 8 lanes (float8)"
+#endif
 
 /* Nominal rest length of neighbour slot k in voxel edges (NEIGHBOR_OFFSETS' classes). */
 inline float slot_rest(const int k, const float h)
@@ -55,10 +67,13 @@ inline float slot_rest(const int k, const float h)
 }
 
 /* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
- * neighbour reads the particle itself). The one formula of both paths below. */
+ * neighbour reads the particle itself). The one formula of both paths below (a macro: the
+ * scalar path gives it floats, the lanes float8). */
+#define LINK_COEFFICIENT(d2, rest) ((rest) * ((rest) - sqrt(d2)) / (d2))
+
 inline float link_coefficient(const float d2, const float rest)
 {
-    return d2 > 0.0f ? rest * (rest - sqrt(d2)) / d2 : 0.0f;
+    return d2 > 0.0f ? LINK_COEFFICIENT(d2, rest) : 0.0f;
 }
 
 /* Sum of Pf_m / k_link (m) over the links of one particle i (template entry t, own position x). */
@@ -130,7 +145,7 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
         const float8 rx = x - nx, ry = y - ny, rz = z - nz;
         const float8 d2 = rx * rx + ry * ry + rz * rz;
         const float rest = slot_rest(k, h);
-        const float8 c = select((float8)(0.0f), rest * (rest - sqrt(d2)) / d2, d2 > 0.0f);
+        const float8 c = select((float8)(0.0f), LINK_COEFFICIENT(d2, rest), d2 > 0.0f);
         sx += c * rx; sy += c * ry; sz += c * rz;
     }
     *fx = sx; *fy = sy; *fz = sz;
@@ -240,7 +255,7 @@ __kernel void lattice_integrate(const int count,
                                   tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
     const float keep = 1.0f - noise_blend;
     if (lanes == LATTICE_LANES) {
-        float8 x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz;
+        float8 x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz, kx, ky, kz;
         load_lanes(particle_pos, i0, &x, &y, &z);
         load_lanes(particle_vel, i0, &vx, &vy, &vz);
         load_lanes(noise_prev, i0, &ax, &ay, &az);
@@ -263,10 +278,10 @@ __kernel void lattice_integrate(const int count,
         }
         link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
                          template_lattice_block_first, template_lattice_block_present, particle_pos, &lx, &ly, &lz);
-        load_lanes(particle_rest_link, i0, &ax, &ay, &az);
-        fx += lattice_k_link * (lx - ax);
-        fy += lattice_k_link * (ly - ay);
-        fz += lattice_k_link * (lz - az);
+        load_lanes(particle_rest_link, i0, &kx, &ky, &kz);
+        fx += lattice_k_link * (lx - kx);
+        fy += lattice_k_link * (ly - ky);
+        fz += lattice_k_link * (lz - kz);
         load_lanes(particle_rest, i0, &rx, &ry, &rz);
         fx -= lattice_k_tether * (x - rx);
         fy -= lattice_k_tether * (y - ry);

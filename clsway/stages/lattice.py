@@ -10,9 +10,9 @@ import numpy as np
 from ..constants import NEIGHBOR_COUNT
 from ..fields import Scalar
 
-_TABLE = {"lattice_blocks": Scalar(np.int32, "", "lattice blocks (work-items: LATTICE_LANES particles each)")}
-LAUNCH_ARGS = {"lattice_rest_link": _TABLE, "lattice_integrate": {
-    **_TABLE, "noise_blend": Scalar(np.float32, "", "w: the step's noise is (1 - w) prev + w value (1: the last sample)")}}
+_BLOCKS = {"lattice_blocks": Scalar(np.int32, "", "lattice blocks (work-items: LATTICE_LANES particles each)")}
+LAUNCH_ARGS = {"lattice_rest_link": _BLOCKS, "lattice_integrate": {
+    **_BLOCKS, "noise_blend": Scalar(np.float32, "", "w: the step's noise is (1 - w) prev + w value (1: the last sample)")}}
 
 
 # Arithmetic floor of lattice_integrate (clsway bench), counted on kernels/lattice.cl, a square
@@ -39,8 +39,9 @@ def rest_link(model) -> None:
 def integrate(model, params, state, noise_blend: float = 1.0) -> None:
     """One step of every voxel particle; records a_vp in particle_accel. ``noise_blend``: where
     this step lies between the last two noise samples (see :func:`noise_blend`)."""
-    model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state,
-                         items=model.dims["lattice_blocks"], lattice_blocks=model.dims["lattice_blocks"], noise_blend=noise_blend)
+    blocks = model.dims["lattice_blocks"]
+    model.backend.launch("lattice", "lattice_integrate", model.dims["particles"], params, model, state, items=blocks,
+                         lattice_blocks=blocks, noise_blend=noise_blend)
 
 
 def noise_blend(step: int, stride: int) -> float:

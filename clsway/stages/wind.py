@@ -92,6 +92,11 @@ class WindPlan:
         return int(self.space_cell_start[-1])
 
     @property
+    def cell_rows(self) -> int:
+        """Rows of cells along x over all winds' spaces (collide_near's work-items)."""
+        return int(sum(int(n[1]) * int(n[2]) for n in self.space_dims))
+
+    @property
     def scan_block_size(self) -> int:
         return scan_layout(self.cell_count)[0]
 
@@ -102,7 +107,7 @@ class WindPlan:
     def dims(self) -> dict:
         return {"paths": len(self.paths), "path_samples": len(self.path_pos), "segments": len(self.segments),
                 "wind_slots": self.slot_count, "cells": self.cell_count,
-                "cell_rows": int(sum(int(n[1]) * int(n[2]) for n in self.space_dims)),
+                "cell_rows": self.cell_rows,
                 "scan_blocks": self.scan_blocks}
 
     def model_arrays(self) -> dict[str, np.ndarray]:
