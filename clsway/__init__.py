@@ -11,9 +11,10 @@ import importlib.util
 __version__ = "0.1.0"
 
 _LAZY = {
-    "BoneSpec": "scene", "ForestSpec": "scene", "LatticeSpec": "scene", "LeafSpec": "scene", "NoiseSpec": "scene",
+    "ForestSpec": "scene", "LatticeSpec": "scene", "LeafSpec": "scene", "NoiseSpec": "scene",
     "Scene": "scene", "SceneInfo": "scene", "TimeSpec": "scene", "TreeSpec": "scene", "WindSpec": "scene",
-    "WindStageSpec": "scene", "load_scene": "scene",
+    "WindStageSpec": "scene", "load_scene": "scene", "BoneSpec": "scene", "ContactSpec": "scene",
+    "RenderSpec": "scene", "CameraSpec": "scene", "CameraKey": "scene", "LodSpec": "scene",
     "ClswayError": "errors", "SceneError": "errors", "DeviceError": "errors", "CacheError": "errors",
     "SimulationError": "errors", "UsdError": "errors",
     "export_usd": "usd",

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import lod
 from .errors import SceneError
 from .forest import Forest, build_forest
 from .constants import LATTICE_LANES
@@ -37,11 +38,11 @@ class Entity:
         return int(self.tree_start[-1])
 
 
-def _entity(forest: Forest, template_sizes: list[int]) -> Entity:
-    template_start = _starts(template_sizes)
-    sizes = [template_sizes[k] for k in forest.tree_template]
-    return Entity(_starts(sizes), template_start[forest.tree_template].astype(np.int32),
-                  np.repeat(np.arange(forest.tree_count, dtype=np.int32), sizes))
+def _entity(tree_variant: np.ndarray, variant_sizes: list[int]) -> Entity:
+    template_start = _starts(variant_sizes)
+    sizes = [variant_sizes[k] for k in tree_variant]
+    return Entity(_starts(sizes), template_start[tree_variant].astype(np.int32),
+                  np.repeat(np.arange(len(tree_variant), dtype=np.int32), sizes))
 
 
 def _concat_csr(starts: list[np.ndarray]) -> np.ndarray:
@@ -55,7 +56,12 @@ def _cat(arrays, dtype) -> np.ndarray:
 
 
 class Build:
-    """Everything the simulation needs before it allocates: ``Build(scene)``."""
+    """Everything the simulation needs before it allocates: ``Build(scene)``.
+
+    The shared (``template_*``) arrays are laid out per *variant*: a tree template with the
+    lattice of one level of detail (clsway.lod). Variant k < len(templates) is template k at full
+    resolution, so that without level of detail variants and templates are the same; the coarser
+    variants the forest uses follow. What the frames show (topology, species) stays per template."""
 
     def __init__(self, scene: Scene):
         self.scene = scene
@@ -64,44 +70,91 @@ class Build:
         t0 = time.perf_counter()
         self.forest: Forest = build_forest(scene)
         t1 = time.perf_counter()
+        spec = scene.lattice
         try:
-            self.lattices: list[Lattice] = [build_lattice(t, scene.lattice.voxel_size, scene.lattice.shell, scene.lattice.fill)
-                                            for t in self.forest.templates]
+            fine = [build_lattice(t, spec.voxel_size, spec.shell, spec.fill) for t in self.forest.templates]
         except LatticeError as exc:
             raise SceneError(f"{self.origin}: lattice.voxel_size: {exc}") from None
-        self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
-        f, tpl, lat = self.forest, self.forest.templates, self.lattices
-        self.particles = _entity(f, [la.particle_count for la in lat])
-        self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
-        self.lattice_blocks = _entity(f, self.template_lattice_blocks)
-        self.bones = _entity(f, [t.bone_count for t in tpl])
-        self.branch_vertices = _entity(f, [len(t.branch_vertex_rest) for t in tpl])
-        self.leaves = _entity(f, [t.leaf_count for t in tpl])
-        self.leaf_vertices = _entity(f, [len(t.leaf_vertex_rest) for t in tpl])
-        self.gust_on = scene.noise.gust_amplitude > 0 and not self.paper  # gusts are ours: off in paper mode
-        self.gust_grids = [gust_grid(la, scene.noise.gust_size) for la in lat] if self.gust_on else None
-        self.gust_nodes = _entity(f, [g[2] for g in self.gust_grids] if self.gust_on else [0] * len(tpl))
+        f = self.forest
         self.tree_scale = f.tree_scale.astype(np.float32)
-        self.tree_h = np.array([lat[k].h for k in f.tree_template], np.float32) * self.tree_scale
-        self.tree_box = self._tree_boxes()
+        # the wind plan, contacts and wind hits see every tree at full resolution, whatever its level
+        self.tree_h_full = np.array([fine[k].h for k in f.tree_template], np.float32) * self.tree_scale
+        self.tree_box = self._tree_boxes(fine)
+        self.tree_level = lod.tree_levels(scene, *self.tree_box, self.tree_h_full, self._framing_points)
+        self.variant_template, self.variant_level, self.tree_variant = self._variants()
+        try:
+            self.lattices: list[Lattice] = fine + [
+                build_lattice(f.templates[k], fine[k].h * 2 ** level, spec.shell, -(-spec.fill // 2 ** level), level=level)
+                for k, level in zip(self.variant_template[len(fine):], self.variant_level[len(fine):])]
+        except LatticeError as exc:
+            raise SceneError(f"{self.origin}: lod.max_level: {exc}") from None
+        self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
+        tpl, lat, tv = self.templates, self.lattices, self.tree_variant
+        self.particles = _entity(tv, [la.particle_count for la in lat])
+        self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
+        self.lattice_blocks = _entity(tv, self.template_lattice_blocks)
+        self.bones = _entity(tv, [t.bone_count for t in tpl])
+        self.branch_vertices = _entity(tv, [len(t.branch_vertex_rest) for t in tpl])
+        self.leaves = _entity(tv, [t.leaf_count for t in tpl])
+        self.leaf_vertices = _entity(tv, [len(t.leaf_vertex_rest) for t in tpl])
+        self.gust_on = scene.noise.gust_amplitude > 0 and not self.paper  # gusts are ours: off in paper mode
+        # every level interpolates the same gust grid: the full-resolution lattice's
+        self.gust_grids = ([gust_grid(la, scene.noise.gust_size, fine[k]) for la, k in zip(lat, self.variant_template)]
+                           if self.gust_on else None)
+        self.gust_nodes = _entity(tv, [g[2] for g in self.gust_grids] if self.gust_on else [0] * len(tpl))
+        self.tree_h = np.array([lat[v].h for v in tv], np.float32) * self.tree_scale
         self.noise_filter: NoiseFilter = design(scene.noise.beta, scene.dt * scene.noise_stride, scene.noise.f_min,
                                                 scene.noise_f_max)
-        self.springs = [vertex_springs(t) for t in tpl]
-        self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt, sp) for t, sp in zip(tpl, self.springs))
-        self.bone_radius = [contact_stage.bone_radius(t) for t in tpl]
+        springs = [vertex_springs(t) for t in f.templates]
+        self.springs = [springs[k] for k in self.variant_template]
+        self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt, sp) for t, sp in zip(f.templates, springs))
+        bone_radius = [contact_stage.bone_radius(t) for t in f.templates]
+        self.bone_radius = [bone_radius[k] for k in self.variant_template]
         self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode
         self.contact_grid = self._contact_grid() if self.contacts_on else None
         self.wind_plan = None
         if scene.wind:
             self.wind_plan = wind_stage.plan_winds(scene.wind, scene.dt, scene.time.substeps,
-                                                   round(scene.time.preroll / scene.dt), *self.tree_box, self.tree_h,
+                                                   round(scene.time.preroll / scene.dt), *self.tree_box, self.tree_h_full,
                                                    self.origin, paper=self.paper, seed=scene.scene.seed)
 
-    def _tree_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """World axis-aligned box (T,3) lo, hi of every tree's lattice."""
+    @property
+    def templates(self) -> list:
+        """The tree template of every variant."""
+        return [self.forest.templates[k] for k in self.variant_template]
+
+    def _variants(self) -> tuple[list[int], list[int], np.ndarray]:
+        """Template and level of every variant, and each tree's variant: the full-resolution
+        variants first (one per template, used or not), then each coarser (template, level) that
+        a tree has, in that order."""
+        f = self.forest
+        count = len(f.templates)
+        coarse = sorted({(int(k), int(level)) for k, level in zip(f.tree_template, self.tree_level) if level > 0})
+        template = list(range(count)) + [k for k, _ in coarse]
+        level = [0] * count + [lv for _, lv in coarse]
+        index = {(k, lv): count + i for i, (k, lv) in enumerate(coarse)}
+        tree_variant = np.array([index.get((int(k), int(lv)), int(k)) for k, lv in zip(f.tree_template, self.tree_level)],
+                                np.int32)
+        return template, level, tree_variant
+
+    def _framing_points(self) -> np.ndarray:
+        """The points the automatic camera frames (render/camera.framing_points), computed here on
+        the host from the templates' rest poses: for level of detail without camera keys."""
+        from .render.camera import FRAMING_POINTS
+        f = self.forest
+        parts = []
+        for key in ("leaf_vertex_rest", "branch_vertex_rest"):
+            for tree, k in enumerate(f.tree_template):
+                m = f.tree_transform[tree].reshape(3, 4).astype(np.float64)
+                parts.append(getattr(f.templates[k], key).astype(np.float64) @ m[:, :3].T + m[:, 3])
+        rest = np.concatenate(parts).astype(np.float32)
+        return rest[:: max(1, len(rest) // FRAMING_POINTS)]
+
+    def _tree_boxes(self, lattices: list[Lattice]) -> tuple[np.ndarray, np.ndarray]:
+        """World axis-aligned box (T,3) lo, hi of every tree's lattice (``lattices``: per template)."""
         lo, hi = [], []
         for tree, k in enumerate(self.forest.tree_template):
-            la = self.lattices[k]
+            la = lattices[k]
             corners = la.origin + la.h * np.array(np.meshgrid(*[[0, n] for n in la.dims], indexing="ij")).reshape(3, -1).T
             m = self.forest.tree_transform[tree].reshape(3, 4).astype(np.float64)
             world = corners @ m[:, :3].T + m[:, 3]
@@ -117,7 +170,7 @@ class Build:
         return contact_stage.plan_grid(*self.tree_box, length, radius, self.scene.contacts.cell_size)
 
     def dims(self) -> dict[str, int]:
-        tpl, lat = self.forest.templates, self.lattices
+        tpl, lat = self.templates, self.lattices
         rank = state_factor(self.noise_filter).shape[1]
         template_particles = sum(la.particle_count for la in lat)
         out = {
@@ -160,8 +213,10 @@ class Build:
 
     def model_arrays(self) -> dict[str, np.ndarray]:
         """The Model's fields on the host, but the world rest poses (see :meth:`template_positions`)."""
-        f, tpl, lat = self.forest, self.forest.templates, self.lattices
-        d: dict[str, np.ndarray] = {"tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h}
+        f, tpl, lat = self.forest, self.templates, self.lattices
+        d: dict[str, np.ndarray] = {"tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h,
+                                    "tree_particle_radius": 0.5 * self.tree_h_full,
+                                    "tree_leaves_carried": (self.tree_level > 0).astype(np.uint8)}
         for entity, e in (("particle", self.particles), ("bone", self.bones), ("branch_vertex", self.branch_vertices),
                           ("leaf", self.leaves), ("leaf_vertex", self.leaf_vertices)):
             d[f"{entity}_tree"], d[f"tree_{entity}_start"] = e.element_tree, e.tree_start
@@ -174,7 +229,7 @@ class Build:
         d["tree_lattice_block_start"] = self.lattice_blocks.tree_start
         d["tree_template_lattice_block_start"] = self.lattice_blocks.tree_template_start
         d["template_particle_pinned"] = _cat([la.particle_pinned for la in lat], np.uint8)
-        d["particle_key"] = _cat([lat[k].particle_key for k in f.tree_template], np.uint32)
+        d["particle_key"] = _cat([lat[v].particle_key for v in self.tree_variant], np.uint32)
         nf = self.noise_filter
         d["noise_zero"], d["noise_pole"], d["noise_state_factor"] = nf.zero, nf.pole, state_factor(nf)
         g = self.gust_nodes
@@ -208,7 +263,7 @@ class Build:
 
     def template_positions(self) -> dict[str, tuple[str, np.ndarray]]:
         """Model field -> (entity, concatenated template positions) of every world rest pose."""
-        tpl, lat = self.forest.templates, self.lattices
+        tpl, lat = self.templates, self.lattices
         cat = lambda arrays: _cat(arrays, np.float32)
         return {"particle_rest": ("particle", cat([la.particle_rest for la in lat])),
                 "branch_vertex_rest": ("branch_vertex", cat([t.branch_vertex_rest for t in tpl])),
@@ -221,7 +276,7 @@ class Build:
         lv, bv = self.leaf_vertices, self.branch_vertices
         leaf_tris, branch_tris, leaf_of_vertex, leaf_particle, branch_particle = [], [], [], [], []
         for tree, k in enumerate(f.tree_template):
-            t, la = f.templates[k], self.lattices[k]
+            t, la = f.templates[k], self.lattices[self.tree_variant[tree]]
             base = self.particles.tree_start[tree]
             leaf_tris.append(t.leaf_triangles + lv.tree_start[tree])
             branch_tris.append(t.branch_triangles + bv.tree_start[tree])
@@ -253,6 +308,8 @@ class Build:
             "dt": self.scene.dt,
             "leaf_substeps": self.leaf_substeps,
             "winds": self._wind_stats(),
+            **({"lod": {"trees_per_level": np.bincount(self.tree_level, minlength=self.scene.lod.max_level + 1).tolist(),
+                        "tree_level": self.tree_level.tolist()}} if self.scene.lod.enabled else {}),
         }
 
     def _wind_stats(self) -> list[dict]:

@@ -127,8 +127,13 @@ def _close(occupied: np.ndarray, r: int) -> np.ndarray:
     return occupied | closed[r:-r, r:-r, r:-r]
 
 
-def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1, fill: int = 0) -> Lattice:
-    """``fill``: radius (voxels) of the closing that makes the crown solid (0: geometry only)."""
+def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell: int = 1, fill: int = 0,
+                  level: int = 0) -> Lattice:
+    """``fill``: radius (voxels) of the closing that makes the crown solid (0: geometry only).
+    ``level``: a level of detail (clsway.lod) whose ``voxel_size`` is 2^level times the full
+    resolution's: its corners are every 2^level-th corner of the full-resolution lattice (both
+    boxes start at the geometry's lowest corner), and each takes that corner's noise key, so
+    that a tree's noise is the same signal at every level."""
     h = float(voxel_size or template.leaf_length_median)
     if not h > 0:
         raise LatticeError(f"tree template {template.name!r}: voxel size must be > 0, got {h}")
@@ -174,7 +179,7 @@ def build_lattice(template: TreeTemplate, voxel_size: float | None = None, shell
     tip_p, tip_R = register(template.bone_tail.astype(np.float64))
     return Lattice(
         h=h, origin=origin.astype(np.float32), dims=tuple(int(d) for d in dims), voxel_count=int(occupied.sum()),
-        particle_ijk=particle_ijk, particle_key=corner_key(particle_ijk - np.array([shell, 0, shell])),
+        particle_ijk=particle_ijk, particle_key=corner_key((particle_ijk - np.array([shell, 0, shell])) << level),
         particle_rest=(origin + particle_ijk * h).astype(np.float32),
         particle_neighbors=neighbors, particle_pinned=(particle_ijk[:, 1] == 0).astype(np.uint8),
         leaf_vertex_particle=leaf_p, leaf_vertex_R=leaf_R, bone_tip_particle=tip_p, bone_tip_R=tip_R,
@@ -194,12 +199,14 @@ def box_lattice(nx: int, ny: int, nz: int, h: float = 1.0) -> Lattice:
                    leaf_vertex_particle=empty_i, leaf_vertex_R=empty_f, bone_tip_particle=empty_i, bone_tip_R=empty_f)
 
 
-def gust_grid(lattice: Lattice, spacing: float) -> tuple[np.ndarray, np.ndarray, int]:
+def gust_grid(lattice: Lattice, spacing: float, box: Lattice | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """Trilinear weights of every particle on a coarse grid of gust nodes ``spacing`` apart
-    (template frame) over the lattice's box: node (P,8) int32, weight (P,8) float32, node count."""
-    extent = np.array(lattice.dims, np.float64) * lattice.h
+    (template frame) over the lattice's box (or ``box``'s: a coarser level of detail reads the
+    full-resolution lattice's grid): node (P,8) int32, weight (P,8) float32, node count."""
+    box = lattice if box is None else box
+    extent = np.array(box.dims, np.float64) * box.h
     g = np.floor(extent / spacing).astype(np.int64) + 2
-    local = (lattice.particle_rest.astype(np.float64) - lattice.origin) / spacing
+    local = (lattice.particle_rest.astype(np.float64) - box.origin) / spacing
     cell = np.clip(np.floor(local).astype(np.int64), 0, g - 2)
     frac = np.clip(local - cell, 0.0, 1.0)
     nodes, weights = [], []

@@ -54,7 +54,11 @@ class Model(Arrays):
     # trees
     tree_transform = Field(("trees", 12), f32, "m", "row-major 3x4 template frame -> world", "forest")
     tree_scale = Field(("trees",), f32, "", "uniform scale of each tree", "forest")
-    tree_h = Field(("trees",), f32, "m", "voxel edge of each tree (the template's times its scale)", "forest")
+    tree_h = Field(("trees",), f32, "m", "voxel edge of each tree's lattice (its variant's, times its scale)", "forest")
+    tree_particle_radius = Field(("trees",), f32, "m", "wind-hit radius of a voxel particle: half the full-resolution "
+                                 "voxel edge, at every level of detail", "forest")
+    tree_leaves_carried = Field(("trees",), u8, "", "1 where a coarser level of detail carries the leaves with their twigs",
+                                "forest")
     # voxel particles
     particle_tree = Field(("particles",), i32, "", "tree of each voxel particle", "lattice")
     tree_particle_start = Field(("trees+1",), i32, "", "first particle of each tree (and the total)", "lattice")

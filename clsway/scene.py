@@ -286,6 +286,13 @@ class CameraSpec:
     keys: list[CameraKey] = key([], "", "`[[camera.keys]]` keyframes (frame, position, target, fov), interpolated linearly; none given: framed automatically on the forest.")
 
 
+@dataclass
+class LodSpec:
+    enabled: bool = key(False, "", "Level of detail for speed (our addition; the paper's §5.2 proposes it for close-ups, docs/method.md \"Level of detail\"): each tree's lattice is built with a coarser voxel edge (2h, 4h, ...) where its full-resolution edge h stays under `pixels` on screen in every frame of `time.frames`, through the scene's camera at `render.resolution`; such trees carry their leaves rigidly with their twigs. The level is fixed for the shot (no level changes, so nothing pops), the output topology never changes, and the camera keys and `render.resolution` join the cache's scene hash.")
+    pixels: float = key(1.0, "pixels", "A tree goes one level coarser each time its voxel edge, at its nearest in the shot, would still be under this many pixels (level L: an edge of 2^L h under `pixels`).", positive_up_to(1000.0))
+    max_level: int = key(2, "", "Coarsest level: a voxel edge of 2^max_level h; trees outside the view in every frame take it.", at_least_up_to(0, 4))
+
+
 SECTIONS: dict[str, type] = {
     "scene": SceneInfo,
     "time": TimeSpec,
@@ -299,6 +306,7 @@ SECTIONS: dict[str, type] = {
     "wind": WindSpec,
     "render": RenderSpec,
     "camera": CameraSpec,
+    "lod": LodSpec,
 }
 RENDER_SECTIONS = {"render", "camera"}  # not in the simulation's hash: re-rendering keeps the cache
 LIST_SECTIONS = {"trees", "wind"}
@@ -321,6 +329,7 @@ class Scene:
     wind: list[WindSpec] = field(default_factory=list)
     render: RenderSpec = field(default_factory=RenderSpec)
     camera: CameraSpec = field(default_factory=CameraSpec)
+    lod: LodSpec = field(default_factory=LodSpec)
     source: Path | None = field(default=None, compare=False, repr=False)
 
     def validate(self) -> "Scene":
@@ -390,8 +399,14 @@ class Scene:
 
     def hash(self, render: bool = False) -> str:
         """Content hash of the keys (not of the file's formatting). Caches are named by the
-        simulation's keys only (``render=False``); EXRs also carry the hash of every key."""
+        simulation's keys only (``render=False``); EXRs also carry the hash of every key. With
+        ``lod.enabled`` the camera and ``render.resolution`` choose the trees' levels, so they are
+        simulation keys too; without, the ``lod`` section is left out."""
         data = {k: v for k, v in self.to_dict().items() if render or k not in RENDER_SECTIONS}
+        if not self.lod.enabled:
+            del data["lod"]  # off, the simulation is what it was before the section existed: caches stay valid
+        elif not render:
+            data["camera"], data["render.resolution"] = _section_dict(self.camera), list(self.render.resolution)
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

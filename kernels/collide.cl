@@ -32,7 +32,8 @@
  *   cell_entry        (N,)    int32    slots, grouped by cell
  *   cell_near         (C,)    uint8    out of near: 1 where the 3x3x3 cells around a cell (in its space) hold a wind particle
  *   particle_tree     (P,)    int32    tree of each voxel particle
- *   tree_h            (T,)    float32  voxel edge of each tree (m); a voxel particle's radius is h/2
+ *   tree_particle_radius (T,) float32  a voxel particle's wind-hit radius (m): half the full-resolution voxel
+ *                                      edge, at every level of detail (the cells are sized for it)
  *   particle_pos      (P,3)   float32  voxel particle positions (m)
  *   particle_vel      (P,3)   float32  voxel particle velocities (m/s)
  *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
@@ -193,7 +194,7 @@ __kernel void collide_gather(const int count,
                              __global const float *wind_pos,
                              __global const float *wind_vel,
                              __global const int *particle_tree,
-                             __global const float *tree_h,
+                             __global const float *tree_particle_radius,
                              __global const float *particle_pos,
                              __global const float *particle_vel,
                              __global float *particle_force_big)
@@ -202,7 +203,7 @@ __kernel void collide_gather(const int count,
     if (i >= count) return;
     const float3 x = vload3(i, particle_pos);
     const float3 v = vload3(i, particle_vel);
-    const float r_particle = 0.5f * tree_h[particle_tree[i]];
+    const float r_particle = tree_particle_radius[particle_tree[i]];
     long fx = 0, fy = 0, fz = 0;
     for (int w = 0; w < path_count; ++w) {
         int3 c;

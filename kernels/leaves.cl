@@ -23,6 +23,8 @@
  *   template_spring_weight           (Et,)    float32  weight w: k = k0 (k_tip + (k_petiole - k_tip) w), D likewise
  *   template_spring_limited          (Et,)    uint8    1 for the springs the limiter holds (structural, shear)
  *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
+ *   tree_leaves_carried              (T,)     uint8    1: a coarser level of detail; the tree's leaves ride
+ *                                                      rigidly on their twigs' bones (no driver, springs or limiter)
  *   particle_accel                   (P,3)    float32  a_vp this step (m/s^2)
  *   bone_matrix_prev, bone_matrix    (B,12)   float32  SSD transforms at the start and end of the step
  *   leaf_vertex_rest                 (N,3)    float32  world rest positions (m); a spring's rest length is the
@@ -54,6 +56,7 @@ __kernel void leaves_drive(const int count,
                            __global const int *tree_particle_start,
                            __global const float *tree_scale,
                            __global const float *tree_h,
+                           __global const uchar *tree_leaves_carried,
                            __global const float *particle_accel,
                            __global int *leaf_driver,
                            __global float *leaf_drive)
@@ -61,6 +64,11 @@ __kernel void leaves_drive(const int count,
     const int l = get_global_id(0);
     if (l >= count) return;
     const int tree = leaf_tree[l];
+    if (tree_leaves_carried[tree]) {
+        leaf_driver[l] = -1;
+        vstore3((float3)(0.0f), l, leaf_drive);
+        return;
+    }
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
     const int vbase = tree_template_leaf_vertex_start[tree];
     const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
@@ -90,6 +98,7 @@ __kernel void leaves_integrate(const int count,
                                const float leaf_d_petiole,
                                const float leaf_d_tip,
                                const float leaf_tie,
+                               __global const uchar *tree_leaves_carried,
                                __global const int *leaf_vertex_tree,
                                __global const int *tree_leaf_vertex_start,
                                __global const int *tree_template_leaf_vertex_start,
@@ -117,8 +126,17 @@ __kernel void leaves_integrate(const int count,
     const int tree = leaf_vertex_tree[i];
     const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
     const int vstart = tree_leaf_vertex_start[tree];
-    const float3 x = vload3(i, leaf_vertex_pos);
     const float3 rest_i = vload3(i, leaf_vertex_rest);
+    if (tree_leaves_carried[tree]) {
+        const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
+        const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
+        const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest_i);
+        const float3 after = affine_apply(bone_matrix + 12 * bone, rest_i);
+        vstore3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
+        vstore3((after - before) / dt, i, leaf_vertex_vel_next);
+        return;
+    }
+    const float3 x = vload3(i, leaf_vertex_pos);
     const float3 v = vload3(i, leaf_vertex_vel);
     float3 f = (float3)(0.0f);
     for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
@@ -162,6 +180,7 @@ __kernel void leaves_limit(const int count,
                            const float leaf_strain_limit,
                            const float leaf_petiole_slack,
                            const int leaf_limit_iterations,
+                           __global const uchar *tree_leaves_carried,
                            __global const int *leaf_tree,
                            __global const int *tree_leaf_start,
                            __global const int *tree_template_leaf_start,
@@ -183,6 +202,7 @@ __kernel void leaves_limit(const int count,
     const int l = get_global_id(0);
     if (l >= count) return;
     const int tree = leaf_tree[l];
+    if (tree_leaves_carried[tree]) return;  /* already on its twig's pose: no strain, no slack */
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
     const int tbase = tree_template_leaf_vertex_start[tree];  /* template index of the tree's vertex 0 */
     const int vbase = tree_leaf_vertex_start[tree];           /* forest index of it */

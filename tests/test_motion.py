@@ -25,7 +25,11 @@ def _windy_conifer(fidelity, coupling, voxel_size=None):
     scene.noise.amplitude = 0.0  # the motion is the wind's alone
     scene.wind[0].coupling = coupling
     scene.lattice.voxel_size = voxel_size
-    return clsway.Simulation(scene.validate())
+    sim = clsway.Simulation(scene.validate())
+    # The leaves never act back on the lattice: carried on their twigs (as a coarse level of
+    # detail's are) the lean is the same to the bit, without a strong wind's leaf-limiter passes.
+    sim.model.write("tree_leaves_carried", np.ones(sim.dims["trees"], np.uint8))
+    return sim
 
 
 def test_a_tree_swings_back_when_the_wind_stops():

@@ -97,7 +97,7 @@ def test_gather_equals_brute_force(sim):
     want = ref_collide.gather_brute_force(
         len(pick), sim.params.path_count, m.host("space_lo"), m.host("space_inv_edge"), m.host("space_dims"),
         m.host("path_radius"), m.host("path_coupling"), m.host("wind_path"), s.host("wind_birth"), s.host("wind_pos"),
-        s.host("wind_vel"), m.host("particle_tree")[pick], m.host("tree_h"), s.host("particle_pos")[pick],
+        s.host("wind_vel"), m.host("particle_tree")[pick], m.host("tree_particle_radius"), s.host("particle_pos")[pick],
         s.host("particle_vel")[pick])
     assert len(hit) > 100 and np.count_nonzero(want.any(axis=1)) == len(hit)
     np.testing.assert_array_equal(force[pick], want)

@@ -86,13 +86,13 @@ def _hits(x, wind_pos, reach):
 
 def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, space_cell_start, path_radius,
                    path_coupling, cell_start, cell_near, cell_entry,
-                   wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel, particle_force_big,
+                   wind_pos, wind_vel, particle_tree, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
                    chunk: int = 200_000):
     """A cell with no wind particle around it holds no hit, so skipping it (as the kernel does)
     changes nothing: this walks the 3x3x3 cells of every particle inside a space."""
     x_all = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
-    r_all = f32(0.5) * np.asarray(tree_h, f32)[np.asarray(particle_tree)[:count]]
+    r_all = np.asarray(tree_particle_radius, f32)[np.asarray(particle_tree)[:count]]
     wp, wv = np.asarray(wind_pos, f32).reshape(-1, 3), np.asarray(wind_vel, f32).reshape(-1, 3)
     start, entry = np.asarray(cell_start), np.asarray(cell_entry)
     out = np.zeros((count, 3), f32)
@@ -122,12 +122,12 @@ def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, spac
 
 
 def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,
-                       wind_birth, wind_pos, wind_vel, particle_tree, tree_h, particle_pos, particle_vel,
+                       wind_birth, wind_pos, wind_vel, particle_tree, tree_particle_radius, particle_pos, particle_vel,
                        pairs_per_chunk: int = 4_000_000):
     """F_big (count,3) from every (voxel particle, live wind particle in its space) pair: no bins."""
     x = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
-    r_particle = f32(0.5) * np.asarray(tree_h, f32)[np.asarray(particle_tree)[:count]]
+    r_particle = np.asarray(tree_particle_radius, f32)[np.asarray(particle_tree)[:count]]
     wp, wv = np.asarray(wind_pos, f32).reshape(-1, 3), np.asarray(wind_vel, f32).reshape(-1, 3)
     dv_parts, owner_parts = [], []
     for w in range(int(path_count)):

@@ -9,8 +9,8 @@ from .branches import drive_gain
 
 def leaves_drive(count, drive_r_min, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
                  tree_leaf_vertex_start, tree_template_leaf_vertex_start, template_leaf_vertex_particle,
-                 template_leaf_vertex_R, tree_particle_start, tree_scale, tree_h, particle_accel, leaf_driver,
-                 leaf_drive):
+                 template_leaf_vertex_R, tree_particle_start, tree_scale, tree_h, tree_leaves_carried, particle_accel,
+                 leaf_driver, leaf_drive):
     tree = np.asarray(leaf_tree)[:count]
     tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
     start = np.asarray(template_leaf_vertex_start)
@@ -37,12 +37,15 @@ def leaves_drive(count, drive_r_min, leaf_tree, tree_leaf_start, tree_template_l
     local = v[best[ok]] - np.asarray(tree_template_leaf_vertex_start)[tree[ok]]
     driver[ok] = np.asarray(tree_leaf_vertex_start)[tree[ok]] + local
     drive[ok] = f[best[ok]]
+    carried = np.asarray(tree_leaves_carried)[tree] == 1  # leaves on their twigs: no driver
+    driver[carried], drive[carried] = -1, 0.0
     leaf_driver[:count] = driver
     leaf_drive[:count] = drive
 
 
 def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
-                     leaf_d_tip, leaf_tie, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
+                     leaf_d_tip, leaf_tie, tree_leaves_carried, leaf_vertex_tree, tree_leaf_vertex_start,
+                     tree_template_leaf_vertex_start,
                      tree_leaf_start, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf,
                      template_leaf_vertex_petiole, template_leaf_bone, template_spring_start, template_spring_other,
                      template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest, leaf_driver, leaf_drive,
@@ -87,7 +90,18 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
         f[pet] -= float(leaf_tie) * k0 * float(leaf_k_petiole) * (x[pet] - target) \
             + d0 * float(leaf_d_petiole) * (v[pet] - (after - before) / float(dt))
     v_new = v + float(leaf_dt) * f
-    leaf_vertex_pos_next[:count] = x + float(leaf_dt) * v_new
+    x_new = x + float(leaf_dt) * v_new
+    carried = np.flatnonzero(np.asarray(tree_leaves_carried)[tree] == 1)  # riding on their twigs' bones
+    if len(carried):
+        tleaf = np.asarray(tree_template_leaf_start)[tree[carried]] + np.asarray(template_leaf_vertex_leaf)[t[carried]]
+        bone = np.asarray(tree_bone_start)[tree[carried]] + np.asarray(template_leaf_bone)[tleaf]
+        rest_c = np.asarray(leaf_vertex_rest, f64)[carried]
+        carry = lambda m: (np.einsum("nij,nj->ni", np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, :3], rest_c)
+                           + np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, 3])
+        before, after = carry(bone_matrix_prev), carry(bone_matrix)
+        x_new[carried] = before + float(leaf_alpha) * (after - before)
+        v_new[carried] = (after - before) / float(dt)
+    leaf_vertex_pos_next[:count] = x_new
     leaf_vertex_vel_next[:count] = v_new
 
 
@@ -133,7 +147,8 @@ def _backward_slots(c_leaf, ci):
     return rank
 
 
-def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations, leaf_tree,
+def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations,
+                 tree_leaves_carried, leaf_tree,
                  tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
                  tree_template_leaf_vertex_start, template_leaf_vertex_petiole, template_leaf_bone, tree_bone_start,
                  template_spring_start, template_spring_other, template_spring_limited, bone_matrix_prev, bone_matrix,
@@ -187,6 +202,8 @@ def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_sla
             active &= violated
             if not active.any():
                 break
+    carried = np.asarray(tree_leaves_carried)[np.asarray(leaf_tree)[leaf]] == 1  # the kernel leaves these be
+    x[vertex[carried]] = x_before[vertex[carried]]
     moved = np.flatnonzero(np.any(x != x_before, axis=1))
     leaf_vertex_vel[moved] = np.asarray(leaf_vertex_vel, f64)[moved] + (x[moved] - x_before[moved]) / float(leaf_dt)
     leaf_vertex_pos[moved] = x[moved]

@@ -319,7 +319,7 @@ def standalone(backend, plan: WindPlan, particles=None, tree_h=None):
     tree_h = np.zeros(0, np.float32) if tree_h is None else np.asarray(tree_h, np.float32)
     d = dims(trees=len(tree_h), particles=len(pos), **plan.dims())
     host = plan.model_arrays()
-    host.update(tree_h=tree_h, particle_tree=np.asarray(tree, np.int32))
+    host.update(tree_h=tree_h, tree_particle_radius=0.5 * tree_h, particle_tree=np.asarray(tree, np.int32))
     model = Model.allocate(backend, d, host)
     state = State.allocate(backend, d, {"wind_birth": -np.ones(plan.slot_count, np.int32),
                                         "particle_pos": np.asarray(pos, np.float32),
