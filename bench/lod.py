@@ -1,7 +1,7 @@
 """One tree's motion at each level of detail (clsway.lod): the same tree, noise and wind, with its
 lattice at h, 2h and 4h (level 2 also carries the leaves on their twigs, as every coarser level does).
 
-    python bench/lod.py [--frames 96] [--wind] [--plot docs/lod_motion.png]
+    python bench/lod.py [--frames 96] [--wind] [--seed N] [--preset broadleaf|conifer] [--plot docs/lod_motion.png]
 
 A level is forced by pointing the camera away from the tree (a tree outside the view takes
 ``lod.max_level``). Prints per level: voxel particles, seconds a frame, RMS leaf and branch
@@ -19,9 +19,10 @@ from clsway.scene import CameraKey, CameraSpec, LodSpec, WindSpec, WindStageSpec
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def scene(level: int, frames: int, wind: bool):
+def scene(level: int, frames: int, wind: bool, seed: int = 1, preset: str = "broadleaf"):
     s = clsway.load_scene(ROOT / "scenes" / "single_tree.toml")
     s.time.frames = f"1-{frames}"
+    s.scene.seed, s.trees[0].preset = seed, preset
     if wind:  # the paper's road, through the crown (stage 1 and its splits)
         s.wind = [WindSpec(points=[(-30, 6, 0), (30, 6, 0)], speed=6.0, stages=[
             WindStageSpec(births=200, cone=3.0, lifetime=25.0),
@@ -32,8 +33,8 @@ def scene(level: int, frames: int, wind: bool):
     return s.validate()
 
 
-def measure(level: int, frames: int, wind: bool) -> dict:
-    sim = clsway.Simulation(scene(level, frames, wind))
+def measure(level: int, frames: int, wind: bool, seed: int, preset: str) -> dict:
+    sim = clsway.Simulation(scene(level, frames, wind, seed, preset))
     assert int(sim.build.tree_level[0]) == level, sim.build.tree_level
     leaf_rest = sim.topology.leaf_rest_positions.astype(np.float64)
     branch_rest = sim.topology.branch_rest_positions.astype(np.float64)
@@ -53,9 +54,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=96)
     ap.add_argument("--wind", action="store_true", help="a wind road through the crown")
+    ap.add_argument("--seed", type=int, default=1, help="scene.seed (another tree and another noise)")
+    ap.add_argument("--preset", default="broadleaf", choices=("broadleaf", "conifer"))
     ap.add_argument("--plot", type=Path, help="PNG: one crown-top leaf vertex and one branch tip at each level")
     a = ap.parse_args()
-    runs = [measure(level, a.frames, a.wind) for level in (0, 1, 2)]
+    runs = [measure(level, a.frames, a.wind, a.seed, a.preset) for level in (0, 1, 2)]
     base = runs[0]
     print(f"{'level':>5} {'particles':>9} {'s/frame':>8} {'leaf RMS m':>10} {'ratio':>6} {'branch RMS m':>12} {'ratio':>6} "
           f"{'leaf p99/frame m':>16} {'ratio':>6}")
@@ -67,7 +70,7 @@ def main():
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        sim = clsway.Simulation(scene(0, 1, False))
+        sim = clsway.Simulation(scene(0, 1, False, a.seed, a.preset))
         top_leaf = int(np.argmax(sim.topology.leaf_rest_positions[:, 1]))
         tip = int(np.argmax(sim.topology.branch_rest_positions[:, 1]))
         t = np.arange(1, a.frames + 1) / 24.0

@@ -216,7 +216,9 @@ class Build:
         f, tpl, lat = self.forest, self.templates, self.lattices
         d: dict[str, np.ndarray] = {"tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h,
                                     "tree_particle_radius": 0.5 * self.tree_h_full,
-                                    "tree_leaves_carried": (self.tree_level > 0).astype(np.uint8)}
+                                    "tree_leaves_carried": (self.tree_level > 0).astype(np.uint8),
+                                    "tree_link_scale": lod.link_scale(self.tree_level),
+                                    "tree_noise_scale": lod.noise_scale(self.tree_level)}
         for entity, e in (("particle", self.particles), ("bone", self.bones), ("branch_vertex", self.branch_vertices),
                           ("leaf", self.leaves), ("leaf_vertex", self.leaf_vertices)):
             d[f"{entity}_tree"], d[f"tree_{entity}_start"] = e.element_tree, e.tree_start

@@ -24,6 +24,7 @@ class Field:
     double: bool = False    # two buffers, X and X_next; a launch that writes X_next swaps them
     keep_previous: bool = False  # the back buffer holds the previous step's X (read as X_prev)
     scratch: bool = False   # rewritten before it is read in every step: not checkpointed
+    fill: float = 0.0       # every element's value where allocation is given none (multipliers: 1)
 
     def resolve(self, dims: dict) -> tuple[int, ...]:
         return tuple(_size(d, dims) for d in self.shape)
@@ -96,7 +97,8 @@ class Arrays:
     @classmethod
     def allocate(cls, backend, dims: dict, initial: dict | None = None):
         """Every field on ``backend``: from ``initial`` (a host array, or a buffer of the same
-        backend to copy) where given, else zeros. Back buffers start as zeros."""
+        backend to copy) where given, else the field's ``fill`` (zeros, or ones for a multiplier).
+        Back buffers start as zeros."""
         out = cls(backend, dims)
         initial = initial or {}
         unknown = set(initial) - set(cls.FIELDS)
@@ -105,7 +107,9 @@ class Arrays:
         for name, f in cls.FIELDS.items():
             shape, dtype = f.resolve(dims), np.dtype(f.dtype)
             value = initial.get(name)
-            if value is None:
+            if value is None and f.fill:
+                out._front[name] = backend.upload(np.full(shape, f.fill, dtype))
+            elif value is None:
                 out._front[name] = backend.zeros(shape, dtype)
             elif isinstance(value, np.ndarray):
                 out._front[name] = backend.upload(out._checked(name, value))

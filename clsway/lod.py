@@ -66,3 +66,24 @@ def tree_levels(scene, tree_lo: np.ndarray, tree_hi: np.ndarray, tree_h: np.ndar
         pose = pose_at(scene.camera, frame, points, width / height)
         level = np.minimum(level, frame_levels(pose, width, height, tree_lo, tree_hi, tree_h, spec.pixels, spec.max_level))
     return level
+
+
+def link_scale(level: np.ndarray) -> np.ndarray:
+    """(T,) float32 multiplier of k_link at each level: 4^-L. A link's force per unit mass is
+    k_link times its change of length, so a lattice of edge 2^L h with k_link / 4^L has the same
+    stiffness per metre (k_link h^2 in the continuum): a force field in metres (the wind's) bends
+    it as it bends the full lattice."""
+    return (0.25 ** np.asarray(level, np.float64)).astype(np.float32)
+
+
+# Per level. With the same stiffness per metre a coarse lattice averages each particle's noise
+# over fewer neighbours (8^L fewer within a link's reach), so the same amplitude sways it more:
+# measured on scenes/single_tree.toml's broadleaf over 12.5 s (python bench/lod.py), the leaves'
+# RMS displacement 1.53x at level 1 and 3.97x at level 2; these take it back to level 0's.
+# Levels beyond 2 are not calibrated (lod.max_level stops at 2).
+NOISE_SCALE = (1.0, 0.65, 0.25)
+
+
+def noise_scale(level: np.ndarray) -> np.ndarray:
+    """(T,) float32 multiplier of the noise amplitude at each level (see NOISE_SCALE)."""
+    return np.asarray(NOISE_SCALE, np.float32)[np.asarray(level, np.int64)]

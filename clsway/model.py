@@ -57,6 +57,10 @@ class Model(Arrays):
     tree_h = Field(("trees",), f32, "m", "voxel edge of each tree's lattice (its variant's, times its scale)", "forest")
     tree_particle_radius = Field(("trees",), f32, "m", "wind-hit radius of a voxel particle: half the full-resolution "
                                  "voxel edge, at every level of detail", "forest")
+    tree_link_scale = Field(("trees",), f32, "", "multiplier of lattice.k_link: 1, or 4^-L at level of detail L "
+                            "(the same stiffness per metre)", "lattice", fill=1.0)
+    tree_noise_scale = Field(("trees",), f32, "", "multiplier of noise.amplitude: 1, or a coarser level's (clsway.lod)",
+                             "lattice", fill=1.0)
     tree_leaves_carried = Field(("trees",), u8, "", "1 where a coarser level of detail carries the leaves with their twigs",
                                 "forest")
     # voxel particles

@@ -290,7 +290,7 @@ class CameraSpec:
 class LodSpec:
     enabled: bool = key(False, "", "Level of detail for speed (our addition; the paper's §5.2 proposes it for close-ups, docs/method.md \"Level of detail\"): each tree's lattice is built with a coarser voxel edge (2h, 4h, ...) where its full-resolution edge h stays under `pixels` on screen in every frame of `time.frames`, through the scene's camera at `render.resolution`; such trees carry their leaves rigidly with their twigs. The level is fixed for the shot (no level changes, so nothing pops), the output topology never changes, and the camera keys and `render.resolution` join the cache's scene hash.")
     pixels: float = key(1.0, "pixels", "A tree goes one level coarser each time its voxel edge, at its nearest in the shot, would still be under this many pixels (level L: an edge of 2^L h under `pixels`).", positive_up_to(1000.0))
-    max_level: int = key(2, "", "Coarsest level: a voxel edge of 2^max_level h; trees outside the view in every frame take it.", at_least_up_to(0, 4))
+    max_level: int = key(2, "", "Coarsest level: a voxel edge of 2^max_level h; trees outside the view in every frame take it. At most 2: the coarser levels' noise is not calibrated (docs/method.md).", at_least_up_to(0, 2))
 
 
 SECTIONS: dict[str, type] = {

@@ -38,6 +38,8 @@
  *   tree_h                        (T,)     float32  voxel edge of each tree (m)
  *   particle_rest                 (P,3)    float32  rest positions (m)
  *   particle_rest_link            (P,3)    float32  link_force (Pf_m / k_link) on the rest pose (m)
+ *   tree_link_scale, tree_noise_scale (T,) float32  multipliers of k_link and noise_amplitude (1 at full
+ *                                                    resolution; a coarser level of detail's, clsway.lod)
  *   noise_prev, noise_value       (P,3)    float32  unit-variance 1/f^beta noise: the last two samples
  *   tree_gust_node_start          (T+1,)   int32    first gust node of each tree
  *   template_particle_gust_node   (Pt,8)   int32    tree-local gust nodes around each particle
@@ -232,6 +234,8 @@ __kernel void lattice_integrate(const int count,
                                 __global const uchar *template_lattice_block_present,
                                 __global const uchar *template_particle_pinned,
                                 __global const float *tree_h,
+                                __global const float *tree_link_scale,
+                                __global const float *tree_noise_scale,
                                 __global const float *particle_rest,
                                 __global const float *particle_rest_link,
                                 __global const float *noise_prev,
@@ -254,6 +258,7 @@ __kernel void lattice_integrate(const int count,
     const int lanes = block_place(b, lattice_block_tree, tree_lattice_block_start, tree_template_lattice_block_start,
                                   tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
     const float keep = 1.0f - noise_blend;
+    const float k_link = lattice_k_link * tree_link_scale[tree], amplitude = noise_amplitude * tree_noise_scale[tree];
     if (lanes == LATTICE_LANES) {
         float8 x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz, kx, ky, kz;
         load_lanes(particle_pos, i0, &x, &y, &z);
@@ -261,9 +266,9 @@ __kernel void lattice_integrate(const int count,
         load_lanes(noise_prev, i0, &ax, &ay, &az);
         load_lanes(noise_value, i0, &bx, &by, &bz);
         load_lanes(particle_force_big, i0, &fx, &fy, &fz);
-        fx = noise_amplitude * (keep * ax + noise_blend * bx) + fx;
-        fy = noise_amplitude * (keep * ay + noise_blend * by) + fy;
-        fz = noise_amplitude * (keep * az + noise_blend * bz) + fz;
+        fx = amplitude * (keep * ax + noise_blend * bx) + fx;
+        fy = amplitude * (keep * ay + noise_blend * by) + fy;
+        fz = amplitude * (keep * az + noise_blend * bz) + fz;
         if (gust_amplitude > 0.0f) {
             float gx[LATTICE_LANES], gy[LATTICE_LANES], gz[LATTICE_LANES];
             for (int e = 0; e < LATTICE_LANES; ++e) {
@@ -279,9 +284,9 @@ __kernel void lattice_integrate(const int count,
         link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
                          template_lattice_block_first, template_lattice_block_present, particle_pos, &lx, &ly, &lz);
         load_lanes(particle_rest_link, i0, &kx, &ky, &kz);
-        fx += lattice_k_link * (lx - kx);
-        fy += lattice_k_link * (ly - ky);
-        fz += lattice_k_link * (lz - kz);
+        fx += k_link * (lx - kx);
+        fy += k_link * (ly - ky);
+        fz += k_link * (lz - kz);
         load_lanes(particle_rest, i0, &rx, &ry, &rz);
         fx -= lattice_k_tether * (x - rx);
         fy -= lattice_k_tether * (y - ry);
@@ -311,12 +316,12 @@ __kernel void lattice_integrate(const int count,
             vstore3((float3)(0.0f), i, particle_accel);
             continue;
         }
-        float3 f = noise_amplitude * (keep * vload3(i, noise_prev) + noise_blend * vload3(i, noise_value))
+        float3 f = amplitude * (keep * vload3(i, noise_prev) + noise_blend * vload3(i, noise_value))
                    + vload3(i, particle_force_big);
         if (gust_amplitude > 0.0f)
             f += gust_amplitude * gust_force(tree, t, keep, noise_blend, tree_gust_node_start, template_particle_gust_node,
                                              template_particle_gust_weight, gust_prev, gust_value);
-        f += lattice_k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)
+        f += k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)
                                - vload3(i, particle_rest_link));
         f -= lattice_k_tether * (x - x0);
         f -= lattice_damping * v;

@@ -9,6 +9,7 @@ import pytest
 import clsway
 from clsway.forest import build_forest
 from clsway.lattice import build_lattice
+from clsway import lod
 from clsway.lod import frame_levels, tree_levels
 from clsway.render.camera import CameraPose
 from clsway.scene import CameraKey, CameraSpec, LodSpec
@@ -203,3 +204,32 @@ def test_the_paper_forest_with_lod_is_the_paper_forest():
     for data in (a, b):
         del data["lod"], data["scene"]["name"]
     assert a == b
+
+
+@pytest.mark.parametrize("scaled", [True, False], ids=["k_link/4", "k_link"])
+def test_a_coarse_lattice_bends_under_a_force_field_as_the_full_one(scaled):
+    """A force field given in metres (the wind's: a bump 0.6 m wide, pushing along x) on a
+    pinned box, at equilibrium: at edge 2h with k_link / 4 (lod.link_scale) the displacement at
+    the corners both lattices share is the full lattice's (within 15%); with the full k_link the
+    coarse box is four times stiffer per metre and bends far less (0.32)."""
+    from clsway.backend import NumpyBackend
+    from clsway.lattice import box_lattice
+    from test_lattice_physics import OneTree
+    out = {}
+    for h, n in ((0.25, 16), (0.5, 8)):
+        sim = OneTree(NumpyBackend(), box_lattice(n, n // 2, n, h), k_tether=10.0)
+        x = sim.lat.particle_rest.astype(np.float64)
+        bump = 4.0 * np.exp(-np.sum((x - [2.0, 1.5, 2.0]) ** 2, axis=1) / (2 * 0.6 ** 2))
+        sim.state.write("particle_force_big", np.c_[bump, 0 * bump, 0 * bump].astype(np.float32))
+        if h == 0.5 and scaled:
+            sim.model.write("tree_link_scale", lod.link_scale(np.array([1])))
+        lattice.relax(sim.model, sim.params, sim.state, 200)
+        out[h] = {tuple(np.round(p / 0.5).astype(int)): u for p, u in zip(x, sim.state.host("particle_pos")[:, 0] - x[:, 0])}
+    shared = sorted(set(out[0.25]) & set(out[0.5]))
+    fine, coarse = np.array([out[0.25][k] for k in shared]), np.array([out[0.5][k] for k in shared])
+    assert fine.max() > 0.01  # it bends (4 m/s^2 over k_tether 10 at most: the links spread the push)
+    ratio = np.linalg.norm(coarse) / np.linalg.norm(fine)
+    if scaled:
+        assert abs(ratio - 1) < 0.15 and np.linalg.norm(coarse - fine) < 0.2 * np.linalg.norm(fine), ratio
+    else:
+        assert ratio < 0.75, ratio

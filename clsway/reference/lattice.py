@@ -65,8 +65,8 @@ def lattice_integrate(count, lattice_blocks, dt, lattice_k_link, lattice_k_tethe
                       noise_blend, tree_particle_start, tree_template_particle_start,
                       template_particle_neighbors, lattice_block_tree, tree_lattice_block_start,
                       tree_template_lattice_block_start, template_lattice_block_first, template_lattice_block_present,
-                      template_particle_pinned, tree_h, particle_rest, particle_rest_link,
-                      noise_prev, noise_value, tree_gust_node_start, template_particle_gust_node,
+                      template_particle_pinned, tree_h, tree_link_scale, tree_noise_scale, particle_rest,
+                      particle_rest_link, noise_prev, noise_value, tree_gust_node_start, template_particle_gust_node,
                       template_particle_gust_weight, gust_prev, gust_value, particle_force_big,
                       particle_pos, particle_vel, particle_pos_next, particle_vel_next, particle_accel):
     f64 = np.float64
@@ -77,13 +77,15 @@ def lattice_integrate(count, lattice_blocks, dt, lattice_k_link, lattice_k_tethe
     rest = np.asarray(particle_rest, f64).reshape(-1, 3)[:count]
     w, keep = float(noise_blend), 1.0 - float(noise_blend)
     blend = lambda prev, value: keep * np.asarray(prev, f64).reshape(-1, 3) + w * np.asarray(value, f64).reshape(-1, 3)
-    f = float(noise_amplitude) * blend(noise_prev, noise_value)[:count] \
+    amplitude = (np.float32(noise_amplitude) * np.asarray(tree_noise_scale, np.float32)[tree]).astype(f64)[:, None]
+    k_link = (np.float32(lattice_k_link) * np.asarray(tree_link_scale, np.float32)[tree]).astype(f64)[:, None]
+    f = amplitude * blend(noise_prev, noise_value)[:count] \
         + np.asarray(particle_force_big, f64).reshape(-1, 3)[:count]
     if gust_amplitude > 0:
         node = np.asarray(tree_gust_node_start)[tree][:, None] + np.asarray(template_particle_gust_node)[t]
         weight = np.asarray(template_particle_gust_weight, f64)[t]
         f += float(gust_amplitude) * np.einsum("pc,pck->pk", weight, blend(gust_prev, gust_value)[node])
-    f += link_force(count, float(lattice_k_link), particle_tree, tree_particle_start, tree_template_particle_start,
+    f += link_force(count, k_link, particle_tree, tree_particle_start, tree_template_particle_start,
                     template_particle_neighbors, tree_h, particle_rest_link, particle_pos)
     f -= float(lattice_k_tether) * (x - rest)
     f -= float(lattice_damping) * v
