@@ -35,8 +35,11 @@ setup: $(BIN)/.installed llvm oclgrind
 demo: setup
 	$(BIN)/clsway run scenes/forest.toml --cache out/forest_cache -o 'out/forest.####.exr' --resolution 480x270 --spp 16
 
+# One worker per core, a test file per worker (its module fixtures are built once): the suite is
+# mostly single-threaded Python, NumPy and Mitsuba between kernel launches.
+TEST_WORKERS ?= 2
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # docs/keys.md is generated from the key declarations (tests/test_scene.py fails when it is stale).
 keys: $(BIN)/.installed

@@ -52,9 +52,10 @@ def test_bench_fma_matches_reference(rt):
 
 
 def test_fma_peak_is_at_least_one_scalar_fma_per_cycle(rt):
-    """At least a scalar FMA per nanosecond (a 1 GHz core without vector units), so that the
-    floors it gives are not inflated by a peak measured wrong by orders of magnitude."""
-    assert fma_peak(rt, items=1 << 10, rounds=256, repeats=2) > 2.0
+    """At least a scalar FMA every ten nanoseconds (a tenth of a 1 GHz core without vector
+    units: the other test worker may hold both cores), so that the floors it gives are not
+    inflated by a peak measured wrong by orders of magnitude."""
+    assert fma_peak(rt, items=1 << 10, rounds=256, repeats=2) > 0.2
 
 
 def test_bench_reports_every_stage_side_by_side(tmp_path):
@@ -64,8 +65,9 @@ def test_bench_reports_every_stage_side_by_side(tmp_path):
     assert result.exit_code == 0, result.output
     data = json.loads(result.output.strip().splitlines()[-1])
     # two separate timings on a shared machine: the cache-resident copy is not slower than the
-    # DRAM one beyond their noise (a fresh-clone CI run measured 14.0 against 15.5 GB/s)
-    assert data["cache_bandwidth_gb_s"] >= 0.7 * data["bandwidth_gb_s"] and data["bandwidth_gb_s"] > 0.1
+    # DRAM one beyond their noise (a fresh-clone CI run measured 14.0 against 15.5 GB/s; the
+    # other test worker may load the cores during either timing)
+    assert data["cache_bandwidth_gb_s"] >= 0.5 * data["bandwidth_gb_s"] and data["bandwidth_gb_s"] > 0.1
     (entry,) = data["counts"]
     stages = {r["stage"]: r for r in entry["stages"]}
     assert set(stages) == {"noise_advance", "wind_emit_advance", "collide_bin", "collide_gather", "lattice_integrate",
