@@ -66,13 +66,13 @@ __kernel void branches_drive(const int count,
     const int tree = bone_tree[b];
     const int t = template_index(b, tree, tree_bone_start, tree_template_bone_start);
     const int p = tree_particle_start[tree] + template_bone_tip_particle[t];
-    const float3 a = vload3(p, particle_accel);
-    vstore3(vload3(b, bone_rest_tail) + (vload3(p, particle_pos) - vload3(p, particle_rest)), b, tip_home);
+    const float3 a = load3(p, particle_accel);
+    store3(load3(b, bone_rest_tail) + (load3(p, particle_pos) - load3(p, particle_rest)), b, tip_home);
     const float gain = drive_gain(template_bone_tip_R[t] * tree_scale[tree], tree_h[tree], drive_r_min);
-    float3 v = vload3(b, tip_vel);
+    float3 v = load3(b, tip_vel);
     v = v + dt * (gain * a - bone_damping * v);
-    vstore3(v, b, tip_vel);
-    vstore3(vload3(b, tip_pos) + dt * v, b, tip_target);
+    store3(v, b, tip_vel);
+    store3(load3(b, tip_pos) + dt * v, b, tip_target);
 }
 
 /* Rotation matrix (row-major 3x3) turning unit vector a onto unit vector b. */
@@ -133,42 +133,42 @@ __kernel void branches_solve(const int count,
     const int tfirst = tree_template_bone_start[tree];
     const float relax = 1.0f - exp(-bone_return_rate * dt);
     for (int b = first; b < last; ++b) {
-        vstore4((float4)(0.0f), b, bone_sum);
+        store4((float4)(0.0f), b, bone_sum);
         if (relax > 0.0f) {
-            const float3 target = vload3(b, tip_target);
-            vstore3(target + relax * (vload3(b, tip_home) - target), b, tip_target);
+            const float3 target = load3(b, tip_target);
+            store3(target + relax * (load3(b, tip_home) - target), b, tip_target);
         }
     }
     if (bone_keep_length) {
         /* Backward: a bone's tail target is the mean of its own effector's and its children's heads. */
         for (int b = last - 1; b >= first; --b) {
-            const float4 s = vload4(b, bone_sum);
-            const float3 target = (vload3(b, tip_target) + s.xyz) / (1.0f + s.w);
-            vstore3(target, b, tip_target);
+            const float4 s = load4(b, bone_sum);
+            const float3 target = (load3(b, tip_target) + s.xyz) / (1.0f + s.w);
+            store3(target, b, tip_target);
             const int parent = template_bone_parent[tfirst + (b - first)];
             if (parent < 0) continue;
-            const float3 head0 = vload3(b, bone_rest_head), tail0 = vload3(b, bone_rest_tail);
+            const float3 head0 = load3(b, bone_rest_head), tail0 = load3(b, bone_rest_tail);
             const float len = length(tail0 - head0);
             /* Only a stem's next segment pulls on its parent's tail; side branches ride along. */
-            if (length(head0 - vload3(first + parent, bone_rest_tail)) > 1e-4f * len) continue;
-            const float3 head_now = vload3(b, bone_head);
+            if (length(head0 - load3(first + parent, bone_rest_tail)) > 1e-4f * len) continue;
+            const float3 head_now = load3(b, bone_head);
             float3 dir = target - head_now;
             const float dl = length(dir);
             dir = dl > 0.0f ? dir / dl : (tail0 - head0) / len;
             const int pb = first + parent;
-            vstore4(vload4(pb, bone_sum) + (float4)(target - len * dir, 1.0f), pb, bone_sum);
+            store4(load4(pb, bone_sum) + (float4)(target - len * dir, 1.0f), pb, bone_sum);
         }
     }
     /* Forward: place every bone from its parent's tail, build its SSD matrix. */
     for (int b = first; b < last; ++b) {
         const int parent = template_bone_parent[tfirst + (b - first)];
-        const float3 head0 = vload3(b, bone_rest_head), tail0 = vload3(b, bone_rest_tail);
+        const float3 head0 = load3(b, bone_rest_head), tail0 = load3(b, bone_rest_tail);
         const float len0 = length(tail0 - head0);
         const float3 dir0 = (tail0 - head0) / len0;
         const int pb = first + parent;
         /* A child's head is where its parent now carries the child's rest head. */
         const float3 head = parent < 0 ? head0 : affine_apply(bone_matrix_next + 12 * pb, head0);
-        const float3 target = vload3(b, tip_target);
+        const float3 target = load3(b, tip_target);
         float3 dir = target - head;
         float len = length(dir);
         dir = len > 0.0f ? dir / len : dir0;
@@ -193,9 +193,9 @@ __kernel void branches_solve(const int count,
         bone_matrix_next[12 * b + 7] = moved.y;
         bone_matrix_next[12 * b + 11] = moved.z;
         /* The effector follows its solved tail; its velocity is what the solve made of it. */
-        vstore3((tail - vload3(b, tip_pos)) / dt, b, tip_vel);
-        vstore3(tail, b, tip_pos);
-        vstore3(head, b, bone_head);
+        store3((tail - load3(b, tip_pos)) / dt, b, tip_vel);
+        store3(tail, b, tip_pos);
+        store3(head, b, bone_head);
     }
 }
 
@@ -215,7 +215,7 @@ __kernel void branches_skin(const int count,
     if (i >= count) return;
     const int tree = branch_vertex_tree[i];
     const int t = template_index(i, tree, tree_branch_vertex_start, tree_template_branch_vertex_start);
-    const float3 p = vload3(i, branch_vertex_rest);
+    const float3 p = load3(i, branch_vertex_rest);
     float3 out = (float3)(0.0f);
     for (int k = 0; k < SKIN_BONES; ++k) {
         const float w = template_branch_vertex_weights[SKIN_BONES * t + k];
@@ -223,5 +223,5 @@ __kernel void branches_skin(const int count,
         const int b = tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k];
         out += w * affine_apply(bone_matrix + 12 * b, p);
     }
-    vstore3(out, i, branch_vertex_pos);
+    store3(out, i, branch_vertex_pos);
 }

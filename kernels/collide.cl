@@ -43,7 +43,7 @@
 
 inline int cell_index(int3 c, int w, __global const int *space_dims, __global const int *space_cell_start)
 {
-    const int3 n = vload3(w, space_dims);
+    const int3 n = load3(w, space_dims);
     return space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
 }
 
@@ -51,9 +51,9 @@ inline int cell_index(int3 c, int w, __global const int *space_dims, __global co
 inline int cell_of(float3 p, int w, __global const float *space_lo, __global const float *space_inv_edge,
                    __global const int *space_dims, int3 *cell)
 {
-    const float3 u = (p - vload3(w, space_lo)) * space_inv_edge[w];
+    const float3 u = (p - load3(w, space_lo)) * space_inv_edge[w];
     const int3 c = convert_int3_sat_rtn(u);
-    const int3 n = vload3(w, space_dims);
+    const int3 n = load3(w, space_dims);
     *cell = c;
     return u.x >= 0.0f && u.y >= 0.0f && u.z >= 0.0f && c.x < n.x && c.y < n.y && c.z < n.z;
 }
@@ -73,7 +73,7 @@ __kernel void collide_count(const int count,
     if (i >= count) return;
     const int w = wind_path[i];
     int3 c;
-    if (wind_birth[i] < 0 || !cell_of(vload3(i, wind_pos), w, space_lo, space_inv_edge, space_dims, &c)) {
+    if (wind_birth[i] < 0 || !cell_of(load3(i, wind_pos), w, space_lo, space_inv_edge, space_dims, &c)) {
         wind_cell[i] = -1;
         return;
     }
@@ -144,10 +144,10 @@ __kernel void collide_near(const int count,
     int r = get_global_id(0);
     if (r >= cell_rows) return;
     int w = 0;
-    int3 n = vload3(0, space_dims);
+    int3 n = load3(0, space_dims);
     while (w + 1 < path_count && r >= n.y * n.z) {
         r -= n.y * n.z;
-        n = vload3(++w, space_dims);
+        n = load3(++w, space_dims);
     }
     const int y = r % n.y, z = r / n.y;
     const int base = space_cell_start[w];
@@ -201,17 +201,17 @@ __kernel void collide_gather(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    const float3 x = vload3(i, particle_pos);
-    const float3 v = vload3(i, particle_vel);
+    const float3 x = load3(i, particle_pos);
+    const float3 v = load3(i, particle_vel);
     const float r_particle = tree_particle_radius[particle_tree[i]];
     long fx = 0, fy = 0, fz = 0;
     for (int w = 0; w < path_count; ++w) {
         int3 c;
         if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
         if (!cell_near[cell_index(c, w, space_dims, space_cell_start)]) continue;
-        const int3 n = vload3(w, space_dims);
-        const int3 lo = max(c - 1, (int3)(0));
-        const int3 hi = min(c + 1, n - 1);
+        const int3 n = load3(w, space_dims);
+        const int3 lo = most(c - 1, (int3)(0));
+        const int3 hi = least(c + 1, n - 1);
         const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = path_coupling[w];
@@ -222,14 +222,14 @@ __kernel void collide_gather(const int count,
                 const int end = cell_start[row + hi.x + 1];
                 for (int e = cell_start[row + lo.x]; e < end; ++e) {
                     const int p = cell_entry[e];
-                    const float3 r = vload3(p, wind_pos) - x;
+                    const float3 r = load3(p, wind_pos) - x;
                     if (r.x * r.x + r.y * r.y + r.z * r.z >= reach2) continue;
-                    const float3 dv = coupling * (vload3(p, wind_vel) - v);
+                    const float3 dv = coupling * (load3(p, wind_vel) - v);
                     fx += quantize(dv.x);
                     fy += quantize(dv.y);
                     fz += quantize(dv.z);
                 }
             }
     }
-    vstore3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, particle_force_big);
+    store3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, particle_force_big);
 }

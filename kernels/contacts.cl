@@ -79,16 +79,16 @@
  */
 #include "common.h"
 
-inline float3 capsule_head(int b, __global const float *bone_capsule) { return vload3(0, bone_capsule + 8 * b); }
-inline float3 capsule_tail(int b, __global const float *bone_capsule) { return vload3(0, bone_capsule + 8 * b + 4); }
+inline float3 capsule_head(int b, __global const float *bone_capsule) { return load3(0, bone_capsule + 8 * b); }
+inline float3 capsule_tail(int b, __global const float *bone_capsule) { return load3(0, bone_capsule + 8 * b + 4); }
 inline float capsule_radius(int b, __global const float *bone_capsule) { return bone_capsule[8 * b + 3]; }
 
 /* Cell of a point, clamped into the grid: monotone in each coordinate, so a box's cell range
  * holds the cell of every point inside it, whatever the grid's extent. */
 inline int3 grid_cell(float3 p, __global const float *contact_grid_lo, float inv_edge, __global const int *contact_grid_dims)
 {
-    const int3 n = vload3(0, contact_grid_dims);
-    return clamp(convert_int3_sat_rtn((p - vload3(0, contact_grid_lo)) * inv_edge), (int3)(0), n - 1);
+    const int3 n = load3(0, contact_grid_dims);
+    return clamp(convert_int3_sat_rtn((p - load3(0, contact_grid_lo)) * inv_edge), (int3)(0), n - 1);
 }
 
 inline int grid_index(int3 c, __global const int *contact_grid_dims)
@@ -188,9 +188,9 @@ __kernel void contacts_capsules(const int count,
     if (i >= count) return;
     const int tree = bone_tree[i];
     const int t = template_index(i, tree, tree_bone_start, tree_template_bone_start);
-    vstore4((float4)(affine_apply(bone_matrix + 12 * i, vload3(i, bone_rest_head)), template_bone_radius[t] * tree_scale[tree]),
+    store4((float4)(affine_apply(bone_matrix + 12 * i, load3(i, bone_rest_head)), template_bone_radius[t] * tree_scale[tree]),
             0, bone_capsule + 8 * i);
-    vstore4((float4)(affine_apply(bone_matrix + 12 * i, vload3(i, bone_rest_tail)), 0.0f), 0, bone_capsule + 8 * i + 4);
+    store4((float4)(affine_apply(bone_matrix + 12 * i, load3(i, bone_rest_tail)), 0.0f), 0, bone_capsule + 8 * i + 4);
 }
 
 __kernel void contacts_count(const int count,
@@ -240,8 +240,8 @@ inline int rest_touch(int i, int j, int tree, __global const int *tree_bone_star
                       __global const float *bone_rest_tail)
 {
     float3 c1, c2;
-    closest_between_segments(vload3(i, bone_rest_head), vload3(i, bone_rest_tail), vload3(j, bone_rest_head),
-                             vload3(j, bone_rest_tail), &c1, &c2);
+    closest_between_segments(load3(i, bone_rest_head), load3(i, bone_rest_tail), load3(j, bone_rest_head),
+                             load3(j, bone_rest_tail), &c1, &c2);
     const float reach = (template_bone_radius[template_index(i, tree, tree_bone_start, tree_template_bone_start)]
                          + template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)])
                         * tree_scale[tree];
@@ -309,7 +309,7 @@ __kernel void contacts_branches(const int count,
                     pz += convert_long_rte(push.z * CONTACT_QUANTUM);
                 }
             }
-    vstore3((float3)(convert_float(px), convert_float(py), convert_float(pz)) * (1.0f / CONTACT_QUANTUM), i, bone_contact_push);
+    store3((float3)(convert_float(px), convert_float(py), convert_float(pz)) * (1.0f / CONTACT_QUANTUM), i, bone_contact_push);
     bone_contact_pairs[i] = pairs;
 }
 
@@ -348,7 +348,7 @@ inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, 
         if (depth <= 0.0f || !deeper(depth, n, best, *best_n)) continue;
         if (bone_tree[j] == tree) {  /* a capsule of its own tree that holds it at rest: as modelled */
             const float r = template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)] * tree_scale[tree];
-            if (length(rest - closest_on_segment(rest, vload3(j, bone_rest_head), vload3(j, bone_rest_tail))) < r) continue;
+            if (length(rest - closest_on_segment(rest, load3(j, bone_rest_head), load3(j, bone_rest_tail))) < r) continue;
         }
         best = depth;
         *best_n = n;
@@ -379,7 +379,7 @@ inline int leaf_out(int first, int last, int offset, __global const uchar *templ
 {
     for (int v = first; v < last; ++v)
         if (!template_leaf_vertex_petiole[v - offset]
-            && near_capsule(hinge_turn(vload3(v, leaf_vertex_contact_pos), p, u, angle), j, bone_capsule))
+            && near_capsule(hinge_turn(load3(v, leaf_vertex_contact_pos), p, u, angle), j, bone_capsule))
             return 0;
     return 1;
 }
@@ -421,9 +421,9 @@ __kernel void contacts_shift(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    const float3 push = vload3(i, bone_contact_push);
-    vstore3(capsule_head(i, bone_capsule) + push, 0, bone_capsule + 8 * i);
-    vstore3(capsule_tail(i, bone_capsule) + push, 0, bone_capsule + 8 * i + 4);
+    const float3 push = load3(i, bone_contact_push);
+    store3(capsule_head(i, bone_capsule) + push, 0, bone_capsule + 8 * i);
+    store3(capsule_tail(i, bone_capsule) + push, 0, bone_capsule + 8 * i + 4);
 }
 
 /* count = leaves: a leaf moves as a whole, so that pushing it out does not tear it. */
@@ -465,16 +465,16 @@ __kernel void contacts_leaves(const int count,
     const int first = offset + template_leaf_vertex_start[tl], last = offset + template_leaf_vertex_start[tl + 1];
     /* the hinge: the line through the petiole row's first and last vertices */
     int hinge_a = -1, hinge_b = -1;
-    const float3 push = vload3(own_bone, bone_contact_push);  /* the leaf moves with its twig */
+    const float3 push = load3(own_bone, bone_contact_push);  /* the leaf moves with its twig */
     for (int v = first; v < last; ++v) {
-        vstore3(vload3(v, leaf_vertex_pos) + push, v, leaf_vertex_contact_pos);  /* the working copy */
+        store3(load3(v, leaf_vertex_pos) + push, v, leaf_vertex_contact_pos);  /* the working copy */
         if (template_leaf_vertex_petiole[v - offset]) {
             if (hinge_a < 0) hinge_a = v;
             hinge_b = v;
         }
     }
-    const float3 p = hinge_a >= 0 ? vload3(hinge_a, leaf_vertex_contact_pos) : (float3)(0.0f);
-    const float3 along = hinge_a >= 0 ? vload3(hinge_b, leaf_vertex_contact_pos) - p : (float3)(0.0f);
+    const float3 p = hinge_a >= 0 ? load3(hinge_a, leaf_vertex_contact_pos) : (float3)(0.0f);
+    const float3 along = hinge_a >= 0 ? load3(hinge_b, leaf_vertex_contact_pos) - p : (float3)(0.0f);
     const float hinge_length = length(along);
     const float3 u = hinge_length > 1e-6f ? along / hinge_length : (float3)(0.0f);
     /* Each round: the leaf's deepest contact off the petiole row; the leaf turned about its
@@ -488,7 +488,7 @@ __kernel void contacts_leaves(const int count,
         for (int v = first; v < last; ++v) {
             float3 n = (float3)(0.0f);
             int j = -1;
-            const float depth = leaf_vertex_deepest(vload3(v, leaf_vertex_contact_pos), vload3(v, leaf_vertex_rest), tree,
+            const float depth = leaf_vertex_deepest(load3(v, leaf_vertex_contact_pos), load3(v, leaf_vertex_rest), tree,
                                                     own_bone, contact_inv_edge, tree_bone_start, tree_template_bone_start,
                                                     template_bone_parent, bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail,
                                                     bone_capsule, contact_grid_lo, contact_grid_dims, contact_cell_start,
@@ -502,7 +502,7 @@ __kernel void contacts_leaves(const int count,
             }
         }
         if (capsule < 0) break;
-        const float3 lever = cross(u, vload3(deepest, leaf_vertex_contact_pos) - p);
+        const float3 lever = cross(u, load3(deepest, leaf_vertex_contact_pos) - p);
         const float toward = dot(lever, best_n) >= 0.0f ? 1.0f : -1.0f;  /* the way the contact pushes */
         float turn = -1.0f, sign = toward;
         for (int way = 0; way < 2 && turn <= 0.0f && length(lever) > 1e-6f; ++way) {
@@ -512,7 +512,7 @@ __kernel void contacts_leaves(const int count,
         }
         if (turn <= 0.0f) break;
         for (int v = first; v < last; ++v)
-            vstore3(hinge_turn(vload3(v, leaf_vertex_contact_pos), p, u, sign * turn), v, leaf_vertex_contact_pos);
+            store3(hinge_turn(load3(v, leaf_vertex_contact_pos), p, u, sign * turn), v, leaf_vertex_contact_pos);
     }
 }
 
@@ -535,7 +535,7 @@ __kernel void contacts_skin(const int count,
     for (int k = 0; k < SKIN_BONES; ++k) {
         const float w = template_branch_vertex_weights[SKIN_BONES * t + k];
         if (w == 0.0f) continue;
-        push += w * vload3(tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k], bone_contact_push);
+        push += w * load3(tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k], bone_contact_push);
     }
-    vstore3(vload3(i, branch_vertex_pos) + push, i, branch_vertex_contact_pos);
+    store3(load3(i, branch_vertex_pos) + push, i, branch_vertex_contact_pos);
 }

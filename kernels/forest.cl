@@ -23,6 +23,6 @@ __kernel void forest_place(const int count,
     if (i >= count) return;
     const int tree = place_tree[i];
     const int source = tree_template_place_start[tree] + (i - tree_place_start[tree]);
-    const float3 p = vload3(source, template_place_pos);
-    vstore3(affine_apply(tree_transform + 12 * tree, p), i, place_pos);
+    const float3 p = load3(source, template_place_pos);
+    store3(affine_apply(tree_transform + 12 * tree, p), i, place_pos);
 }

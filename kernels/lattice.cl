@@ -71,7 +71,7 @@ inline float slot_rest(const int k, const float h)
 /* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
  * neighbour reads the particle itself). The one formula of both paths below (a macro: the
  * scalar path gives it floats, the lanes float8). */
-#define LINK_COEFFICIENT(d2, rest) ((rest) * ((rest) - sqrt(d2)) / (d2))
+#define LINK_COEFFICIENT(d2, rest) ((rest) * ((rest) - root(d2)) / (d2))
 
 inline float link_coefficient(const float d2, const float rest)
 {
@@ -86,7 +86,7 @@ inline float3 link_force(const int i, const int base, const int t, const float3 
     float3 f = (float3)(0.0f);
     for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
         const int j = nb[k];
-        const float3 r = x - vload3(j < 0 ? i : base + j, pos);
+        const float3 r = x - load3(j < 0 ? i : base + j, pos);
         const float c = link_coefficient(r.x * r.x + r.y * r.y + r.z * r.z, slot_rest(k, h));
         f += c * r;
     }
@@ -96,8 +96,8 @@ inline float3 link_force(const int i, const int base, const int t, const float3 
 /* 8 packed triples from row i0 on, as x, y, z lanes. */
 inline void load_lanes(__global const float *a, const int i0, float8 *x, float8 *y, float8 *z)
 {
-    const float16 p = vload16(0, a + 3 * i0);
-    const float8 q = vload8(0, a + 3 * i0 + 16);
+    const float16 p = load16(0, a + 3 * i0);
+    const float8 q = load8(0, a + 3 * i0 + 16);
     *x = (float8)(p.s0369, p.scf, q.s25);
     *y = (float8)(p.s147a, p.sd, q.s036);
     *z = (float8)(p.s258b, p.se, q.s147);
@@ -105,9 +105,9 @@ inline void load_lanes(__global const float *a, const int i0, float8 *x, float8 
 
 inline void store_lanes(__global float *a, const int i0, const float8 x, const float8 y, const float8 z)
 {
-    vstore16((float16)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2, z.s2, x.s3, y.s3, z.s3,
+    store16((float16)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2, z.s2, x.s3, y.s3, z.s3,
                        x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0);
-    vstore8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
+    store8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
 }
 
 /* The link sums of the LATTICE_LANES particles i0.. of one block (template block tb, template
@@ -130,15 +130,15 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
         float8 nx, ny, nz;
         if (first[k] != LATTICE_BLOCK_GATHER) {
             load_lanes(pos, base + first[k], &nx, &ny, &nz);
-            nx = select(x, nx, present);   /* an absent neighbour is the particle itself: r = 0 */
-            ny = select(y, ny, present);
-            nz = select(z, nz, present);
+            nx = pick8(x, nx, present);   /* an absent neighbour is the particle itself: r = 0 */
+            ny = pick8(y, ny, present);
+            nz = pick8(z, nz, present);
         } else {
             __global const int *nb = template_particle_neighbors + t0 * NEIGHBOR_COUNT + k;
             float3 p[LATTICE_LANES];
             for (int e = 0; e < LATTICE_LANES; ++e) {
                 const int j = nb[e * NEIGHBOR_COUNT];
-                p[e] = vload3(j < 0 ? i0 + e : base + j, pos);
+                p[e] = load3(j < 0 ? i0 + e : base + j, pos);
             }
             nx = (float8)(p[0].x, p[1].x, p[2].x, p[3].x, p[4].x, p[5].x, p[6].x, p[7].x);
             ny = (float8)(p[0].y, p[1].y, p[2].y, p[3].y, p[4].y, p[5].y, p[6].y, p[7].y);
@@ -147,7 +147,7 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
         const float8 rx = x - nx, ry = y - ny, rz = z - nz;
         const float8 d2 = rx * rx + ry * ry + rz * rz;
         const float rest = slot_rest(k, h);
-        const float8 c = select((float8)(0.0f), LINK_COEFFICIENT(d2, rest), d2 > 0.0f);
+        const float8 c = pick8((float8)(0.0f), LINK_COEFFICIENT(d2, rest), d2 > 0.0f);
         sx += c * rx; sy += c * ry; sz += c * rz;
     }
     *fx = sx; *fy = sy; *fz = sz;
@@ -165,7 +165,7 @@ inline int block_place(const int b, __global const int *lattice_block_tree, __gl
     *i0 = *base + in_tree * LATTICE_LANES;
     *tb = tree_template_lattice_block_start[*tree] + in_tree;
     *t0 = tree_template_particle_start[*tree] + in_tree * LATTICE_LANES;
-    return min(LATTICE_LANES, tree_particle_start[*tree + 1] - *i0);
+    return least(LATTICE_LANES, tree_particle_start[*tree + 1] - *i0);
 }
 
 __kernel void lattice_rest_link(const int count,
@@ -196,7 +196,7 @@ __kernel void lattice_rest_link(const int count,
         return;
     }
     for (int e = 0; e < lanes; ++e)
-        vstore3(link_force(i0 + e, base, t0 + e, vload3(i0 + e, particle_rest), tree_h[tree], template_particle_neighbors,
+        store3(link_force(i0 + e, base, t0 + e, load3(i0 + e, particle_rest), tree_h[tree], template_particle_neighbors,
                            particle_rest), i0 + e, particle_rest_link);
 }
 
@@ -210,7 +210,7 @@ inline float3 gust_force(const int tree, const int t, const float keep, const fl
     for (int c = 0; c < GUST_CORNERS; ++c) {
         const int node = tree_gust_node_start[tree] + template_particle_gust_node[GUST_CORNERS * t + c];
         g += template_particle_gust_weight[GUST_CORNERS * t + c]
-             * (keep * vload3(node, gust_prev) + noise_blend * vload3(node, gust_value));
+             * (keep * load3(node, gust_prev) + noise_blend * load3(node, gust_value));
     }
     return g;
 }
@@ -277,9 +277,9 @@ __kernel void lattice_integrate(const int count,
                                             gust_value);
                 gx[e] = g.x; gy[e] = g.y; gz[e] = g.z;
             }
-            fx += gust_amplitude * vload8(0, gx);
-            fy += gust_amplitude * vload8(0, gy);
-            fz += gust_amplitude * vload8(0, gz);
+            fx += gust_amplitude * load8(0, gx);
+            fy += gust_amplitude * load8(0, gy);
+            fz += gust_amplitude * load8(0, gz);
         }
         link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
                          template_lattice_block_first, template_lattice_block_present, particle_pos, &lx, &ly, &lz);
@@ -294,40 +294,40 @@ __kernel void lattice_integrate(const int count,
         fx -= lattice_damping * vx;
         fy -= lattice_damping * vy;
         fz -= lattice_damping * vz;
-        const int8 free = convert_int8(vload8(0, template_particle_pinned + t0)) == 0;
+        const int8 free = convert_int8(load8(0, template_particle_pinned + t0)) == 0;
         const float8 zero = (float8)(0.0f);
-        vx = select(zero, vx + dt * fx, free);
-        vy = select(zero, vy + dt * fy, free);
-        vz = select(zero, vz + dt * fz, free);
-        store_lanes(particle_pos_next, i0, select(rx, x + dt * vx, free), select(ry, y + dt * vy, free),
-                    select(rz, z + dt * vz, free));
+        vx = pick8(zero, vx + dt * fx, free);
+        vy = pick8(zero, vy + dt * fy, free);
+        vz = pick8(zero, vz + dt * fz, free);
+        store_lanes(particle_pos_next, i0, pick8(rx, x + dt * vx, free), pick8(ry, y + dt * vy, free),
+                    pick8(rz, z + dt * vz, free));
         store_lanes(particle_vel_next, i0, vx, vy, vz);
-        store_lanes(particle_accel, i0, select(zero, fx, free), select(zero, fy, free), select(zero, fz, free));
+        store_lanes(particle_accel, i0, pick8(zero, fx, free), pick8(zero, fy, free), pick8(zero, fz, free));
         return;
     }
     for (int e = 0; e < lanes; ++e) {
         const int i = i0 + e, t = t0 + e;
-        const float3 x = vload3(i, particle_pos);
-        const float3 v = vload3(i, particle_vel);
-        const float3 x0 = vload3(i, particle_rest);
+        const float3 x = load3(i, particle_pos);
+        const float3 v = load3(i, particle_vel);
+        const float3 x0 = load3(i, particle_rest);
         if (template_particle_pinned[t]) {
-            vstore3(x0, i, particle_pos_next);
-            vstore3((float3)(0.0f), i, particle_vel_next);
-            vstore3((float3)(0.0f), i, particle_accel);
+            store3(x0, i, particle_pos_next);
+            store3((float3)(0.0f), i, particle_vel_next);
+            store3((float3)(0.0f), i, particle_accel);
             continue;
         }
-        float3 f = amplitude * (keep * vload3(i, noise_prev) + noise_blend * vload3(i, noise_value))
-                   + vload3(i, particle_force_big);
+        float3 f = amplitude * (keep * load3(i, noise_prev) + noise_blend * load3(i, noise_value))
+                   + load3(i, particle_force_big);
         if (gust_amplitude > 0.0f)
             f += gust_amplitude * gust_force(tree, t, keep, noise_blend, tree_gust_node_start, template_particle_gust_node,
                                              template_particle_gust_weight, gust_prev, gust_value);
         f += k_link * (link_force(i, base, t, x, tree_h[tree], template_particle_neighbors, particle_pos)
-                               - vload3(i, particle_rest_link));
+                               - load3(i, particle_rest_link));
         f -= lattice_k_tether * (x - x0);
         f -= lattice_damping * v;
         const float3 v_new = v + dt * f;
-        vstore3(x + dt * v_new, i, particle_pos_next);
-        vstore3(v_new, i, particle_vel_next);
-        vstore3(f, i, particle_accel);
+        store3(x + dt * v_new, i, particle_pos_next);
+        store3(v_new, i, particle_vel_next);
+        store3(f, i, particle_accel);
     }
 }

@@ -66,7 +66,7 @@ __kernel void leaves_drive(const int count,
     const int tree = leaf_tree[l];
     if (tree_leaves_carried[tree]) {
         leaf_driver[l] = -1;
-        vstore3((float3)(0.0f), l, leaf_drive);
+        store3((float3)(0.0f), l, leaf_drive);
         return;
     }
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
@@ -78,13 +78,13 @@ __kernel void leaves_drive(const int count,
     float best_norm = 0.0f;
     float3 best_force = (float3)(0.0f);
     for (int v = a; v < b; ++v) {
-        const float3 acc = vload3(pbase + template_leaf_vertex_particle[v], particle_accel);
+        const float3 acc = load3(pbase + template_leaf_vertex_particle[v], particle_accel);
         const float3 f = drive_gain(template_leaf_vertex_R[v] * scale, h, drive_r_min) * acc;
-        const float n = dot(f, f);
+        const float n = dot3(f, f);
         if (n > best_norm) { best_norm = n; best = v - vbase; best_force = f; }
     }
     leaf_driver[l] = best < 0 ? -1 : tree_leaf_vertex_start[tree] + best;
-    vstore3(best_force, l, leaf_drive);
+    store3(best_force, l, leaf_drive);
 }
 
 __kernel void leaves_integrate(const int count,
@@ -126,32 +126,32 @@ __kernel void leaves_integrate(const int count,
     const int tree = leaf_vertex_tree[i];
     const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
     const int vstart = tree_leaf_vertex_start[tree];
-    const float3 rest_i = vload3(i, leaf_vertex_rest);
+    const float3 rest_i = load3(i, leaf_vertex_rest);
     if (tree_leaves_carried[tree]) {
         const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
         const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
         const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest_i);
         const float3 after = affine_apply(bone_matrix + 12 * bone, rest_i);
-        vstore3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
-        vstore3((after - before) / dt, i, leaf_vertex_vel_next);
+        store3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
+        store3((after - before) / dt, i, leaf_vertex_vel_next);
         return;
     }
-    const float3 x = vload3(i, leaf_vertex_pos);
-    const float3 v = vload3(i, leaf_vertex_vel);
+    const float3 x = load3(i, leaf_vertex_pos);
+    const float3 v = load3(i, leaf_vertex_vel);
     float3 f = (float3)(0.0f);
     for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
         const int j = vstart + template_spring_other[e];
         const float w = template_spring_weight[e];
         const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
         const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
-        const float3 r = x - vload3(j, leaf_vertex_pos);
-        const float d = length(r);
-        const float rest = length(rest_i - vload3(j, leaf_vertex_rest));
+        const float3 r = x - load3(j, leaf_vertex_pos);
+        const float d = norm3(r);
+        const float rest = norm3(rest_i - load3(j, leaf_vertex_rest));
         if (d > 0.0f) f -= k * (1.0f - rest / d) * r;
-        f -= damp * (v - vload3(j, leaf_vertex_vel));
+        f -= damp * (v - load3(j, leaf_vertex_vel));
     }
     const int leaf = tree_leaf_start[tree] + template_leaf_vertex_leaf[t];
-    if (leaf_driver[leaf] == i) f += vload3(leaf, leaf_drive);
+    if (leaf_driver[leaf] == i) f += load3(leaf, leaf_drive);
     if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
         const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
         const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
@@ -161,8 +161,8 @@ __kernel void leaves_integrate(const int count,
         f -= leaf_tie * leaf_k0 * leaf_k_petiole * (x - target) + leaf_d0 * leaf_d_petiole * (v - (after - before) / dt);
     }
     const float3 v_new = v + leaf_dt * f;
-    vstore3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
-    vstore3(v_new, i, leaf_vertex_vel_next);
+    store3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
+    store3(v_new, i, leaf_vertex_vel_next);
 }
 
 /* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row
@@ -213,17 +213,17 @@ __kernel void leaves_limit(const int count,
         for (int t = a; t < b; ++t) {
             if (!template_leaf_vertex_petiole[t]) continue;
             const int i = vbase + (t - tbase);
-            const float3 rest = vload3(i, leaf_vertex_rest);
+            const float3 rest = load3(i, leaf_vertex_rest);
             const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest);
             const float3 after = affine_apply(bone_matrix + 12 * bone, rest);
             const float3 target = before + leaf_alpha * (after - before);
-            const float3 x = vload3(i, leaf_vertex_pos);
+            const float3 x = load3(i, leaf_vertex_pos);
             const float3 d = x - target;
-            const float dl = length(d);
+            const float dl = norm3(d);
             if (dl <= leaf_petiole_slack) continue;
             const float3 moved = target + (leaf_petiole_slack / dl) * d;
-            vstore3(vload3(i, leaf_vertex_vel) + (moved - x) * inv_dt, i, leaf_vertex_vel);
-            vstore3(moved, i, leaf_vertex_pos);
+            store3(load3(i, leaf_vertex_vel) + (moved - x) * inv_dt, i, leaf_vertex_vel);
+            store3(moved, i, leaf_vertex_pos);
         }
     }
     if (leaf_strain_limit <= 0.0f) return;
@@ -241,20 +241,20 @@ __kernel void leaves_limit(const int count,
                 const int j = vbase + lj;
                 const float wj = template_leaf_vertex_petiole[tbase + lj] ? 0.0f : 1.0f;
                 if (wi + wj == 0.0f) continue;
-                const float rest = length(vload3(i, leaf_vertex_rest) - vload3(j, leaf_vertex_rest));
-                const float3 xi = vload3(i, leaf_vertex_pos), xj = vload3(j, leaf_vertex_pos);
+                const float rest = norm3(load3(i, leaf_vertex_rest) - load3(j, leaf_vertex_rest));
+                const float3 xi = load3(i, leaf_vertex_pos), xj = load3(j, leaf_vertex_pos);
                 const float3 d = xi - xj;
-                const float len = length(d);
+                const float len = norm3(d);
                 if (len <= 0.0f) continue;
                 const float hi = rest * (1.0f + leaf_strain_limit), lo = rest * (1.0f - leaf_strain_limit);
                 const float excess = len > hi ? len - hi : (len < lo ? len - lo : 0.0f);
                 if (excess == 0.0f) continue;
-                violated += fabs(excess) > LIMIT_TOLERANCE * rest;
+                violated += magnitude(excess) > LIMIT_TOLERANCE * rest;
                 const float3 corr = (excess / (len * (wi + wj))) * d;
-                vstore3(xi - wi * corr, i, leaf_vertex_pos);
-                vstore3(xj + wj * corr, j, leaf_vertex_pos);
-                vstore3(vload3(i, leaf_vertex_vel) - (wi * inv_dt) * corr, i, leaf_vertex_vel);
-                vstore3(vload3(j, leaf_vertex_vel) + (wj * inv_dt) * corr, j, leaf_vertex_vel);
+                store3(xi - wi * corr, i, leaf_vertex_pos);
+                store3(xj + wj * corr, j, leaf_vertex_pos);
+                store3(load3(i, leaf_vertex_vel) - (wi * inv_dt) * corr, i, leaf_vertex_vel);
+                store3(load3(j, leaf_vertex_vel) + (wj * inv_dt) * corr, j, leaf_vertex_vel);
             }
         }
         if (!violated) break;  /* most leaves: after one pass; a folded leaf takes more */
@@ -282,6 +282,6 @@ __kernel void leaves_carry(const int count,
     const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
     const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
     const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
-    vstore3(affine_apply(bone_matrix + 12 * bone, vload3(i, leaf_vertex_rest)), i, leaf_vertex_pos);
-    vstore3((float3)(0.0f), i, leaf_vertex_vel);
+    store3(affine_apply(bone_matrix + 12 * bone, load3(i, leaf_vertex_rest)), i, leaf_vertex_pos);
+    store3((float3)(0.0f), i, leaf_vertex_vel);
 }

@@ -111,7 +111,7 @@ __kernel void noise_advance(const int count,
 {
     const int i = get_global_id(0);
     if (i >= count) return;
-    vstore3(vload3(i, noise_value), i, noise_prev);
+    store3(load3(i, noise_value), i, noise_prev);
     const float3 w = white3(noise_key[i], (uint)noise_tree[i], seed, step, stream_base);
     const float white[3] = {w.x, w.y, w.z};
     for (int axis = 0; axis < 3; ++axis) {

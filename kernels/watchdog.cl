@@ -25,7 +25,7 @@ __kernel void watchdog_scan(const int count,
     float largest = 0.0f;
     int bad = 0, first = -1;
     for (int i = lo; i < hi; ++i) {
-        const float3 v = vload3(i, watch_value);
+        const float3 v = load3(i, watch_value);
         const float n2 = v.x * v.x + v.y * v.y + v.z * v.z;
         if (isfinite(v.x) && isfinite(v.y) && isfinite(v.z)) {
             largest = fmax(largest, n2);

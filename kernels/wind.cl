@@ -49,8 +49,8 @@ inline float3 path_tangent_at(float s, int w, __global const int *path_start, __
     const float u = fmax(s, 0.0f) / path_spacing[w];
     const int i = min((int)u, last - first - 1);
     const float t = fmin(u - (float)i, 1.0f);
-    const float3 a = vload3(first + i, path_tangent);
-    const float3 b = vload3(first + i + 1, path_tangent);
+    const float3 a = load3(first + i, path_tangent);
+    const float3 b = load3(first + i + 1, path_tangent);
     return normalize(a + t * (b - a));
 }
 
@@ -81,7 +81,7 @@ inline float3 cone_local(uint a, uint b, float cos_cone)
 inline float3 world_dir(int slot, int w, int follow, __global const int *path_start, __global const float *path_spacing,
                         __global const float *path_tangent, __global const float *wind_dir, __global const float *wind_arc)
 {
-    const float3 d = vload3(slot, wind_dir);
+    const float3 d = load3(slot, wind_dir);
     if (!follow) return d;
     const float3 t = path_tangent_at(wind_arc[slot], w, path_start, path_spacing, path_tangent);
     float3 n1, n2;
@@ -138,13 +138,13 @@ __kernel void wind_emit(const int count,
     const philox4x32_ctr_t r1 = philox4x32(c1, key);
     const float3 turn = cone_local(r0.v[0], r0.v[1], emit_cos_cone);
     if (stage == 0) {
-        const float3 t = vload3(path_start[w], path_tangent);
+        const float3 t = load3(path_start[w], path_tangent);
         float3 n1, n2;
         frame_around(t, &n1, &n2);
         const float r = 0.5f * emit_width * sqrt(uniform01(r0.v[3]));
         const float psi = 6.283185307179586f * uniform01(r1.v[0]);
-        vstore3(vload3(path_start[w], path_pos) + r * cos(psi) * n1 + r * sin(psi) * n2, slot, wind_pos);
-        vstore3(turn, slot, wind_dir);
+        store3(load3(path_start[w], path_pos) + r * cos(psi) * n1 + r * sin(psi) * n2, slot, wind_pos);
+        store3(turn, slot, wind_dir);
         wind_speed0[slot] = emit_speed + emit_speed_jitter * uniform01(r0.v[2]);
         wind_arc[slot] = 0.0f;
     } else {
@@ -155,13 +155,13 @@ __kernel void wind_emit(const int count,
         }
         /* turned about the parent's direction, in the child's own frame kind */
         const int follow = segment_follow[emit_segment];
-        const float3 axis = follow ? vload3(parent, wind_dir)
+        const float3 axis = follow ? load3(parent, wind_dir)
                                    : world_dir(parent, w, segment_follow[emit_segment - 1], path_start, path_spacing,
                                                path_tangent, wind_dir, wind_arc);
         float3 n1, n2;
         frame_around(axis, &n1, &n2);
-        vstore3(vload3(parent, wind_pos), slot, wind_pos);
-        vstore3(turn.x * n1 + turn.y * n2 + turn.z * axis, slot, wind_dir);
+        store3(load3(parent, wind_pos), slot, wind_pos);
+        store3(turn.x * n1 + turn.y * n2 + turn.z * axis, slot, wind_dir);
         const float age = (float)(wind_step - emit_parent_birth) * dt;
         wind_speed0[slot] = fmax(wind_speed0[parent] - segment_decay[emit_segment - 1] * age, 0.0f);
         wind_arc[slot] = wind_arc[parent];
@@ -193,20 +193,20 @@ __kernel void wind_advance(const int count,
     const int birth = wind_birth[i];
     const int seg = wind_segment[i];
     if (birth < 0) {
-        vstore3((float3)(0.0f), i, wind_vel);
+        store3((float3)(0.0f), i, wind_vel);
         return;
     }
     const int age = wind_step - birth;
     const float speed = wind_speed0[i] - segment_decay[seg] * ((float)age * dt);
     if (age >= segment_life[seg] || speed <= 0.0f) {
         wind_birth[i] = -1;
-        vstore3((float3)(0.0f), i, wind_vel);
+        store3((float3)(0.0f), i, wind_vel);
         return;
     }
     const int follow = segment_follow[seg];
     const float3 dir = world_dir(i, segment_path[seg], follow, path_start, path_spacing, path_tangent, wind_dir, wind_arc);
     const float3 vel = speed * dir;
-    vstore3(vload3(i, wind_pos) + dt * vel, i, wind_pos);
-    if (follow) wind_arc[i] += dt * speed * vload3(i, wind_dir).z;
-    vstore3(vel, i, wind_vel);
+    store3(load3(i, wind_pos) + dt * vel, i, wind_pos);
+    if (follow) wind_arc[i] += dt * speed * load3(i, wind_dir).z;
+    store3(vel, i, wind_vel);
 }

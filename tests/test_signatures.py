@@ -2,6 +2,7 @@
 kernel's signature; the declarations drive allocation, checkpoints and the memory estimate."""
 import importlib
 import inspect
+import re
 
 import numpy as np
 import pytest
@@ -122,3 +123,24 @@ def test_checkpoint_holds_every_state_field_but_scratch(rt):
         sim.restore({**saved, "version": np.array(1)})
     with pytest.raises(ValueError, match="leaf_vertex_pos"):
         sim.restore({**saved, "leaf_vertex_pos": saved["leaf_vertex_pos"][:-1]})
+
+
+BUILTINS_THAT_CALL = r"\b(vload\d+|vstore\d+|select|sqrt|length|dot|fabs|fmax|fmin|min|max)\s*\("
+
+
+def _code(source: str) -> str:
+    return re.sub(r"/\*.*?\*/|//[^\n]*", "", source, flags=re.S)
+
+
+def test_hot_kernels_use_the_inlined_helpers():
+    """Where PoCL's built-in library was compiled for another CPU than the host's (haswell's
+    against an AMD EPYC's znver3), a built-in stays a call per lane: the lattice, leaves and
+    wind-gather kernels ran 1.2-1.7x slower so. Every load and store goes through common.h's
+    helpers, and the per-step stages call no built-in of that kind at all."""
+    for path in sorted(kernel_dir().glob("*.cl")):
+        assert not re.search(r"\b(vload|vstore)\d+\s*\(", _code(path.read_text())), path.name
+    for stage in ("lattice", "leaves"):
+        found = re.findall(BUILTINS_THAT_CALL, _code((kernel_dir() / f"{stage}.cl").read_text()))
+        assert not found, (stage, found)
+    gather = _code((kernel_dir() / "collide.cl").read_text()).split("void collide_gather")[1]
+    assert not re.findall(BUILTINS_THAT_CALL, gather)

@@ -48,8 +48,8 @@ def fma(backend, count: int, rounds: int, out) -> None:
 
 
 def fma_peak(backend, items: int = 1 << 14, rounds: int = 2048, repeats: int = 5) -> float:
-    """Arithmetic peak (GFLOP/s, an FMA counted as 2 flops) of independent float32 FMA chains,
-    best of ``repeats``."""
+    """Arithmetic peak (GFLOP/s, a multiply-add counted as 2 flops) of independent float32
+    multiply-add chains, unfused as every kernel's arithmetic is, best of ``repeats``."""
     out = backend.zeros((items, FMA_LANES), np.float32)
     seconds = _best_seconds(backend, lambda: fma(backend, items, rounds, out), repeats)
     return 2.0 * items * rounds * FMA_CHAINS * FMA_LANES / seconds / 1e9
