@@ -43,7 +43,7 @@
 
 inline int cell_index(int3 c, int w, __global const int *space_dims, __global const int *space_cell_start)
 {
-    const int3 n = load3(w, space_dims);
+    const int3 n = load3_int(w, space_dims);
     return space_cell_start[w] + (c.z * n.y + c.y) * n.x + c.x;
 }
 
@@ -53,7 +53,7 @@ inline int cell_of(float3 p, int w, __global const float *space_lo, __global con
 {
     const float3 u = (p - load3(w, space_lo)) * space_inv_edge[w];
     const int3 c = convert_int3_sat_rtn(u);
-    const int3 n = load3(w, space_dims);
+    const int3 n = load3_int(w, space_dims);
     *cell = c;
     return u.x >= 0.0f && u.y >= 0.0f && u.z >= 0.0f && c.x < n.x && c.y < n.y && c.z < n.z;
 }
@@ -144,10 +144,10 @@ __kernel void collide_near(const int count,
     int r = get_global_id(0);
     if (r >= cell_rows) return;
     int w = 0;
-    int3 n = load3(0, space_dims);
+    int3 n = load3_int(0, space_dims);
     while (w + 1 < path_count && r >= n.y * n.z) {
         r -= n.y * n.z;
-        n = load3(++w, space_dims);
+        n = load3_int(++w, space_dims);
     }
     const int y = r % n.y, z = r / n.y;
     const int base = space_cell_start[w];
@@ -209,9 +209,9 @@ __kernel void collide_gather(const int count,
         int3 c;
         if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
         if (!cell_near[cell_index(c, w, space_dims, space_cell_start)]) continue;
-        const int3 n = load3(w, space_dims);
-        const int3 lo = most(c - 1, (int3)(0));
-        const int3 hi = least(c + 1, n - 1);
+        const int3 n = load3_int(w, space_dims);
+        const int3 lo = most3(c - 1, (int3)(0));
+        const int3 hi = least3(c + 1, n - 1);
         const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = path_coupling[w];

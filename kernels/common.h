@@ -31,37 +31,32 @@
  * became a function call per lane, which also stopped the work-group loop from vectorising
  * (docs/method.md, "Built-ins"). Element by element, so no alignment is assumed; bit for bit
  * what the built-ins give. */
-#define CLSWAY_OVERLOAD __attribute__((overloadable))
-CLSWAY_OVERLOAD float3 load3(size_t i, __global const float *p) { p += 3 * i; return (float3)(p[0], p[1], p[2]); }
-CLSWAY_OVERLOAD float3 load3(size_t i, __private const float *p) { p += 3 * i; return (float3)(p[0], p[1], p[2]); }
-CLSWAY_OVERLOAD int3 load3(size_t i, __global const int *p) { p += 3 * i; return (int3)(p[0], p[1], p[2]); }
-CLSWAY_OVERLOAD float4 load4(size_t i, __global const float *p) { p += 4 * i; return (float4)(p[0], p[1], p[2], p[3]); }
-CLSWAY_OVERLOAD float8 load8(size_t i, __global const float *p)
+/* Plain C (no overloading, an extension not every OpenCL compiler has): one name per type. */
+inline float3 load3(size_t i, __global const float *p) { p += 3 * i; return (float3)(p[0], p[1], p[2]); }
+inline int3 load3_int(size_t i, __global const int *p) { p += 3 * i; return (int3)(p[0], p[1], p[2]); }
+inline float4 load4(size_t i, __global const float *p) { p += 4 * i; return (float4)(p[0], p[1], p[2], p[3]); }
+inline float8 load8(size_t i, __global const float *p)
 {
     p += 8 * i;
     return (float8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
 }
-CLSWAY_OVERLOAD float8 load8(size_t i, __private const float *p)
-{
-    p += 8 * i;
-    return (float8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
-}
-CLSWAY_OVERLOAD uchar8 load8(size_t i, __global const uchar *p)
+inline float8 load8_private(const float *p) { return (float8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]); }
+inline uchar8 load8_uchar(size_t i, __global const uchar *p)
 {
     p += 8 * i;
     return (uchar8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
 }
-CLSWAY_OVERLOAD float16 load16(size_t i, __global const float *p) { return (float16)(load8(2 * i, p), load8(2 * i + 1, p)); }
-CLSWAY_OVERLOAD void store3(float3 v, size_t i, __global float *p) { p += 3 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; }
-CLSWAY_OVERLOAD void store4(float4 v, size_t i, __global float *p) { p += 4 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; p[3] = v.w; }
-CLSWAY_OVERLOAD void store8(float8 v, size_t i, __global float *p)
+inline float16 load16(size_t i, __global const float *p) { return (float16)(load8(2 * i, p), load8(2 * i + 1, p)); }
+inline void store3(float3 v, size_t i, __global float *p) { p += 3 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; }
+inline void store4(float4 v, size_t i, __global float *p) { p += 4 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; p[3] = v.w; }
+inline void store8(float8 v, size_t i, __global float *p)
 {
     p += 8 * i;
     p[0] = v.s0; p[1] = v.s1; p[2] = v.s2; p[3] = v.s3; p[4] = v.s4; p[5] = v.s5; p[6] = v.s6; p[7] = v.s7;
 }
-CLSWAY_OVERLOAD void store16(float16 v, size_t i, __global float *p) { store8(v.lo, 2 * i, p); store8(v.hi, 2 * i + 1, p); }
+inline void store16(float16 v, size_t i, __global float *p) { store8(v.lo, 2 * i, p); store8(v.hi, 2 * i + 1, p); }
 /* select(a, b, c) of a comparison's mask: b where c is true */
-CLSWAY_OVERLOAD float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
+inline float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
 /* IEEE square root, absolute value and fmax: on PoCL (which defines POCL_DEVICE_ADDRESS_BITS)
  * the LLVM intrinsics its built-ins wrap; elsewhere the built-ins themselves, since not every
  * OpenCL compiler takes clang's __builtin_ names (Oclgrind does not know llvm.sqrt). */
@@ -74,18 +69,18 @@ CLSWAY_OVERLOAD float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
 #define CLSWAY_FABS fabs
 #define CLSWAY_FMAX fmax
 #endif
-CLSWAY_OVERLOAD float root(float x) { return CLSWAY_SQRT(x); }
-CLSWAY_OVERLOAD float8 root(float8 x)
+inline float root(float x) { return CLSWAY_SQRT(x); }
+inline float8 root8(float8 x)
 {
     return (float8)(CLSWAY_SQRT(x.s0), CLSWAY_SQRT(x.s1), CLSWAY_SQRT(x.s2), CLSWAY_SQRT(x.s3),
                     CLSWAY_SQRT(x.s4), CLSWAY_SQRT(x.s5), CLSWAY_SQRT(x.s6), CLSWAY_SQRT(x.s7));
 }
-CLSWAY_OVERLOAD float dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-CLSWAY_OVERLOAD float norm3(float3 a) { return root(dot3(a, a)); }
-CLSWAY_OVERLOAD float magnitude(float x) { return CLSWAY_FABS(x); }
-CLSWAY_OVERLOAD int least(int a, int b) { return a < b ? a : b; }
-CLSWAY_OVERLOAD int3 least(int3 a, int3 b) { return b < a ? b : a; }
-CLSWAY_OVERLOAD int3 most(int3 a, int3 b) { return a < b ? b : a; }
+inline float dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline float norm3(float3 a) { return root(dot3(a, a)); }
+inline float magnitude(float x) { return CLSWAY_FABS(x); }
+inline int least(int a, int b) { return a < b ? a : b; }
+inline int3 least3(int3 a, int3 b) { return b < a ? b : a; }
+inline int3 most3(int3 a, int3 b) { return a < b ? b : a; }
 
 /* Apply a row-major 3x4 affine transform m (12 floats) to point p. */
 inline float3 affine_apply(__global const float *m, float3 p)

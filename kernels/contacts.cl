@@ -87,7 +87,7 @@ inline float capsule_radius(int b, __global const float *bone_capsule) { return 
  * holds the cell of every point inside it, whatever the grid's extent. */
 inline int3 grid_cell(float3 p, __global const float *contact_grid_lo, float inv_edge, __global const int *contact_grid_dims)
 {
-    const int3 n = load3(0, contact_grid_dims);
+    const int3 n = load3_int(0, contact_grid_dims);
     return clamp(convert_int3_sat_rtn((p - load3(0, contact_grid_lo)) * inv_edge), (int3)(0), n - 1);
 }
 

@@ -71,11 +71,11 @@ inline float slot_rest(const int k, const float h)
 /* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
  * neighbour reads the particle itself). The one formula of both paths below (a macro: the
  * scalar path gives it floats, the lanes float8). */
-#define LINK_COEFFICIENT(d2, rest) ((rest) * ((rest) - root(d2)) / (d2))
+#define LINK_COEFFICIENT(d2, rest, square_root) ((rest) * ((rest) - square_root(d2)) / (d2))
 
 inline float link_coefficient(const float d2, const float rest)
 {
-    return d2 > 0.0f ? LINK_COEFFICIENT(d2, rest) : 0.0f;
+    return d2 > 0.0f ? LINK_COEFFICIENT(d2, rest, root) : 0.0f;
 }
 
 /* Sum of Pf_m / k_link (m) over the links of one particle i (template entry t, own position x). */
@@ -147,7 +147,7 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
         const float8 rx = x - nx, ry = y - ny, rz = z - nz;
         const float8 d2 = rx * rx + ry * ry + rz * rz;
         const float rest = slot_rest(k, h);
-        const float8 c = pick8((float8)(0.0f), LINK_COEFFICIENT(d2, rest), d2 > 0.0f);
+        const float8 c = pick8((float8)(0.0f), LINK_COEFFICIENT(d2, rest, root8), d2 > 0.0f);
         sx += c * rx; sy += c * ry; sz += c * rz;
     }
     *fx = sx; *fy = sy; *fz = sz;
@@ -277,9 +277,9 @@ __kernel void lattice_integrate(const int count,
                                             gust_value);
                 gx[e] = g.x; gy[e] = g.y; gz[e] = g.z;
             }
-            fx += gust_amplitude * load8(0, gx);
-            fy += gust_amplitude * load8(0, gy);
-            fz += gust_amplitude * load8(0, gz);
+            fx += gust_amplitude * load8_private(gx);
+            fy += gust_amplitude * load8_private(gy);
+            fz += gust_amplitude * load8_private(gz);
         }
         link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
                          template_lattice_block_first, template_lattice_block_present, particle_pos, &lx, &ly, &lz);
@@ -294,7 +294,7 @@ __kernel void lattice_integrate(const int count,
         fx -= lattice_damping * vx;
         fy -= lattice_damping * vy;
         fz -= lattice_damping * vz;
-        const int8 free = convert_int8(load8(0, template_particle_pinned + t0)) == 0;
+        const int8 free = convert_int8(load8_uchar(0, template_particle_pinned + t0)) == 0;
         const float8 zero = (float8)(0.0f);
         vx = pick8(zero, vx + dt * fx, free);
         vy = pick8(zero, vy + dt * fy, free);
