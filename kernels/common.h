@@ -64,10 +64,12 @@ inline float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
 #define CLSWAY_SQRT __builtin_sqrtf
 #define CLSWAY_FABS __builtin_fabsf
 #define CLSWAY_FMAX __builtin_fmaxf
+#define CLSWAY_FMIN __builtin_fminf
 #else
 #define CLSWAY_SQRT sqrt
 #define CLSWAY_FABS fabs
 #define CLSWAY_FMAX fmax
+#define CLSWAY_FMIN fmin
 #endif
 inline float root(float x) { return CLSWAY_SQRT(x); }
 inline float8 root8(float8 x)
@@ -78,9 +80,14 @@ inline float8 root8(float8 x)
 inline float dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline float norm3(float3 a) { return root(dot3(a, a)); }
 inline float magnitude(float x) { return CLSWAY_FABS(x); }
+inline float3 cross3(float3 a, float3 b) { return (float3)(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x); }
+inline float3 fmin3(float3 a, float3 b) { return (float3)(CLSWAY_FMIN(a.x, b.x), CLSWAY_FMIN(a.y, b.y), CLSWAY_FMIN(a.z, b.z)); }
+inline float3 fmax3(float3 a, float3 b) { return (float3)(CLSWAY_FMAX(a.x, b.x), CLSWAY_FMAX(a.y, b.y), CLSWAY_FMAX(a.z, b.z)); }
+inline float clampf(float x, float lo, float hi) { return CLSWAY_FMIN(CLSWAY_FMAX(x, lo), hi); }
 inline int least(int a, int b) { return a < b ? a : b; }
 inline int3 least3(int3 a, int3 b) { return b < a ? b : a; }
 inline int3 most3(int3 a, int3 b) { return a < b ? b : a; }
+inline int3 clamp3_int(int3 x, int3 lo, int3 hi) { return least3(most3(x, lo), hi); }
 
 /* Apply a row-major 3x4 affine transform m (12 floats) to point p. */
 inline float3 affine_apply(__global const float *m, float3 p)

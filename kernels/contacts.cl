@@ -88,7 +88,7 @@ inline float capsule_radius(int b, __global const float *bone_capsule) { return 
 inline int3 grid_cell(float3 p, __global const float *contact_grid_lo, float inv_edge, __global const int *contact_grid_dims)
 {
     const int3 n = load3_int(0, contact_grid_dims);
-    return clamp(convert_int3_sat_rtn((p - load3(0, contact_grid_lo)) * inv_edge), (int3)(0), n - 1);
+    return clamp3_int(convert_int3_sat_rtn((p - load3(0, contact_grid_lo)) * inv_edge), (int3)(0), n - 1);
 }
 
 inline int grid_index(int3 c, __global const int *contact_grid_dims)
@@ -100,8 +100,8 @@ inline void capsule_box(int b, __global const float *bone_capsule, float3 *lo, f
 {
     const float3 a = capsule_head(b, bone_capsule), t = capsule_tail(b, bone_capsule);
     const float r = capsule_radius(b, bone_capsule);
-    *lo = fmin(a, t) - r;
-    *hi = fmax(a, t) + r;
+    *lo = fmin3(a, t) - r;
+    *hi = fmax3(a, t) + r;
 }
 
 /* The first and last cells (x, y, z) of capsule i's box. */
@@ -118,8 +118,8 @@ inline void capsule_cells(int i, __global const float *bone_capsule, __global co
 inline float3 closest_on_segment(float3 p, float3 a, float3 b)
 {
     const float3 d = b - a;
-    const float dd = dot(d, d);
-    const float s = dd > 0.0f ? clamp(dot(p - a, d) / dd, 0.0f, 1.0f) : 0.0f;
+    const float dd = dot3(d, d);
+    const float s = dd > 0.0f ? clampf(dot3(p - a, d) / dd, 0.0f, 1.0f) : 0.0f;
     return a + s * d;
 }
 
@@ -127,26 +127,26 @@ inline float3 closest_on_segment(float3 p, float3 a, float3 b)
 inline void closest_between_segments(float3 p1, float3 q1, float3 p2, float3 q2, float3 *c1, float3 *c2)
 {
     const float3 d1 = q1 - p1, d2 = q2 - p2, r = p1 - p2;
-    const float a = dot(d1, d1), e = dot(d2, d2), f = dot(d2, r);
+    const float a = dot3(d1, d1), e = dot3(d2, d2), f = dot3(d2, r);
     float s = 0.0f, t = 0.0f;
     if (a <= 1e-12f && e <= 1e-12f) {
     } else if (a <= 1e-12f) {
-        t = clamp(f / e, 0.0f, 1.0f);
+        t = clampf(f / e, 0.0f, 1.0f);
     } else {
-        const float c = dot(d1, r);
+        const float c = dot3(d1, r);
         if (e <= 1e-12f) {
-            s = clamp(-c / a, 0.0f, 1.0f);
+            s = clampf(-c / a, 0.0f, 1.0f);
         } else {
-            const float b = dot(d1, d2);
+            const float b = dot3(d1, d2);
             const float denom = a * e - b * b;
-            s = denom > 0.0f ? clamp((b * f - c * e) / denom, 0.0f, 1.0f) : 0.0f;
+            s = denom > 0.0f ? clampf((b * f - c * e) / denom, 0.0f, 1.0f) : 0.0f;
             t = (b * s + f) / e;
             if (t < 0.0f) {
                 t = 0.0f;
-                s = clamp(-c / a, 0.0f, 1.0f);
+                s = clampf(-c / a, 0.0f, 1.0f);
             } else if (t > 1.0f) {
                 t = 1.0f;
-                s = clamp((b - c) / a, 0.0f, 1.0f);
+                s = clampf((b - c) / a, 0.0f, 1.0f);
             }
         }
     }
@@ -158,7 +158,7 @@ inline void closest_between_segments(float3 p1, float3 q1, float3 p2, float3 q2,
 inline float3 away(float3 p, float3 q, float *distance)
 {
     const float3 d = p - q;
-    const float len = length(d);
+    const float len = norm3(d);
     *distance = len;
     return len > 0.0f ? d / len : (float3)(0.0f, 1.0f, 0.0f);
 }
@@ -245,7 +245,7 @@ inline int rest_touch(int i, int j, int tree, __global const int *tree_bone_star
     const float reach = (template_bone_radius[template_index(i, tree, tree_bone_start, tree_template_bone_start)]
                          + template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)])
                         * tree_scale[tree];
-    return length(c1 - c2) < reach;
+    return norm3(c1 - c2) < reach;
 }
 
 __kernel void contacts_branches(const int count,
@@ -288,7 +288,7 @@ __kernel void contacts_branches(const int count,
                     capsule_box(j, bone_capsule, &jlo, &jhi);
                     /* a pair is listed in every cell both boxes touch: it counts in one, the cell
                      * of the low corner of their overlap */
-                    const int3 home = grid_cell(fmax(lo, jlo), contact_grid_lo, contact_inv_edge, contact_grid_dims);
+                    const int3 home = grid_cell(fmax3(lo, jlo), contact_grid_lo, contact_inv_edge, contact_grid_dims);
                     if (home.x != x || home.y != y || home.z != z) continue;
                     float3 c1, c2;
                     closest_between_segments(p1, q1, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule), &c1, &c2);
@@ -348,7 +348,7 @@ inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, 
         if (depth <= 0.0f || !deeper(depth, n, best, *best_n)) continue;
         if (bone_tree[j] == tree) {  /* a capsule of its own tree that holds it at rest: as modelled */
             const float r = template_bone_radius[template_index(j, tree, tree_bone_start, tree_template_bone_start)] * tree_scale[tree];
-            if (length(rest - closest_on_segment(rest, load3(j, bone_rest_head), load3(j, bone_rest_tail))) < r) continue;
+            if (norm3(rest - closest_on_segment(rest, load3(j, bone_rest_head), load3(j, bone_rest_tail))) < r) continue;
         }
         best = depth;
         *best_n = n;
@@ -361,14 +361,14 @@ inline float leaf_vertex_deepest(float3 x, float3 rest, int tree, int own_bone, 
 inline int near_capsule(float3 x, int j, __global const float *bone_capsule)
 {
     const float3 c = closest_on_segment(x, capsule_head(j, bone_capsule), capsule_tail(j, bone_capsule));
-    return length(x - c) < capsule_radius(j, bone_capsule) + CONTACT_MARGIN;
+    return norm3(x - c) < capsule_radius(j, bone_capsule) + CONTACT_MARGIN;
 }
 
 inline float3 hinge_turn(float3 x, float3 p, float3 u, float angle)
 {
     const float3 d = x - p;
     const float c = cos(angle), s = sin(angle);
-    return p + c * d + s * cross(u, d) + ((1.0f - c) * dot(u, d)) * u;
+    return p + c * d + s * cross3(u, d) + ((1.0f - c) * dot3(u, d)) * u;
 }
 
 /* Whether, turned by `angle` about the hinge (p, u), every vertex of the leaf [first, last) off
@@ -475,7 +475,7 @@ __kernel void contacts_leaves(const int count,
     }
     const float3 p = hinge_a >= 0 ? load3(hinge_a, leaf_vertex_contact_pos) : (float3)(0.0f);
     const float3 along = hinge_a >= 0 ? load3(hinge_b, leaf_vertex_contact_pos) - p : (float3)(0.0f);
-    const float hinge_length = length(along);
+    const float hinge_length = norm3(along);
     const float3 u = hinge_length > 1e-6f ? along / hinge_length : (float3)(0.0f);
     /* Each round: the leaf's deepest contact off the petiole row; the leaf turned about its
      * petiole row until all its vertices are out of that capsule (the way the contact pushes,
@@ -502,10 +502,10 @@ __kernel void contacts_leaves(const int count,
             }
         }
         if (capsule < 0) break;
-        const float3 lever = cross(u, load3(deepest, leaf_vertex_contact_pos) - p);
-        const float toward = dot(lever, best_n) >= 0.0f ? 1.0f : -1.0f;  /* the way the contact pushes */
+        const float3 lever = cross3(u, load3(deepest, leaf_vertex_contact_pos) - p);
+        const float toward = dot3(lever, best_n) >= 0.0f ? 1.0f : -1.0f;  /* the way the contact pushes */
         float turn = -1.0f, sign = toward;
-        for (int way = 0; way < 2 && turn <= 0.0f && length(lever) > 1e-6f; ++way) {
+        for (int way = 0; way < 2 && turn <= 0.0f && norm3(lever) > 1e-6f; ++way) {
             sign = way == 0 ? toward : -toward;  /* else the other way round the capsule */
             turn = leaf_exit_turn(first, last, offset, template_leaf_vertex_petiole, leaf_vertex_contact_pos, p, u, sign,
                                   capsule, bone_capsule);
