@@ -1,6 +1,6 @@
 /* Shared definitions for every clsway kernel.
  *
- * Conventions: positions and vectors are packed float triples (vload3/vstore3 on float*),
+ * Conventions: positions and vectors are packed float triples (load3/store3 below, on float*),
  * metres and seconds; indices are int32; every kernel takes the element count first and
  * guards `if (i >= count) return;` because the host rounds the global size up (a kernel whose
  * work-item steps several elements, launched with `items`, guards on its own work-item count,
@@ -30,8 +30,8 @@
  * differ in any feature bit LLVM will not inline across them, and every vload3, select or sqrt
  * became a function call per lane, which also stopped the work-group loop from vectorising
  * (docs/method.md, "Built-ins"). Element by element, so no alignment is assumed; bit for bit
- * what the built-ins give. */
-/* Plain C (no overloading, an extension not every OpenCL compiler has): one name per type. */
+ * what the built-ins give. Plain C, one name per type: overloading is a clang extension that not
+ * every OpenCL compiler has. */
 inline float3 load3(size_t i, __global const float *p) { p += 3 * i; return (float3)(p[0], p[1], p[2]); }
 inline int3 load3_int(size_t i, __global const int *p) { p += 3 * i; return (int3)(p[0], p[1], p[2]); }
 inline float4 load4(size_t i, __global const float *p) { p += 4 * i; return (float4)(p[0], p[1], p[2], p[3]); }
@@ -57,7 +57,7 @@ inline void store8(float8 v, size_t i, __global float *p)
 inline void store16(float16 v, size_t i, __global float *p) { store8(v.lo, 2 * i, p); store8(v.hi, 2 * i + 1, p); }
 /* select(a, b, c) of a comparison's mask: b where c is true */
 inline float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
-/* IEEE square root, absolute value and fmax: on PoCL (which defines POCL_DEVICE_ADDRESS_BITS)
+/* IEEE square root, absolute value, fmax and fmin: on PoCL (which defines POCL_DEVICE_ADDRESS_BITS)
  * the LLVM intrinsics its built-ins wrap; elsewhere the built-ins themselves, since not every
  * OpenCL compiler takes clang's __builtin_ names (Oclgrind does not know llvm.sqrt). */
 #ifdef POCL_DEVICE_ADDRESS_BITS
