@@ -144,7 +144,7 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
 
 def format_table(results: dict) -> str:
     lines = [f"device: {results['device']}; streaming copy {results['bandwidth_gb_s']} GB/s (256 MB; "
-             f"{results['cache_bandwidth_gb_s']} GB/s on 4 MB, in cache), FMA peak {results['fma_peak_gflop_s']} "
+             f"{results['cache_bandwidth_gb_s']} GB/s on 4 MB, in cache), multiply-add peak {results['fma_peak_gflop_s']} "
              "GFLOP/s, measured in this run"]
     for entry in results["counts"]:
         lines.append("")

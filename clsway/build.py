@@ -140,15 +140,14 @@ class Build:
     def _framing_points(self) -> np.ndarray:
         """The points the automatic camera frames (render/camera.framing_points), computed here on
         the host from the templates' rest poses: for level of detail without camera keys."""
-        from .render.camera import FRAMING_POINTS
+        from .render.camera import framing_sample
         f = self.forest
         parts = []
         for key in ("leaf_vertex_rest", "branch_vertex_rest"):
             for tree, k in enumerate(f.tree_template):
                 m = f.tree_transform[tree].reshape(3, 4).astype(np.float64)
                 parts.append(getattr(f.templates[k], key).astype(np.float64) @ m[:, :3].T + m[:, 3])
-        rest = np.concatenate(parts).astype(np.float32)
-        return rest[:: max(1, len(rest) // FRAMING_POINTS)]
+        return framing_sample(np.concatenate(parts).astype(np.float32))
 
     def _tree_boxes(self, lattices: list[Lattice]) -> tuple[np.ndarray, np.ndarray]:
         """World axis-aligned box (T,3) lo, hi of every tree's lattice (``lattices``: per template)."""

@@ -43,6 +43,21 @@
  */
 #include "common.h"
 
+/* The bone that leaf vertex t (template index) of `tree` grows on: its leaf's twig. */
+inline int vertex_bone(int tree, int t, __global const int *tree_template_leaf_start, __global const int *tree_bone_start,
+                       __global const int *template_leaf_vertex_leaf, __global const int *template_leaf_bone)
+{
+    return tree_bone_start[tree] + template_leaf_bone[tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t]];
+}
+
+/* Where `bone` carries the rest point `rest` at the start (*before) and end (*after) of the step. */
+inline void twig_carry(int bone, float3 rest, __global const float *bone_matrix_prev, __global const float *bone_matrix,
+                       float3 *before, float3 *after)
+{
+    *before = affine_apply(bone_matrix_prev + 12 * bone, rest);
+    *after = affine_apply(bone_matrix + 12 * bone, rest);
+}
+
 __kernel void leaves_drive(const int count,
                            const float drive_r_min,
                            __global const int *leaf_tree,
@@ -128,10 +143,9 @@ __kernel void leaves_integrate(const int count,
     const int vstart = tree_leaf_vertex_start[tree];
     const float3 rest_i = load3(i, leaf_vertex_rest);
     if (tree_leaves_carried[tree]) {
-        const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
-        const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
-        const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest_i);
-        const float3 after = affine_apply(bone_matrix + 12 * bone, rest_i);
+        float3 before, after;
+        twig_carry(vertex_bone(tree, t, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf, template_leaf_bone),
+                   rest_i, bone_matrix_prev, bone_matrix, &before, &after);
         store3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
         store3((after - before) / dt, i, leaf_vertex_vel_next);
         return;
@@ -153,10 +167,9 @@ __kernel void leaves_integrate(const int count,
     const int leaf = tree_leaf_start[tree] + template_leaf_vertex_leaf[t];
     if (leaf_driver[leaf] == i) f += load3(leaf, leaf_drive);
     if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
-        const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
-        const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
-        const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest_i);
-        const float3 after = affine_apply(bone_matrix + 12 * bone, rest_i);
+        float3 before, after;
+        twig_carry(vertex_bone(tree, t, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf, template_leaf_bone),
+                   rest_i, bone_matrix_prev, bone_matrix, &before, &after);
         const float3 target = before + leaf_alpha * (after - before);
         f -= leaf_tie * leaf_k0 * leaf_k_petiole * (x - target) + leaf_d0 * leaf_d_petiole * (v - (after - before) / dt);
     }
@@ -214,8 +227,8 @@ __kernel void leaves_limit(const int count,
             if (!template_leaf_vertex_petiole[t]) continue;
             const int i = vbase + (t - tbase);
             const float3 rest = load3(i, leaf_vertex_rest);
-            const float3 before = affine_apply(bone_matrix_prev + 12 * bone, rest);
-            const float3 after = affine_apply(bone_matrix + 12 * bone, rest);
+            float3 before, after;
+            twig_carry(bone, rest, bone_matrix_prev, bone_matrix, &before, &after);
             const float3 target = before + leaf_alpha * (after - before);
             const float3 x = load3(i, leaf_vertex_pos);
             const float3 d = x - target;
@@ -280,8 +293,7 @@ __kernel void leaves_carry(const int count,
     if (i >= count) return;
     const int tree = leaf_vertex_tree[i];
     const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
-    const int tleaf = tree_template_leaf_start[tree] + template_leaf_vertex_leaf[t];
-    const int bone = tree_bone_start[tree] + template_leaf_bone[tleaf];
+    const int bone = vertex_bone(tree, t, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf, template_leaf_bone);
     store3(affine_apply(bone_matrix + 12 * bone, load3(i, leaf_vertex_rest)), i, leaf_vertex_pos);
     store3((float3)(0.0f), i, leaf_vertex_vel);
 }

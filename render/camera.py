@@ -91,7 +91,12 @@ FRAMING_POINTS = 20000
 def framing_points(topology) -> np.ndarray:
     """The rest vertices the automatic camera frames (an even sample, at most FRAMING_POINTS:
     the silhouette of a crown needs far fewer than its vertices)."""
-    rest = np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions])
+    return framing_sample(np.concatenate([topology.leaf_rest_positions, topology.branch_rest_positions]))
+
+
+def framing_sample(rest: np.ndarray) -> np.ndarray:
+    """The sample :func:`framing_points` takes of the rest vertices (leaves, then branches), for
+    callers that hold them before any topology exists (the level of detail's build)."""
     return rest[:: max(1, len(rest) // FRAMING_POINTS)]
 
 

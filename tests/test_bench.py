@@ -41,7 +41,7 @@ def test_bench_copy_matches_reference(rt):
 
 def test_bench_fma_matches_reference(rt):
     """The FMA chains the arithmetic peak is timed on compute what their float64 reference does
-    (fused float32 against float64: within float32 round-off over 50 rounds)."""
+    (unfused float32 against float64: within float32 round-off over 50 rounds)."""
     out = []
     for backend in (rt, NumpyBackend()):
         dst = backend.zeros((100, 16), np.float32)
@@ -51,10 +51,10 @@ def test_bench_fma_matches_reference(rt):
     np.testing.assert_allclose(out[0], out[1], rtol=2e-6)
 
 
-def test_fma_peak_is_at_least_one_scalar_fma_per_cycle(rt):
-    """At least a scalar FMA every ten nanoseconds (a tenth of a 1 GHz core without vector
-    units: the other test worker may hold both cores), so that the floors it gives are not
-    inflated by a peak measured wrong by orders of magnitude."""
+def test_multiply_add_peak_is_not_wrong_by_orders_of_magnitude(rt):
+    """At least a scalar multiply-add every ten nanoseconds (a tenth of a 1 GHz core without
+    vector units: the other test worker may hold both cores; this machine measures 52 GFLOP/s),
+    so that the floors it gives are not inflated by a peak measured wrong by orders of magnitude."""
     assert fma_peak(rt, items=1 << 10, rounds=256, repeats=2) > 0.2
 
 

@@ -7,6 +7,18 @@ from ..constants import LIMIT_TOLERANCE
 from .branches import drive_gain
 
 
+def _vertex_bone(tree, t, tree_template_leaf_start, template_leaf_vertex_leaf, tree_bone_start, template_leaf_bone):
+    """The bone each leaf vertex (its tree, its template index) grows on: its leaf's twig."""
+    tleaf = np.asarray(tree_template_leaf_start)[tree] + np.asarray(template_leaf_vertex_leaf)[t]
+    return np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tleaf]
+
+
+def _carried(bone_matrix, bone, rest):
+    """Where the bones (n,) carry rest points (n,3), in float64."""
+    m = np.asarray(bone_matrix, np.float64).reshape(-1, 3, 4)[bone]
+    return np.einsum("nij,nj->ni", m[:, :, :3], np.asarray(rest, np.float64)) + m[:, :, 3]
+
+
 def leaves_drive(count, drive_r_min, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
                  tree_leaf_vertex_start, tree_template_leaf_vertex_start, template_leaf_vertex_particle,
                  template_leaf_vertex_R, tree_particle_start, tree_scale, tree_h, tree_leaves_carried, particle_accel,
@@ -77,15 +89,10 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     f[drives] += np.asarray(leaf_drive, f64)[leaf[drives]]
     if leaf_tie > 0:
         pet = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[t] == 1)
-        tleaf = np.asarray(tree_template_leaf_start)[tree[pet]] + np.asarray(template_leaf_vertex_leaf)[t[pet]]
-        bone = np.asarray(tree_bone_start)[tree[pet]] + np.asarray(template_leaf_bone)[tleaf]
+        bone = _vertex_bone(tree[pet], t[pet], tree_template_leaf_start, template_leaf_vertex_leaf, tree_bone_start,
+                            template_leaf_bone)
         rest_p = np.asarray(leaf_vertex_rest, f64)[pet]
-
-        def apply(m):
-            m = np.asarray(m, f64).reshape(-1, 3, 4)[bone]
-            return np.einsum("nij,nj->ni", m[:, :, :3], rest_p) + m[:, :, 3]
-
-        before, after = apply(bone_matrix_prev), apply(bone_matrix)
+        before, after = _carried(bone_matrix_prev, bone, rest_p), _carried(bone_matrix, bone, rest_p)
         target = before + float(leaf_alpha) * (after - before)
         f[pet] -= float(leaf_tie) * k0 * float(leaf_k_petiole) * (x[pet] - target) \
             + d0 * float(leaf_d_petiole) * (v[pet] - (after - before) / float(dt))
@@ -93,12 +100,10 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     x_new = x + float(leaf_dt) * v_new
     carried = np.flatnonzero(np.asarray(tree_leaves_carried)[tree] == 1)  # riding on their twigs' bones
     if len(carried):
-        tleaf = np.asarray(tree_template_leaf_start)[tree[carried]] + np.asarray(template_leaf_vertex_leaf)[t[carried]]
-        bone = np.asarray(tree_bone_start)[tree[carried]] + np.asarray(template_leaf_bone)[tleaf]
+        bone = _vertex_bone(tree[carried], t[carried], tree_template_leaf_start, template_leaf_vertex_leaf,
+                            tree_bone_start, template_leaf_bone)
         rest_c = np.asarray(leaf_vertex_rest, f64)[carried]
-        carry = lambda m: (np.einsum("nij,nj->ni", np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, :3], rest_c)
-                           + np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, 3])
-        before, after = carry(bone_matrix_prev), carry(bone_matrix)
+        before, after = _carried(bone_matrix_prev, bone, rest_c), _carried(bone_matrix, bone, rest_c)
         x_new[carried] = before + float(leaf_alpha) * (after - before)
         v_new[carried] = (after - before) / float(dt)
     leaf_vertex_pos_next[:count] = x_new
@@ -169,9 +174,7 @@ def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_sla
         tree = np.asarray(leaf_tree)[leaf[pet]]
         tl = np.asarray(tree_template_leaf_start)[tree] + leaf[pet] - np.asarray(tree_leaf_start)[tree]
         bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
-        apply = lambda m: np.einsum("nij,nj->ni", np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, :3],
-                                    rest[i].astype(f64)) + np.asarray(m, f64).reshape(-1, 3, 4)[bone][:, :, 3]
-        before, after = apply(bone_matrix_prev), apply(bone_matrix)
+        before, after = _carried(bone_matrix_prev, bone, rest[i]), _carried(bone_matrix, bone, rest[i])
         target = before + float(leaf_alpha) * (after - before)
         d = x[i] - target
         dl = np.linalg.norm(d, axis=1)
@@ -214,9 +217,6 @@ def leaves_carry(count, leaf_vertex_tree, tree_leaf_vertex_start, tree_template_
                  leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_vel):
     tree = np.asarray(leaf_vertex_tree)[:count]
     t = np.asarray(tree_template_leaf_vertex_start)[tree] + np.arange(count) - np.asarray(tree_leaf_vertex_start)[tree]
-    tleaf = np.asarray(tree_template_leaf_start)[tree] + np.asarray(template_leaf_vertex_leaf)[t]
-    bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tleaf]
-    m = np.asarray(bone_matrix, np.float64).reshape(-1, 3, 4)[bone]
-    p = np.asarray(leaf_vertex_rest, np.float64)[:count]
-    leaf_vertex_pos[:count] = np.einsum("nij,nj->ni", m[:, :, :3], p) + m[:, :, 3]
+    bone = _vertex_bone(tree, t, tree_template_leaf_start, template_leaf_vertex_leaf, tree_bone_start, template_leaf_bone)
+    leaf_vertex_pos[:count] = _carried(bone_matrix, bone, np.asarray(leaf_vertex_rest)[:count])
     leaf_vertex_vel[:count] = 0
