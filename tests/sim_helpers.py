@@ -50,3 +50,11 @@ def assert_fields_close(device, reference, tolerances: dict) -> None:
             np.testing.assert_array_equal(got, want, err_msg=name)
         else:
             np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, err_msg=name)
+
+
+def assert_mostly_close(got, want, atol, worst, share=1e-3):
+    """The limiter's projections and its early exit are thresholds on lengths: where the float32
+    length falls on one side and the float64 one on the other, that leaf's vertices move a little
+    differently. All but ``share`` of the vertices within ``atol``, every one within ``worst``."""
+    err = np.abs(got.astype(np.float64) - want).max(axis=1)
+    assert np.mean(err > atol) <= share and err.max() < worst, (np.mean(err > atol), err.max())

@@ -15,7 +15,7 @@ from clsway.render.camera import CameraPose
 from clsway.scene import CameraKey, CameraSpec, LodSpec
 from clsway.stages import branches, lattice, leaves
 from conftest import RUNTIMES
-from sim_helpers import assert_fields_close, on_both, perturb
+from sim_helpers import assert_fields_close, assert_mostly_close, on_both, perturb
 
 
 def test_level_follows_the_voxel_edge_on_screen():
@@ -165,8 +165,7 @@ def test_stages_with_a_coarse_tree_match_the_reference(lod_sim):
     for state in (device, reference):
         np.testing.assert_array_equal(state.host("leaf_vertex_pos")[rows], before)
     fine = slice(0, sim.build.leaf_vertices.tree_start[1])
-    err = np.abs(device.host("leaf_vertex_pos")[fine] - reference.host("leaf_vertex_pos")[fine]).max(axis=1)
-    assert np.mean(err > 1e-4) <= 1e-3 and err.max() < 2e-2
+    assert_mostly_close(device.host("leaf_vertex_pos")[fine], reference.host("leaf_vertex_pos")[fine], 1e-4, 2e-2)
 
 
 def test_a_coarse_trees_leaves_ride_on_their_twigs(lod_sim):

@@ -11,7 +11,7 @@ import pytest
 from clsway.reference import collide as ref_collide
 from clsway.stages import branches, collide, lattice, leaves, noise, wind
 from conftest import RUNTIMES
-from sim_helpers import assert_fields_close, on_both, perturb, small_sim
+from sim_helpers import assert_fields_close, assert_mostly_close, on_both, perturb, small_sim
 
 
 @pytest.fixture(scope="module", params=RUNTIMES, ids=[r.description for r in RUNTIMES])
@@ -186,14 +186,6 @@ def test_leaves_integrate_with_the_limiter_matches(sim):
     perturb(sim.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=7)
     device, reference = on_both(sim, leaves.integrate)
     assert_mostly_close(device.host("leaf_vertex_pos"), reference.host("leaf_vertex_pos"), 1e-4, 1e-2)
-
-
-def assert_mostly_close(got, want, atol, worst, share=1e-3):
-    """The limiter's projections and its early exit are thresholds on lengths: where the float32
-    length falls on one side and the float64 one on the other, that leaf's vertices move a little
-    differently. All but ``share`` of the vertices within ``atol``, every one within ``worst``."""
-    err = np.abs(got.astype(np.float64) - want).max(axis=1)
-    assert np.mean(err > atol) <= share and err.max() < worst, (np.mean(err > atol), err.max())
 
 
 def test_a_whole_step_matches(sim):
