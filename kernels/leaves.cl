@@ -33,7 +33,8 @@
  *   leaf_driver                      (L,)     int32    out (drive) / in (integrate): forest index of the driver vertex, -1 none
  *   leaf_drive                       (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
  *   leaf_vertex_pos, leaf_vertex_vel (N,3)    float32  state before the substep (m, m/s)
- *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (leaves_limit: in/out, in place)
+ *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (leaves_limit: in/out, in place;
+ *                                                      leaves_integrate sums the forces (m/s^2) in vel_next first)
  * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_dt (s, one substep);
  *          leaf_alpha (how far through the step the substep ends, for the tie's moving target);
  *          dt (s, the simulation step); leaf_k0 (1/s^2), leaf_d0 (1/s) and the relative weights
@@ -102,6 +103,11 @@ __kernel void leaves_drive(const int count,
     store3(best_force, l, leaf_drive);
 }
 
+/* One work-item per leaf (a leaf's vertices are its own): each spring is evaluated once, from its
+ * lower end, and given to both ends with opposite signs (exactly: the same r, d and coefficient),
+ * which halves the square roots and divisions of a per-vertex gather. The forces are summed in
+ * the leaf's rows of leaf_vertex_vel_next before its velocities overwrite them; a private array
+ * for them measured 1.4x slower on PoCL (its work-group loop keeps the array on the stack). */
 __kernel void leaves_integrate(const int count,
                                const float leaf_dt,
                                const float leaf_alpha,
@@ -114,13 +120,13 @@ __kernel void leaves_integrate(const int count,
                                const float leaf_d_tip,
                                const float leaf_tie,
                                __global const uchar *tree_leaves_carried,
-                               __global const int *leaf_vertex_tree,
-                               __global const int *tree_leaf_vertex_start,
-                               __global const int *tree_template_leaf_vertex_start,
+                               __global const int *leaf_tree,
                                __global const int *tree_leaf_start,
                                __global const int *tree_template_leaf_start,
+                               __global const int *template_leaf_vertex_start,
+                               __global const int *tree_leaf_vertex_start,
+                               __global const int *tree_template_leaf_vertex_start,
                                __global const int *tree_bone_start,
-                               __global const int *template_leaf_vertex_leaf,
                                __global const uchar *template_leaf_vertex_petiole,
                                __global const int *template_leaf_bone,
                                __global const int *template_spring_start,
@@ -136,46 +142,65 @@ __kernel void leaves_integrate(const int count,
                                __global float *leaf_vertex_pos_next,
                                __global float *leaf_vertex_vel_next)
 {
-    const int i = get_global_id(0);
-    if (i >= count) return;
-    const int tree = leaf_vertex_tree[i];
-    const int t = template_index(i, tree, tree_leaf_vertex_start, tree_template_leaf_vertex_start);
-    const int vstart = tree_leaf_vertex_start[tree];
-    const float3 rest_i = load3(i, leaf_vertex_rest);
+    const int l = get_global_id(0);
+    if (l >= count) return;
+    const int tree = leaf_tree[l];
+    const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
+    const int tbase = tree_template_leaf_vertex_start[tree];
+    const int vbase = tree_leaf_vertex_start[tree];
+    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const int bone = tree_bone_start[tree] + template_leaf_bone[tl];
     if (tree_leaves_carried[tree]) {
-        float3 before, after;
-        twig_carry(vertex_bone(tree, t, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf, template_leaf_bone),
-                   rest_i, bone_matrix_prev, bone_matrix, &before, &after);
-        store3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
-        store3((after - before) / dt, i, leaf_vertex_vel_next);
+        for (int t = a; t < b; ++t) {
+            const int i = vbase + (t - tbase);
+            float3 before, after;
+            twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
+            store3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
+            store3((after - before) / dt, i, leaf_vertex_vel_next);
+        }
         return;
     }
-    const float3 x = load3(i, leaf_vertex_pos);
-    const float3 v = load3(i, leaf_vertex_vel);
-    float3 f = (float3)(0.0f);
-    for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
-        const int j = vstart + template_spring_other[e];
-        const float w = template_spring_weight[e];
-        const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
-        const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
-        const float3 r = x - load3(j, leaf_vertex_pos);
-        const float d = norm3(r);
-        const float rest = norm3(rest_i - load3(j, leaf_vertex_rest));
-        if (d > 0.0f) f -= k * (1.0f - rest / d) * r;
-        f -= damp * (v - load3(j, leaf_vertex_vel));
+    /* The leaf's forces are summed in leaf_vertex_vel_next (the leaf's own rows: no other
+     * work-item touches them), each spring evaluated once from its lower end and given to both. */
+    for (int t = a; t < b; ++t) store3((float3)(0.0f), vbase + (t - tbase), leaf_vertex_vel_next);
+    for (int t = a; t < b; ++t) {
+        const int li = t - tbase;
+        const int i = vbase + li;
+        const float3 x = load3(i, leaf_vertex_pos), v = load3(i, leaf_vertex_vel), rest_i = load3(i, leaf_vertex_rest);
+        float3 f = load3(i, leaf_vertex_vel_next);
+        for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
+            const int lj = template_spring_other[e];
+            if (lj <= li) continue;
+            const int j = vbase + lj;
+            const float w = template_spring_weight[e];
+            const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
+            const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
+            const float3 r = x - load3(j, leaf_vertex_pos);
+            const float d = norm3(r);
+            const float rest = norm3(rest_i - load3(j, leaf_vertex_rest));
+            float3 spring = -damp * (v - load3(j, leaf_vertex_vel));
+            if (d > 0.0f) spring -= k * (1.0f - rest / d) * r;
+            f += spring;
+            store3(load3(j, leaf_vertex_vel_next) - spring, j, leaf_vertex_vel_next);
+        }
+        store3(f, i, leaf_vertex_vel_next);
     }
-    const int leaf = tree_leaf_start[tree] + template_leaf_vertex_leaf[t];
-    if (leaf_driver[leaf] == i) f += load3(leaf, leaf_drive);
-    if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
-        float3 before, after;
-        twig_carry(vertex_bone(tree, t, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf, template_leaf_bone),
-                   rest_i, bone_matrix_prev, bone_matrix, &before, &after);
-        const float3 target = before + leaf_alpha * (after - before);
-        f -= leaf_tie * leaf_k0 * leaf_k_petiole * (x - target) + leaf_d0 * leaf_d_petiole * (v - (after - before) / dt);
+    const int driver = leaf_driver[l];
+    for (int t = a; t < b; ++t) {
+        const int i = vbase + (t - tbase);
+        const float3 x = load3(i, leaf_vertex_pos), v = load3(i, leaf_vertex_vel);
+        float3 f = load3(i, leaf_vertex_vel_next);
+        if (driver == i) f += load3(l, leaf_drive);
+        if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
+            float3 before, after;
+            twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
+            const float3 target = before + leaf_alpha * (after - before);
+            f -= leaf_tie * leaf_k0 * leaf_k_petiole * (x - target) + leaf_d0 * leaf_d_petiole * (v - (after - before) / dt);
+        }
+        const float3 v_new = v + leaf_dt * f;
+        store3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
+        store3(v_new, i, leaf_vertex_vel_next);
     }
-    const float3 v_new = v + leaf_dt * f;
-    store3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
-    store3(v_new, i, leaf_vertex_vel_next);
 }
 
 /* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row
@@ -240,6 +265,8 @@ __kernel void leaves_limit(const int count,
         }
     }
     if (leaf_strain_limit <= 0.0f) return;
+    const float hi2 = (1.0f + leaf_strain_limit) * (1.0f + leaf_strain_limit);
+    const float lo2 = (1.0f - leaf_strain_limit) * (1.0f - leaf_strain_limit);
     for (int pass = 0; pass < leaf_limit_iterations; ++pass) {
         int violated = 0;  /* constraints beyond the limit by more than LIMIT_TOLERANCE of their length */
         /* alternate sweeps (symmetric Gauss-Seidel): the error does not pile up at one end */
@@ -248,16 +275,21 @@ __kernel void leaves_limit(const int count,
             const int li = t - tbase;
             const int i = vbase + li;
             const float wi = template_leaf_vertex_petiole[t] ? 0.0f : 1.0f;
+            const float3 rest_i = load3(i, leaf_vertex_rest);
             for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
                 const int lj = template_spring_other[e];
                 if (!template_spring_limited[e] || lj <= li) continue;
                 const int j = vbase + lj;
                 const float wj = template_leaf_vertex_petiole[tbase + lj] ? 0.0f : 1.0f;
                 if (wi + wj == 0.0f) continue;
-                const float rest = norm3(load3(i, leaf_vertex_rest) - load3(j, leaf_vertex_rest));
                 const float3 xi = load3(i, leaf_vertex_pos), xj = load3(j, leaf_vertex_pos);
                 const float3 d = xi - xj;
-                const float len = norm3(d);
+                const float3 rest_d = rest_i - load3(j, leaf_vertex_rest);
+                /* most edges of most leaves are within the limit: squared lengths tell without a root */
+                const float len2 = dot3(d, d), rest2 = dot3(rest_d, rest_d);
+                if (len2 <= rest2 * hi2 && len2 >= rest2 * lo2) continue;
+                const float rest = root(rest2);
+                const float len = root(len2);
                 if (len <= 0.0f) continue;
                 const float hi = rest * (1.0f + leaf_strain_limit), lo = rest * (1.0f - leaf_strain_limit);
                 const float excess = len > hi ? len - hi : (len < lo ? len - lo : 0.0f);

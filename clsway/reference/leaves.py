@@ -55,44 +55,64 @@ def leaves_drive(count, drive_r_min, leaf_tree, tree_leaf_start, tree_template_l
     leaf_drive[:count] = drive
 
 
+def _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                   tree_leaf_vertex_start, tree_template_leaf_vertex_start):
+    """Every vertex of the first ``count`` leaves, in the leaves' order: its leaf, its tree, its
+    template index and its forest index."""
+    tree = np.asarray(leaf_tree)[:count]
+    tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
+    start = np.asarray(template_leaf_vertex_start)
+    a, b = start[tl], start[tl + 1]
+    sizes = b - a
+    leaf = np.repeat(np.arange(count), sizes)
+    t = np.repeat(a, sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+    vtree = tree[leaf]
+    vertex = np.asarray(tree_leaf_vertex_start)[vtree] + t - np.asarray(tree_template_leaf_vertex_start)[vtree]
+    return leaf, vtree, t, vertex
+
+
 def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
-                     leaf_d_tip, leaf_tie, tree_leaves_carried, leaf_vertex_tree, tree_leaf_vertex_start,
-                     tree_template_leaf_vertex_start,
-                     tree_leaf_start, tree_template_leaf_start, tree_bone_start, template_leaf_vertex_leaf,
-                     template_leaf_vertex_petiole, template_leaf_bone, template_spring_start, template_spring_other,
-                     template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest, leaf_driver, leaf_drive,
-                     leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next, leaf_vertex_vel_next):
+                     leaf_d_tip, leaf_tie, tree_leaves_carried, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                     template_leaf_vertex_start, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
+                     tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone, template_spring_start,
+                     template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest,
+                     leaf_driver, leaf_drive, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next,
+                     leaf_vertex_vel_next):
+    """Per vertex, its springs seen from its end (the kernel evaluates each once and gives it to
+    both ends: the same sum in exact arithmetic), in float64."""
     f64 = np.float64
     k0, d0 = float(leaf_k0), float(leaf_d0)
-    tree = np.asarray(leaf_vertex_tree)[:count]
+    leaf, tree, t, vertex = _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                                           template_leaf_vertex_start, tree_leaf_vertex_start,
+                                           tree_template_leaf_vertex_start)
     vstart = np.asarray(tree_leaf_vertex_start)[tree]
-    t = np.asarray(tree_template_leaf_vertex_start)[tree] + np.arange(count) - vstart
-    x = np.asarray(leaf_vertex_pos, f64)[:count]
-    v = np.asarray(leaf_vertex_vel, f64)[:count]
+    x = np.asarray(leaf_vertex_pos, f64)[vertex]
+    v = np.asarray(leaf_vertex_vel, f64)[vertex]
     start = np.asarray(template_spring_start)
     sizes = start[t + 1] - start[t]
-    owner = np.repeat(np.arange(count), sizes)
+    owner = np.repeat(np.arange(len(t)), sizes)
     e = np.repeat(start[t], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
     j = vstart[owner] + np.asarray(template_spring_other)[e]
     w = np.asarray(template_spring_weight, f64)[e]
     k = k0 * (float(leaf_k_tip) + (float(leaf_k_petiole) - float(leaf_k_tip)) * w)
     damp = d0 * (float(leaf_d_tip) + (float(leaf_d_petiole) - float(leaf_d_tip)) * w)
-    r = x[owner] - x[j]
+    pos = np.asarray(leaf_vertex_pos, f64)
+    r = x[owner] - pos[j]
     d = np.linalg.norm(r, axis=1)
     X = np.asarray(leaf_vertex_rest, np.float32)
-    rest = np.linalg.norm(X[owner] - X[j], axis=1).astype(f64)
-    spring = -(k * np.where(d > 0, 1 - rest / np.where(d > 0, d, 1), 0))[:, None] * r - damp[:, None] * (v[owner] - v[j])
+    rest = np.linalg.norm(X[vertex[owner]] - X[j], axis=1).astype(f64)
+    spring = -(k * np.where(d > 0, 1 - rest / np.where(d > 0, d, 1), 0))[:, None] * r \
+        - damp[:, None] * (v[owner] - np.asarray(leaf_vertex_vel, f64)[j])
     f = np.zeros_like(x)
     np.add.at(f, owner, spring)
-    leaf = np.asarray(tree_leaf_start)[tree] + np.asarray(template_leaf_vertex_leaf)[t]
-    drives = np.asarray(leaf_driver)[leaf] == np.arange(count)
+    drives = np.asarray(leaf_driver)[leaf] == vertex
     f[drives] += np.asarray(leaf_drive, f64)[leaf[drives]]
+    tl = np.asarray(tree_template_leaf_start)[tree] + leaf - np.asarray(tree_leaf_start)[tree]
+    bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
+    rest_v = np.asarray(leaf_vertex_rest, f64)[vertex]
     if leaf_tie > 0:
         pet = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[t] == 1)
-        bone = _vertex_bone(tree[pet], t[pet], tree_template_leaf_start, template_leaf_vertex_leaf, tree_bone_start,
-                            template_leaf_bone)
-        rest_p = np.asarray(leaf_vertex_rest, f64)[pet]
-        before, after = _carried(bone_matrix_prev, bone, rest_p), _carried(bone_matrix, bone, rest_p)
+        before, after = _carried(bone_matrix_prev, bone[pet], rest_v[pet]), _carried(bone_matrix, bone[pet], rest_v[pet])
         target = before + float(leaf_alpha) * (after - before)
         f[pet] -= float(leaf_tie) * k0 * float(leaf_k_petiole) * (x[pet] - target) \
             + d0 * float(leaf_d_petiole) * (v[pet] - (after - before) / float(dt))
@@ -100,14 +120,12 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     x_new = x + float(leaf_dt) * v_new
     carried = np.flatnonzero(np.asarray(tree_leaves_carried)[tree] == 1)  # riding on their twigs' bones
     if len(carried):
-        bone = _vertex_bone(tree[carried], t[carried], tree_template_leaf_start, template_leaf_vertex_leaf,
-                            tree_bone_start, template_leaf_bone)
-        rest_c = np.asarray(leaf_vertex_rest, f64)[carried]
-        before, after = _carried(bone_matrix_prev, bone, rest_c), _carried(bone_matrix, bone, rest_c)
+        before = _carried(bone_matrix_prev, bone[carried], rest_v[carried])
+        after = _carried(bone_matrix, bone[carried], rest_v[carried])
         x_new[carried] = before + float(leaf_alpha) * (after - before)
         v_new[carried] = (after - before) / float(dt)
-    leaf_vertex_pos_next[:count] = x_new
-    leaf_vertex_vel_next[:count] = v_new
+    leaf_vertex_pos_next[vertex] = x_new
+    leaf_vertex_vel_next[vertex] = v_new
 
 
 def _limit_order(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
@@ -116,15 +134,11 @@ def _limit_order(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, te
     """The kernel's Gauss-Seidel order, as arrays: per constraint its leaf, its slot (rank within
     the leaf), forest vertices i (lower end) and j and their template indices; and per leaf
     vertex its leaf, template index and forest index."""
-    tree = np.asarray(leaf_tree)[:count]
-    tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
-    start = np.asarray(template_leaf_vertex_start)
-    a, b = start[tl], start[tl + 1]
-    sizes = b - a
-    leaf = np.repeat(np.arange(count), sizes)
-    t = np.repeat(a, sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
-    tbase = np.asarray(tree_template_leaf_vertex_start)[tree][leaf]
-    vbase = np.asarray(tree_leaf_vertex_start)[tree][leaf]
+    leaf, vtree, t, vertex = _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                                            template_leaf_vertex_start, tree_leaf_vertex_start,
+                                            tree_template_leaf_vertex_start)
+    tbase = np.asarray(tree_template_leaf_vertex_start)[vtree]
+    vbase = np.asarray(tree_leaf_vertex_start)[vtree]
     s_start = np.asarray(template_spring_start)
     n = s_start[t + 1] - s_start[t]
     owner = np.repeat(np.arange(len(t)), n)
@@ -136,7 +150,7 @@ def _limit_order(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, te
     c_leaf = leaf[owner]
     first = np.searchsorted(c_leaf, np.arange(count))
     slot = np.arange(len(c_leaf)) - first[c_leaf]
-    return c_leaf, slot, vbase[owner] + li, vbase[owner] + lj, t[owner], tbase[owner] + lj, leaf, t, vbase + (t - tbase)
+    return c_leaf, slot, vbase[owner] + li, vbase[owner] + lj, t[owner], tbase[owner] + lj, leaf, t, vertex
 
 
 def _backward_slots(c_leaf, ci):

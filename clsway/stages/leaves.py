@@ -17,15 +17,16 @@ _SUBSTEP = {
 LAUNCH_ARGS = {"leaves_integrate": _SUBSTEP, "leaves_limit": _SUBSTEP}
 
 # Arithmetic floor of leaves_integrate per substep (clsway bench), counted like the lattice's: per
-# spring end, r and |r| (9), the rest length (9), k and D (4), the spring (9), the damper (9); per
-# vertex, v and x (12) and the sum's start (8). The strain limiter's passes depend on the strain
-# and are not counted (leaves_limit is in the same stage: the fraction is a floor's).
-SPRING_FLOPS, VERTEX_FLOPS = 40, 20
+# spring (each evaluated once, from its lower end), r and |r| (9), the rest length (9), k and D
+# (4), the spring (9), the damper (9) and its share to both ends (6); per vertex, v and x (12) and
+# the sum's start (8). The strain limiter's passes depend on the strain and are not counted
+# (leaves_limit is in the same stage: the fraction is a floor's).
+SPRING_FLOPS, VERTEX_FLOPS = 46, 20
 
 
 def flops(model, params) -> dict[str, float]:
     """Floor of the flops of this stage's launches in one step (kernel -> flops)."""
-    springs_per_vertex = model.dims["template_springs"] / max(model.dims["template_leaf_vertices"], 1)
+    springs_per_vertex = 0.5 * model.dims["template_springs"] / max(model.dims["template_leaf_vertices"], 1)
     per_substep = model.dims["leaf_vertices"] * (springs_per_vertex * SPRING_FLOPS + VERTEX_FLOPS)
     return {"leaves_integrate": float(params.leaf_substeps * per_substep)}
 
@@ -72,7 +73,7 @@ def integrate(model, params, state) -> None:
     n = params.leaf_substeps
     for k in range(n):
         substep = dict(leaf_dt=params.dt / n, leaf_alpha=(k + 1) / n)
-        model.backend.launch("leaves", "leaves_integrate", model.dims["leaf_vertices"], params, model, state, **substep)
+        model.backend.launch("leaves", "leaves_integrate", model.dims["leaves"], params, model, state, **substep)
         if params.leaf_strain_limit > 0 or params.leaf_petiole_slack >= 0:
             limit(model, params, state, **substep)
 
