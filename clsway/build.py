@@ -107,7 +107,7 @@ class Build:
                                                 scene.noise_f_max)
         springs = [vertex_springs(t) for t in f.templates]
         self.springs = [springs[k] for k in self.variant_template]
-        self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt, sp) for t, sp in zip(f.templates, springs))
+        self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt) for t in f.templates)
         bone_radius = [contact_stage.bone_radius(t) for t in f.templates]
         self.bone_radius = [bone_radius[k] for k in self.variant_template]
         self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode

@@ -83,6 +83,33 @@ def test_substeps_follow_the_stiffest_spring(conifer):
 
 
 @pytest.mark.parametrize("device", RUNTIMES, ids=[r.description for r in RUNTIMES])
+def test_substeps_are_stable_with_margin_and_fewer_are_not(device):
+    """Stiff leaves (k0 = 20,000) shaken at random by 2 mm, then left to their springs, dampers
+    and tie (no drive, no limiter, twigs still) for 80 steps: at the substeps leaf_substeps gives
+    them their motion dies down (RMS speed a fifth of the first steps'; a shaken leaf may settle
+    folded: no bending stiffness); at half of those (the stiffest mode past semi-implicit Euler's
+    edge) they blow up. The bound is safe, and within 2x of where stepping really fails (summing
+    each vertex's springs instead asked for 6 here, and 3 is stable)."""
+    sim = small_sim(device=device, stiffness=20000.0, strain_limit=0.0)
+    n = sim.params.leaf_substeps
+    assert n >= 4
+    s, rest = sim.state, sim.model.host("leaf_vertex_rest")
+    s.write("leaf_driver", -np.ones(sim.dims["leaves"], np.int32))
+    speeds = {}
+    for substeps in (n, n // 2):
+        s.write("leaf_vertex_pos", (rest + np.random.default_rng(3).normal(scale=2e-3, size=rest.shape)).astype(np.float32))
+        s.write("leaf_vertex_vel", np.zeros_like(rest))
+        params = replace(sim.params, leaf_substeps=substeps, leaf_petiole_slack=-1.0)
+        speeds[substeps] = []
+        for _ in range(80):
+            leaves.integrate(sim.model, params, s)
+            with np.errstate(over="ignore", invalid="ignore"):
+                speeds[substeps].append(float(np.sqrt((s.host("leaf_vertex_vel").astype(np.float64) ** 2).mean())))
+    assert max(speeds[n][-10:]) < 0.2 * max(speeds[n][:10]), speeds[n]
+    assert not np.isfinite(speeds[n // 2][-1]) or speeds[n // 2][-1] > 1e3
+
+
+@pytest.mark.parametrize("device", RUNTIMES, ids=[r.description for r in RUNTIMES])
 def test_petiole_tie_follows_the_twig(device):
     """Move every bone by 2 cm in one step: with the spring tie alone (the limiter's clamp off)
     the petiole rows follow (the floppy tips slosh on, underdamped as the paper's D range makes

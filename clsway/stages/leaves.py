@@ -46,20 +46,51 @@ def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return start, other[order].astype(np.int32), weight.astype(np.float32), limited.astype(np.uint8)
 
 
-def leaf_substeps(template, spec, dt: float, springs=None) -> int:
-    """Leaf substeps that keep every leaf spring, damper and tie stable: omega_max * dt_leaf <= 1
-    (Gershgorin bound on the stiffness: twice a vertex's summed k) and summed D * dt_leaf <= 0.5.
-    ``springs``: the template's :func:`vertex_springs` when already built."""
-    start, _, weight, _ = springs if springs is not None else vertex_springs(template)
-    k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * weight)
-    d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * weight)
-    owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
-    k_sum = np.bincount(owner, k, minlength=len(start) - 1)
-    d_sum = np.bincount(owner, d, minlength=len(start) - 1)
-    k_sum += spec.tie * spec.stiffness * spec.k_petiole * template.leaf_vertex_petiole
-    d_sum += spec.damping * spec.d_petiole * template.leaf_vertex_petiole
-    omega = math.sqrt(2.0 * float(k_sum.max(initial=0.0)))
-    return max(1, math.ceil(omega * dt), math.ceil(2.0 * float(d_sum.max(initial=0.0)) * dt))
+def _laplacian_peak(template, spring_value: np.ndarray, vertex_value: np.ndarray, chunk: int = 1 << 22) -> float:
+    """The largest eigenvalue over a template's leaves of the weighted graph Laplacian of its
+    springs (weights ``spring_value``) plus ``vertex_value`` on the diagonal, leaf by leaf (a leaf's
+    springs join its own vertices only), leaves of one size in batches of ``chunk`` entries."""
+    start = np.asarray(template.leaf_vertex_start, np.int64)
+    sizes = np.diff(start)
+    pairs = np.asarray(template.spring_pair, np.int64)
+    spring_leaf = np.asarray(template.leaf_vertex_leaf)[pairs[:, 0]] if len(pairs) else np.zeros(0, np.int64)
+    peak = 0.0
+    for n in np.unique(sizes[sizes > 0]):
+        leaves = np.flatnonzero(sizes == n)
+        for group in np.array_split(leaves, max(1, -(-len(leaves) * int(n) ** 2 // chunk))):
+            slot = np.full(len(sizes), -1, np.int64)
+            slot[group] = np.arange(len(group))
+            L = np.zeros((len(group), n, n))
+            verts = start[group][:, None] + np.arange(n)
+            L[:, np.arange(n), np.arange(n)] = vertex_value[verts]
+            mine = np.flatnonzero(slot[spring_leaf] >= 0)
+            g = slot[spring_leaf[mine]]
+            a, b = pairs[mine, 0] - start[group][g], pairs[mine, 1] - start[group][g]
+            c = spring_value[mine]
+            np.add.at(L, (g, a, a), c)
+            np.add.at(L, (g, b, b), c)
+            np.add.at(L, (g, a, b), -c)
+            np.add.at(L, (g, b, a), -c)
+            peak = max(peak, float(np.linalg.eigvalsh(L).max(initial=0.0)))
+    return peak
+
+
+def leaf_substeps(template, spec, dt: float) -> int:
+    """Leaf substeps that keep every leaf spring, damper and tie stable with a margin of two:
+    omega_max * dt_leaf <= 1 and c_max * dt_leaf <= 1 (semi-implicit Euler is stable to 2 in both).
+    omega_max^2 and c_max are the largest eigenvalues of each leaf's weighted graph Laplacian of
+    the spring constants k (the dampers' D), the tie on the diagonal of the petiole rows: they bound
+    the stiffness matrix in 3-D at any deformation (a spring's k u u^T <= k I, and a stretched or
+    squashed spring is softer across its length than along it). Tighter than summing each vertex's
+    springs (Gershgorin, twice as high for a grid leaf): 2 substeps, not 3, for the paper's leaves
+    at 96 steps a second."""
+    w = np.asarray(template.spring_weight, np.float64)
+    k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * w)
+    d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * w)
+    petiole = np.asarray(template.leaf_vertex_petiole, np.float64)
+    omega = math.sqrt(_laplacian_peak(template, k, spec.tie * spec.stiffness * spec.k_petiole * petiole))
+    c = _laplacian_peak(template, d, spec.damping * spec.d_petiole * petiole)
+    return max(1, math.ceil(omega * dt), math.ceil(c * dt))
 
 
 def drive(model, params, state) -> None:
