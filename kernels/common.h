@@ -46,6 +46,16 @@ inline uchar8 load8_uchar(size_t i, __global const uchar *p)
     p += 8 * i;
     return (uchar8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
 }
+inline uint8 load8_uint(size_t i, __global const uint *p)
+{
+    p += 8 * i;
+    return (uint8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
+}
+inline int8 load8_int(size_t i, __global const int *p)
+{
+    p += 8 * i;
+    return (int8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
+}
 inline float16 load16(size_t i, __global const float *p) { return (float16)(load8(2 * i, p), load8(2 * i + 1, p)); }
 inline void store3(float3 v, size_t i, __global float *p) { p += 3 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; }
 inline void store4(float4 v, size_t i, __global float *p) { p += 4 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; p[3] = v.w; }
@@ -55,6 +65,22 @@ inline void store8(float8 v, size_t i, __global float *p)
     p[0] = v.s0; p[1] = v.s1; p[2] = v.s2; p[3] = v.s3; p[4] = v.s4; p[5] = v.s5; p[6] = v.s6; p[7] = v.s7;
 }
 inline void store16(float16 v, size_t i, __global float *p) { store8(v.lo, 2 * i, p); store8(v.hi, 2 * i + 1, p); }
+/* 8 packed triples from row i0 on, as x, y, z lanes. */
+inline void load_lanes(__global const float *a, const int i0, float8 *x, float8 *y, float8 *z)
+{
+    const float16 p = load16(0, a + 3 * i0);
+    const float8 q = load8(0, a + 3 * i0 + 16);
+    *x = (float8)(p.s0369, p.scf, q.s25);
+    *y = (float8)(p.s147a, p.sd, q.s036);
+    *z = (float8)(p.s258b, p.se, q.s147);
+}
+
+inline void store_lanes(__global float *a, const int i0, const float8 x, const float8 y, const float8 z)
+{
+    store16((float16)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2, z.s2, x.s3, y.s3, z.s3,
+                       x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0);
+    store8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
+}
 /* select(a, b, c) of a comparison's mask: b where c is true */
 inline float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
 /* IEEE square root, absolute value, fmax and fmin: on PoCL (which defines POCL_DEVICE_ADDRESS_BITS)

@@ -93,23 +93,6 @@ inline float3 link_force(const int i, const int base, const int t, const float3 
     return f;
 }
 
-/* 8 packed triples from row i0 on, as x, y, z lanes. */
-inline void load_lanes(__global const float *a, const int i0, float8 *x, float8 *y, float8 *z)
-{
-    const float16 p = load16(0, a + 3 * i0);
-    const float8 q = load8(0, a + 3 * i0 + 16);
-    *x = (float8)(p.s0369, p.scf, q.s25);
-    *y = (float8)(p.s147a, p.sd, q.s036);
-    *z = (float8)(p.s258b, p.se, q.s147);
-}
-
-inline void store_lanes(__global float *a, const int i0, const float8 x, const float8 y, const float8 z)
-{
-    store16((float16)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2, z.s2, x.s3, y.s3, z.s3,
-                       x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0);
-    store8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
-}
-
 /* The link sums of the LATTICE_LANES particles i0.. of one block (template block tb, template
  * entries t0.., the tree's first particle base), own positions x, y, z. */
 inline void link_force_lanes(const int i0, const int base, const int tb, const int t0, const float8 x, const float8 y,

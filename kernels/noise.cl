@@ -1,7 +1,8 @@
 /* Stage "noise": 1/f^beta noise, three independent signals (x, y, z) per element of a noise bank,
  * advanced once per noise interval (every noise_stride simulation steps: 1 in paper fidelity, the
  * paper's noise every step; improved fidelity samples it at noise.rate and the lattice interpolates
- * linearly between the last two samples, noise_prev and noise_value); one work-item per element. Two banks use these kernels: the
+ * linearly between the last two samples, noise_prev and noise_value); one work-item per element
+ * (noise_advance: per 8 consecutive elements). Two banks use these kernels: the
  * voxel particles' (noise_*) and, with gusts on, the gust nodes' (gust_*); the host binds the
  * bank's fields to the noise_* parameters.
  *
@@ -30,6 +31,10 @@
  */
 #include "common.h"
 #include <pyopencl-random123/philox.cl>
+
+#if NOISE_LANES != 8
+#error "noise_advance is written for blocks of 8 lanes (float8)"
+#endif
 
 /* Two standard normals from two 32-bit words (Box-Muller; u in (0,1], never 0). */
 inline float2 normal_pair(uint a, uint b)
@@ -95,6 +100,53 @@ __kernel void noise_init(const int count,
     }
 }
 
+/* mul_hi of 8 lanes by a constant, in plain integer arithmetic (the built-in mul_hi is a call per
+ * lane on PoCL, common.h). */
+inline uint8 mul_hi8(const uint8 a, const uint m) { return convert_uint8((convert_ulong8(a) * (ulong)m) >> 32); }
+
+/* Philox4x32-10 of 8 counters under one key: bit for bit Random123's philox4x32 (pyopencl's,
+ * which white3 and the tail of noise_advance call), its rounds written out on lanes. */
+inline void philox8(uint8 *c0, uint8 *c1, uint8 *c2, uint8 *c3, uint k0, uint k1)
+{
+    for (int r = 0; r < 10; ++r) {
+        if (r) { k0 += 0x9E3779B9u; k1 += 0xBB67AE85u; }
+        const uint8 hi0 = mul_hi8(*c0, 0xD2511F53u), lo0 = *c0 * 0xD2511F53u;
+        const uint8 hi1 = mul_hi8(*c2, 0xCD9E8D57u), lo1 = *c2 * 0xCD9E8D57u;
+        *c0 = hi1 ^ *c1 ^ k0;
+        *c1 = lo1;
+        *c2 = hi0 ^ *c3 ^ k1;
+        *c3 = lo0;
+    }
+}
+
+/* uniform_unit_variance of 8 words; the 23-bit integer becomes a float through its bits (2^23 + m,
+ * less 2^23: exact, as the scalar conversion is). */
+inline float8 uniform_unit_variance8(const uint8 word)
+{
+    const float8 m = as_float8((word >> 9) | 0x4B000000u) - 8388608.0f;
+    return ((m + 0.5f) * 0x1.0p-23f - 0.5f) * 3.4641016151377544f;
+}
+
+/* Tap k of 8 consecutive elements' filter of one axis (s: lane 0's taps; stride: from an element's
+ * taps to the next's). */
+inline float8 load_taps(__global const float *s, const size_t stride)
+{
+    return (float8)(s[0], s[stride], s[2 * stride], s[3 * stride], s[4 * stride], s[5 * stride], s[6 * stride],
+                    s[7 * stride]);
+}
+
+inline void store_taps(const float8 v, __global float *s, const size_t stride)
+{
+    s[0] = v.s0; s[stride] = v.s1; s[2 * stride] = v.s2; s[3 * stride] = v.s3;
+    s[4 * stride] = v.s4; s[5 * stride] = v.s5; s[6 * stride] = v.s6; s[7 * stride] = v.s7;
+}
+
+/* One work-item per 8 consecutive elements, as the lanes of 8-wide vectors: the Philox rounds and
+ * the sections' arithmetic vectorise (PoCL did not vectorise the one-element loop across
+ * work-items: its random numbers came from a called function). The state keeps its layout, an
+ * element's taps together: read through 8 strides, it measured faster than tap-major arrays, whose
+ * 3 (K+1) streams a work-group reads and writes at once. The last, partial block steps element by
+ * element through the very same operations, so every element gets the same bits in either path. */
 __kernel void noise_advance(const int count,
                             const uint seed,
                             const uint stream_base,
@@ -109,21 +161,51 @@ __kernel void noise_advance(const int count,
                             __global float *noise_value,
                             __global float *noise_prev)
 {
-    const int i = get_global_id(0);
-    if (i >= count) return;
-    store3(load3(i, noise_value), i, noise_prev);
-    const float3 w = white3(noise_key[i], (uint)noise_tree[i], seed, step, stream_base);
-    const float white[3] = {w.x, w.y, w.z};
-    for (int axis = 0; axis < 3; ++axis) {
-        __global float *s = noise_state + ((size_t)i * 3 + axis) * (noise_sections + 1);
-        float x = noise_gain * white[axis];
-        for (int k = 0; k < noise_sections; ++k) {
-            const float y = x - noise_zero[k] * s[k] + noise_pole[k] * s[k + 1];
-            s[k] = x;
-            x = y;
+    const int i0 = NOISE_LANES * get_global_id(0);
+    if (i0 >= count) return;
+    const int taps = noise_sections + 1;
+    if (i0 + NOISE_LANES <= count) {
+        float8 vx, vy, vz;
+        load_lanes(noise_value, i0, &vx, &vy, &vz);
+        store_lanes(noise_prev, i0, vx, vy, vz);
+        uint8 c0 = load8_uint(0, noise_key + i0), c1 = (uint8)(step), c2 = (uint8)(stream_base);
+        uint8 c3 = as_uint8(load8_int(0, noise_tree + i0));
+        philox8(&c0, &c1, &c2, &c3, seed, NOISE_KEY);
+        const float8 white[3] = {uniform_unit_variance8(c0), uniform_unit_variance8(c1), uniform_unit_variance8(c2)};
+        float8 out[3];
+        const size_t stride = 3 * (size_t)taps;
+        for (int axis = 0; axis < 3; ++axis) {
+            __global float *s = noise_state + ((size_t)i0 * 3 + axis) * taps;
+            float8 x = noise_gain * white[axis];
+            float8 next = load_taps(s, stride);
+            for (int k = 0; k < noise_sections; ++k) {
+                const float8 previous_input = next;
+                next = load_taps(s + k + 1, stride);
+                const float8 y = x - noise_zero[k] * previous_input + noise_pole[k] * next;
+                store_taps(x, s + k, stride);
+                x = y;
+            }
+            store_taps(x, s + noise_sections, stride);
+            out[axis] = x;
         }
-        s[noise_sections] = x;
-        noise_value[(size_t)i * 3 + axis] = x;
+        store_lanes(noise_value, i0, out[0], out[1], out[2]);
+        return;
+    }
+    for (int i = i0; i < count; ++i) {
+        store3(load3(i, noise_value), i, noise_prev);
+        const float3 w = white3(noise_key[i], (uint)noise_tree[i], seed, step, stream_base);
+        const float white[3] = {w.x, w.y, w.z};
+        for (int axis = 0; axis < 3; ++axis) {
+            __global float *s = noise_state + ((size_t)i * 3 + axis) * taps;
+            float x = noise_gain * white[axis];
+            for (int k = 0; k < noise_sections; ++k) {
+                const float y = x - noise_zero[k] * s[k] + noise_pole[k] * s[k + 1];
+                s[k] = x;
+                x = y;
+            }
+            s[noise_sections] = x;
+            noise_value[(size_t)i * 3 + axis] = x;
+        }
     }
 }
 

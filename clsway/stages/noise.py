@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import STATE_RANK
+from ..constants import NOISE_LANES, STATE_RANK
 from ..fields import Arrays, Field, Scalar
 
 LAUNCH_ARGS = {
@@ -135,7 +135,8 @@ def advance(model, params, state, step: int, bank: str = "noise") -> None:
     (the settle's, negative) draw their own numbers: the counter wraps round."""
     b = dict(BANKS[bank])
     count = model.dims[b.pop("count")]
-    model.backend.launch("noise", "noise_advance", count, params, model, state, step=step & 0xFFFFFFFF, **b)
+    model.backend.launch("noise", "noise_advance", count, params, model, state, step=step & 0xFFFFFFFF,
+                         items=-(-count // NOISE_LANES), **b)
 
 
 def current(model, params, state, bank: str = "noise") -> None:
