@@ -17,7 +17,7 @@ from .scene import Scene
 from .stages import contacts as contact_stage
 from .stages import watchdog
 from .stages import wind as wind_stage
-from .stages.leaves import leaf_substeps, vertex_springs
+from .stages.leaves import leaf_substeps, leaves_uniform, vertex_springs
 from .stages.noise import NoiseFilter, design, state_factor
 from .topology import Topology
 
@@ -107,6 +107,8 @@ class Build:
                                                 scene.noise_f_max)
         springs = [vertex_springs(t) for t in f.templates]
         self.springs = [springs[k] for k in self.variant_template]
+        uniform = [leaves_uniform(t, sp) for t, sp in zip(f.templates, springs)]
+        self.tree_leaf_lanes = np.array([uniform[self.variant_template[v]] for v in self.tree_variant], np.uint8)
         self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt) for t in f.templates)
         bone_radius = [contact_stage.bone_radius(t) for t in f.templates]
         self.bone_radius = [bone_radius[k] for k in self.variant_template]
@@ -216,6 +218,7 @@ class Build:
         d: dict[str, np.ndarray] = {"tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h,
                                     "tree_particle_radius": 0.5 * self.tree_h_full,
                                     "tree_leaves_carried": (self.tree_level > 0).astype(np.uint8),
+                                    "tree_leaf_lanes": self.tree_leaf_lanes,
                                     "tree_link_scale": lod.link_scale(self.tree_level),
                                     "tree_noise_scale": lod.noise_scale(self.tree_level)}
         for entity, e in (("particle", self.particles), ("bone", self.bones), ("branch_vertex", self.branch_vertices),

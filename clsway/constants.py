@@ -18,6 +18,10 @@ LATTICE_LANES = 8
 LATTICE_BLOCK_GATHER = -1
 # noise_advance steps this many consecutive elements of a bank per work-item (float8 lanes).
 NOISE_LANES = 8
+# leaves_integrate steps this many consecutive leaves of one topology per work-item (float8 lanes).
+LEAF_LANES = 8
+# ... when a leaf has at most this many vertices (its lanes live in private arrays).
+LEAF_LANE_VERTICES = 16
 GUST_CORNERS = 8
 SKIN_BONES = 4
 # The leaf strain limiter stops once no edge is beyond its limit by more than this fraction of
@@ -43,7 +47,7 @@ NOISE_INIT_KEY = 0x696E6974  # "init"
 WIND_KEY = 0x77696E64    # "wind"
 
 
-_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int", "NOISE_LANES": "int",
+_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int", "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int",
                  "LATTICE_BLOCK_GATHER": "int", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
                  "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",

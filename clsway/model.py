@@ -63,6 +63,8 @@ class Model(Arrays):
                              "lattice", fill=1.0)
     tree_leaves_carried = Field(("trees",), u8, "", "1 where a coarser level of detail carries the leaves with their twigs",
                                 "forest")
+    tree_leaf_lanes = Field(("trees",), u8, "", "1 where every leaf of the tree's template has one topology (vertex count, "
+                            "springs, weights, petiole row): 8 consecutive leaves step as the lanes of vectors", "leaves")
     # voxel particles
     particle_tree = Field(("particles",), i32, "", "tree of each voxel particle", "lattice")
     tree_particle_start = Field(("trees+1",), i32, "", "first particle of each tree (and the total)", "lattice")

@@ -81,6 +81,17 @@ inline void store_lanes(__global float *a, const int i0, const float8 x, const f
                        x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0);
     store8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
 }
+/* 8 values `stride` floats apart, as lanes (an element's field of 8 consecutive elements stored whole). */
+inline float8 load8_strided(__global const float *p, const size_t stride)
+{
+    return (float8)(p[0], p[stride], p[2 * stride], p[3 * stride], p[4 * stride], p[5 * stride], p[6 * stride],
+                    p[7 * stride]);
+}
+inline void store8_strided(const float8 v, __global float *p, const size_t stride)
+{
+    p[0] = v.s0; p[stride] = v.s1; p[2 * stride] = v.s2; p[3 * stride] = v.s3;
+    p[4 * stride] = v.s4; p[5 * stride] = v.s5; p[6 * stride] = v.s6; p[7 * stride] = v.s7;
+}
 /* select(a, b, c) of a comparison's mask: b where c is true */
 inline float8 pick8(float8 a, float8 b, int8 c) { return c ? b : a; }
 /* IEEE square root, absolute value, fmax and fmin: on PoCL (which defines POCL_DEVICE_ADDRESS_BITS)

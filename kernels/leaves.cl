@@ -25,6 +25,7 @@
  *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
  *   tree_leaves_carried              (T,)     uint8    1: a coarser level of detail; the tree's leaves ride
  *                                                      rigidly on their twigs' bones (no driver, springs or limiter)
+ *   tree_leaf_lanes                  (T,)     uint8    1: all the tree's leaves have one topology (8 step as lanes)
  *   particle_accel                   (P,3)    float32  a_vp this step (m/s^2)
  *   bone_matrix_prev, bone_matrix    (B,12)   float32  SSD transforms at the start and end of the step
  *   leaf_vertex_rest                 (N,3)    float32  world rest positions (m); a spring's rest length is the
@@ -103,47 +104,47 @@ __kernel void leaves_drive(const int count,
     store3(best_force, l, leaf_drive);
 }
 
-/* One work-item per leaf (a leaf's vertices are its own): each spring is evaluated once, from its
- * lower end, and given to both ends with opposite signs (exactly: the same r, d and coefficient),
- * which halves the square roots and divisions of a per-vertex gather. The forces are summed in
- * the leaf's rows of leaf_vertex_vel_next before its velocities overwrite them; a private array
- * for them measured 1.4x slower on PoCL (its work-group loop keeps the array on the stack). */
-__kernel void leaves_integrate(const int count,
-                               const float leaf_dt,
-                               const float leaf_alpha,
-                               const float dt,
-                               const float leaf_k0,
-                               const float leaf_k_petiole,
-                               const float leaf_k_tip,
-                               const float leaf_d0,
-                               const float leaf_d_petiole,
-                               const float leaf_d_tip,
-                               const float leaf_tie,
-                               __global const uchar *tree_leaves_carried,
-                               __global const int *leaf_tree,
-                               __global const int *tree_leaf_start,
-                               __global const int *tree_template_leaf_start,
-                               __global const int *template_leaf_vertex_start,
-                               __global const int *tree_leaf_vertex_start,
-                               __global const int *tree_template_leaf_vertex_start,
-                               __global const int *tree_bone_start,
-                               __global const uchar *template_leaf_vertex_petiole,
-                               __global const int *template_leaf_bone,
-                               __global const int *template_spring_start,
-                               __global const int *template_spring_other,
-                               __global const float *template_spring_weight,
-                               __global const float *bone_matrix_prev,
-                               __global const float *bone_matrix,
-                               __global const float *leaf_vertex_rest,
-                               __global const int *leaf_driver,
-                               __global const float *leaf_drive,
-                               __global const float *leaf_vertex_pos,
-                               __global const float *leaf_vertex_vel,
-                               __global float *leaf_vertex_pos_next,
-                               __global float *leaf_vertex_vel_next)
+#if LEAF_LANES != 8
+#error "leaves_integrate is written for blocks of 8 leaves (float8)"
+#endif
+
+/* affine_apply on lanes (the same operations in the same order); m: each lane's 12 entries. */
+inline void affine_lanes(const float8 *m, const float8 x, const float8 y, const float8 z, float8 *ox, float8 *oy,
+                         float8 *oz)
 {
-    const int l = get_global_id(0);
-    if (l >= count) return;
+    *ox = m[0] * x + m[1] * y + m[2] * z + m[3];
+    *oy = m[4] * x + m[5] * y + m[6] * z + m[7];
+    *oz = m[8] * x + m[9] * y + m[10] * z + m[11];
+}
+
+inline void matrix_lanes(__global const float *bone_matrix, const int8 bone, float8 *m)
+{
+    for (int c = 0; c < 12; ++c)
+        m[c] = (float8)(bone_matrix[12 * bone.s0 + c], bone_matrix[12 * bone.s1 + c], bone_matrix[12 * bone.s2 + c],
+                        bone_matrix[12 * bone.s3 + c], bone_matrix[12 * bone.s4 + c], bone_matrix[12 * bone.s5 + c],
+                        bone_matrix[12 * bone.s6 + c], bone_matrix[12 * bone.s7 + c]);
+}
+
+/* One leaf (its vertices are its own): each spring is evaluated once, from its lower end, and
+ * given to both ends with opposite signs (exactly: the same r, length and coefficient), which
+ * halves the square roots and divisions of a per-vertex gather. The forces are summed in the
+ * leaf's rows of leaf_vertex_vel_next before its velocities overwrite them; a private array for
+ * them measured 1.4x slower on PoCL (its work-group loop keeps the array on the stack). */
+inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_alpha, const float dt, const float leaf_k0,
+                           const float leaf_k_petiole, const float leaf_k_tip, const float leaf_d0,
+                           const float leaf_d_petiole, const float leaf_d_tip, const float leaf_tie,
+                           __global const uchar *tree_leaves_carried, __global const int *leaf_tree,
+                           __global const int *tree_leaf_start, __global const int *tree_template_leaf_start,
+                           __global const int *template_leaf_vertex_start, __global const int *tree_leaf_vertex_start,
+                           __global const int *tree_template_leaf_vertex_start, __global const int *tree_bone_start,
+                           __global const uchar *template_leaf_vertex_petiole, __global const int *template_leaf_bone,
+                           __global const int *template_spring_start, __global const int *template_spring_other,
+                           __global const float *template_spring_weight, __global const float *bone_matrix_prev,
+                           __global const float *bone_matrix, __global const float *leaf_vertex_rest,
+                           __global const int *leaf_driver, __global const float *leaf_drive,
+                           __global const float *leaf_vertex_pos, __global const float *leaf_vertex_vel,
+                           __global float *leaf_vertex_pos_next, __global float *leaf_vertex_vel_next)
+{
     const int tree = leaf_tree[l];
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
     const int tbase = tree_template_leaf_vertex_start[tree];
@@ -160,8 +161,6 @@ __kernel void leaves_integrate(const int count,
         }
         return;
     }
-    /* The leaf's forces are summed in leaf_vertex_vel_next (the leaf's own rows: no other
-     * work-item touches them), each spring evaluated once from its lower end and given to both. */
     for (int t = a; t < b; ++t) store3((float3)(0.0f), vbase + (t - tbase), leaf_vertex_vel_next);
     for (int t = a; t < b; ++t) {
         const int li = t - tbase;
@@ -201,6 +200,167 @@ __kernel void leaves_integrate(const int count,
         store3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
         store3(v_new, i, leaf_vertex_vel_next);
     }
+}
+
+/* Coordinate c (0-2) of vertex li (template-local) of the 8 leaves, as lanes (lane e's leaf's
+ * vertices follow lane 0's by e n vertices: `stride` floats). Read once into private arrays: each
+ * vertex takes part in several springs, and a lane gather is 8 loads where a private vector is one. */
+#define LANES(field, li, c) load8_strided((field) + 3 * (size_t)(vbase + (li)) + (c), stride)
+
+/* 8 consecutive leaves of one tree and one topology of at most LEAF_LANE_VERTICES vertices
+ * (tree_leaf_lanes), one per lane: every operation of integrate_leaf in the same order on lanes, so
+ * that each leaf gets the same bits in either path (tested), and the square roots, divisions and
+ * sums vectorise. */
+inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, const float leaf_alpha, const float dt,
+                            const float leaf_k0, const float leaf_k_petiole, const float leaf_k_tip, const float leaf_d0,
+                            const float leaf_d_petiole, const float leaf_d_tip, const float leaf_tie,
+                            __global const int *tree_leaf_start, __global const int *tree_template_leaf_start,
+                            __global const int *template_leaf_vertex_start, __global const int *tree_leaf_vertex_start,
+                            __global const int *tree_template_leaf_vertex_start, __global const int *tree_bone_start,
+                            __global const uchar *template_leaf_vertex_petiole, __global const int *template_leaf_bone,
+                            __global const int *template_spring_start, __global const int *template_spring_other,
+                            __global const float *template_spring_weight, __global const float *bone_matrix_prev,
+                            __global const float *bone_matrix, __global const float *leaf_vertex_rest,
+                            __global const int *leaf_driver, __global const float *leaf_drive,
+                            __global const float *leaf_vertex_pos, __global const float *leaf_vertex_vel,
+                            __global float *leaf_vertex_pos_next, __global float *leaf_vertex_vel_next)
+{
+    const int tl = template_index(l0, tree, tree_leaf_start, tree_template_leaf_start);
+    const int tbase = tree_template_leaf_vertex_start[tree];
+    const int vbase = tree_leaf_vertex_start[tree];
+    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const int n = b - a;
+    const size_t stride = 3 * (size_t)n;
+    float8 px[LEAF_LANE_VERTICES], py[LEAF_LANE_VERTICES], pz[LEAF_LANE_VERTICES];
+    float8 ux[LEAF_LANE_VERTICES], uy[LEAF_LANE_VERTICES], uz[LEAF_LANE_VERTICES];
+    float8 qx[LEAF_LANE_VERTICES], qy[LEAF_LANE_VERTICES], qz[LEAF_LANE_VERTICES];
+    float8 fx[LEAF_LANE_VERTICES], fy[LEAF_LANE_VERTICES], fz[LEAF_LANE_VERTICES];
+    const int lbase = a - tbase;  /* template-local index of the leaf's first vertex */
+    for (int m = 0; m < n; ++m) {
+        px[m] = LANES(leaf_vertex_pos, lbase + m, 0); py[m] = LANES(leaf_vertex_pos, lbase + m, 1); pz[m] = LANES(leaf_vertex_pos, lbase + m, 2);
+        ux[m] = LANES(leaf_vertex_vel, lbase + m, 0); uy[m] = LANES(leaf_vertex_vel, lbase + m, 1); uz[m] = LANES(leaf_vertex_vel, lbase + m, 2);
+        qx[m] = LANES(leaf_vertex_rest, lbase + m, 0); qy[m] = LANES(leaf_vertex_rest, lbase + m, 1); qz[m] = LANES(leaf_vertex_rest, lbase + m, 2);
+        fx[m] = (float8)(0.0f); fy[m] = (float8)(0.0f); fz[m] = (float8)(0.0f);
+    }
+    for (int t = a; t < b; ++t) {
+        const int li = t - tbase, mi = t - a;
+        for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
+            const int lj = template_spring_other[e];
+            if (lj <= li) continue;
+            const int mj = lj - lbase;
+            const float w = template_spring_weight[e];
+            const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
+            const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
+            const float8 rx = px[mi] - px[mj], ry = py[mi] - py[mj], rz = pz[mi] - pz[mj];
+            const float8 d = root8(rx * rx + ry * ry + rz * rz);
+            const float8 ex = qx[mi] - qx[mj], ey = qy[mi] - qy[mj], ez = qz[mi] - qz[mj];
+            const float8 rest = root8(ex * ex + ey * ey + ez * ez);
+            float8 sx = -damp * (ux[mi] - ux[mj]);
+            float8 sy = -damp * (uy[mi] - uy[mj]);
+            float8 sz = -damp * (uz[mi] - uz[mj]);
+            const float8 coefficient = k * (1.0f - rest / d);
+            const int8 apart = d > 0.0f;
+            sx = pick8(sx, sx - coefficient * rx, apart);
+            sy = pick8(sy, sy - coefficient * ry, apart);
+            sz = pick8(sz, sz - coefficient * rz, apart);
+            fx[mi] += sx; fy[mi] += sy; fz[mi] += sz;
+            fx[mj] -= sx; fy[mj] -= sy; fz[mj] -= sz;
+        }
+    }
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    const int8 driver = load8_int(0, leaf_driver + l0);
+    float8 dx, dy, dz;
+    load_lanes(leaf_drive, l0, &dx, &dy, &dz);
+    float8 before_m[12], after_m[12];
+    if (leaf_tie > 0.0f) {
+        const int8 bone = (int8)(tree_bone_start[tree]) + load8_int(0, template_leaf_bone + tl);
+        matrix_lanes(bone_matrix_prev, bone, before_m);
+        matrix_lanes(bone_matrix, bone, after_m);
+    }
+    const float tie = leaf_tie * leaf_k0 * leaf_k_petiole, tie_damp = leaf_d0 * leaf_d_petiole;
+    for (int t = a; t < b; ++t) {
+        const int li = t - tbase, m = t - a;
+        const int8 drives = driver == (int8)(vbase + li) + lane * n;
+        float8 gx = pick8(fx[m], fx[m] + dx, drives), gy = pick8(fy[m], fy[m] + dy, drives), gz = pick8(fz[m], fz[m] + dz, drives);
+        if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
+            float8 bx, by, bz, ax, ay, az;
+            affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
+            affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
+            gx -= tie * (px[m] - (bx + leaf_alpha * (ax - bx))) + tie_damp * (ux[m] - (ax - bx) / dt);
+            gy -= tie * (py[m] - (by + leaf_alpha * (ay - by))) + tie_damp * (uy[m] - (ay - by) / dt);
+            gz -= tie * (pz[m] - (bz + leaf_alpha * (az - bz))) + tie_damp * (uz[m] - (az - bz) / dt);
+        }
+        const float8 wx = ux[m] + leaf_dt * gx, wy = uy[m] + leaf_dt * gy, wz = uz[m] + leaf_dt * gz;
+        __global float *p = leaf_vertex_pos_next + 3 * (size_t)(vbase + li);
+        store8_strided(px[m] + leaf_dt * wx, p, stride);
+        store8_strided(py[m] + leaf_dt * wy, p + 1, stride);
+        store8_strided(pz[m] + leaf_dt * wz, p + 2, stride);
+        __global float *q = leaf_vertex_vel_next + 3 * (size_t)(vbase + li);
+        store8_strided(wx, q, stride);
+        store8_strided(wy, q + 1, stride);
+        store8_strided(wz, q + 2, stride);
+    }
+}
+#undef LANES
+
+/* One work-item per LEAF_LANES consecutive leaves: as vector lanes where they are one tree's,
+ * not carried, of one topology (tree_leaf_lanes), else leaf by leaf. */
+__kernel void leaves_integrate(const int count,
+                               const float leaf_dt,
+                               const float leaf_alpha,
+                               const float dt,
+                               const float leaf_k0,
+                               const float leaf_k_petiole,
+                               const float leaf_k_tip,
+                               const float leaf_d0,
+                               const float leaf_d_petiole,
+                               const float leaf_d_tip,
+                               const float leaf_tie,
+                               __global const uchar *tree_leaves_carried,
+                               __global const uchar *tree_leaf_lanes,
+                               __global const int *leaf_tree,
+                               __global const int *tree_leaf_start,
+                               __global const int *tree_template_leaf_start,
+                               __global const int *template_leaf_vertex_start,
+                               __global const int *tree_leaf_vertex_start,
+                               __global const int *tree_template_leaf_vertex_start,
+                               __global const int *tree_bone_start,
+                               __global const uchar *template_leaf_vertex_petiole,
+                               __global const int *template_leaf_bone,
+                               __global const int *template_spring_start,
+                               __global const int *template_spring_other,
+                               __global const float *template_spring_weight,
+                               __global const float *bone_matrix_prev,
+                               __global const float *bone_matrix,
+                               __global const float *leaf_vertex_rest,
+                               __global const int *leaf_driver,
+                               __global const float *leaf_drive,
+                               __global const float *leaf_vertex_pos,
+                               __global const float *leaf_vertex_vel,
+                               __global float *leaf_vertex_pos_next,
+                               __global float *leaf_vertex_vel_next)
+{
+    const int l0 = LEAF_LANES * get_global_id(0);
+    if (l0 >= count) return;
+    const int tree = leaf_tree[l0];
+    if (l0 + LEAF_LANES <= count && leaf_tree[l0 + LEAF_LANES - 1] == tree && tree_leaf_lanes[tree]
+        && !tree_leaves_carried[tree]) {
+        integrate_lanes(l0, tree, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
+                        leaf_d_tip, leaf_tie, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                        tree_leaf_vertex_start, tree_template_leaf_vertex_start, tree_bone_start,
+                        template_leaf_vertex_petiole, template_leaf_bone, template_spring_start, template_spring_other,
+                        template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest, leaf_driver, leaf_drive,
+                        leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next, leaf_vertex_vel_next);
+        return;
+    }
+    for (int l = l0; l < least(l0 + LEAF_LANES, count); ++l)
+        integrate_leaf(l, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
+                       leaf_d_tip, leaf_tie, tree_leaves_carried, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                       template_leaf_vertex_start, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
+                       tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone, template_spring_start,
+                       template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest,
+                       leaf_driver, leaf_drive, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next,
+                       leaf_vertex_vel_next);
 }
 
 /* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row

@@ -127,20 +127,6 @@ inline float8 uniform_unit_variance8(const uint8 word)
     return ((m + 0.5f) * 0x1.0p-23f - 0.5f) * 3.4641016151377544f;
 }
 
-/* Tap k of 8 consecutive elements' filter of one axis (s: lane 0's taps; stride: from an element's
- * taps to the next's). */
-inline float8 load_taps(__global const float *s, const size_t stride)
-{
-    return (float8)(s[0], s[stride], s[2 * stride], s[3 * stride], s[4 * stride], s[5 * stride], s[6 * stride],
-                    s[7 * stride]);
-}
-
-inline void store_taps(const float8 v, __global float *s, const size_t stride)
-{
-    s[0] = v.s0; s[stride] = v.s1; s[2 * stride] = v.s2; s[3 * stride] = v.s3;
-    s[4 * stride] = v.s4; s[5 * stride] = v.s5; s[6 * stride] = v.s6; s[7 * stride] = v.s7;
-}
-
 /* One work-item per 8 consecutive elements, as the lanes of 8-wide vectors: the Philox rounds and
  * the sections' arithmetic vectorise (PoCL did not vectorise the one-element loop across
  * work-items: its random numbers came from a called function). The state keeps its layout, an
@@ -177,15 +163,15 @@ __kernel void noise_advance(const int count,
         for (int axis = 0; axis < 3; ++axis) {
             __global float *s = noise_state + ((size_t)i0 * 3 + axis) * taps;
             float8 x = noise_gain * white[axis];
-            float8 next = load_taps(s, stride);
+            float8 next = load8_strided(s, stride);
             for (int k = 0; k < noise_sections; ++k) {
                 const float8 previous_input = next;
-                next = load_taps(s + k + 1, stride);
+                next = load8_strided(s + k + 1, stride);
                 const float8 y = x - noise_zero[k] * previous_input + noise_pole[k] * next;
-                store_taps(x, s + k, stride);
+                store8_strided(x, s + k, stride);
                 x = y;
             }
-            store_taps(x, s + noise_sections, stride);
+            store8_strided(x, s + noise_sections, stride);
             out[axis] = x;
         }
         store_lanes(noise_value, i0, out[0], out[1], out[2]);

@@ -180,6 +180,24 @@ def test_leaves_integrate_matches(sim, paper_sim, fidelity):
     assert_fields_close(device, reference, {"leaf_vertex_pos": 2e-5, "leaf_vertex_vel": 2e-3})
 
 
+def test_leaves_step_the_same_as_lanes_and_one_by_one(sim):
+    """8 leaves of one topology step as vector lanes (tree_leaf_lanes), others leaf by leaf: the
+    same operations in the same order, so the same bits, with the limiter and without."""
+    assert sim.model.host("tree_leaf_lanes").all()  # generated leaves share one grid
+    perturb(sim.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=8)
+    backend = sim.model.backend
+    for params in (sim.params, replace(sim.params, leaf_strain_limit=0.0, leaf_petiole_slack=-1.0)):
+        got = {}
+        for lanes in (1, 0):
+            model, state = sim.model.clone(backend), sim.state.clone(backend)
+            model.write("tree_leaf_lanes", np.full(sim.dims["trees"], lanes, np.uint8))
+            leaves.integrate(model, params, state)
+            got[lanes] = state.host("leaf_vertex_pos"), state.host("leaf_vertex_vel")
+        for a, b in zip(got[1], got[0]):
+            np.testing.assert_array_equal(a, b)
+        assert np.abs(got[1][0] - sim.state.host("leaf_vertex_pos")).max() > 1e-4  # they moved
+
+
 def test_leaves_integrate_with_the_limiter_matches(sim):
     """The substeps with the limiter after each (see test_leaves_limit_matches for the tolerance):
     a flip carried through the later substeps has moved one leaf's vertices by up to 5 mm."""

@@ -72,14 +72,15 @@ def _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, 
 
 
 def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
-                     leaf_d_tip, leaf_tie, tree_leaves_carried, leaf_tree, tree_leaf_start, tree_template_leaf_start,
-                     template_leaf_vertex_start, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
-                     tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone, template_spring_start,
+                     leaf_d_tip, leaf_tie, tree_leaves_carried, tree_leaf_lanes, leaf_tree, tree_leaf_start,
+                     tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+                     tree_template_leaf_vertex_start, tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone, template_spring_start,
                      template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest,
                      leaf_driver, leaf_drive, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next,
                      leaf_vertex_vel_next):
     """Per vertex, its springs seen from its end (the kernel evaluates each once and gives it to
-    both ends: the same sum in exact arithmetic), in float64."""
+    both ends: the same sum in exact arithmetic), in float64. tree_leaf_lanes only chooses how the
+    kernel steps the leaves (8 as vector lanes, or one by one), never what it gets."""
     f64 = np.float64
     k0, d0 = float(leaf_k0), float(leaf_d0)
     leaf, tree, t, vertex = _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start,

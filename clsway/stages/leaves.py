@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from ..constants import LEAF_LANE_VERTICES, LEAF_LANES
 from ..fields import Scalar
 from ..trees.template import SPRING_BEND
 
@@ -44,6 +45,27 @@ def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     limited = np.tile(template.spring_kind != SPRING_BEND, 2)[order]
     start = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))]).astype(np.int32)
     return start, other[order].astype(np.int32), weight.astype(np.float32), limited.astype(np.uint8)
+
+
+def leaves_uniform(template, springs=None) -> bool:
+    """Whether every leaf of a template has one topology of at most LEAF_LANE_VERTICES vertices:
+    the same vertex count, each vertex the same springs (to the same leaf-local vertices, with the
+    same weights and limiter flags) and the same petiole row, so that leaves_integrate can step 8
+    consecutive leaves as vector lanes (generated trees: always; an OBJ's leaves, when modelled
+    alike). ``springs``: the template's :func:`vertex_springs` when already built."""
+    start, other, weight, limited = springs if springs is not None else vertex_springs(template)
+    sizes = np.diff(template.leaf_vertex_start)
+    if len(sizes) == 0 or np.any(sizes != sizes[0]) or not 0 < sizes[0] <= LEAF_LANE_VERTICES:
+        return False
+    leaves, n = len(sizes), int(sizes[0])
+    per_vertex = np.diff(start).reshape(leaves, n)
+    if np.any(per_vertex != per_vertex[0]):
+        return False
+    first = np.repeat(np.asarray(template.leaf_vertex_start[:-1], np.int64), per_vertex.sum(1))
+    local = (other - first).reshape(leaves, -1)
+    rows = [local, weight.reshape(leaves, -1), limited.reshape(leaves, -1),
+            np.asarray(template.leaf_vertex_petiole).reshape(leaves, n)]
+    return all(bool(np.all(r == r[0])) for r in rows)
 
 
 def _laplacian_peak(template, spring_value: np.ndarray, vertex_value: np.ndarray, chunk: int = 1 << 22) -> float:
@@ -104,7 +126,8 @@ def integrate(model, params, state) -> None:
     n = params.leaf_substeps
     for k in range(n):
         substep = dict(leaf_dt=params.dt / n, leaf_alpha=(k + 1) / n)
-        model.backend.launch("leaves", "leaves_integrate", model.dims["leaves"], params, model, state, **substep)
+        model.backend.launch("leaves", "leaves_integrate", model.dims["leaves"], params, model, state,
+                             items=-(-model.dims["leaves"] // LEAF_LANES), **substep)
         if params.leaf_strain_limit > 0 or params.leaf_petiole_slack >= 0:
             limit(model, params, state, **substep)
 
