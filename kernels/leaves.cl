@@ -202,10 +202,27 @@ inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_al
     }
 }
 
-/* Coordinate c (0-2) of vertex li (template-local) of the 8 leaves, as lanes (lane e's leaf's
- * vertices follow lane 0's by e n vertices: `stride` floats). Read once into private arrays: each
- * vertex takes part in several springs, and a lane gather is 8 loads where a private vector is one. */
-#define LANES(field, li, c) load8_strided((field) + 3 * (size_t)(vbase + (li)) + (c), stride)
+/* One field (x, y, z) of 8 leaves' n vertices as lanes, in or out of private arrays: vertex m of
+ * lane e is row first + m + e n. Read once: each vertex takes part in several springs, and a lane
+ * gather is 8 loads where a private vector is one. */
+inline void leaf_lanes_load(__global const float *field, const int first, const int n, float8 *x, float8 *y, float8 *z)
+{
+    const size_t stride = 3 * (size_t)n;
+    for (int m = 0; m < n; ++m) {
+        __global const float *p = field + 3 * (size_t)(first + m);
+        x[m] = load8_strided(p, stride); y[m] = load8_strided(p + 1, stride); z[m] = load8_strided(p + 2, stride);
+    }
+}
+
+inline void leaf_lanes_store(const float8 *x, const float8 *y, const float8 *z, const int first, const int n,
+                             __global float *field)
+{
+    const size_t stride = 3 * (size_t)n;
+    for (int m = 0; m < n; ++m) {
+        __global float *p = field + 3 * (size_t)(first + m);
+        store8_strided(x[m], p, stride); store8_strided(y[m], p + 1, stride); store8_strided(z[m], p + 2, stride);
+    }
+}
 
 /* 8 consecutive leaves of one tree and one topology of at most LEAF_LANE_VERTICES vertices
  * (tree_leaf_lanes), one per lane: every operation of integrate_leaf in the same order on lanes, so
@@ -236,12 +253,10 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
     float8 qx[LEAF_LANE_VERTICES], qy[LEAF_LANE_VERTICES], qz[LEAF_LANE_VERTICES];
     float8 fx[LEAF_LANE_VERTICES], fy[LEAF_LANE_VERTICES], fz[LEAF_LANE_VERTICES];
     const int lbase = a - tbase;  /* template-local index of the leaf's first vertex */
-    for (int m = 0; m < n; ++m) {
-        px[m] = LANES(leaf_vertex_pos, lbase + m, 0); py[m] = LANES(leaf_vertex_pos, lbase + m, 1); pz[m] = LANES(leaf_vertex_pos, lbase + m, 2);
-        ux[m] = LANES(leaf_vertex_vel, lbase + m, 0); uy[m] = LANES(leaf_vertex_vel, lbase + m, 1); uz[m] = LANES(leaf_vertex_vel, lbase + m, 2);
-        qx[m] = LANES(leaf_vertex_rest, lbase + m, 0); qy[m] = LANES(leaf_vertex_rest, lbase + m, 1); qz[m] = LANES(leaf_vertex_rest, lbase + m, 2);
-        fx[m] = (float8)(0.0f); fy[m] = (float8)(0.0f); fz[m] = (float8)(0.0f);
-    }
+    leaf_lanes_load(leaf_vertex_pos, vbase + lbase, n, px, py, pz);
+    leaf_lanes_load(leaf_vertex_vel, vbase + lbase, n, ux, uy, uz);
+    leaf_lanes_load(leaf_vertex_rest, vbase + lbase, n, qx, qy, qz);
+    for (int m = 0; m < n; ++m) fx[m] = fy[m] = fz[m] = (float8)(0.0f);
     for (int t = a; t < b; ++t) {
         const int li = t - tbase, mi = t - a;
         for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
@@ -301,7 +316,6 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
         store8_strided(wz, q + 2, stride);
     }
 }
-#undef LANES
 
 /* One work-item per LEAF_LANES consecutive leaves: as vector lanes where they are one tree's,
  * not carried, of one topology (tree_leaf_lanes), else leaf by leaf. */
@@ -363,44 +377,19 @@ __kernel void leaves_integrate(const int count,
                        leaf_vertex_vel_next);
 }
 
-/* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row
- * brought within leaf_petiole_slack of where its twig carries it (< 0: off), then
- * up to leaf_limit_iterations Gauss-Seidel passes that bring every limited spring (structural
- * and shear: the triangle edges) back within leaf_strain_limit of its rest length (0: off),
- * stopping after a pass that found none beyond it by more than LIMIT_TOLERANCE of its length. Petiole
- * vertices do not move in the passes (their inverse mass is 0). Each move dx also changes the
- * vertex's velocity by dx / leaf_dt (position-based dynamics), so no energy of the stretch is
- * kept. Springs are visited from their lower end, in CSR order, vertices forwards in even passes
- * and backwards in odd ones: deterministic. */
-__kernel void leaves_limit(const int count,
-                           const float leaf_dt,
-                           const float leaf_alpha,
-                           const float leaf_strain_limit,
-                           const float leaf_petiole_slack,
-                           const int leaf_limit_iterations,
-                           __global const uchar *tree_leaves_carried,
-                           __global const int *leaf_tree,
-                           __global const int *tree_leaf_start,
-                           __global const int *tree_template_leaf_start,
-                           __global const int *template_leaf_vertex_start,
-                           __global const int *tree_leaf_vertex_start,
-                           __global const int *tree_template_leaf_vertex_start,
-                           __global const uchar *template_leaf_vertex_petiole,
-                           __global const int *template_leaf_bone,
-                           __global const int *tree_bone_start,
-                           __global const int *template_spring_start,
-                           __global const int *template_spring_other,
-                           __global const uchar *template_spring_limited,
-                           __global const float *bone_matrix_prev,
-                           __global const float *bone_matrix,
-                           __global const float *leaf_vertex_rest,
-                           __global float *leaf_vertex_pos,
-                           __global float *leaf_vertex_vel)
+inline void limit_leaf(const int l, const float leaf_dt, const float leaf_alpha, const float leaf_strain_limit,
+                       const float leaf_petiole_slack, const int leaf_limit_iterations,
+                       __global const int *leaf_tree, __global const int *tree_leaf_start,
+                       __global const int *tree_template_leaf_start, __global const int *template_leaf_vertex_start,
+                       __global const int *tree_leaf_vertex_start, __global const int *tree_template_leaf_vertex_start,
+                       __global const uchar *template_leaf_vertex_petiole, __global const int *template_leaf_bone,
+                       __global const int *tree_bone_start, __global const int *template_spring_start,
+                       __global const int *template_spring_other, __global const uchar *template_spring_limited,
+                       __global const float *bone_matrix_prev, __global const float *bone_matrix,
+                       __global const float *leaf_vertex_rest, __global float *leaf_vertex_pos,
+                       __global float *leaf_vertex_vel)
 {
-    const int l = get_global_id(0);
-    if (l >= count) return;
     const int tree = leaf_tree[l];
-    if (tree_leaves_carried[tree]) return;  /* already on its twig's pose: no strain, no slack */
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
     const int tbase = tree_template_leaf_vertex_start[tree];  /* template index of the tree's vertex 0 */
     const int vbase = tree_leaf_vertex_start[tree];           /* forest index of it */
@@ -464,6 +453,169 @@ __kernel void leaves_limit(const int count,
         }
         if (!violated) break;  /* most leaves: after one pass; a folded leaf takes more */
     }
+}
+
+/* Any lane set in a comparison's mask. */
+inline int any8(const int8 m)
+{
+    const int4 a = m.lo | m.hi;
+    const int2 b = a.lo | a.hi;
+    return (b.x | b.y) != 0;
+}
+
+/* limit_leaf on 8 consecutive leaves of one tree and one topology (tree_leaf_lanes), one per lane,
+ * their vertices in private arrays: the same operations in the same order wherever a lane's leaf
+ * would do them (the others keep their values: picks), and each lane leaves the passes after its
+ * own pass without a violation, so every leaf gets the same bits in either path (tested). */
+inline void limit_lanes(const int l0, const int tree, const float leaf_dt, const float leaf_alpha,
+                        const float leaf_strain_limit, const float leaf_petiole_slack, const int leaf_limit_iterations,
+                        __global const int *tree_leaf_start, __global const int *tree_template_leaf_start,
+                        __global const int *template_leaf_vertex_start, __global const int *tree_leaf_vertex_start,
+                        __global const int *tree_template_leaf_vertex_start,
+                        __global const uchar *template_leaf_vertex_petiole, __global const int *template_leaf_bone,
+                        __global const int *tree_bone_start, __global const int *template_spring_start,
+                        __global const int *template_spring_other, __global const uchar *template_spring_limited,
+                        __global const float *bone_matrix_prev, __global const float *bone_matrix,
+                        __global const float *leaf_vertex_rest, __global float *leaf_vertex_pos,
+                        __global float *leaf_vertex_vel)
+{
+    const int tl = template_index(l0, tree, tree_leaf_start, tree_template_leaf_start);
+    const int tbase = tree_template_leaf_vertex_start[tree];
+    const int vbase = tree_leaf_vertex_start[tree];
+    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const int n = b - a, lbase = a - tbase;
+    const float inv_dt = 1.0f / leaf_dt;
+    float8 px[LEAF_LANE_VERTICES], py[LEAF_LANE_VERTICES], pz[LEAF_LANE_VERTICES];
+    float8 ux[LEAF_LANE_VERTICES], uy[LEAF_LANE_VERTICES], uz[LEAF_LANE_VERTICES];
+    float8 qx[LEAF_LANE_VERTICES], qy[LEAF_LANE_VERTICES], qz[LEAF_LANE_VERTICES];
+    leaf_lanes_load(leaf_vertex_pos, vbase + lbase, n, px, py, pz);
+    leaf_lanes_load(leaf_vertex_vel, vbase + lbase, n, ux, uy, uz);
+    leaf_lanes_load(leaf_vertex_rest, vbase + lbase, n, qx, qy, qz);
+    if (leaf_petiole_slack >= 0.0f) {
+        float8 before_m[12], after_m[12];
+        const int8 bone = (int8)(tree_bone_start[tree]) + load8_int(0, template_leaf_bone + tl);
+        matrix_lanes(bone_matrix_prev, bone, before_m);
+        matrix_lanes(bone_matrix, bone, after_m);
+        for (int t = a; t < b; ++t) {
+            if (!template_leaf_vertex_petiole[t]) continue;
+            const int m = t - a;
+            float8 bx, by, bz, ax, ay, az;
+            affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
+            affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
+            const float8 tx = bx + leaf_alpha * (ax - bx), ty = by + leaf_alpha * (ay - by), tz = bz + leaf_alpha * (az - bz);
+            const float8 dx = px[m] - tx, dy = py[m] - ty, dz = pz[m] - tz;
+            const float8 dl = root8(dx * dx + dy * dy + dz * dz);
+            const int8 far = dl > leaf_petiole_slack;
+            const float8 scale = leaf_petiole_slack / dl;
+            const float8 mx = tx + scale * dx, my = ty + scale * dy, mz = tz + scale * dz;
+            ux[m] = pick8(ux[m], ux[m] + (mx - px[m]) * inv_dt, far);
+            uy[m] = pick8(uy[m], uy[m] + (my - py[m]) * inv_dt, far);
+            uz[m] = pick8(uz[m], uz[m] + (mz - pz[m]) * inv_dt, far);
+            px[m] = pick8(px[m], mx, far); py[m] = pick8(py[m], my, far); pz[m] = pick8(pz[m], mz, far);
+        }
+    }
+    if (leaf_strain_limit > 0.0f) {
+        const float hi2 = (1.0f + leaf_strain_limit) * (1.0f + leaf_strain_limit);
+        const float lo2 = (1.0f - leaf_strain_limit) * (1.0f - leaf_strain_limit);
+        int8 active = (int8)(-1);
+        for (int pass = 0; pass < leaf_limit_iterations; ++pass) {
+            int8 violated = (int8)(0);
+            for (int k = 0; k < n; ++k) {
+                const int t = (pass & 1) ? b - 1 - k : a + k;
+                const int li = t - tbase, mi = t - a;
+                const float wi = template_leaf_vertex_petiole[t] ? 0.0f : 1.0f;
+                for (int e = template_spring_start[t]; e < template_spring_start[t + 1]; ++e) {
+                    const int lj = template_spring_other[e];
+                    if (!template_spring_limited[e] || lj <= li) continue;
+                    const int mj = lj - lbase;
+                    const float wj = template_leaf_vertex_petiole[tbase + lj] ? 0.0f : 1.0f;
+                    if (wi + wj == 0.0f) continue;
+                    const float8 dx = px[mi] - px[mj], dy = py[mi] - py[mj], dz = pz[mi] - pz[mj];
+                    const float8 ex = qx[mi] - qx[mj], ey = qy[mi] - qy[mj], ez = qz[mi] - qz[mj];
+                    const float8 len2 = dx * dx + dy * dy + dz * dz, rest2 = ex * ex + ey * ey + ez * ez;
+                    int8 act = active & !(len2 <= rest2 * hi2 && len2 >= rest2 * lo2);
+                    if (!any8(act)) continue;
+                    const float8 rest = root8(rest2), len = root8(len2);
+                    act &= len > 0.0f;
+                    const float8 hi = rest * (1.0f + leaf_strain_limit), lo = rest * (1.0f - leaf_strain_limit);
+                    const float8 excess = pick8(pick8((float8)(0.0f), len - lo, len < lo), len - hi, len > hi);
+                    act &= excess != 0.0f;
+                    violated |= act & (pick8(excess, -excess, excess < 0.0f) > LIMIT_TOLERANCE * rest);
+                    const float8 share = excess / (len * (wi + wj));
+                    const float8 cx = share * dx, cy = share * dy, cz = share * dz;
+                    px[mi] = pick8(px[mi], px[mi] - wi * cx, act); py[mi] = pick8(py[mi], py[mi] - wi * cy, act);
+                    pz[mi] = pick8(pz[mi], pz[mi] - wi * cz, act);
+                    px[mj] = pick8(px[mj], px[mj] + wj * cx, act); py[mj] = pick8(py[mj], py[mj] + wj * cy, act);
+                    pz[mj] = pick8(pz[mj], pz[mj] + wj * cz, act);
+                    const float vi = wi * inv_dt, vj = wj * inv_dt;
+                    ux[mi] = pick8(ux[mi], ux[mi] - vi * cx, act); uy[mi] = pick8(uy[mi], uy[mi] - vi * cy, act);
+                    uz[mi] = pick8(uz[mi], uz[mi] - vi * cz, act);
+                    ux[mj] = pick8(ux[mj], ux[mj] + vj * cx, act); uy[mj] = pick8(uy[mj], uy[mj] + vj * cy, act);
+                    uz[mj] = pick8(uz[mj], uz[mj] + vj * cz, act);
+                }
+            }
+            active &= violated;
+            if (!any8(active)) break;
+        }
+    }
+    leaf_lanes_store(px, py, pz, vbase + lbase, n, leaf_vertex_pos);
+    leaf_lanes_store(ux, uy, uz, vbase + lbase, n, leaf_vertex_vel);
+}
+
+/* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row
+ * brought within leaf_petiole_slack of where its twig carries it (< 0: off), then
+ * up to leaf_limit_iterations Gauss-Seidel passes that bring every limited spring (structural
+ * and shear: the triangle edges) back within leaf_strain_limit of its rest length (0: off),
+ * stopping after a pass that found none beyond it by more than LIMIT_TOLERANCE of its length. Petiole
+ * vertices do not move in the passes (their inverse mass is 0). Each move dx also changes the
+ * vertex's velocity by dx / leaf_dt (position-based dynamics), so no energy of the stretch is
+ * kept. Springs are visited from their lower end, in CSR order, vertices forwards in even passes
+ * and backwards in odd ones: deterministic. */
+__kernel void leaves_limit(const int count,
+                           const float leaf_dt,
+                           const float leaf_alpha,
+                           const float leaf_strain_limit,
+                           const float leaf_petiole_slack,
+                           const int leaf_limit_iterations,
+                           __global const uchar *tree_leaves_carried,
+                           __global const uchar *tree_leaf_lanes,
+                           __global const int *leaf_tree,
+                           __global const int *tree_leaf_start,
+                           __global const int *tree_template_leaf_start,
+                           __global const int *template_leaf_vertex_start,
+                           __global const int *tree_leaf_vertex_start,
+                           __global const int *tree_template_leaf_vertex_start,
+                           __global const uchar *template_leaf_vertex_petiole,
+                           __global const int *template_leaf_bone,
+                           __global const int *tree_bone_start,
+                           __global const int *template_spring_start,
+                           __global const int *template_spring_other,
+                           __global const uchar *template_spring_limited,
+                           __global const float *bone_matrix_prev,
+                           __global const float *bone_matrix,
+                           __global const float *leaf_vertex_rest,
+                           __global float *leaf_vertex_pos,
+                           __global float *leaf_vertex_vel)
+{
+    const int l0 = LEAF_LANES * get_global_id(0);
+    if (l0 >= count) return;
+    const int tree = leaf_tree[l0];
+    if (l0 + LEAF_LANES <= count && leaf_tree[l0 + LEAF_LANES - 1] == tree && tree_leaf_lanes[tree]
+        && !tree_leaves_carried[tree]) {
+        limit_lanes(l0, tree, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations,
+                    tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+                    tree_template_leaf_vertex_start, template_leaf_vertex_petiole, template_leaf_bone, tree_bone_start,
+                    template_spring_start, template_spring_other, template_spring_limited, bone_matrix_prev,
+                    bone_matrix, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_vel);
+        return;
+    }
+    for (int l = l0; l < least(l0 + LEAF_LANES, count); ++l)
+        if (!tree_leaves_carried[leaf_tree[l]])  /* carried: on their twigs' pose, no strain, no slack */
+            limit_leaf(l, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations, leaf_tree,
+                       tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+                       tree_template_leaf_vertex_start, template_leaf_vertex_petiole, template_leaf_bone,
+                       tree_bone_start, template_spring_start, template_spring_other, template_spring_limited,
+                       bone_matrix_prev, bone_matrix, leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_vel);
 }
 
 /* Every leaf vertex where its twig's bone carries its rest position, at rest: the leaves' start

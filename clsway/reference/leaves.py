@@ -168,7 +168,7 @@ def _backward_slots(c_leaf, ci):
 
 
 def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations,
-                 tree_leaves_carried, leaf_tree,
+                 tree_leaves_carried, tree_leaf_lanes, leaf_tree,
                  tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
                  tree_template_leaf_vertex_start, template_leaf_vertex_petiole, template_leaf_bone, tree_bone_start,
                  template_spring_start, template_spring_other, template_spring_limited, bone_matrix_prev, bone_matrix,

@@ -136,7 +136,7 @@ def limit(model, params, state, leaf_dt: float, leaf_alpha: float) -> None:
     """Per leaf: the petiole row within its slack of the twig, the triangle edges within the
     strain limit of their rest lengths (position-based; velocities follow the moves)."""
     model.backend.launch("leaves", "leaves_limit", model.dims["leaves"], params, model, state, leaf_dt=leaf_dt,
-                         leaf_alpha=leaf_alpha)
+                         leaf_alpha=leaf_alpha, items=-(-model.dims["leaves"] // LEAF_LANES))
 
 
 def carry(model, params, state) -> None:
