@@ -64,10 +64,12 @@ class Backend:
 
     # launching --------------------------------------------------------------------------------
     def launch(self, stage: str, kernel: str, count: int, *sources, local_size: int = 64, items: int | None = None,
-               **args) -> None:
+               whole: bool = False, **args) -> None:
         """Run ``kernel`` of ``kernels/<stage>.cl`` over ``count`` elements: one work-item each, or
         ``items`` work-items (each then steps several elements; the kernel's ``count`` is still
-        the elements', which the byte floor counts)."""
+        the elements', which the byte floor counts). The byte floor counts a bound array for no
+        more rows than ``count``, or, with ``whole``, all of it (elements that own rows of other
+        arrays: a leaf steps all its vertices)."""
         key = (stage, kernel, os.environ.get("CLSWAY_KERNEL_DIR"), *map(type, sources),
                *((k, v) if v.__class__ is str else k for k, v in args.items()))
         plan = _plans.get(key)
@@ -84,7 +86,7 @@ class Backend:
                 owner = sources[where]
                 value = owner._back[field] if back else owner._front[field]
                 nbytes, row = owner.sizes(field)
-                moved += nbytes if nbytes < count * row else count * row
+                moved += nbytes if whole or nbytes < count * row else count * row
                 swaps |= swap
             values[name] = value if scalar_type is None else scalar_type(value)
         if count > 0:

@@ -127,7 +127,7 @@ def integrate(model, params, state) -> None:
     for k in range(n):
         substep = dict(leaf_dt=params.dt / n, leaf_alpha=(k + 1) / n)
         model.backend.launch("leaves", "leaves_integrate", model.dims["leaves"], params, model, state,
-                             items=-(-model.dims["leaves"] // LEAF_LANES), **substep)
+                             items=-(-model.dims["leaves"] // LEAF_LANES), whole=True, **substep)
         if params.leaf_strain_limit > 0 or params.leaf_petiole_slack >= 0:
             limit(model, params, state, **substep)
 
@@ -136,7 +136,7 @@ def limit(model, params, state, leaf_dt: float, leaf_alpha: float) -> None:
     """Per leaf: the petiole row within its slack of the twig, the triangle edges within the
     strain limit of their rest lengths (position-based; velocities follow the moves)."""
     model.backend.launch("leaves", "leaves_limit", model.dims["leaves"], params, model, state, leaf_dt=leaf_dt,
-                         leaf_alpha=leaf_alpha, items=-(-model.dims["leaves"] // LEAF_LANES))
+                         leaf_alpha=leaf_alpha, items=-(-model.dims["leaves"] // LEAF_LANES), whole=True)
 
 
 def carry(model, params, state) -> None:
