@@ -47,8 +47,8 @@ NOISE_INIT_KEY = 0x696E6974  # "init"
 WIND_KEY = 0x77696E64    # "wind"
 
 
-_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int", "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int",
-                 "LATTICE_BLOCK_GATHER": "int", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
+_KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int",
+                 "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int", "LATTICE_BLOCK_GATHER": "int", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
                  "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
                  "CONTACT_TURN_SAMPLES": "int",

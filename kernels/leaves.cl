@@ -35,7 +35,8 @@
  *   leaf_drive                       (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
  *   leaf_vertex_pos, leaf_vertex_vel (N,3)    float32  state before the substep (m, m/s)
  *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (leaves_limit: in/out, in place;
- *                                                      leaves_integrate sums the forces (m/s^2) in vel_next first)
+ *                                                      leaves_integrate, leaf by leaf, sums the forces (m/s^2) in
+ *                                                      vel_next first)
  * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_dt (s, one substep);
  *          leaf_alpha (how far through the step the substep ends, for the tie's moving target);
  *          dt (s, the simulation step); leaf_k0 (1/s^2), leaf_d0 (1/s) and the relative weights
@@ -108,6 +109,33 @@ __kernel void leaves_drive(const int count,
 #error "leaves_integrate is written for blocks of 8 leaves (float8)"
 #endif
 
+/* Where leaf l of `tree` lies: its template leaf tl, whose vertices are the template entries
+ * [a, b); entry t is forest vertex vbase + (t - tbase). */
+typedef struct { int tl, tbase, vbase, a, b; } LeafPlace;
+
+inline LeafPlace leaf_place(const int l, const int tree, __global const int *tree_leaf_start,
+                            __global const int *tree_template_leaf_start, __global const int *template_leaf_vertex_start,
+                            __global const int *tree_leaf_vertex_start,
+                            __global const int *tree_template_leaf_vertex_start)
+{
+    LeafPlace p;
+    p.tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
+    p.tbase = tree_template_leaf_vertex_start[tree];
+    p.vbase = tree_leaf_vertex_start[tree];
+    p.a = template_leaf_vertex_start[p.tl];
+    p.b = template_leaf_vertex_start[p.tl + 1];
+    return p;
+}
+
+/* Whether the LEAF_LANES leaves from l0 on step as vector lanes: all there, one tree's, of one
+ * topology (tree_leaf_lanes) and not carried. */
+inline int leaves_as_lanes(const int l0, const int count, const int tree, __global const int *leaf_tree,
+                           __global const uchar *tree_leaf_lanes, __global const uchar *tree_leaves_carried)
+{
+    return l0 + LEAF_LANES <= count && leaf_tree[l0 + LEAF_LANES - 1] == tree && tree_leaf_lanes[tree]
+           && !tree_leaves_carried[tree];
+}
+
 /* affine_apply on lanes (the same operations in the same order); m: each lane's 12 entries. */
 inline void affine_lanes(const float8 *m, const float8 x, const float8 y, const float8 z, float8 *ox, float8 *oy,
                          float8 *oz)
@@ -128,8 +156,8 @@ inline void matrix_lanes(__global const float *bone_matrix, const int8 bone, flo
 /* One leaf (its vertices are its own): each spring is evaluated once, from its lower end, and
  * given to both ends with opposite signs (exactly: the same r, length and coefficient), which
  * halves the square roots and divisions of a per-vertex gather. The forces are summed in the
- * leaf's rows of leaf_vertex_vel_next before its velocities overwrite them; a private array for
- * them measured 1.4x slower on PoCL (its work-group loop keeps the array on the stack). */
+ * leaf's rows of leaf_vertex_vel_next before its velocities overwrite them: for one leaf's
+ * scalars a private array measured 1.4x slower on PoCL (for 8 leaves' lanes, below, faster). */
 inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_alpha, const float dt, const float leaf_k0,
                            const float leaf_k_petiole, const float leaf_k_tip, const float leaf_d0,
                            const float leaf_d_petiole, const float leaf_d_tip, const float leaf_tie,
@@ -146,11 +174,10 @@ inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_al
                            __global float *leaf_vertex_pos_next, __global float *leaf_vertex_vel_next)
 {
     const int tree = leaf_tree[l];
-    const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
-    const int tbase = tree_template_leaf_vertex_start[tree];
-    const int vbase = tree_leaf_vertex_start[tree];
-    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
-    const int bone = tree_bone_start[tree] + template_leaf_bone[tl];
+    const LeafPlace place = leaf_place(l, tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                                       tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int tbase = place.tbase, vbase = place.vbase, a = place.a, b = place.b;
+    const int bone = tree_bone_start[tree] + template_leaf_bone[place.tl];
     if (tree_leaves_carried[tree]) {
         for (int t = a; t < b; ++t) {
             const int i = vbase + (t - tbase);
@@ -242,10 +269,9 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
                             __global const float *leaf_vertex_pos, __global const float *leaf_vertex_vel,
                             __global float *leaf_vertex_pos_next, __global float *leaf_vertex_vel_next)
 {
-    const int tl = template_index(l0, tree, tree_leaf_start, tree_template_leaf_start);
-    const int tbase = tree_template_leaf_vertex_start[tree];
-    const int vbase = tree_leaf_vertex_start[tree];
-    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const LeafPlace place = leaf_place(l0, tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                                       tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int tl = place.tl, tbase = place.tbase, vbase = place.vbase, a = place.a, b = place.b;
     const int n = b - a;
     const size_t stride = 3 * (size_t)n;
     float8 px[LEAF_LANE_VERTICES], py[LEAF_LANE_VERTICES], pz[LEAF_LANE_VERTICES];
@@ -296,7 +322,8 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
     for (int t = a; t < b; ++t) {
         const int li = t - tbase, m = t - a;
         const int8 drives = driver == (int8)(vbase + li) + lane * n;
-        float8 gx = pick8(fx[m], fx[m] + dx, drives), gy = pick8(fy[m], fy[m] + dy, drives), gz = pick8(fz[m], fz[m] + dz, drives);
+        float8 gx = pick8(fx[m], fx[m] + dx, drives), gy = pick8(fy[m], fy[m] + dy, drives);
+        float8 gz = pick8(fz[m], fz[m] + dz, drives);
         if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
             float8 bx, by, bz, ax, ay, az;
             affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
@@ -317,8 +344,8 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
     }
 }
 
-/* One work-item per LEAF_LANES consecutive leaves: as vector lanes where they are one tree's,
- * not carried, of one topology (tree_leaf_lanes), else leaf by leaf. */
+/* One work-item per LEAF_LANES consecutive leaves: as vector lanes where leaves_as_lanes, else
+ * leaf by leaf. */
 __kernel void leaves_integrate(const int count,
                                const float leaf_dt,
                                const float leaf_alpha,
@@ -357,8 +384,7 @@ __kernel void leaves_integrate(const int count,
     const int l0 = LEAF_LANES * get_global_id(0);
     if (l0 >= count) return;
     const int tree = leaf_tree[l0];
-    if (l0 + LEAF_LANES <= count && leaf_tree[l0 + LEAF_LANES - 1] == tree && tree_leaf_lanes[tree]
-        && !tree_leaves_carried[tree]) {
+    if (leaves_as_lanes(l0, count, tree, leaf_tree, tree_leaf_lanes, tree_leaves_carried)) {
         integrate_lanes(l0, tree, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
                         leaf_d_tip, leaf_tie, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
                         tree_leaf_vertex_start, tree_template_leaf_vertex_start, tree_bone_start,
@@ -390,10 +416,9 @@ inline void limit_leaf(const int l, const float leaf_dt, const float leaf_alpha,
                        __global float *leaf_vertex_vel)
 {
     const int tree = leaf_tree[l];
-    const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
-    const int tbase = tree_template_leaf_vertex_start[tree];  /* template index of the tree's vertex 0 */
-    const int vbase = tree_leaf_vertex_start[tree];           /* forest index of it */
-    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const LeafPlace place = leaf_place(l, tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                                       tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int tl = place.tl, tbase = place.tbase, vbase = place.vbase, a = place.a, b = place.b;
     const float inv_dt = 1.0f / leaf_dt;
     if (leaf_petiole_slack >= 0.0f) {
         const int bone = tree_bone_start[tree] + template_leaf_bone[tl];
@@ -479,10 +504,9 @@ inline void limit_lanes(const int l0, const int tree, const float leaf_dt, const
                         __global const float *leaf_vertex_rest, __global float *leaf_vertex_pos,
                         __global float *leaf_vertex_vel)
 {
-    const int tl = template_index(l0, tree, tree_leaf_start, tree_template_leaf_start);
-    const int tbase = tree_template_leaf_vertex_start[tree];
-    const int vbase = tree_leaf_vertex_start[tree];
-    const int a = template_leaf_vertex_start[tl], b = template_leaf_vertex_start[tl + 1];
+    const LeafPlace place = leaf_place(l0, tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                                       tree_leaf_vertex_start, tree_template_leaf_vertex_start);
+    const int tl = place.tl, tbase = place.tbase, vbase = place.vbase, a = place.a, b = place.b;
     const int n = b - a, lbase = a - tbase;
     const float inv_dt = 1.0f / leaf_dt;
     float8 px[LEAF_LANE_VERTICES], py[LEAF_LANE_VERTICES], pz[LEAF_LANE_VERTICES];
@@ -502,7 +526,8 @@ inline void limit_lanes(const int l0, const int tree, const float leaf_dt, const
             float8 bx, by, bz, ax, ay, az;
             affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
             affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
-            const float8 tx = bx + leaf_alpha * (ax - bx), ty = by + leaf_alpha * (ay - by), tz = bz + leaf_alpha * (az - bz);
+            const float8 tx = bx + leaf_alpha * (ax - bx), ty = by + leaf_alpha * (ay - by);
+            const float8 tz = bz + leaf_alpha * (az - bz);
             const float8 dx = px[m] - tx, dy = py[m] - ty, dz = pz[m] - tz;
             const float8 dl = root8(dx * dx + dy * dy + dz * dz);
             const int8 far = dl > leaf_petiole_slack;
@@ -562,7 +587,8 @@ inline void limit_lanes(const int l0, const int tree, const float leaf_dt, const
     leaf_lanes_store(ux, uy, uz, vbase + lbase, n, leaf_vertex_vel);
 }
 
-/* After a substep, per leaf (one work-item; a leaf's vertices are its own): the petiole row
+/* After a substep, per leaf (a leaf's vertices are its own; LEAF_LANES leaves a work-item, as
+ * lanes where leaves_as_lanes, else one by one): the petiole row
  * brought within leaf_petiole_slack of where its twig carries it (< 0: off), then
  * up to leaf_limit_iterations Gauss-Seidel passes that bring every limited spring (structural
  * and shear: the triangle edges) back within leaf_strain_limit of its rest length (0: off),
@@ -600,8 +626,7 @@ __kernel void leaves_limit(const int count,
     const int l0 = LEAF_LANES * get_global_id(0);
     if (l0 >= count) return;
     const int tree = leaf_tree[l0];
-    if (l0 + LEAF_LANES <= count && leaf_tree[l0 + LEAF_LANES - 1] == tree && tree_leaf_lanes[tree]
-        && !tree_leaves_carried[tree]) {
+    if (leaves_as_lanes(l0, count, tree, leaf_tree, tree_leaf_lanes, tree_leaves_carried)) {
         limit_lanes(l0, tree, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_slack, leaf_limit_iterations,
                     tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
                     tree_template_leaf_vertex_start, template_leaf_vertex_petiole, template_leaf_bone, tree_bone_start,

@@ -112,7 +112,6 @@ def test_substeps_are_stable_with_margin_and_fewer_are_not(device):
 def test_leaves_step_as_lanes_only_when_they_share_one_topology():
     """A generated tree's leaves share one grid; one spring weight changed, or leaves larger than
     the lanes' private arrays, and the kernel steps them leaf by leaf."""
-    from dataclasses import replace as swap
     from clsway.constants import LEAF_LANE_VERTICES
     from clsway.stages.leaves import leaves_uniform
     from clsway.trees.weber_penn import generate
@@ -120,7 +119,7 @@ def test_leaves_step_as_lanes_only_when_they_share_one_topology():
     assert leaves_uniform(tree)
     weight = tree.spring_weight.copy()
     weight[-1] += 0.01
-    assert not leaves_uniform(swap(tree, spring_weight=weight))
+    assert not leaves_uniform(replace(tree, spring_weight=weight))
     big = generate("conifer", seed=2, leaf_grid=(5, 4))
     assert 5 * 4 > LEAF_LANE_VERTICES and not leaves_uniform(big)
 

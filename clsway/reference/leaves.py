@@ -74,9 +74,9 @@ def _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, 
 def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
                      leaf_d_tip, leaf_tie, tree_leaves_carried, tree_leaf_lanes, leaf_tree, tree_leaf_start,
                      tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
-                     tree_template_leaf_vertex_start, tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone, template_spring_start,
-                     template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest,
-                     leaf_driver, leaf_drive, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next,
+                     tree_template_leaf_vertex_start, tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone,
+                     template_spring_start, template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix,
+                     leaf_vertex_rest, leaf_driver, leaf_drive, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next,
                      leaf_vertex_vel_next):
     """Per vertex, its springs seen from its end (the kernel evaluates each once and gives it to
     both ends: the same sum in exact arithmetic), in float64. tree_leaf_lanes only chooses how the
@@ -174,7 +174,8 @@ def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_sla
                  template_spring_start, template_spring_other, template_spring_limited, bone_matrix_prev, bone_matrix,
                  leaf_vertex_rest, leaf_vertex_pos, leaf_vertex_vel):
     """Gauss-Seidel within each leaf, vectorised across leaves: the constraints of one rank in
-    every leaf at once (leaves share no vertex). In float64."""
+    every leaf at once (leaves share no vertex). In float64. tree_leaf_lanes, as in
+    leaves_integrate, only chooses how the kernel steps the leaves."""
     f64 = np.float64
     c_leaf, slot, ci, cj, ti, tj, leaf, t, vertex = _limit_order(
         count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
