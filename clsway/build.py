@@ -19,6 +19,7 @@ from .stages import watchdog
 from .stages import wind as wind_stage
 from .stages.leaves import leaf_substeps, leaves_uniform, vertex_springs
 from .stages.noise import NoiseFilter, design, state_factor
+from .tiles import WHOLE, TileSpec, halo, partition
 from .topology import Topology
 
 
@@ -63,40 +64,66 @@ class Build:
     resolution, so that without level of detail variants and templates are the same; the coarser
     variants the forest uses follow. What the frames show (topology, species) stays per template."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, tile: TileSpec | None = None):
+        """``tile``: build only that tile's trees (plus, with contacts on, their halo; see
+        clsway.tiles), with every forest-wide choice made as for the whole forest: the wind plan,
+        the levels of detail, the variants and the leaf substeps, and the trees' noise keyed by
+        their index in the whole forest."""
         self.scene = scene
+        self.tile = tile or WHOLE
         self.origin = str(scene.source) if scene.source else "<python scene>"
         self.paper = scene.scene.fidelity == "paper"
         t0 = time.perf_counter()
-        self.forest: Forest = build_forest(scene)
+        whole: Forest = build_forest(scene)
+        self.forest_whole = whole
         t1 = time.perf_counter()
         spec = scene.lattice
         try:
-            fine = [build_lattice(t, spec.voxel_size, spec.shell, spec.fill) for t in self.forest.templates]
+            fine = [build_lattice(t, spec.voxel_size, spec.shell, spec.fill) for t in whole.templates]
         except LatticeError as exc:
             raise SceneError(f"{self.origin}: lattice.voxel_size: {exc}") from None
-        f = self.forest
-        self.tree_scale = f.tree_scale.astype(np.float32)
         # the wind plan, contacts and wind hits see every tree at full resolution, whatever its level
-        self.tree_h_full = np.array([fine[k].h for k in f.tree_template], np.float32) * self.tree_scale
-        self.tree_box = self._tree_boxes(fine)
-        self.tree_level = lod.tree_levels(scene, *self.tree_box, self.tree_h_full, self._framing_points)
-        self.variant_template, self.variant_level, self.tree_variant = self._variants()
+        whole_h_full = np.array([fine[k].h for k in whole.tree_template], np.float32) * whole.tree_scale.astype(np.float32)
+        whole_box = self._tree_boxes(whole, fine)
+        whole_level = lod.tree_levels(scene, *whole_box, whole_h_full, self._framing_points)
+        self.variant_template, self.variant_level, whole_variant = self._variants(whole, whole_level)
         try:
             self.lattices: list[Lattice] = fine + [
-                build_lattice(f.templates[k], fine[k].h * 2 ** level, spec.shell, -(-spec.fill // 2 ** level), level=level)
+                build_lattice(whole.templates[k], fine[k].h * 2 ** level, spec.shell, -(-spec.fill // 2 ** level), level=level)
                 for k, level in zip(self.variant_template[len(fine):], self.variant_level[len(fine):])]
         except LatticeError as exc:
             raise SceneError(f"{self.origin}: lod.max_level: {exc}") from None
         self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
+        self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode
+        try:
+            own = partition(whole.tree_position[:, [0, 2]], self.tile.count)[self.tile.index - 1]
+        except ValueError as exc:
+            raise SceneError(f"{self.origin}: forest.count: tile {self.tile}: {exc}") from None
+        ring = halo(*whole_box, own) if self.contacts_on and self.tile.count > 1 else np.zeros(0, np.int32)
+        self.tree_global = np.union1d(own, ring).astype(np.int32)  # the trees simulated, in the whole forest's order
+        self.tree_output = np.isin(self.tree_global, own)          # which of them the frames show
+        self._output_rows: dict[str, np.ndarray] = {}
+        sel = self.tree_global
+        self.forest = f = Forest(whole.templates, whole.tree_template[sel], whole.tree_position[sel],
+                                 whole.tree_scale[sel], whole.tree_transform[sel])
+        self.tree_scale = f.tree_scale.astype(np.float32)
+        self.tree_h_full = whole_h_full[sel]
+        self.tree_box = (whole_box[0][sel], whole_box[1][sel])
+        self.tree_level = whole_level[sel]
+        self.tree_variant = whole_variant[sel]
         tpl, lat, tv = self.templates, self.lattices, self.tree_variant
-        self.particles = _entity(tv, [la.particle_count for la in lat])
+        sizes = {"particle": [la.particle_count for la in lat], "bone": [t.bone_count for t in tpl],
+                 "branch_vertex": [len(t.branch_vertex_rest) for t in tpl], "leaf": [t.leaf_count for t in tpl],
+                 "leaf_vertex": [len(t.leaf_vertex_rest) for t in tpl]}
+        # where each tree's elements start in the whole forest's arrays: the frames' global numbering
+        self.whole_tree_start = {k: _entity(whole_variant, v).tree_start for k, v in sizes.items()}
+        self.particles = _entity(tv, sizes["particle"])
         self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
         self.lattice_blocks = _entity(tv, self.template_lattice_blocks)
-        self.bones = _entity(tv, [t.bone_count for t in tpl])
-        self.branch_vertices = _entity(tv, [len(t.branch_vertex_rest) for t in tpl])
-        self.leaves = _entity(tv, [t.leaf_count for t in tpl])
-        self.leaf_vertices = _entity(tv, [len(t.leaf_vertex_rest) for t in tpl])
+        self.bones = _entity(tv, sizes["bone"])
+        self.branch_vertices = _entity(tv, sizes["branch_vertex"])
+        self.leaves = _entity(tv, sizes["leaf"])
+        self.leaf_vertices = _entity(tv, sizes["leaf_vertex"])
         self.gust_on = scene.noise.gust_amplitude > 0 and not self.paper  # gusts are ours: off in paper mode
         # every level interpolates the same gust grid: the full-resolution lattice's
         self.gust_grids = ([gust_grid(la, scene.noise.gust_size, fine[k]) for la, k in zip(lat, self.variant_template)]
@@ -112,30 +139,43 @@ class Build:
         self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt) for t in f.templates)
         bone_radius = [contact_stage.bone_radius(t) for t in f.templates]
         self.bone_radius = [bone_radius[k] for k in self.variant_template]
-        self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode
+        # the capsules' grid may cover the simulated trees only: no contact depends on its extent
         self.contact_grid = self._contact_grid() if self.contacts_on else None
         self.wind_plan = None
         if scene.wind:
             self.wind_plan = wind_stage.plan_winds(scene.wind, scene.dt, scene.time.substeps,
-                                                   round(scene.time.preroll / scene.dt), *self.tree_box, self.tree_h_full,
+                                                   round(scene.time.preroll / scene.dt), *whole_box, whole_h_full,
                                                    self.origin, paper=self.paper, seed=scene.scene.seed)
+
+    def output_rows(self, entity: str) -> np.ndarray | None:
+        """Rows of ``entity`` ('particle', 'leaf_vertex', 'branch_vertex', ...) in the simulated
+        arrays that belong to the tile's own trees (what its frames show); None where that is
+        every row (no halo)."""
+        if self.tree_output.all():
+            return None
+        if entity in self._output_rows:
+            return self._output_rows[entity]
+        e = getattr(self, {"particle": "particles", "leaf_vertex": "leaf_vertices", "branch_vertex": "branch_vertices",
+                           "leaf": "leaves", "bone": "bones"}[entity])
+        self._output_rows[entity] = rows = np.flatnonzero(self.tree_output[e.element_tree])
+        return rows
 
     @property
     def templates(self) -> list:
         """The tree template of every variant."""
         return [self.forest.templates[k] for k in self.variant_template]
 
-    def _variants(self) -> tuple[list[int], list[int], np.ndarray]:
+    @staticmethod
+    def _variants(f: Forest, tree_level: np.ndarray) -> tuple[list[int], list[int], np.ndarray]:
         """Template and level of every variant, and each tree's variant: the full-resolution
         variants first (one per template, used or not), then each coarser (template, level) that
         a tree has, in that order."""
-        f = self.forest
         count = len(f.templates)
-        coarse = sorted({(int(k), int(level)) for k, level in zip(f.tree_template, self.tree_level) if level > 0})
+        coarse = sorted({(int(k), int(level)) for k, level in zip(f.tree_template, tree_level) if level > 0})
         template = list(range(count)) + [k for k, _ in coarse]
         level = [0] * count + [lv for _, lv in coarse]
         index = {(k, lv): count + i for i, (k, lv) in enumerate(coarse)}
-        tree_variant = np.array([index.get((int(k), int(lv)), int(k)) for k, lv in zip(f.tree_template, self.tree_level)],
+        tree_variant = np.array([index.get((int(k), int(lv)), int(k)) for k, lv in zip(f.tree_template, tree_level)],
                                 np.int32)
         return template, level, tree_variant
 
@@ -143,7 +183,7 @@ class Build:
         """The points the automatic camera frames (render/camera.framing_points), computed here on
         the host from the templates' rest poses: for level of detail without camera keys."""
         from .render.camera import framing_sample
-        f = self.forest
+        f = self.forest_whole
         parts = []
         for key in ("leaf_vertex_rest", "branch_vertex_rest"):
             for tree, k in enumerate(f.tree_template):
@@ -151,13 +191,14 @@ class Build:
                 parts.append(getattr(f.templates[k], key).astype(np.float64) @ m[:, :3].T + m[:, 3])
         return framing_sample(np.concatenate(parts).astype(np.float32))
 
-    def _tree_boxes(self, lattices: list[Lattice]) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def _tree_boxes(forest: Forest, lattices: list[Lattice]) -> tuple[np.ndarray, np.ndarray]:
         """World axis-aligned box (T,3) lo, hi of every tree's lattice (``lattices``: per template)."""
         lo, hi = [], []
-        for tree, k in enumerate(self.forest.tree_template):
+        for tree, k in enumerate(forest.tree_template):
             la = lattices[k]
             corners = la.origin + la.h * np.array(np.meshgrid(*[[0, n] for n in la.dims], indexing="ij")).reshape(3, -1).T
-            m = self.forest.tree_transform[tree].reshape(3, 4).astype(np.float64)
+            m = forest.tree_transform[tree].reshape(3, 4).astype(np.float64)
             world = corners @ m[:, :3].T + m[:, 3]
             lo.append(world.min(0))
             hi.append(world.max(0))
@@ -215,7 +256,7 @@ class Build:
     def model_arrays(self) -> dict[str, np.ndarray]:
         """The Model's fields on the host, but the world rest poses (see :meth:`template_positions`)."""
         f, tpl, lat = self.forest, self.templates, self.lattices
-        d: dict[str, np.ndarray] = {"tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h,
+        d: dict[str, np.ndarray] = {"tree_key": self.tree_global.astype(np.uint32), "tree_transform": f.tree_transform, "tree_scale": self.tree_scale, "tree_h": self.tree_h,
                                     "tree_particle_radius": 0.5 * self.tree_h_full,
                                     "tree_leaves_carried": (self.tree_level > 0).astype(np.uint8),
                                     "tree_leaf_lanes": self.tree_leaf_lanes,
@@ -276,27 +317,38 @@ class Build:
                 "bone_rest_tail": ("bone", cat([t.bone_tail for t in tpl]))}
 
     def topology(self, leaf_rest: np.ndarray, branch_rest: np.ndarray) -> Topology:
-        f = self.forest
-        lv, bv = self.leaf_vertices, self.branch_vertices
+        """The topology of what the frames show: the tile's own trees (every tree without tiles),
+        numbered as in the whole forest (trees, leaves, voxel particles); its triangles index its
+        own vertex arrays. ``leaf_rest``, ``branch_rest``: every simulated vertex's rest pose."""
+        f, whole = self.forest, self.whole_tree_start
+        out_start = {"leaf_vertex": 0, "branch_vertex": 0}
         leaf_tris, branch_tris, leaf_of_vertex, leaf_particle, branch_particle = [], [], [], [], []
-        for tree, k in enumerate(f.tree_template):
-            t, la = f.templates[k], self.lattices[self.tree_variant[tree]]
-            base = self.particles.tree_start[tree]
-            leaf_tris.append(t.leaf_triangles + lv.tree_start[tree])
-            branch_tris.append(t.branch_triangles + bv.tree_start[tree])
-            leaf_of_vertex.append(t.leaf_vertex_leaf + self.leaves.tree_start[tree])
+        for tree in np.flatnonzero(self.tree_output):
+            t, la, g = f.templates[f.tree_template[tree]], self.lattices[self.tree_variant[tree]], self.tree_global[tree]
+            base = whole["particle"][g]
+            leaf_tris.append(t.leaf_triangles + out_start["leaf_vertex"])
+            branch_tris.append(t.branch_triangles + out_start["branch_vertex"])
+            out_start["leaf_vertex"] += len(t.leaf_vertex_rest)
+            out_start["branch_vertex"] += len(t.branch_vertex_rest)
+            leaf_of_vertex.append(t.leaf_vertex_leaf + whole["leaf"][g])
             leaf_particle.append(la.leaf_vertex_particle + base)
             branch_particle.append(la.bone_tip_particle[t.branch_vertex_bones[:, 0]] + base)
+        lv, bv = self.output_rows("leaf_vertex"), self.output_rows("branch_vertex")
+        pick = lambda a, rows: a if rows is None else a[rows]
+        trees = self.tree_output
         return Topology(
             leaf_triangles=np.concatenate(leaf_tris).astype(np.int32),
             branch_triangles=np.concatenate(branch_tris).astype(np.int32),
-            leaf_rest_positions=leaf_rest, branch_rest_positions=branch_rest,
-            leaf_vertex_tree=lv.element_tree, branch_vertex_tree=bv.element_tree,
+            leaf_rest_positions=pick(leaf_rest, lv), branch_rest_positions=pick(branch_rest, bv),
+            leaf_vertex_tree=pick(self.tree_global[self.leaf_vertices.element_tree], lv),
+            branch_vertex_tree=pick(self.tree_global[self.branch_vertices.element_tree], bv),
             leaf_vertex_leaf=np.concatenate(leaf_of_vertex).astype(np.int32),
             leaf_vertex_particle=np.concatenate(leaf_particle).astype(np.int32),
-            leaf_vertex_petiole=np.concatenate([f.templates[k].leaf_vertex_petiole for k in f.tree_template]).astype(np.uint8),
+            leaf_vertex_petiole=np.concatenate([f.templates[k].leaf_vertex_petiole
+                                                for k in f.tree_template[trees]]).astype(np.uint8),
             branch_vertex_particle=np.concatenate(branch_particle).astype(np.int32),
-            tree_template=f.tree_template, tree_transform=f.tree_transform,
+            tree_template=f.tree_template[trees], tree_transform=f.tree_transform[trees],
+            tree_index=self.tree_global[trees],
         )
 
     def stats(self) -> dict:

@@ -56,6 +56,16 @@ def _aovs(ctx, param, value):
     return [] if value.strip().lower() == "none" else [a.strip() for a in value.split(",") if a.strip()]
 
 
+def _tile(ctx, param, value):
+    if value is None:
+        return None
+    from .tiles import TileSpec
+    try:
+        return TileSpec.parse(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 def _counts(ctx, param, value):
     try:
         counts = [int(x) for x in value.split(",") if x.strip()]
@@ -67,6 +77,14 @@ def _counts(ctx, param, value):
 
 
 SCENE = click.argument("scene", type=click.Path(dir_okay=False))
+DASK = click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+                    help="Run as tasks on Dask: local[:N] (N worker processes here), tcp://HOST:PORT (a running "
+                         "scheduler) or a scheduler file; caches and EXRs must be on a filesystem every worker sees.")
+TILES = click.option("--tiles", type=click.IntRange(1), default=None,
+                     help="With --dask: simulation tasks, one tile of trees each (default: one per worker).")
+GPU = click.option("--gpu", is_flag=True, help="With --dask: simulation tasks only on workers started with --resources GPU=1.")
+CHUNK = click.option("--chunk", type=click.IntRange(1), default=None,
+                     help="With --dask: frames per render task (default: the frames over twice the workers).")
 DEVICE = click.option("--device", default=None, help="OpenCL device 'platform[:device]' (index or name part), or numpy.")
 FRAMES = click.option("--frames", default=None, callback=_frames,
                       help="Frames: A, A-B, A-BxS or comma lists (default: the scene's time.frames / the cache's).")
@@ -98,15 +116,79 @@ def devices():
 @click.option("--checkpoint-minutes", type=click.FloatRange(0), default=10.0, show_default=True,
               help="Save the whole state every M minutes of wall time, so that a rerun after a kill resumes; "
                    "never more than 5% of the run (0, with --checkpoint-every 0: never).")
+@click.option("--tile", default=None, callback=_tile,
+              help="K/N: simulate tile K of N of the forest only, into the cache's tile K (a farm task each; "
+                   "all N tiles together give the whole forest's frames, bit for bit).")
+@DASK
+@TILES
+@GPU
 @click.option("--quiet", is_flag=True, help="No progress output.")
 @_exits
-def simulate(scene, output, frames, device, voxels, checkpoint_every, checkpoint_minutes, quiet):
+def simulate(scene, output, frames, device, voxels, checkpoint_every, checkpoint_minutes, tile, dask_address, tiles,
+             gpu, quiet):
     """Simulate SCENE into a frame cache (resumes: rerun the same command after a kill)."""
     from .jobs import simulate as run_simulate
+    _check_dask_options(dask_address, tile=tile, tiles=tiles, gpu=gpu)
+    if dask_address:
+        from .cache import open_cache
+        from .cluster import connect
+        with connect(dask_address, quiet=quiet) as client:
+            _simulate_on_dask(client, scene, output, frames, device, voxels, checkpoint_every, checkpoint_minutes,
+                              tiles, gpu, quiet)
+        if not quiet:
+            click.echo(f"wrote {len(open_cache(output).frames)} frames to {output}")
+        return
     cache = run_simulate(scene, output, frames=frames, device=device, voxels=voxels, progress=not quiet,
-                         checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes)
+                         checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, tile=tile)
     if not quiet:
-        click.echo(f"wrote {len(cache.frames)} frames to {output}")
+        if tile is None or tile.count == 1:
+            click.echo(f"wrote {len(cache.frames)} frames to {output}")
+        else:
+            done = sum(1 for frames in cache.tile_frames.values() if frames)
+            click.echo(f"wrote tile {tile}: {len(cache.tile_frames[str(tile)])} frames to {output} "
+                       f"({done} of {tile.count} tiles have frames; {len(cache.frames)} frames complete)")
+
+
+def _check_dask_options(dask_address, tile=None, tiles=None, gpu=False, chunk=None) -> None:
+    if dask_address and tile is not None:
+        raise click.UsageError("--tile runs one tile here; --dask runs all of them as tasks: give one of the two")
+    if not dask_address:
+        for name, value in (("--tiles", tiles), ("--gpu", gpu), ("--chunk", chunk)):
+            if value:
+                raise click.UsageError(f"{name} is for --dask runs")
+
+
+def _report(results, quiet: bool) -> None:
+    if quiet:
+        return
+    for r in results:
+        click.echo(f"  {r.name}: {r.seconds:.1f} s on {r.worker}{' (' + r.device + ')' if r.device else ''}, "
+                   f"peak RSS {r.peak_rss_bytes / 2**30:.2f} GiB", err=True)
+
+
+def _simulate_on_dask(client, scene, output, frames, device, voxels, checkpoint_every, checkpoint_minutes, tiles, gpu,
+                      quiet) -> None:
+    from .cluster import require_device_on_workers, simulate_on_cluster
+    from .scene import Scene, load_scene
+    scene_obj = scene if isinstance(scene, Scene) else load_scene(scene)
+    if not gpu:
+        require_device_on_workers(client, device)
+    _report(simulate_on_cluster(client, scene_obj, output, tiles=tiles, frames=frames, device=device, voxels=voxels,
+                                checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, gpu=gpu,
+                                progress=not quiet), quiet)
+
+
+def _render_on_dask(client, scene, cache_dir, output, frames, chunk, spp, resolution, full_float, aovs, compression,
+                    skip_existing, variant, quiet) -> None:
+    """Render tasks always skip complete EXRs: a rerun task (a worker died) resumes its chunk."""
+    from .cluster import render_on_cluster
+    output = output or f"out/{scene.scene.name}.####.exr"
+    results = render_on_cluster(client, scene, cache_dir, output, frames=frames, chunk=chunk, progress=not quiet,
+                                spp=spp, resolution=resolution, aovs=aovs, half=not full_float,
+                                compression=compression, variant=variant)
+    _report(results, quiet)
+    if not quiet:
+        click.echo(f"rendered {sum(len(r.frames) for r in results)} frames to {output}")
 
 
 @main.command()
@@ -155,10 +237,18 @@ def _render(scene, cache_dir, output, frames, spp, resolution, full_float, aovs,
 @SCENE
 @click.option("--cache", "cache_dir", required=True, type=click.Path(file_okay=False), help="Frame cache written by `clsway simulate`.")
 @render_options
+@DASK
+@CHUNK
 @_exits
-def render(scene, cache_dir, **options):
+def render(scene, cache_dir, dask_address, chunk, **options):
     """Path-trace the frames of a cache to an EXR sequence (Mitsuba 3)."""
     from .scene import load_scene
+    _check_dask_options(dask_address, chunk=chunk)
+    if dask_address:
+        from .cluster import connect
+        with connect(dask_address, quiet=options["quiet"]) as client:
+            _render_on_dask(client, load_scene(scene), cache_dir, chunk=chunk, **options)
+        return
     _render(load_scene(scene), cache_dir, **options)
 
 
@@ -172,11 +262,16 @@ def render(scene, cache_dir, **options):
               help="Save the whole state every M minutes of wall time, so that a rerun after a kill resumes; "
                    "never more than 5% of the run (0, with --checkpoint-every 0: never).")
 @render_options
+@DASK
+@TILES
+@GPU
+@CHUNK
 @_exits
-def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, **options):
+def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, dask_address, tiles, gpu, chunk, **options):
     """Simulate SCENE, then render it: the whole job in one command (both halves resume)."""
     from .jobs import simulate as run_simulate
     from .scene import load_scene
+    _check_dask_options(dask_address, tiles=tiles, gpu=gpu, chunk=chunk)
     scene_obj = load_scene(scene)
     cache_dir = cache_dir or f"out/{scene_obj.scene.name}_cache"
     frames = list(options["frames"] or scene_obj.frame_list)
@@ -192,6 +287,13 @@ def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, **option
         # would simulate the range again (from the start or its last checkpoint) for one vector
         if not set(frames) <= cached:
             simulated = sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
+    if dask_address:
+        from .cluster import connect
+        with connect(dask_address, quiet=options["quiet"]) as client:
+            _simulate_on_dask(client, scene_obj, cache_dir, simulated, device, False, checkpoint_every,
+                              checkpoint_minutes, tiles, gpu, options["quiet"])
+            _render_on_dask(client, scene_obj, cache_dir, chunk=chunk, **{**options, "frames": frames})
+        return
     run_simulate(scene_obj, cache_dir, frames=simulated, device=device, progress=not options["quiet"],
                  checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes)
     _render(scene_obj, cache_dir, **{**options, "frames": frames})

@@ -41,7 +41,7 @@ class Progress:
     """A tqdm bar (frames done, time left) on a terminal; plain ``Progress: NN%`` lines
     otherwise, which Deadline, OpenCue, Tractor and friends parse."""
 
-    def __init__(self, total: int, label: str = "frames", stream=None, enabled: bool = True):
+    def __init__(self, total: int, label: str = "frames", stream=None, enabled: bool = True, unit: str = "frame"):
         self.total = max(int(total), 1)
         self.done = 0
         self.stream = stream or sys.stderr
@@ -49,10 +49,11 @@ class Progress:
         self._bar = None
         self._last_percent = -1
         self._start = time.monotonic()
+        self.unit = unit
         if enabled and getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, unit="frame", desc=label, file=self.stream, dynamic_ncols=True)
+            self._bar = tqdm(total=total, unit=unit, desc=label, file=self.stream, dynamic_ncols=True)
 
     def update(self, n: int = 1) -> None:
         self.done += n
@@ -66,7 +67,7 @@ class Progress:
             self._last_percent = percent
             elapsed = time.monotonic() - self._start
             left = elapsed / self.done * (self.total - self.done) if self.done else 0.0
-            print(f"Progress: {percent}% ({self.done}/{self.total} frames, {left:.0f} s left)", file=self.stream, flush=True)
+            print(f"Progress: {percent}% ({self.done}/{self.total} {self.unit}s, {left:.0f} s left)", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self._bar is not None:

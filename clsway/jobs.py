@@ -9,24 +9,25 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_output
-from .cache import Cache, CacheWriter, open_cache
-from .errors import CacheError
+from .cache import Cache, CacheWriter, open_cache, tile_dir
+from .errors import CacheError, SceneError
 from .frames import Progress, parse_frames
 from .scene import Scene, load_scene
 from .sim import CHECKPOINT_VERSION, Simulation
+from .tiles import WHOLE, TileSpec
 
 CHECKPOINTS = "checkpoints"
 
 
-def _checkpoint_path(out_dir, frame: int) -> Path:
-    return Path(out_dir) / CHECKPOINTS / f"state.{frame:04d}.npz"
+def _checkpoint_path(out_dir, frame: int, tile: TileSpec = WHOLE) -> Path:
+    return tile_dir(out_dir, tile) / CHECKPOINTS / f"state.{frame:04d}.npz"
 
 
-def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
-    """(frame, path) of the newest readable checkpoint of this scene on this device, of this
-    checkpoint version, at a frame before ``before``, or None (older versions are not ours to read:
-    the run starts over and gives the same frames)."""
-    folder = Path(out_dir) / CHECKPOINTS
+def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int, tile: TileSpec = WHOLE):
+    """(frame, path) of the newest readable checkpoint of this scene and tile on this device, of
+    this checkpoint version, at a frame before ``before``, or None (older versions are not ours to
+    read: the run starts over and gives the same frames)."""
+    folder = tile_dir(out_dir, tile) / CHECKPOINTS
     if not folder.is_dir():
         return None
     candidates = []
@@ -42,7 +43,7 @@ def _latest_checkpoint(out_dir, scene_hash: str, device: str, before: int):
             with np.load(path) as z:
                 meta = json.loads(z["meta"].tobytes().decode())
                 if (meta.get("scene_hash") != scene_hash or meta.get("device") != device
-                        or meta.get("version") != CHECKPOINT_VERSION):
+                        or meta.get("version") != CHECKPOINT_VERSION or meta.get("tile", str(WHOLE)) != str(tile)):
                     continue
                 return frame, path
         except (OSError, ValueError, KeyError, zipfile.BadZipFile):
@@ -54,9 +55,9 @@ def _write_checkpoint(out_dir, sim: Simulation, scene_hash: str) -> None:
     """The whole state, streamed field by field into an .npz (uncompressed: the state is mostly
     random floats), at most 64 MB of it in memory at a time; written whole or not at all."""
     meta = {"scene_hash": scene_hash, "device": sim.backend.description, "frame": sim.frame_time,
-            "version": CHECKPOINT_VERSION}
+            "version": CHECKPOINT_VERSION, "tile": str(sim.tile)}
     meta_bytes = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    path = _checkpoint_path(out_dir, sim.frame_time)
+    path = _checkpoint_path(out_dir, sim.frame_time, sim.tile)
     entries = [*sim.checkpoint_stream(), ("meta", meta_bytes.shape, meta_bytes.dtype, iter([meta_bytes]))]
     try:
         with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
@@ -89,31 +90,51 @@ def checkpoint_due(frames_since: int, seconds_since: float, last_write_seconds: 
 
 
 def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxels: bool = False,
-             progress: bool = True, checkpoint_every: int = 0, checkpoint_minutes: float = 10.0) -> Cache:
+             progress: bool = True, checkpoint_every: int = 0, checkpoint_minutes: float = 10.0,
+             tile: TileSpec | str | None = None) -> Cache:
     """Simulate ``frames`` (a list or a range string; default: the scene's) into the cache
     folder ``out_dir`` and return it opened for reading.
+
+    ``tile`` (``"K/N"`` or a TileSpec): simulate that tile of the forest only (clsway.tiles),
+    into the cache's tile K of N; run every tile, anywhere, and the cache holds the whole
+    forest's frames, bit for bit as from one run.
 
     Resumable: frames already in the cache are not simulated again; the whole state is saved
     every ``checkpoint_minutes`` of wall time (never more than 5% of it: see
     :func:`checkpoint_due`) and, when ``checkpoint_every`` is set, every that many frames (both 0:
     never); a rerun after a kill continues from the newest checkpoint before the first missing
-    frame, giving the same bytes as an uninterrupted run on the same device."""
+    frame, giving the same bytes as an uninterrupted run on the same device. A tile whose frames
+    were written on another device is simulated again whole (devices round differently, and a
+    tile's frames must come from one)."""
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
+    tile = TileSpec.parse(tile) if isinstance(tile, str) else (tile or WHOLE)
+    if tile.count > scene.forest.count:
+        raise SceneError(f"{scene.source or '<python scene>'}: forest.count: {tile.count} tiles for {scene.forest.count} "
+                         "trees: at most one tile per tree")
     frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else scene.frame_list)
     frame_list = sorted(set(int(f) for f in frame_list))
     scene_hash = scene.hash()
-    writer = CacheWriter(out_dir, scene_hash, scene.scene.name)  # refuses another scene's folder, before any build
+    # refuses another scene's folder, before any build
+    writer = CacheWriter(out_dir, scene_hash, scene.scene.name, tile=tile,
+                         info={"fps": scene.time.fps, "substeps": scene.time.substeps, "trees": scene.forest.count})
     done = set(writer.manifest["frames"])
     todo = [f for f in frame_list if f not in done]
     if not todo:  # e.g. `clsway run` again with new render keys: nothing to build
         return open_cache(out_dir)
-    sim = Simulation(scene, device=device)
-    writer.write_topology(sim.topology, {"fps": scene.time.fps, "substeps": scene.time.substeps,
-                                         "trees": sim.dims["trees"], "leaf_vertices": sim.dims["leaf_vertices"],
-                                         "branch_vertices": sim.dims["branch_vertices"]})
+    sim = Simulation(scene, device=device, tile=tile)
+    device_name = sim.backend.description
+    if writer.manifest.get("device", device_name) != device_name and writer.manifest["frames"]:
+        # redone whole, topology too (the rest poses are placed on the device): no tile mixes devices
+        writer.manifest.update(frames=[], device=device_name, topology_written=False)
+        todo = sorted(set(frame_list) | done)
+    b = sim.build
+    writer.write_topology(sim.topology, {"device": device_name, "halo_trees": int((~b.tree_output).sum()),
+                                         "tree_particles": np.diff(b.particles.tree_start)[b.tree_output].tolist(),
+                                         "leaf_vertices": int(len(sim.topology.leaf_rest_positions)),
+                                         "branch_vertices": int(len(sim.topology.branch_rest_positions))})
     checkpoints = bool(checkpoint_every or checkpoint_minutes)
-    resume = _latest_checkpoint(out_dir, scene_hash, sim.backend.description, todo[0]) if checkpoints else None
+    resume = _latest_checkpoint(out_dir, scene_hash, device_name, todo[0], tile) if checkpoints else None
     if resume is not None:
         frame, path = resume
         try:

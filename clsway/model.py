@@ -65,6 +65,8 @@ class Model(Arrays):
                                 "forest")
     tree_leaf_lanes = Field(("trees",), u8, "", "1 where every leaf of the tree's template has one topology (vertex count, "
                             "springs, weights, petiole row): 8 consecutive leaves step as the lanes of vectors", "leaves")
+    tree_key = Field(("trees",), u32, "", "the tree's index in the whole forest: keys its noise, so that a tile of trees "
+                     "draws the numbers the whole forest does", "noise")
     # voxel particles
     particle_tree = Field(("particles",), i32, "", "tree of each voxel particle", "lattice")
     tree_particle_start = Field(("trees+1",), i32, "", "first particle of each tree (and the total)", "lattice")

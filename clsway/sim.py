@@ -16,24 +16,28 @@ from .errors import DeviceError, SimulationError
 from .model import Model, Params, State
 from .scene import Scene
 from .stages import branches, collide, contacts, forest, lattice, leaves, noise, watchdog, wind
+from .tiles import WHOLE, TileSpec
 from .topology import Frame
 
 CHECKPOINT_VERSION = 2  # 2: fields named as declared in clsway.model (1: hand-listed buffers)
 
 
 class Simulation:
-    """``Simulation(scene, device=None)``; ``for frame in sim.run(frames): ...``. ``device``: an
-    OpenCL device (``'platform[:device]'``, see :mod:`clsway.runtime`), a backend, or ``"numpy"``
-    for the NumPy reference (slow: for tests and small scenes)."""
+    """``Simulation(scene, device=None, tile=None)``; ``for frame in sim.run(frames): ...``.
+    ``device``: an OpenCL device (``'platform[:device]'``, see :mod:`clsway.runtime`), a backend,
+    or ``"numpy"`` for the NumPy reference (slow: for tests and small scenes). ``tile``: a
+    :class:`~clsway.tiles.TileSpec` (or ``"K/N"``): simulate that tile of the forest only; its
+    frames hold its own trees, bit for bit as in the whole forest's (clsway.tiles)."""
 
     SPEED_LIMIT = 100.0  # m/s: nothing in a swaying tree moves this fast
     WIND_IN_DAMPING = 4.0  # the wind-in's damping factor: 1.5 1/s x 4 is about critical for the sway (2 sqrt(k_tether))
 
-    def __init__(self, scene: Scene, device=None):
+    def __init__(self, scene: Scene, device=None, tile: TileSpec | str | None = None):
         t0 = time.perf_counter()
         self.scene = scene.validate()
+        self.tile = TileSpec.parse(tile) if isinstance(tile, str) else (tile or WHOLE)
         self.backend = get_backend(device)
-        self.build = Build(self.scene)
+        self.build = Build(self.scene, self.tile)
         t1 = time.perf_counter()
         self.dims = self.build.dims()
         self.memory_estimate = self._check_memory()
@@ -46,6 +50,8 @@ class Simulation:
                       "leaf_triangles": int(len(self.topology.leaf_triangles)),
                       "branch_triangles": int(len(self.topology.branch_triangles)),
                       "device_memory_estimate": self.memory_estimate,
+                      **({"tile": str(self.tile), "tile_trees": int(self.build.tree_output.sum()),
+                          "halo_trees": int((~self.build.tree_output).sum())} if self.tile.count > 1 else {}),
                       "build_seconds": {**self.build.seconds, "upload": round(t2 - t1, 3), "total": round(t2 - t0, 3)}}
         self.step_count = 0
         self.frame_time = 0  # the frame number the state is at
@@ -251,13 +257,22 @@ class Simulation:
         started = time.perf_counter()
         m, p, s = self.model, self.params, self.state
         try:
-            stats.update(contacts.resolve(m, p, s))
+            found = contacts.resolve(m, p, s)
+            if self.build.output_rows("leaf_vertex") is not None:  # the tile's own contacts only: tiles add up
+                found = {"contact_leaf_vertices": int(self._own(s.host("leaf_vertex_contact"), "leaf_vertex").sum()),
+                         "contact_capsule_pairs": int(self._own(s.host("bone_contact_pairs"), "bone").sum())}
+            stats.update(found)
         except RuntimeError as exc:
             raise SimulationError(f"frame {self.frame_time}: stage 'contacts': {exc}; earlier frames are kept") from None
         out = s.host("leaf_vertex_contact_pos"), s.host("branch_vertex_contact_pos")
         if self.stage_seconds is not None:
             self.stage_seconds["contacts"] = self.stage_seconds.get("contacts", 0.0) + time.perf_counter() - started
         return out
+
+    def _own(self, array: np.ndarray | None, entity: str) -> np.ndarray | None:
+        """The rows of the tile's own trees (its halo's are simulated, not shown)."""
+        rows = self.build.output_rows(entity)
+        return array if array is None or rows is None else array[rows]
 
     def _frame(self, index: int, voxels: bool, seconds: float) -> Frame:
         m, s, b = self.model, self.state, self.build
@@ -273,7 +288,7 @@ class Simulation:
         for stage, name, entity in checks:
             health[name] = h = watchdog.scan(m, s, name, entity.count)
             if h.bad:
-                tree = int(entity.element_tree[h.first_bad])
+                tree = int(b.tree_global[entity.element_tree[h.first_bad]])
                 raise SimulationError(f"frame {index}: stage {stage!r} produced NaN/inf in tree {tree} "
                                       f"({h.bad} elements); earlier frames are kept")
         particle_pos = s.host("particle_pos") if voxels else None
@@ -286,14 +301,17 @@ class Simulation:
             speed = health[name].largest
             stats[f"max_speed_{stage}"] = speed
             if speed > self.SPEED_LIMIT:
-                tree = int(entity.element_tree[np.argmax(np.linalg.norm(s.host(name), axis=1))])
+                tree = int(b.tree_global[entity.element_tree[np.argmax(np.linalg.norm(s.host(name), axis=1))]])
                 raise SimulationError(f"frame {index}: stage {stage!r} reached {speed:.3g} m/s in tree {tree} "
                                       f"(limit {self.SPEED_LIMIT:g} m/s); earlier frames are kept")
+        leaf, branch, particle_pos = (self._own(a, entity) for a, entity in
+                                      ((leaf, "leaf_vertex"), (branch, "branch_vertex"), (particle_pos, "particle")))
         frame = Frame(index, leaf, branch, stats, particle_pos)
         if self.wind_plan is not None:
             snap = wind.snapshot(s, self.wind_plan)
             frame.wind_positions, frame.wind_stage, frame.wind_speed = snap["positions"], snap["stage"], snap["speed"]
-            frame.particle_wind_force = np.linalg.norm(s.host("particle_force_big"), axis=1).astype(np.float32)
+            frame.particle_wind_force = self._own(np.linalg.norm(s.host("particle_force_big"), axis=1).astype(np.float32),
+                                                  "particle")
             stats.update(wind_particles=int(len(snap["positions"])), wind_dropped=snap["dropped"],
                          wind_orphaned=snap["orphaned"],
                          wind_force_max=float(frame.particle_wind_force.max(initial=0.0)),

@@ -8,7 +8,9 @@ import numpy as np
 
 @dataclass
 class Topology:
-    """Everything that never changes during a run, in world space (m)."""
+    """Everything that never changes during a run, in world space (m). Trees, leaves and voxel
+    particles are numbered as in the whole forest (``*_tree``, ``leaf_vertex_leaf``,
+    ``*_particle``); a tile's topology holds its own trees only (``tree_index``)."""
     leaf_triangles: np.ndarray         # (Tl,3) int32 into the leaf vertices
     branch_triangles: np.ndarray       # (Tb,3) int32 into the branch vertices
     leaf_rest_positions: np.ndarray    # (Nl,3) float32 m
@@ -21,6 +23,7 @@ class Topology:
     branch_vertex_particle: np.ndarray  # (Nb,) int32 voxel particle of each branch vertex's main bone tip
     tree_template: np.ndarray          # (T,) int32 template of each tree
     tree_transform: np.ndarray         # (T,12) float32 row-major 3x4 template frame -> world
+    tree_index: np.ndarray             # (T,) int32 each tree's index in the whole forest (a tile's are a subset)
 
     @property
     def tree_count(self) -> int:

@@ -17,6 +17,8 @@
  * Buffers (n elements of the bank, K sections, R = noise_rank):
  *   noise_key           (n,)        uint32   key of each element (dense-box corner index of a particle)
  *   noise_tree          (n,)        int32    tree of each element
+ *   tree_key            (T,)        uint32   each tree's index in the whole forest (keys its numbers:
+ *                                            a tile of trees draws what the whole forest does)
  *   noise_state_factor  (K+1,R)     float32  L with L L^T ~ the filter's stationary state covariance
  *                                            (its top R eigenvectors: > 99.999% of the variance)
  *   noise_zero          (K,)        float32  zero of each section (z-plane, dimensionless)
@@ -74,6 +76,7 @@ __kernel void noise_init(const int count,
                          const int noise_rank,
                          __global const uint *noise_key,
                          __global const int *noise_tree,
+                         __global const uint *tree_key,
                          __global const float *noise_state_factor,
                          __global float *noise_state)
 {
@@ -81,11 +84,11 @@ __kernel void noise_init(const int count,
     if (i >= count) return;
     const int n = noise_sections + 1;
     philox4x32_key_t k = {{seed, NOISE_INIT_KEY}};
+    const uint tree = tree_key[noise_tree[i]];
     for (int axis = 0; axis < 3; ++axis) {
         float z[STATE_RANK];
         for (int q = 0; 2 * q < noise_rank; ++q) {
-            philox4x32_ctr_t ctr = {{noise_key[i], 0xFFFFFFFFu, 512u * stream_base + (uint)(2 + 8 * axis + q),
-                                     (uint)noise_tree[i]}};
+            philox4x32_ctr_t ctr = {{noise_key[i], 0xFFFFFFFFu, 512u * stream_base + (uint)(2 + 8 * axis + q), tree}};
             const philox4x32_ctr_t w = philox4x32(ctr, k);
             const float2 pair = normal_pair(w.v[0], w.v[1]);
             z[2 * q] = pair.x;
@@ -127,6 +130,16 @@ inline float8 uniform_unit_variance8(const uint8 word)
     return ((m + 0.5f) * 0x1.0p-23f - 0.5f) * 3.4641016151377544f;
 }
 
+/* The tree keys of 8 consecutive elements: elements are stored tree after tree, so where the first
+ * and last share a tree, all do (nearly every block). */
+inline uint8 tree_keys8(__global const int *noise_tree, __global const uint *tree_key)
+{
+    const int8 t = load8_int(0, noise_tree);
+    if (t.s0 == t.s7) return (uint8)(tree_key[t.s0]);
+    return (uint8)(tree_key[t.s0], tree_key[t.s1], tree_key[t.s2], tree_key[t.s3],
+                   tree_key[t.s4], tree_key[t.s5], tree_key[t.s6], tree_key[t.s7]);
+}
+
 /* One work-item per 8 consecutive elements, as the lanes of 8-wide vectors: the Philox rounds and
  * the sections' arithmetic vectorise (PoCL did not vectorise the one-element loop across
  * work-items: its random numbers came from a called function). The state keeps its layout, an
@@ -141,6 +154,7 @@ __kernel void noise_advance(const int count,
                             const float noise_gain,
                             __global const uint *noise_key,
                             __global const int *noise_tree,
+                            __global const uint *tree_key,
                             __global const float *noise_zero,
                             __global const float *noise_pole,
                             __global float *noise_state,
@@ -155,7 +169,7 @@ __kernel void noise_advance(const int count,
         load_lanes(noise_value, i0, &vx, &vy, &vz);
         store_lanes(noise_prev, i0, vx, vy, vz);
         uint8 c0 = load8_uint(0, noise_key + i0), c1 = (uint8)(step), c2 = (uint8)(stream_base);
-        uint8 c3 = as_uint8(load8_int(0, noise_tree + i0));
+        uint8 c3 = tree_keys8(noise_tree + i0, tree_key);
         philox8(&c0, &c1, &c2, &c3, seed, NOISE_KEY);
         const float8 white[3] = {uniform_unit_variance8(c0), uniform_unit_variance8(c1), uniform_unit_variance8(c2)};
         float8 out[3];
@@ -179,7 +193,7 @@ __kernel void noise_advance(const int count,
     }
     for (int i = i0; i < count; ++i) {
         store3(load3(i, noise_value), i, noise_prev);
-        const float3 w = white3(noise_key[i], (uint)noise_tree[i], seed, step, stream_base);
+        const float3 w = white3(noise_key[i], tree_key[noise_tree[i]], seed, step, stream_base);
         const float white[3] = {w.x, w.y, w.z};
         for (int axis = 0; axis < 3; ++axis) {
             __global float *s = noise_state + ((size_t)i * 3 + axis) * taps;

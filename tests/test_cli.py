@@ -27,7 +27,7 @@ def test_simulate_writes_a_cache_with_plain_progress(tmp_path):
     r = clsway("simulate", scene, "-o", tmp_path / "out")
     assert r.returncode == 0, r.stderr
     assert "Progress: 50%" in r.stderr and "Progress: 100%" in r.stderr
-    assert (tmp_path / "out" / "frames" / "frame.0002.npz").is_file()
+    assert (tmp_path / "out" / "tiles" / "1-of-1" / "frames" / "frame.0002.npz").is_file()
 
 
 @pytest.mark.parametrize("text, frames, message", [

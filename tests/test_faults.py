@@ -45,7 +45,7 @@ def test_output_under_a_file_exits_1_naming_it(scene_file, tmp_path):
 def test_a_full_disk_stops_cleanly_and_keeps_the_frames_written(scene_file, tmp_path, monkeypatch):
     out = tmp_path / "cache"
     assert _cli("simulate", str(scene_file), "-o", str(out), "--frames", "1-2", "--quiet").exit_code == 0
-    before = {p.name: p.read_bytes() for p in (out / "frames").iterdir()}
+    before = {p.name: p.read_bytes() for p in (out / "tiles" / "1-of-1" / "frames").iterdir()}
     import clsway.cache as cache_module
     real = cache_module.atomic_write_bytes
 
@@ -56,8 +56,8 @@ def test_a_full_disk_stops_cleanly_and_keeps_the_frames_written(scene_file, tmp_
     monkeypatch.setattr(cache_module, "atomic_write_bytes", full)
     result = _cli("simulate", str(scene_file), "-o", str(out), "--quiet")
     assert result.exit_code == 1 and "No space left on device" in result.output and "frame.0003" in result.output
-    assert {p.name: p.read_bytes() for p in (out / "frames").iterdir()} == before
-    assert json.loads((out / "manifest.json").read_text())["frames"] == [1, 2]
+    assert {p.name: p.read_bytes() for p in (out / "tiles" / "1-of-1" / "frames").iterdir()} == before
+    assert json.loads((out / "tiles" / "1-of-1" / "manifest.json").read_text())["frames"] == [1, 2]
     assert not [p for p in out.rglob(".*") if p.is_file()]
 
 

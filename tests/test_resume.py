@@ -44,7 +44,7 @@ def _cmd(scene, out):
 
 def _frames(out):
     try:
-        return json.loads((out / "manifest.json").read_text())["frames"]
+        return json.loads((out / "tiles" / "1-of-1" / "manifest.json").read_text())["frames"]
     except (OSError, ValueError, KeyError):
         return []
 
@@ -63,7 +63,7 @@ def test_kill_9_then_rerun_gives_the_same_cache(tmp_path, monkeypatch):
     proc.wait()
     written = _frames(killed)
     assert 10 <= len(written) < 40, f"the kill landed outside the run ({len(written)} frames)"
-    assert list((killed / "checkpoints").glob("state.*.npz"))
+    assert list((killed / "tiles" / "1-of-1" / "checkpoints").glob("state.*.npz"))
     # the rerun, in-process so that it can show it resumed from the checkpoint
     restored = []
     restore = clsway.Simulation.restore
@@ -119,7 +119,7 @@ def _six_frames_and_a_checkpoint(tmp_path):
     scene = clsway.load_scene(_scene_file(tmp_path))
     out = tmp_path / "c"
     clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
-    (ckpt,) = (out / "checkpoints").glob("state.*.npz")
+    (ckpt,) = (out / "tiles" / "1-of-1" / "checkpoints").glob("state.*.npz")
     with np.load(ckpt) as z:
         return scene, out, ckpt, {k: z[k] for k in z.files}
 
@@ -128,9 +128,9 @@ def test_a_checkpoint_that_does_not_fit_is_a_clear_error(tmp_path):
     scene, out, ckpt, arrays = _six_frames_and_a_checkpoint(tmp_path)
     arrays["leaf_vertex_pos"] = arrays["leaf_vertex_pos"][:-1]  # as if written by another build
     np.savez(ckpt, **arrays)
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((out / "tiles" / "1-of-1" / "manifest.json").read_text())
     manifest["frames"] = [1, 2, 3, 4]  # 5 and 6 missing: resume from the checkpoint at 4
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    (out / "tiles" / "1-of-1" / "manifest.json").write_text(json.dumps(manifest))
     import pytest
     with pytest.raises(clsway.CacheError, match=r"state\.\d{4}\.npz: checkpoint does not fit .*leaf_vertex_pos.*delete it"):
         clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
@@ -144,10 +144,10 @@ def test_a_checkpoint_of_another_version_is_not_resumed_from(tmp_path, monkeypat
     meta["version"] = 1
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     np.savez(ckpt, **arrays)
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((out / "tiles" / "1-of-1" / "manifest.json").read_text())
     before = clsway.open_cache(out).frame(6).leaf_positions
     manifest["frames"] = [1, 2, 3, 4]
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    (out / "tiles" / "1-of-1" / "manifest.json").write_text(json.dumps(manifest))
     restored = []
     monkeypatch.setattr(clsway.Simulation, "restore", lambda self, a: restored.append(True))
     clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_every=2)
@@ -208,12 +208,12 @@ def test_a_checkpoint_by_wall_time_resumes_like_one_by_frames(tmp_path, monkeypa
     assert not list((tmp_path / "whole").rglob("state.*.npz"))
     out = tmp_path / "timed"
     clsway.simulate(scene, out, frames="1-6", progress=False, checkpoint_minutes=1e-9)
-    (ckpt,) = (out / "checkpoints").glob("state.*.npz")
+    (ckpt,) = (out / "tiles" / "1-of-1" / "checkpoints").glob("state.*.npz")
     frame = int(ckpt.name.split(".")[1])
     assert 1 <= frame < 6
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((out / "tiles" / "1-of-1" / "manifest.json").read_text())
     manifest["frames"] = list(range(1, frame + 1))
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    (out / "tiles" / "1-of-1" / "manifest.json").write_text(json.dumps(manifest))
     restored = []
     restore = clsway.Simulation.restore
     monkeypatch.setattr(clsway.Simulation, "restore", lambda self, arrays: (restored.append(True), restore(self, arrays)))

@@ -71,7 +71,7 @@ def test_cache_round_trip(small_scene, tmp_path):
     out = tmp_path / "cache"
     cache = clsway.simulate(small_scene, out, frames="1-3", progress=False)
     assert cache.frames == [1, 2, 3]
-    assert sorted(p.name for p in (out / "frames").iterdir()) == ["frame.0001.npz", "frame.0002.npz", "frame.0003.npz"]
+    assert sorted(p.name for p in (out / "tiles" / "1-of-1" / "frames").iterdir()) == ["frame.0001.npz", "frame.0002.npz", "frame.0003.npz"]
     reopened = clsway.open_cache(out)
     sim_topo = clsway.Simulation(small_scene).topology
     for name, array in sim_topo.arrays().items():
@@ -89,12 +89,13 @@ def test_cache_round_trip(small_scene, tmp_path):
         reopened.frame(9)
     # Frame 3 is frame 3 whatever range a farm machine is given.
     alone = next(clsway.Simulation(small_scene).run([3]))
-    again = clsway.cache.encode_positions(alone.leaf_positions, sim_topo.leaf_rest_positions)
-    np.testing.assert_array_equal(again[0], np.load(out / "frames" / "frame.0003.npz")["leaf_offset"])
+    again = clsway.cache.encode_positions(alone.leaf_positions, sim_topo.leaf_rest_positions,
+                                          clsway.cache.tree_starts(sim_topo.leaf_vertex_tree, sim_topo.tree_index))
+    np.testing.assert_array_equal(again[0], np.load(out / "tiles" / "1-of-1" / "frames" / "frame.0003.npz")["leaf_offset"])
     # Static topology is written once: a second run over more frames does not rewrite it.
-    stamp = (out / "topology.npz").stat().st_mtime_ns
+    stamp = (out / "tiles" / "1-of-1" / "topology.npz").stat().st_mtime_ns
     clsway.simulate(small_scene, out, frames="4", progress=False)
-    assert (out / "topology.npz").stat().st_mtime_ns == stamp
+    assert (out / "tiles" / "1-of-1" / "topology.npz").stat().st_mtime_ns == stamp
     assert clsway.open_cache(out).frames == [1, 2, 3, 4]
 
 
@@ -127,8 +128,9 @@ def test_manifest_is_valid_json_after_every_frame(small_scene, tmp_path):
     out = tmp_path / "c"
     clsway.simulate(small_scene, out, frames="1-2", progress=False)
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["format"] == "clsway-cache" and manifest["frames"] == [1, 2]
+    assert manifest["format"] == "clsway-cache" and manifest["tiles"] == 1
     assert manifest["scene_hash"] == small_scene.hash()
+    assert json.loads((out / "tiles" / "1-of-1" / "manifest.json").read_text())["frames"] == [1, 2]
 
 
 def test_position_encoding_error_and_size():
@@ -140,6 +142,6 @@ def test_position_encoding_error_and_size():
     assert q.dtype == np.int16 and q.nbytes == moved.nbytes // 2
     back = decode_positions(q, quantum, rest)
     err = np.abs(back.astype(np.float64) - moved).max()
-    assert err <= float(quantum) / 2 + 8e-6 and err < 5e-5  # metres: well under a tenth of a millimetre
+    assert quantum.shape == (1,) and err <= float(quantum[0]) / 2 + 8e-6 and err < 5e-5  # metres: well under a tenth of a millimetre
     still = decode_positions(*encode_positions(rest, rest), rest)
     np.testing.assert_array_equal(still, rest)  # at rest: exact

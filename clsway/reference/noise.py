@@ -26,12 +26,16 @@ def white(noise_key, noise_tree, seed: int, step: int, stream_base: int = 0) -> 
     return np.stack([uniform_unit_variance(r[:, k]) for k in range(3)], 1)
 
 
-def noise_init(count, seed, stream_base, noise_sections, noise_rank, noise_key, noise_tree, noise_state_factor,
-               noise_state):
+def _tree_keys(noise_tree, tree_key, count) -> np.ndarray:
+    return np.asarray(tree_key, np.uint32)[np.asarray(noise_tree)[:count]]
+
+
+def noise_init(count, seed, stream_base, noise_sections, noise_rank, noise_key, noise_tree, tree_key,
+               noise_state_factor, noise_state):
     n = int(noise_sections) + 1
     rank = int(noise_rank)
     L = np.asarray(noise_state_factor, np.float32).reshape(n, rank)
-    key, tree = np.asarray(noise_key)[:count], np.asarray(noise_tree)[:count]
+    key, tree = np.asarray(noise_key)[:count], _tree_keys(noise_tree, tree_key, count)
     state = noise_state.reshape(-1, 3, n)
     for axis in range(3):
         z = []
@@ -41,15 +45,15 @@ def noise_init(count, seed, stream_base, noise_sections, noise_rank, noise_key, 
         state[:count, axis] = np.stack(z[:rank], 1) @ L.T
 
 
-def noise_advance(count, seed, stream_base, step, noise_sections, noise_gain, noise_key, noise_tree, noise_zero,
-                  noise_pole, noise_state, noise_value, noise_prev):
+def noise_advance(count, seed, stream_base, step, noise_sections, noise_gain, noise_key, noise_tree, tree_key,
+                  noise_zero, noise_pole, noise_state, noise_value, noise_prev):
     noise_prev.reshape(-1, 3)[:count] = noise_value.reshape(-1, 3)[:count]
     K = int(noise_sections)
     z = np.asarray(noise_zero, np.float32)
     p = np.asarray(noise_pole, np.float32)
     s = noise_state.reshape(-1, 3, K + 1)[:count]
-    x = np.float32(noise_gain) * white(np.asarray(noise_key)[:count], np.asarray(noise_tree)[:count], seed, step,
-                                       stream_base)
+    x = np.float32(noise_gain) * white(np.asarray(noise_key)[:count], _tree_keys(noise_tree, tree_key, count), seed,
+                                       step, stream_base)
     for k in range(K):
         y = (x - z[k] * s[:, :, k]) + p[k] * s[:, :, k + 1]
         s[:, :, k] = x

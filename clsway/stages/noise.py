@@ -151,6 +151,7 @@ class _Series(Arrays):
     """The fields noise_series needs: n independent elements of one bank."""
     particle_key = Field(("n",), np.uint32, "", "keys", "noise")
     particle_tree = Field(("n",), np.int32, "", "trees (all 0)", "noise")
+    tree_key = Field(("trees",), np.uint32, "", "each tree's key: its index", "noise")
     noise_zero = Field(("noise_sections",), np.float32, "", "filter zeros", "noise")
     noise_pole = Field(("noise_sections",), np.float32, "", "filter poles", "noise")
     noise_state_factor = Field(("noise_taps", "noise_rank"), np.float32, "", "stationary factor", "noise")
@@ -166,10 +167,13 @@ def bank_arrays(backend, keys, trees, beta: float, dt: float, seed: int, f_min: 
     f = design(float(beta), float(dt), float(f_min), float(f_max))
     factor = state_factor(f)
     n = len(keys)
-    dims = {"n": n, "particles": n, "noise_sections": f.sections, "noise_taps": f.sections + 1,
+    trees = np.asarray(trees, np.int32)
+    tree_count = int(trees.max(initial=0)) + 1
+    dims = {"n": n, "particles": n, "trees": tree_count, "noise_sections": f.sections, "noise_taps": f.sections + 1,
             "noise_rank": factor.shape[1]}
     arrays = _Series.allocate(backend, dims, {
-        "particle_key": np.asarray(keys, np.uint32), "particle_tree": np.asarray(trees, np.int32),
+        "particle_key": np.asarray(keys, np.uint32), "particle_tree": trees,
+        "tree_key": np.arange(tree_count, dtype=np.uint32),
         "noise_zero": f.zero, "noise_pole": f.pole, "noise_state_factor": factor})
     params = Params(dt=dt, seed=int(seed) & 0xFFFFFFFF, noise_sections=f.sections, noise_rank=factor.shape[1],
                     noise_gain=f.gain)
