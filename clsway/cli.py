@@ -361,6 +361,41 @@ def bench(scene, trees, steps, no_numpy, device, as_json):
 
 
 @main.command()
+@SCENE
+@click.option("-o", "--output", "job_file", required=True, type=click.Path(dir_okay=False),
+              help="The job template to write (.yaml, or .json).")
+@click.option("--cache", "cache_dir", default=None, help="The cache folder the tasks write (default: out/<scene name>_cache).")
+@click.option("--exr", "exr_pattern", default=None, help="EXR names (default: out/<scene name>.####.exr).")
+@click.option("--tiles", type=click.IntRange(1), default=1, show_default=True, help="Simulation tasks, one tile of trees each.")
+@click.option("--chunk", type=click.IntRange(1), default=10, show_default=True, help="Frames per render task.")
+@click.option("--usd", "usd_path", default=None, help="Also a USD export step, writing this stage.")
+@click.option("--executable", default="clsway", show_default=True, help="The clsway command on the workers.")
+@FRAMES
+@_exits
+def farm(scene, job_file, cache_dir, exr_pattern, tiles, chunk, usd_path, executable, frames):
+    """Write an Open Job Description template of the whole job (simulation tiles, then render
+    chunks, optionally a USD export): `openjd run`, Deadline Cloud and friends run it."""
+    from pathlib import Path
+
+    from .atomic import atomic_write_bytes
+    from .farm import job_template, template_text
+    from .scene import load_scene
+    scene_obj = load_scene(scene)
+    absolute = lambda p: str(Path(p).resolve())
+    template = job_template(scene_obj, absolute(scene), absolute(cache_dir or f"out/{scene_obj.scene.name}_cache"),
+                            absolute(exr_pattern or f"out/{scene_obj.scene.name}.####.exr"), tiles=tiles, chunk=chunk,
+                            usd=absolute(usd_path) if usd_path else None, frames=frames, executable=executable)
+    text = json.dumps(template, indent=1) + "\n" if job_file.endswith(".json") else template_text(template)
+    try:
+        atomic_write_bytes(Path(job_file), text.encode())
+    except OSError as exc:
+        from .errors import OutputError
+        raise OutputError(f"{job_file}: cannot write: {exc.strerror or exc}") from None
+    click.echo(f"wrote {job_file}: {tiles} simulation tasks, render chunks of {chunk} frames"
+               + (", a USD export" if usd_path else ""))
+
+
+@main.command()
 def keys():
     """Print the reference of every scene key (Markdown; docs/keys.md)."""
     from .scene import reference_markdown

@@ -49,7 +49,7 @@ def worker_env(threads: int) -> dict[str, str]:
 
 
 @contextmanager
-def connect(address: str, quiet: bool = False):
+def connect(address: str, quiet: bool = False, timeout: str = CONNECT_TIMEOUT):
     """A ``distributed.Client`` for ``address``: ``local`` or ``local:N`` (a LocalCluster of N
     worker processes on this machine, default one per two cores), ``tcp://HOST:PORT`` (a running
     scheduler), or the path of a scheduler file (``dask scheduler --scheduler-file``). Prints the
@@ -72,14 +72,14 @@ def connect(address: str, quiet: bool = False):
                 threads = max(1, (os.cpu_count() or 1) // workers)
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                        dashboard_address=":0", env=worker_env(threads))
-                client = Client(cluster, timeout=CONNECT_TIMEOUT)
+                client = Client(cluster, timeout=timeout)
             elif "://" in text or (":" in text and not Path(text).exists()):
-                client = Client(text, timeout=CONNECT_TIMEOUT)
+                client = Client(text, timeout=timeout)
             else:
                 if not Path(text).is_file():
                     raise InputError(f"--dask {text}: no such scheduler file (expected local[:N], tcp://HOST:PORT "
                                      "or the path of a scheduler file)")
-                client = Client(scheduler_file=text, timeout=CONNECT_TIMEOUT)
+                client = Client(scheduler_file=text, timeout=timeout)
         except (OSError, TimeoutError) as exc:
             if cluster is not None:
                 cluster.close()
@@ -143,7 +143,7 @@ def chunks(frames: list[int], size: int) -> list[list[int]]:
     return [frames[i:i + size] for i in range(0, len(frames), size)]
 
 
-def _gather(client, futures: list, label: str, progress: bool) -> list[TaskResult]:
+def gather(client, futures: list, label: str = "tasks", progress: bool = False) -> list[TaskResult]:
     """Wait for every task, a progress line per task done; the first failure (after its retries)
     cancels the rest and is raised as it was (a ClswayError keeps its exit code)."""
     from distributed import as_completed
@@ -164,26 +164,30 @@ def _gather(client, futures: list, label: str, progress: bool) -> list[TaskResul
     return sorted(results, key=lambda r: r.name)
 
 
-def simulate_on_cluster(client, scene, out_dir, tiles: int | None = None, frames=None, device=None,
-                        voxels: bool = False, checkpoint_every: int = 0, checkpoint_minutes: float = 10.0,
-                        gpu: bool = False, progress: bool = True) -> list[TaskResult]:
-    """Simulate ``scene`` into ``out_dir`` as ``tiles`` tile tasks (default: one per worker), each
-    over the whole frame range. ``gpu``: only on workers started with ``--resources GPU=1``."""
+def submit_simulation(client, scene, out_dir, tiles: int | None = None, frames=None, device=None,
+                      voxels: bool = False, checkpoint_every: int = 0, checkpoint_minutes: float = 10.0,
+                      gpu: bool = False) -> list:
+    """Submit ``scene``'s simulation into ``out_dir`` as ``tiles`` tile tasks (default: one per
+    worker, at most one per tree), each over the whole frame range; returns their futures, keyed
+    ``clsway-simulate-<scene hash>-K-of-N``. ``gpu``: only on workers started with
+    ``--resources GPU=1``."""
     from .frames import parse_frames
     from .scene import Scene, load_scene
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    count = int(tiles or max(1, worker_count(client)))
-    if count > scene.forest.count:
-        count = scene.forest.count
+    count = min(int(tiles or max(1, worker_count(client))), scene.forest.count)
     frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else scene.frame_list)
     out = str(Path(out_dir).resolve())
-    key = f"clsway-simulate-{scene.hash()}"
-    futures = [client.submit(simulate_tile, scene, out, f"{k}/{count}", frame_list, device, voxels, checkpoint_every,
-                             checkpoint_minutes, key=f"{key}-{k}-of-{count}", retries=RETRIES, pure=False,
-                             resources={"GPU": 1} if gpu else None)
-               for k in range(1, count + 1)]
-    return _gather(client, futures, f"tiles of {count}", progress)
+    return [client.submit(simulate_tile, scene, out, f"{k}/{count}", frame_list, device, voxels, checkpoint_every,
+                          checkpoint_minutes, key=f"clsway-simulate-{scene.hash()}-{k}-of-{count}", retries=RETRIES,
+                          pure=False, resources={"GPU": 1} if gpu else None)
+            for k in range(1, count + 1)]
+
+
+def simulate_on_cluster(client, scene, out_dir, progress: bool = True, **options) -> list[TaskResult]:
+    """:func:`submit_simulation`, then wait for every tile (see :func:`gather`)."""
+    futures = submit_simulation(client, scene, out_dir, **options)
+    return gather(client, futures, f"tiles of {len(futures)}", progress)
 
 
 def render_on_cluster(client, scene, cache_dir, output: str, frames=None, chunk: int | None = None,
@@ -207,7 +211,7 @@ def render_on_cluster(client, scene, cache_dir, output: str, frames=None, chunk:
     futures = [client.submit(render_chunk, scene, cache, out, part, options, retries=RETRIES, pure=False,
                              key=f"clsway-render-{scene.hash(render=True)}-{part[0]}-{part[-1]}")
                for part in chunks(frame_list, size)]
-    return _gather(client, futures, "render chunks", progress)
+    return gather(client, futures, "render chunks", progress)
 
 
 def require_device_on_workers(client, device=None) -> None:

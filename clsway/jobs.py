@@ -143,6 +143,7 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
         except (ValueError, KeyError) as exc:  # e.g. left by another build of clsway with the same scene
             raise CacheError(f"{path}: checkpoint does not fit this simulation ({exc}); delete it to start over") from None
         todo = [f for f in todo if f > frame]
+        writer.manifest.setdefault("resumed_from", []).append(frame)  # for a farm's log: where each rerun began
     else:
         sim.preroll()  # before the bar starts, so that its time-left estimate is about frames
     bar = Progress(len(todo), enabled=progress)

@@ -107,3 +107,25 @@ def test_an_unfinished_or_mixed_tiling_is_a_clear_error(tmp_path):
         clsway.simulate(scene, out, frames="1", progress=False, tile="1/2")
     top = json.loads((out / "manifest.json").read_text())
     assert top["tiles"] == 3 and top["trees"] == 3 and "frames" not in top
+
+
+def test_a_tile_written_on_another_device_is_simulated_again_whole(tmp_path, monkeypatch):
+    """Devices round differently: a tile never mixes their frames. A rerun on this device of a
+    tile whose manifest names another simulates it again from the start, every frame it held
+    included, and resumes from no checkpoint of the other device."""
+    scene = row_scene(2, contacts=False)
+    out = tmp_path / "c"
+    clsway.simulate(scene, out, frames="1-2", progress=False, tile="2/2")
+    path = out / "tiles" / "2-of-2" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    here = manifest["device"]
+    manifest.update(device="Another GPU", frames=[1, 2])
+    path.write_text(json.dumps(manifest))
+    frame_file = out / "tiles" / "2-of-2" / "frames" / "frame.0001.npz"
+    stamp = frame_file.stat().st_mtime_ns
+    restored = []
+    monkeypatch.setattr(clsway.Simulation, "restore", lambda self, arrays: restored.append(True))
+    clsway.simulate(scene, out, frames="3", progress=False, tile="2/2")
+    manifest = json.loads(path.read_text())
+    assert manifest["device"] == here and manifest["frames"] == [1, 2, 3] and restored == []
+    assert frame_file.stat().st_mtime_ns != stamp  # frame 1 written again, on this device
