@@ -145,7 +145,8 @@ class Build:
         if scene.wind:
             self.wind_plan = wind_stage.plan_winds(scene.wind, scene.dt, scene.time.substeps,
                                                    round(scene.time.preroll / scene.dt), *whole_box, whole_h_full,
-                                                   self.origin, paper=self.paper, seed=scene.scene.seed)
+                                                   self.origin, paper=self.paper, seed=scene.scene.seed,
+                                                   clip=self.tree_box if self.tile.count > 1 else None)
 
     def output_rows(self, entity: str) -> np.ndarray | None:
         """Rows of ``entity`` ('particle', 'leaf_vertex', 'branch_vertex', ...) in the simulated

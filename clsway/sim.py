@@ -74,10 +74,12 @@ class Simulation:
         gib = lambda b: f"{b / 2**30:.2f} GiB"
         if total > 0.9 * limit or biggest > largest:
             detail = ", ".join(f"{k} {gib(v)}" for k, v in parts.items())
-            raise DeviceError(f"this scene needs about {gib(total)} of device memory ({detail}; largest buffer "
+            where = f"tile {self.tile} of this scene" if self.tile.count > 1 else "this scene"
+            raise DeviceError(f"{where} needs about {gib(total)} of device memory ({detail}; largest buffer "
                               f"{name} {gib(biggest)}), but {self.backend.description} has {gib(limit)} (largest "
-                              f"buffer {gib(largest)}): lower forest.count, raise lattice.voxel_size, or choose a "
-                              "bigger device with --device")
+                              f"buffer {gib(largest)}): cut the forest into more tiles (--tiles with --dask, "
+                              "--tile K/N), lower forest.count, raise lattice.voxel_size, or choose a bigger device "
+                              "with --device")
         return {k: int(v) for k, v in parts.items()} | {"total": int(total), "device": int(limit)}
 
     def _build_model(self) -> Model:

@@ -58,6 +58,11 @@ def test_a_forest_in_tiles_gives_the_whole_forests_cache_bit_for_bit(tmp_path, c
         assert halos == [4, 6, 6, 4]  # two rings of neighbours: the end tiles simulate 6 of the 8 trees
     else:
         assert halos == [0, 0, 0, 0]
+        # each tile bins the wind in its own trees' part of the collision space (the test sees
+        # the same forces from a clipped grid); the whole forest's is bigger
+        from clsway.build import Build
+        cells = [Build(scene, TileSpec(k, 4)).wind_plan.dims()["cells"] for k in (1, 4)] + [Build(scene).wind_plan.dims()["cells"]]
+        assert max(cells[:2]) < 0.6 * cells[2], cells
 
 
 def test_partition_is_balanced_compact_and_deterministic():

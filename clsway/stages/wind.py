@@ -167,8 +167,10 @@ def _rings(spec, dt: float, substeps: int) -> list[tuple]:
     return rings
 
 
-def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: float, origin: str, paper: bool):
-    """(lo, edge, dims) of wind w's collision space (eq. 6), cut into cells."""
+def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: float, origin: str, paper: bool,
+                    clip=None):
+    """(lo, edge, dims) of wind w's collision space (eq. 6), cut into cells; ``clip``: (lo, hi)
+    boxes of the trees simulated (a tile's), where they are fewer than the forest's."""
     # eq. 6: H_b is the tallest tree box whose footprint meets the x/z-widened space
     x_lo, x_hi = collision_space(path, spec.a, 0.0, 0.0, literal=paper)
     meets = ((tree_hi[:, 0] >= x_lo[0]) & (tree_lo[:, 0] <= x_hi[0]) &
@@ -176,12 +178,17 @@ def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: floa
     tallest = float(np.max(tree_hi[meets, 1] - tree_lo[meets, 1])) if meets.any() else 0.0
     s_lo, s_hi = collision_space(path, spec.a, spec.b, tallest, literal=paper)
     e = 1.001 * (spec.radius + r_tree)  # every hit within the 3x3x3 cells around a particle
-    if len(tree_lo):
+    clip_lo, clip_hi = clip if clip is not None else (tree_lo, tree_hi)
+    if len(clip_lo):
         # Cells only where a hit can happen: the space clipped to the trees' boxes (plus the
-        # reach and SWAY_MARGIN for particles displaced from rest). Nothing changes but the cost.
+        # reach and SWAY_MARGIN for particles displaced from rest). Nothing changes but the cost,
+        # and a tile's space is its own trees' (the edge and H_b stay the forest's): a hit is an
+        # exact distance test within the 3x3x3 cells round a particle, with 0.1% to spare
+        # against rounding, and forces sum in fixed point, so no force depends on where the
+        # grid starts or ends.
         margin = e + SWAY_MARGIN
-        s_lo = np.maximum(s_lo, tree_lo.min(0) - margin)
-        s_hi = np.maximum(np.minimum(s_hi, tree_hi.max(0) + margin), s_lo)
+        s_lo = np.maximum(s_lo, clip_lo.min(0) - margin)
+        s_hi = np.maximum(np.minimum(s_hi, clip_hi.max(0) + margin), s_lo)
     n = np.maximum(np.ceil((s_hi - s_lo) / e), 1).astype(np.int64)
     # Eq. 6 as written gives a straight path along x a space of zero depth in z: there, one cell
     # of depth, centred on the path (the least that keeps the wind able to hit anything).
@@ -195,10 +202,12 @@ def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: floa
 
 
 def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.ndarray, tree_hi: np.ndarray,
-               tree_h: np.ndarray, origin: str = "<python scene>", paper: bool = False, seed: int = 0) -> WindPlan:
+               tree_h: np.ndarray, origin: str = "<python scene>", paper: bool = False, seed: int = 0,
+               clip=None) -> WindPlan:
     """Lay out the pool and the collision spaces of ``winds`` (``WindSpec`` list). tree_lo/hi:
-    (T,3) world boxes of the trees; tree_h: (T,) their voxel edges (m). ``paper``: fidelity
-    "paper" (later stages fly straight; eq. 6 as written). ``seed``: the scene's (gusts)."""
+    (T,3) world boxes of the forest's trees; tree_h: (T,) their voxel edges (m). ``paper``:
+    fidelity "paper" (later stages fly straight; eq. 6 as written). ``seed``: the scene's
+    (gusts). ``clip``: (lo, hi) boxes of the trees simulated, where a tile simulates fewer."""
     paths, segments, starts, needed = [], [], [], []
     offset, warmup = 0, 0
     for w, spec in enumerate(winds):
@@ -219,7 +228,7 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
             offset += kept * batch
     tables = [p.table(TABLE_SPACING) for p in paths]
     r_tree = 0.5 * float(np.max(tree_h)) if len(tree_h) else 0.0
-    grids = [_collision_grid(w, spec, path, tree_lo, tree_hi, r_tree, origin, paper)
+    grids = [_collision_grid(w, spec, path, tree_lo, tree_hi, r_tree, origin, paper, clip)
              for w, (spec, path) in enumerate(zip(winds, paths))]
     dims = [n for _, _, n in grids]
     first = [0 if start is None else max(warmup + int(start), 0) for start in starts]
