@@ -116,7 +116,7 @@ class Build:
                  "branch_vertex": [len(t.branch_vertex_rest) for t in tpl], "leaf": [t.leaf_count for t in tpl],
                  "leaf_vertex": [len(t.leaf_vertex_rest) for t in tpl]}
         # where each tree's elements start in the whole forest's arrays: the frames' global numbering
-        self.whole_tree_start = {k: _entity(whole_variant, v).tree_start for k, v in sizes.items()}
+        self.whole_tree_start = {k: _starts([v[i] for i in whole_variant]) for k, v in sizes.items()}
         self.particles = _entity(tv, sizes["particle"])
         self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
         self.lattice_blocks = _entity(tv, self.template_lattice_blocks)

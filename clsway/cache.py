@@ -279,12 +279,14 @@ class Cache:
         if len(tops) == 1:
             self._dest = {e: None for e in ENTITIES}
             return tops[0]
-        trees = [np.asarray(m["trees"]) for m in self.tile_manifests]
+        trees = [np.asarray(m["trees"], np.int64) for m in self.tile_manifests]
+        total_trees = int(self.manifest["trees"])
+        if not np.array_equal(np.sort(np.concatenate(trees)), np.arange(total_trees)):
+            raise CacheError(f"{self.dir}: its {len(trees)} tiles do not hold each of the forest's {total_trees} trees "
+                             "once (tiles of another clsway?): simulate into a new folder")
         counts = {"leaf_vertex": [np.asarray(m["tree_leaf_vertices"]) for m in self.tile_manifests],
                   "branch_vertex": [np.asarray(m["tree_branch_vertices"]) for m in self.tile_manifests],
-                  "particle": [np.asarray(m.get("tree_particles", np.zeros(len(t), int))) for m, t in
-                               zip(self.tile_manifests, trees)]}
-        total_trees = sum(len(t) for t in trees)
+                  "particle": [np.asarray(m["tree_particles"]) for m in self.tile_manifests]}
         for entity, per_tile in counts.items():
             count = np.zeros(total_trees, np.int64)
             for t, c in zip(trees, per_tile):
