@@ -195,12 +195,13 @@ def _render_on_dask(client, scene, cache_dir, output, frames, chunk, spp, resolu
 @SCENE
 @DEVICE
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as one JSON object.")
+@click.option("--tile", default=None, callback=_tile, help="K/N: what tile K of N holds and needs (its own trees and halo).")
 @_exits
-def info(scene, device, as_json):
+def info(scene, device, as_json, tile):
     """Build SCENE and print what it holds: trees, templates, lattice sizes, step, build time."""
     from .jobs import info as scene_info
     from .jobs import info_text
-    stats = scene_info(scene, device=device)
+    stats = scene_info(scene, device=device, tile=tile)
     click.echo(json.dumps(stats) if as_json else info_text(stats))
 
 

@@ -13,6 +13,7 @@ has the cores, its thread count set per worker.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -41,9 +42,9 @@ class TaskResult:
 
 
 def worker_env(threads: int) -> dict[str, str]:
-    """Environment of a worker process: its OpenCL CPU device on ``threads`` threads (PoCL 3.0 reads
-    POCL_MAX_PTHREAD_COUNT, later releases POCL_CPU_MAX_CU_NUM), and glibc's default trimming
-    (Dask's nannies set MALLOC_TRIM_THRESHOLD_=65536, which made NumPy-heavy tasks 2x slower)."""
+    """Environment of a LocalCluster's worker process: its OpenCL CPU device on ``threads``
+    threads (PoCL 3.0 reads POCL_MAX_PTHREAD_COUNT, later releases POCL_CPU_MAX_CU_NUM), and so
+    its NumPy's."""
     threads = str(max(1, int(threads)))
     return {"POCL_MAX_PTHREAD_COUNT": threads, "POCL_CPU_MAX_CU_NUM": threads, "OMP_NUM_THREADS": threads}
 
@@ -59,6 +60,8 @@ def connect(address: str, quiet: bool = False, timeout: str = CONNECT_TIMEOUT):
 
     cluster = None
     text = str(address).strip()
+    # no pre-spawn environment: Dask's nannies set MALLOC_TRIM_THRESHOLD_=65536 there, which made
+    # NumPy-heavy tasks 2x slower (glibc's default trimming is left alone)
     with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):
         try:
             if text == "local" or text.startswith("local:"):
@@ -86,9 +89,7 @@ def connect(address: str, quiet: bool = False, timeout: str = CONNECT_TIMEOUT):
             raise ClusterError(f"--dask {text}: cannot reach the Dask scheduler ({exc}); check that it runs, "
                                "its address and port, and any firewall between") from None
     if not quiet:
-        import sys
-        print(f"dask: {len(client.scheduler_info().get('workers', {}))} workers, dashboard {client.dashboard_link}",
-              file=sys.stderr, flush=True)
+        print(f"dask: {worker_count(client)} workers, dashboard {client.dashboard_link}", file=sys.stderr, flush=True)
     try:
         yield client
     finally:

@@ -164,17 +164,21 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     return open_cache(out_dir)
 
 
-def info(scene: Scene | str | Path, device=None) -> dict:
-    """Build the scene (no simulation) and return its statistics: what ``clsway info`` prints."""
+def info(scene: Scene | str | Path, device=None, tile: TileSpec | str | None = None) -> dict:
+    """Build the scene (no simulation; ``tile``: that tile of it) and return its statistics:
+    what ``clsway info`` prints."""
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    return Simulation(scene, device=device).stats
+    return Simulation(scene, device=device, tile=tile).stats
 
 
 def info_text(stats: dict) -> str:
     """The statistics of :func:`info` as the lines ``clsway info`` prints."""
     lines = [f"{stats['trees']} trees on {stats['device']} ({stats['fidelity']} fidelity), "
              f"step {stats['dt'] * 1000:.2f} ms, {stats['leaf_substeps']} leaf substeps"]
+    if "tile" in stats:
+        lines.append(f"  tile {stats['tile']}: own trees {stats['tile_trees']}, halo trees {stats['halo_trees']} "
+                     "(simulated for the contacts, not shown)")
     for t in stats["templates"]:
         la = t["lattice"]
         lines.append(f"  {t['name']}: {t['branch_polygons']:,} branch / {t['leaf_polygons']:,} leaf polygons, "

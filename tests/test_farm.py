@@ -74,6 +74,8 @@ def test_the_cli_runs_a_tile_and_refuses_bad_tiles(tmp_path):
     r = clsway("simulate", scene, "-o", tmp_path / "c", "--tile", "2/2")
     assert r.returncode == 0, r.stderr
     assert "wrote tile 2/2: 2 frames" in r.stdout and "1 of 2 tiles have frames; 0 frames complete" in r.stdout
+    r = clsway("info", scene, "--tile", "2/2")
+    assert r.returncode == 0 and "tile 2/2: own trees 1, halo trees 1" in r.stdout, r.stdout + r.stderr
     for bad, message in (("3/2", "between 1 and the count"), ("2", "expected K/N")):
         r = clsway("simulate", scene, "-o", tmp_path / "d", "--tile", bad)
         assert r.returncode == 2 and message in r.stderr

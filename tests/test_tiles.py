@@ -134,3 +134,13 @@ def test_a_tile_written_on_another_device_is_simulated_again_whole(tmp_path, mon
     manifest = json.loads(path.read_text())
     assert manifest["device"] == here and manifest["frames"] == [1, 2, 3] and restored == []
     assert frame_file.stat().st_mtime_ns != stamp  # frame 1 written again, on this device
+
+
+def test_a_tile_too_big_for_its_device_is_refused_naming_the_tile(monkeypatch):
+    from clsway.build import Build, memory_estimate
+    from clsway.runtime import Runtime
+    scene = row_scene(2, contacts=False)
+    need = sum(memory_estimate(Build(scene, TileSpec(1, 2)).dims()).values())
+    monkeypatch.setattr(Runtime, "memory_limits", lambda self: (need // 2, need))
+    with pytest.raises(clsway.errors.DeviceError, match=r"tile 1/2 of this scene needs about .* more tiles"):
+        clsway.Simulation(scene, tile="1/2")
