@@ -146,8 +146,22 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
         writer.manifest.setdefault("resumed_from", []).append(frame)  # for a farm's log: where each rerun began
     else:
         sim.preroll()  # before the bar starts, so that its time-left estimate is about frames
-    bar = Progress(len(todo), enabled=progress)
     since, since_time, write_seconds = 0, time.monotonic(), 0.0
+
+    def save() -> None:
+        nonlocal since, since_time, write_seconds
+        started = time.monotonic()
+        _write_checkpoint(out_dir, sim, scene_hash)
+        since, since_time = 0, time.monotonic()
+        write_seconds = since_time - started
+
+    # The lead-in to the first frame asked for (frame 150's is 600 steps, 30 minutes at the
+    # paper's scale) is checkpointed by time, as the frames are.
+    while sim.frame_time < todo[0] - 1:
+        sim.advance(sim.frame_time + 1)
+        if checkpoint_due(0, time.monotonic() - since_time, write_seconds, 0, checkpoint_minutes):
+            save()
+    bar = Progress(len(todo), enabled=progress)
     try:
         for frame in sim.run(todo, voxels=voxels):
             writer.write_frame(frame)
@@ -155,10 +169,7 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
             since += 1
             if frame.index != todo[-1] and checkpoint_due(since, time.monotonic() - since_time, write_seconds,
                                                           checkpoint_every, checkpoint_minutes):
-                started = time.monotonic()
-                _write_checkpoint(out_dir, sim, scene_hash)
-                since, since_time = 0, time.monotonic()
-                write_seconds = since_time - started
+                save()
     finally:
         bar.close()
     return open_cache(out_dir)

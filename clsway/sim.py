@@ -238,13 +238,20 @@ class Simulation:
         frames = sorted(int(x) for x in frames)
         if frames and frames[0] < self.frame_time:
             raise ValueError(f"frame {frames[0]} is before the simulation's current frame {self.frame_time}")
-        self.preroll()
         for index in frames:
             started = time.perf_counter()
-            for _ in range((index - self.frame_time) * self.scene.time.substeps):
-                self.step()
-            self.frame_time = index
+            self.advance(index)
             yield self._frame(index, voxels, time.perf_counter() - started)
+
+    def advance(self, frame: int) -> None:
+        """Step to frame ``frame`` without producing it (``run`` yields it; a job walks its
+        lead-in to the first frame it is asked for this way, checkpointing on the way)."""
+        if frame < self.frame_time:
+            raise ValueError(f"frame {frame} is before the simulation's current frame {self.frame_time}")
+        self.preroll()
+        for _ in range((frame - self.frame_time) * self.scene.time.substeps):
+            self.step()
+        self.frame_time = frame
 
     def preroll(self) -> None:
         """Simulate ``time.preroll`` seconds before frame 0, once (``run`` calls it)."""

@@ -221,3 +221,26 @@ def test_a_checkpoint_by_wall_time_resumes_like_one_by_frames(tmp_path, monkeypa
     assert restored == [True]
     for f in range(frame + 1, 7):
         assert np.array_equal(clsway.open_cache(out).frame(f).leaf_positions, whole.frame(f).leaf_positions)
+
+
+def test_the_lead_in_to_a_late_first_frame_is_checkpointed_and_resumes(tmp_path, monkeypatch):
+    """Asked for frame 6 alone, a run steps through frames 0-5 unseen: a checkpoint due by time
+    is written there too (a kill in a long lead-in loses no more than the frames do), and a rerun
+    resumes from it to the uninterrupted run's frame 6."""
+    scene = clsway.load_scene(_scene_file(tmp_path))
+    whole = clsway.simulate(scene, tmp_path / "whole", frames="6", progress=False, checkpoint_minutes=0)
+    out = tmp_path / "late"
+    clsway.simulate(scene, out, frames="6", progress=False, checkpoint_minutes=1e-9)
+    (ckpt,) = (out / "tiles" / "1-of-1" / "checkpoints").glob("state.*.npz")
+    assert 1 <= int(ckpt.name.split(".")[1]) < 6  # written in the lead-in: frame 6 was the only one asked for
+    np.testing.assert_array_equal(clsway.open_cache(out).frame(6).leaf_positions, whole.frame(6).leaf_positions)
+    manifest_path = out / "tiles" / "1-of-1" / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["frames"] = []
+    manifest_path.write_text(json.dumps(manifest))
+    restored = []
+    restore = clsway.Simulation.restore
+    monkeypatch.setattr(clsway.Simulation, "restore", lambda self, arrays: (restored.append(True), restore(self, arrays)))
+    clsway.simulate(scene, out, frames="6", progress=False, checkpoint_minutes=1e-9)
+    assert restored == [True]
+    np.testing.assert_array_equal(clsway.open_cache(out).frame(6).leaf_positions, whole.frame(6).leaf_positions)
