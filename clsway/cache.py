@@ -132,8 +132,6 @@ class CacheWriter:
         for k, v in (info or {}).items():
             self.manifest.setdefault(k, v)
         self.manifest.setdefault("trees", trees.tolist())
-        self.manifest.setdefault("tree_leaf_vertices", np.diff(self._tree_start["leaf"]).tolist())
-        self.manifest.setdefault("tree_branch_vertices", np.diff(self._tree_start["branch"]).tolist())
         path = self.tile_dir / "topology.npz"
         if path.exists() and self.manifest.get("topology_written"):
             return
@@ -279,13 +277,15 @@ class Cache:
         if len(tops) == 1:
             self._dest = {e: None for e in ENTITIES}
             return tops[0]
-        trees = [np.asarray(m["trees"], np.int64) for m in self.tile_manifests]
+        trees = [np.asarray(t.tree_index, np.int64) for t in tops]
         total_trees = int(self.manifest["trees"])
         if not np.array_equal(np.sort(np.concatenate(trees)), np.arange(total_trees)):
             raise CacheError(f"{self.dir}: its {len(trees)} tiles do not hold each of the forest's {total_trees} trees "
                              "once (tiles of another clsway?): simulate into a new folder")
-        counts = {"leaf_vertex": [np.asarray(m["tree_leaf_vertices"]) for m in self.tile_manifests],
-                  "branch_vertex": [np.asarray(m["tree_branch_vertices"]) for m in self.tile_manifests],
+        # vertices per tree from the tiles' topologies; voxel particles (no topology array per
+        # particle) from their manifests
+        counts = {"leaf_vertex": [np.diff(leaf) for leaf, _ in self._tile_starts],
+                  "branch_vertex": [np.diff(branch) for _, branch in self._tile_starts],
                   "particle": [np.asarray(m["tree_particles"]) for m in self.tile_manifests]}
         for entity, per_tile in counts.items():
             count = np.zeros(total_trees, np.int64)
@@ -296,13 +296,7 @@ class Cache:
             self._dest[entity] = [np.repeat(start[t] - np.concatenate([[0], np.cumsum(c)[:-1]]), c) + np.arange(c.sum())
                                   for t, c in zip(trees, per_tile)]
         lv, bv = self._dest["leaf_vertex"], self._dest["branch_vertex"]
-
-        def rows(name: str, dest: list[np.ndarray]) -> np.ndarray:
-            parts = [getattr(t, name) for t in tops]
-            out = np.empty((sum(len(d) for d in dest),) + parts[0].shape[1:], parts[0].dtype)
-            for d, part in zip(dest, parts):
-                out[d] = part
-            return out
+        rows = lambda name, dest: _scatter([getattr(t, name) for t in tops], dest)
 
         def triangles(name: str, dest: list[np.ndarray], vertex_tree: np.ndarray) -> np.ndarray:
             tri = np.concatenate([d[getattr(t, name)] for d, t in zip(dest, tops)]).astype(np.int32)
@@ -340,12 +334,7 @@ class Cache:
 
         def merge(name: str, entity: str) -> np.ndarray | None:
             arrays = [getattr(p, name) for p in parts]
-            if any(a is None for a in arrays):
-                return None
-            out = np.empty((sum(len(a) for a in arrays),) + arrays[0].shape[1:], arrays[0].dtype)
-            for d, a in zip(self._dest[entity], arrays):
-                out[d] = a
-            return out
+            return None if any(a is None for a in arrays) else _scatter(arrays, self._dest[entity])
 
         return Frame(index, merge("leaf_positions", "leaf_vertex"), merge("branch_positions", "branch_vertex"),
                      merge_stats([p.stats for p in parts]), merge("voxel_positions", "particle"),
@@ -375,6 +364,14 @@ class Cache:
             raise CacheError(f"{path}: frame {index} is not in this cache{where} (frames: {_short(frames)})") from None
         except (OSError, ValueError, KeyError) as exc:
             raise CacheError(f"{path}: unreadable frame: {exc}") from None
+
+
+def _scatter(parts: list[np.ndarray], dest: list[np.ndarray]) -> np.ndarray:
+    """One array of the tiles' ``parts``, row r of part k at ``dest[k][r]``."""
+    out = np.empty((sum(len(d) for d in dest),) + parts[0].shape[1:], parts[0].dtype)
+    for d, part in zip(dest, parts):
+        out[d] = part
+    return out
 
 
 def _short(frames: list[int]) -> str:

@@ -14,7 +14,7 @@ import click
 
 from . import __version__
 from .errors import ClswayError, FrameRangeError
-from .frames import parse_frames
+from .frames import parse_frames, with_neighbours
 
 
 def _exits(command):
@@ -169,11 +169,9 @@ def _report(results, quiet: bool) -> None:
 def _simulate_on_dask(client, scene, output, frames, device, voxels, checkpoint_every, checkpoint_minutes, tiles, gpu,
                       quiet) -> None:
     from .cluster import require_device_on_workers, simulate_on_cluster
-    from .scene import Scene, load_scene
-    scene_obj = scene if isinstance(scene, Scene) else load_scene(scene)
     if not gpu:
         require_device_on_workers(client, device)
-    _report(simulate_on_cluster(client, scene_obj, output, tiles=tiles, frames=frames, device=device, voxels=voxels,
+    _report(simulate_on_cluster(client, scene, output, tiles=tiles, frames=frames, device=device, voxels=voxels,
                                 checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, gpu=gpu,
                                 progress=not quiet), quiet)
 
@@ -287,7 +285,7 @@ def run(scene, cache_dir, device, checkpoint_every, checkpoint_minutes, dask_add
         # not where the range is cached already: a frame added to a cache that holds the range
         # would simulate the range again (from the start or its last checkpoint) for one vector
         if not set(frames) <= cached:
-            simulated = sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
+            simulated = with_neighbours(frames)
     if dask_address:
         from .cluster import connect
         with connect(dask_address, quiet=options["quiet"]) as client:

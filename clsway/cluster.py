@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import ClswayError, DeviceError, InputError
-from .frames import Progress
+from .frames import Progress, as_frame_list
+from .tiles import TileSpec
 
 RETRIES = 2            # reruns of a task that raised (a worker's death is counted by the scheduler)
 CONNECT_TIMEOUT = "15s"
@@ -122,7 +123,7 @@ def simulate_tile(scene, out_dir: str, tile: str, frames: list[int], device, vox
     started = time.perf_counter()
     cache = simulate(scene, out_dir, frames=frames, device=device, voxels=voxels, progress=False,
                      checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, tile=tile)
-    manifest = next(m for t, m in zip(cache.tiles, cache.tile_manifests) if str(t) == tile)
+    manifest = cache.tile_manifests[TileSpec.parse(tile).index - 1]
     return TaskResult(f"simulate tile {tile}", _worker_name(), manifest.get("device", ""),
                       list(manifest["frames"]), round(time.perf_counter() - started, 3), _peak_rss())
 
@@ -172,12 +173,11 @@ def submit_simulation(client, scene, out_dir, tiles: int | None = None, frames=N
     worker, at most one per tree), each over the whole frame range; returns their futures, keyed
     ``clsway-simulate-<scene hash>-K-of-N``. ``gpu``: only on workers started with
     ``--resources GPU=1``."""
-    from .frames import parse_frames
     from .scene import Scene, load_scene
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     count = min(int(tiles or max(1, worker_count(client))), scene.forest.count)
-    frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else scene.frame_list)
+    frame_list = as_frame_list(frames, scene.frame_list)
     out = str(Path(out_dir).resolve())
     return [client.submit(simulate_tile, scene, out, f"{k}/{count}", frame_list, device, voxels, checkpoint_every,
                           checkpoint_minutes, key=f"clsway-simulate-{scene.hash()}-{k}-of-{count}", retries=RETRIES,
@@ -196,17 +196,11 @@ def render_on_cluster(client, scene, cache_dir, output: str, frames=None, chunk:
     """Render the cache's ``frames`` (default: all) as tasks of ``chunk`` contiguous frames
     (default: the frames split evenly over twice the workers)."""
     from .cache import open_cache
-    from .frames import parse_frames
+    from .render.sequence import _frames_to_render
     from .scene import Scene, load_scene
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    cached = open_cache(cache_dir).frames
-    frame_list = sorted(parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else cached))
-    missing = sorted(set(frame_list) - set(cached))
-    if missing:
-        from .errors import CacheError
-        raise CacheError(f"{cache_dir}: frames {missing[0]}..{missing[-1]} ({len(missing)}) are not in the cache: "
-                         "simulate them first")
+    frame_list = sorted(_frames_to_render(open_cache(cache_dir), frames))  # refuses frames not in the cache
     size = chunk or max(1, -(-len(frame_list) // (2 * max(1, worker_count(client)))))
     cache, out = str(Path(cache_dir).resolve()), str(Path(output).resolve())
     futures = [client.submit(render_chunk, scene, cache, out, part, options, retries=RETRIES, pure=False,

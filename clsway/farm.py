@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .errors import InputError
+from .frames import with_neighbours
 from .scene import Scene, load_scene
 
 
@@ -27,9 +28,7 @@ def frame_ranges(frames: list[int]) -> str:
 
 def _simulated_frames(scene: Scene, frames: list[int]) -> list[int]:
     """With motion vectors, one frame past each end too (as ``clsway run`` does)."""
-    if "vectors" not in scene.render.aovs:
-        return frames
-    return sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
+    return with_neighbours(frames) if "vectors" in scene.render.aovs else frames
 
 
 def job_template(scene: Scene | str | Path, scene_file: str, cache_dir: str, output: str, tiles: int = 1,

@@ -10,6 +10,19 @@ from .errors import FrameRangeError
 _ITEM = re.compile(r"^(\d+)(?:-(\d+)(?:x(\d+))?)?$")
 
 
+def as_frame_list(frames, default) -> list[int]:
+    """``frames`` as a list: a range string (or one frame) parsed, a list as it is, nothing: ``default``."""
+    if isinstance(frames, (str, int)):
+        return parse_frames(frames)
+    return list(frames) if frames else list(default)
+
+
+def with_neighbours(frames: list[int]) -> list[int]:
+    """``frames`` and one frame past each end (never below 0): what a range with motion vectors
+    needs simulated, so that every rendered frame has both of its vectors."""
+    return sorted(set(frames) | {max(frames) + 1} | ({min(frames) - 1} if min(frames) > 0 else set()))
+
+
 def parse_frames(text) -> list[int]:
     """``'7'``, ``'1-300'``, ``'1-300x2'``, ``'1-10,20,30-40x5'`` -> sorted unique frame numbers.
 

@@ -11,7 +11,7 @@ import numpy as np
 from .atomic import atomic_output
 from .cache import Cache, CacheWriter, open_cache, tile_dir
 from .errors import CacheError, SceneError
-from .frames import Progress, parse_frames
+from .frames import Progress, as_frame_list
 from .scene import Scene, load_scene
 from .sim import CHECKPOINT_VERSION, Simulation
 from .tiles import WHOLE, TileSpec
@@ -112,8 +112,7 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     if tile.count > scene.forest.count:
         raise SceneError(f"{scene.source or '<python scene>'}: forest.count: {tile.count} tiles for {scene.forest.count} "
                          "trees: at most one tile per tree")
-    frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else scene.frame_list)
-    frame_list = sorted(set(int(f) for f in frame_list))
+    frame_list = sorted(set(int(f) for f in as_frame_list(frames, scene.frame_list)))
     scene_hash = scene.hash()
     # refuses another scene's folder, before any build
     writer = CacheWriter(out_dir, scene_hash, scene.scene.name, tile=tile,

@@ -266,11 +266,8 @@ class Simulation:
         started = time.perf_counter()
         m, p, s = self.model, self.params, self.state
         try:
-            found = contacts.resolve(m, p, s)
-            if self.build.output_rows("leaf_vertex") is not None:  # the tile's own contacts only: tiles add up
-                found = {"contact_leaf_vertices": int(self._own(s.host("leaf_vertex_contact"), "leaf_vertex").sum()),
-                         "contact_capsule_pairs": int(self._own(s.host("bone_contact_pairs"), "bone").sum())}
-            stats.update(found)
+            # the tile's own contacts only, so that the tiles' counts add up to the forest's
+            stats.update(contacts.resolve(m, p, s, self.build.output_rows("leaf_vertex"), self.build.output_rows("bone")))
         except RuntimeError as exc:
             raise SimulationError(f"frame {self.frame_time}: stage 'contacts': {exc}; earlier frames are kept") from None
         out = s.host("leaf_vertex_contact_pos"), s.host("branch_vertex_contact_pos")

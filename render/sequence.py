@@ -16,7 +16,7 @@ import numpy as np
 from .. import __version__
 from ..cache import Cache, open_cache
 from ..errors import CacheError, SceneError
-from ..frames import Progress, parse_frames
+from ..frames import Progress, as_frame_list
 from ..scene import Scene, check_aovs, load_scene
 from ..topology import vertex_wind
 from .camera import CameraPose, framing_points, pose_at, project
@@ -173,7 +173,7 @@ def cryptomatte_layers(forest, names: CryptoNames, side: int, seed: int) -> tupl
 
 
 def _frames_to_render(cache: Cache, frames) -> list[int]:
-    frame_list = parse_frames(frames) if isinstance(frames, (str, int)) else (list(frames) if frames else cache.frames)
+    frame_list = as_frame_list(frames, cache.frames)
     cached = set(cache.frames)
     missing = [f for f in frame_list if f not in cached]
     if missing:

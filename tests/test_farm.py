@@ -64,8 +64,8 @@ def test_with_motion_vectors_the_tiles_simulate_one_frame_past_each_end(tmp_path
     tasks = _expand(json.loads((tmp_path / "job.json").read_text()))
     simulate = tasks["Simulate"][0]
     assert simulate[simulate.index("--frames") + 1] == "2-8,10-11"  # as `clsway run` simulates and "--tile" not in simulate
-    rendered = [t[t.index("--frames") + 1] for t in tasks["Render"]]
-    assert rendered[-1] in ("10", "10-10") and "9" not in ",".join(rendered)  # chunks never span the gap
+    # chunks of at most 4, evened out by OpenJD, never spanning the gap at 9
+    assert [t[t.index("--frames") + 1] for t in tasks["Render"]] == ["3-5", "6-8", "10-10"]
 
 
 def test_the_cli_runs_a_tile_and_refuses_bad_tiles(tmp_path):

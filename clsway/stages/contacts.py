@@ -115,11 +115,12 @@ def skin(model, params, state) -> None:
     model.backend.launch("contacts", "contacts_skin", model.dims["contact_branch_vertices"], params, model, state)
 
 
-def resolve(model, params, state) -> dict[str, int]:
+def resolve(model, params, state, leaf_vertex_rows=None, bone_rows=None) -> dict[str, int]:
     """The frame's contacts: leaf_vertex_contact_pos and branch_vertex_contact_pos are what the
     frame shows; returns the contacts found: intersecting capsule pairs of different trees as
     simulated, and leaf vertices in a capsule once each leaf is moved with its twig's push and
-    the capsules with theirs (before the leaves are turned out)."""
+    the capsules with theirs (before the leaves are turned out); counted over the given rows
+    only (a tile's own trees: its halo's contacts are its neighbour tiles' to count), else all."""
     capsules(model, params, state)
     bin_capsules(model, params, state)
     branches(model, params, state)
@@ -130,5 +131,6 @@ def resolve(model, params, state) -> dict[str, int]:
     bin_capsules(model, params, state)
     leaves(model, params, state)
     skin(model, params, state)
-    return {"contact_leaf_vertices": int(state.host("leaf_vertex_contact").sum()),
-            "contact_capsule_pairs": int(state.host("bone_contact_pairs").sum())}
+    rows = lambda a, r: a if r is None else a[r]
+    return {"contact_leaf_vertices": int(rows(state.host("leaf_vertex_contact"), leaf_vertex_rows).sum()),
+            "contact_capsule_pairs": int(rows(state.host("bone_contact_pairs"), bone_rows).sum())}
