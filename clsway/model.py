@@ -193,7 +193,7 @@ class State(Arrays):
     wind_cell = Field(("wind_slots",), i32, "", "collision cell of each slot, -1 if not binned", "wind", scratch=True)
     cell_count = Field(("cells",), i32, "", "binning counts (0 between steps)", "wind", scratch=True)
     cell_start = Field(("cells+1",), i32, "", "first entry of each cell", "wind", scratch=True)
-    cell_entry = Field(("wind_slots",), i32, "", "slots grouped by cell", "wind", scratch=True)
+    cell_wind = Field(("wind_slots", 8), f32, "m, m/s", "binned wind particles grouped by cell: position, 0, velocity, 0", "wind", scratch=True)
     cell_near = Field(("cells",), u8, "", "1 where the 3x3x3 cells around a cell hold a wind particle", "wind", scratch=True)
     scan_block_sum = Field(("scan_blocks",), i32, "", "wind particles per scan block", "wind", scratch=True)
     # contacts: resolved per frame from the above, never read back by the dynamics

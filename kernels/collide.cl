@@ -3,8 +3,10 @@
  * Each wind has a collision space (eq. 6) cut into cubic cells of edge >= the largest sum of
  * radii, so every hit lies in the 3x3x3 cells around a voxel particle. Every step: live wind
  * particles inside their wind's space are counted per cell (integer atomics), the counts are
- * scanned into cell starts (two passes of serial blocks: deterministic), the particles are
- * scattered into the cells, and each voxel particle gathers
+ * scanned into cell starts (two passes of serial blocks: deterministic), the particles'
+ * positions and velocities are copied into the cells (so that the gather reads each run of cells
+ * as one stream instead of chasing a slot index into the wind arrays), and each voxel particle
+ * gathers
  *     F_big = sum over hits p of c (v_p - v_vp)   (= sum of dv_p / dt, dv_p = c dt (v_p - v_vp))
  * Wind particles outside every space are never binned; voxel particles outside test nothing.
  * The order of particles within a cell depends on the atomics, so the gather sums fixed-point
@@ -29,7 +31,8 @@
  *   cell_count        (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
  *   scan_block_sum    (Sb,)   int32    particles in each scan block of scan_block_size cells
  *   cell_start        (C+1,)  int32    first entry of each cell; [C] = entries in all
- *   cell_entry        (N,)    int32    slots, grouped by cell
+ *   cell_wind         (N,8)   float32  binned wind particles grouped by cell: position (m), 0,
+ *                                      velocity (m/s), 0 (32 bytes: one aligned half cache line)
  *   cell_near         (C,)    uint8    out of near: 1 where the 3x3x3 cells around a cell (in its space) hold a wind particle
  *   particle_tree     (P,)    int32    tree of each voxel particle
  *   tree_particle_radius (T,) float32  a voxel particle's wind-hit radius (m): half the full-resolution voxel
@@ -120,14 +123,18 @@ __kernel void collide_scan_cells(const int count,
 __kernel void collide_scatter(const int count,
                               __global const int *wind_cell,
                               __global const int *cell_start,
+                              __global const float *wind_pos,
+                              __global const float *wind_vel,
                               __global int *cell_count,
-                              __global int *cell_entry)
+                              __global float *cell_wind)
 {
     const int i = get_global_id(0);
     if (i >= count) return;
     const int cell = wind_cell[i];
     if (cell < 0) return;
-    cell_entry[cell_start[cell] + atomic_dec(&cell_count[cell]) - 1] = i;
+    const int e = cell_start[cell] + atomic_dec(&cell_count[cell]) - 1;
+    store4((float4)(load3(i, wind_pos), 0.0f), 2 * (size_t)e, cell_wind);
+    store4((float4)(load3(i, wind_vel), 0.0f), 2 * (size_t)e + 1, cell_wind);
 }
 
 /* count = cells; one work-item per row of cells along x (cell_rows of them over all winds' spaces):
@@ -190,9 +197,7 @@ __kernel void collide_gather(const int count,
                              __global const float *path_coupling,
                              __global const int *cell_start,
                              __global const uchar *cell_near,
-                             __global const int *cell_entry,
-                             __global const float *wind_pos,
-                             __global const float *wind_vel,
+                             __global const float *cell_wind,
                              __global const int *particle_tree,
                              __global const float *tree_particle_radius,
                              __global const float *particle_pos,
@@ -221,10 +226,10 @@ __kernel void collide_gather(const int count,
                 const int row = cell_index((int3)(0, y, z), w, space_dims, space_cell_start);
                 const int end = cell_start[row + hi.x + 1];
                 for (int e = cell_start[row + lo.x]; e < end; ++e) {
-                    const int p = cell_entry[e];
-                    const float3 r = load3(p, wind_pos) - x;
+                    const float4 p = load4(2 * (size_t)e, cell_wind);
+                    const float3 r = p.xyz - x;
                     if (r.x * r.x + r.y * r.y + r.z * r.z >= reach2) continue;
-                    const float3 dv = coupling * (load3(p, wind_vel) - v);
+                    const float3 dv = coupling * (load4(2 * (size_t)e + 1, cell_wind).xyz - v);
                     fx += quantize(dv.x);
                     fy += quantize(dv.y);
                     fz += quantize(dv.z);

@@ -34,7 +34,7 @@ def test_oclgrind_catches_an_out_of_bounds_read(tmp_path):
     kernels = tmp_path / "kernels"
     shutil.copytree(ROOT / "kernels", kernels)
     source = (kernels / "collide.cl").read_text()
-    assert "const int p = cell_entry[e];" in source
-    (kernels / "collide.cl").write_text(source.replace("const int p = cell_entry[e];", "const int p = cell_entry[e + 100000];"))
+    assert "const float4 p = load4(2 * (size_t)e, cell_wind);" in source
+    (kernels / "collide.cl").write_text(source.replace("const float4 p = load4(2 * (size_t)e, cell_wind);", "const float4 p = load4(2 * (size_t)e + 400000, cell_wind);"))
     _, log = _run(tmp_path, {"CLSWAY_KERNEL_DIR": str(kernels)})
     assert "Invalid read" in log and "collide_gather" in log

@@ -76,9 +76,12 @@ def test_binning_and_gather_match_exactly(sim):
                                             "scan_block_sum": 0})
     near = device.host("cell_near")
     assert 0 < near.sum() < len(near)  # some cells with no wind around: the gather's skip is exercised
-    start, got, want = device.host("cell_start"), device.host("cell_entry"), reference.host("cell_entry")
-    for c in np.flatnonzero(np.diff(start)):  # within a cell the order is the atomics'
-        assert sorted(got[start[c]:start[c + 1]]) == sorted(want[start[c]:start[c + 1]])
+    start, got, want = device.host("cell_start"), device.host("cell_wind"), reference.host("cell_wind")
+    filled = start[-1]
+    assert filled > 100
+    for c in np.flatnonzero(np.diff(start)):  # within a cell the order is the atomics': rows as sets
+        np.testing.assert_array_equal(np.unique(got[start[c]:start[c + 1]], axis=0),
+                                      np.unique(want[start[c]:start[c + 1]], axis=0))
     device, reference = on_both(sim, collide.gather)
     assert_fields_close(device, reference, {"particle_force_big": 0})  # fixed point: exact
     force = device.host("particle_force_big")

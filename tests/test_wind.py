@@ -125,15 +125,15 @@ def test_gather_is_the_same_whatever_the_order_within_cells(rt):
     rig = collide_rig(rt)
     rig.collide()
     first = rig.state.host("particle_force_big")
-    start, entry = rig.state.host("cell_start"), rig.state.host("cell_entry")
+    start, records = rig.state.host("cell_start"), rig.state.host("cell_wind")
     rng = np.random.default_rng(3)
-    shuffled = entry.copy()
+    shuffled = records.copy()
     crowded = np.flatnonzero(np.diff(start) > 1)
     assert len(crowded) > 50
     for c in crowded:
-        shuffled[start[c]:start[c + 1]] = rng.permutation(entry[start[c]:start[c + 1]])
-    assert not np.array_equal(shuffled, entry)
-    rig.state.write("cell_entry", shuffled)
+        shuffled[start[c]:start[c + 1]] = rng.permutation(records[start[c]:start[c + 1]])
+    assert not np.array_equal(shuffled, records)
+    rig.state.write("cell_wind", shuffled)
     collide.gather(rig.model, rig.params, rig.state)
     np.testing.assert_array_equal(rig.state.host("particle_force_big"), first)
 

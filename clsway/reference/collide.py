@@ -49,13 +49,17 @@ def collide_scan_cells(count, cell_total, scan_block_size, cell_count, scan_bloc
     cell_start[:cell_total + 1] = np.concatenate([[0], np.cumsum(np.asarray(cell_count)[:cell_total])])
 
 
-def collide_scatter(count, wind_cell, cell_start, cell_count, cell_entry):
-    """Entries grouped by cell, in slot order within a cell (the kernel's order within a cell is
-    the atomics': compare per cell as sets); the counts go back to 0, as the kernel's do."""
+def collide_scatter(count, wind_cell, cell_start, wind_pos, wind_vel, cell_count, cell_wind):
+    """Position, 0, velocity, 0 of the binned particles grouped by cell, in slot order within a
+    cell (the kernel's order within a cell is the atomics': compare per cell as sets); the counts
+    go back to 0, as the kernel's do."""
     cell = np.asarray(wind_cell)[:count]
     binned = np.flatnonzero(cell >= 0)
     order = binned[np.argsort(cell[binned], kind="stable")]
-    cell_entry[:len(order)] = order
+    records = np.asarray(cell_wind).reshape(-1, 8)
+    records[:len(order)] = 0
+    records[:len(order), 0:3] = np.asarray(wind_pos, f32).reshape(-1, 3)[order]
+    records[:len(order), 4:7] = np.asarray(wind_vel, f32).reshape(-1, 3)[order]
     cell_count[:] = 0
 
 
@@ -85,16 +89,16 @@ def _hits(x, wind_pos, reach):
 
 
 def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, space_cell_start, path_radius,
-                   path_coupling, cell_start, cell_near, cell_entry,
-                   wind_pos, wind_vel, particle_tree, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
+                   path_coupling, cell_start, cell_near, cell_wind, particle_tree, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
                    chunk: int = 200_000):
     """A cell with no wind particle around it holds no hit, so skipping it (as the kernel does)
     changes nothing: this walks the 3x3x3 cells of every particle inside a space."""
     x_all = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
     r_all = np.asarray(tree_particle_radius, f32)[np.asarray(particle_tree)[:count]]
-    wp, wv = np.asarray(wind_pos, f32).reshape(-1, 3), np.asarray(wind_vel, f32).reshape(-1, 3)
-    start, entry = np.asarray(cell_start), np.asarray(cell_entry)
+    records = np.asarray(cell_wind, f32).reshape(-1, 8)
+    wp, wv = records[:, 0:3], records[:, 4:7]
+    start = np.asarray(cell_start)
     out = np.zeros((count, 3), f32)
     offsets = np.array(list(itertools.product((-1, 0, 1), repeat=3)))
     for lo in range(0, count, chunk):
@@ -111,7 +115,7 @@ def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, spac
                 p_idx, cells = idx[ok], _cell_index(cc[ok], w, space_dims, space_cell_start)
                 sizes = start[cells + 1] - start[cells]
                 owner = np.repeat(p_idx, sizes)
-                e = entry[np.repeat(start[cells], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))]
+                e = np.repeat(start[cells], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
                 hit = _hits(x_all[lo:hi][owner], wp[e], np.repeat(reach[ok], sizes))
                 owner, e = owner[hit], e[hit]
                 dv_parts.append((f32(path_coupling[w]) * (wv[e] - v_all[lo:hi][owner])).astype(f32))
