@@ -19,11 +19,15 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ClswayError, DeviceError, InputError
+from .errors import ClswayError, DeviceError, InputError, SimulationError
 from .frames import Progress, as_frame_list
 from .tiles import TileSpec
 
 RETRIES = 2            # reruns of a task that raised (a worker's death is counted by the scheduler)
+# Errors that a rerun would only repeat (bad input; a run that went bad, bit for bit the same
+# wherever it runs): a task returns them instead of raising, so that Dask does not retry them.
+# A DeviceError is retried: another worker's device may have what this one lacks.
+NOT_RETRIED = (InputError, SimulationError)
 CONNECT_TIMEOUT = "15s"
 
 
@@ -40,6 +44,13 @@ class TaskResult:
     frames: list[int]
     seconds: float
     peak_rss_bytes: int
+
+
+@dataclass
+class TaskFailure:
+    """A task's error of a kind in NOT_RETRIED, returned to :func:`gather`, which raises it."""
+    name: str
+    error: ClswayError
 
 
 def worker_env(threads: int) -> dict[str, str]:
@@ -121,8 +132,11 @@ def simulate_tile(scene, out_dir: str, tile: str, frames: list[int], device, vox
     """One simulation task: ``jobs.simulate`` of one tile, resuming from its checkpoint."""
     from .jobs import simulate
     started = time.perf_counter()
-    cache = simulate(scene, out_dir, frames=frames, device=device, voxels=voxels, progress=False,
-                     checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, tile=tile)
+    try:
+        cache = simulate(scene, out_dir, frames=frames, device=device, voxels=voxels, progress=False,
+                         checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, tile=tile)
+    except NOT_RETRIED as exc:
+        return TaskFailure(f"simulate tile {tile}", exc)
     manifest = cache.tile_manifests[TileSpec.parse(tile).index - 1]
     return TaskResult(f"simulate tile {tile}", _worker_name(), manifest.get("device", ""),
                       list(manifest["frames"]), round(time.perf_counter() - started, 3), _peak_rss())
@@ -132,8 +146,11 @@ def render_chunk(scene, cache_dir: str, output: str, frames: list[int], options:
     """One render task: a contiguous chunk of frames, skipping those already complete."""
     from .render import render_sequence
     started = time.perf_counter()
-    stats = render_sequence(scene, cache_dir, output, frames=frames, progress=False, skip_existing=True,
-                            log=lambda line: None, **options)
+    try:
+        stats = render_sequence(scene, cache_dir, output, frames=frames, progress=False, skip_existing=True,
+                                log=lambda line: None, **options)
+    except NOT_RETRIED as exc:
+        return TaskFailure(f"render {frames[0]}-{frames[-1]}", exc)
     return TaskResult(f"render {frames[0]}-{frames[-1]}", _worker_name(), "", list(stats.frames),
                       round(time.perf_counter() - started, 3), _peak_rss())
 
@@ -146,8 +163,9 @@ def chunks(frames: list[int], size: int) -> list[list[int]]:
 
 
 def gather(client, futures: list, label: str = "tasks", progress: bool = False) -> list[TaskResult]:
-    """Wait for every task, a progress line per task done; the first failure (after its retries)
-    cancels the rest and is raised as it was (a ClswayError keeps its exit code)."""
+    """Wait for every task, a progress line per task done; the first failure (after its retries;
+    a :class:`TaskFailure` has none) cancels the rest and is raised as it was (a ClswayError keeps
+    its exit code)."""
     from distributed import as_completed
     bar = Progress(len(futures), label=label, enabled=progress, unit="task")
     results = []
@@ -159,7 +177,11 @@ def gather(client, futures: list, label: str = "tasks", progress: bool = False) 
                 if isinstance(exc, ClswayError):
                     raise exc
                 raise ClusterError(f"{label}: a task failed on the cluster: {type(exc).__name__}: {exc}") from exc
-            results.append(future.result())
+            result = future.result()
+            if isinstance(result, TaskFailure):
+                client.cancel(futures)
+                raise result.error
+            results.append(result)
             bar.update()
     finally:
         bar.close()

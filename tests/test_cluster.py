@@ -108,3 +108,17 @@ def test_chunks_are_contiguous_and_cover_the_frames():
     assert cluster.chunks([1, 2, 3, 4, 5], 2) == [[1, 2], [3, 4], [5]]
     with pytest.raises(clsway.errors.InputError, match="--chunk"):
         cluster.chunks([1], 0)
+
+
+def test_a_run_that_goes_bad_fails_once_not_after_retries(tmp_path, client):
+    """A SimulationError is the same bits wherever it runs: the task returns it (Dask sees a
+    finished task, so its retries are not spent rerunning a doomed tile) and gather raises it."""
+    path = tmp_path / "bad.toml"
+    path.write_text(SCENE.replace("gust_amplitude = 1.0", "gust_amplitude = 1.0\namplitude = 1e9"))
+    bad = clsway.load_scene(path)
+    futures = cluster.submit_simulation(client, bad, tmp_path / "c", tiles=2, frames=[1])
+    done = [f.result() for f in futures]  # no exception: the tasks finished, returning their failure
+    assert all(f.status == "finished" for f in futures)
+    assert all(isinstance(r, cluster.TaskFailure) and isinstance(r.error, clsway.errors.SimulationError) for r in done)
+    with pytest.raises(clsway.errors.SimulationError, match=r"frame 1: stage 'lattice'"):
+        cluster.gather(client, futures)
