@@ -16,7 +16,7 @@
  * trees' particles near a wind road) tests nothing after one load.
  *
  * Buffers (N wind slots, W winds (paths), C cells over all winds, Sb scan blocks, P voxel
- * particles, T trees):
+ * particles, B lattice blocks, T trees):
  *   wind_path         (N,)    int32    wind of each slot
  *   space_lo          (W,3)   float32  collision space corner (m)
  *   space_inv_edge    (W,)    float32  1 / cell edge (1/m)
@@ -34,13 +34,15 @@
  *   cell_wind         (N,8)   float32  binned wind particles grouped by cell: position (m), 0,
  *                                      velocity (m/s), 0 (32 bytes: one aligned half cache line)
  *   cell_near         (C,)    uint8    out of near: 1 where the 3x3x3 cells around a cell (in its space) hold a wind particle
- *   particle_tree     (P,)    int32    tree of each voxel particle
+ *   tree_particle_start (T+1,) int32   first voxel particle of each tree
+ *   lattice_block_tree (B,)   int32    tree of each lattice block (LATTICE_LANES consecutive particles)
+ *   tree_lattice_block_start (T+1,) int32 first lattice block of each tree
  *   tree_particle_radius (T,) float32  a voxel particle's wind-hit radius (m): half the full-resolution voxel
  *                                      edge, at every level of detail (the cells are sized for it)
  *   particle_pos      (P,3)   float32  voxel particle positions (m)
  *   particle_vel      (P,3)   float32  voxel particle velocities (m/s)
  *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
- * Scalars: cell_total (C), scan_block_size, path_count (W).
+ * Scalars: cell_total (C), scan_block_size, path_count (W), lattice_blocks (B: the gather's work-items).
  */
 #include "common.h"
 
@@ -187,7 +189,50 @@ inline long quantize(float x)
     return convert_long_rte(x * FORCE_QUANTUM);
 }
 
+/* The hits of the binned wind particles in cells lo..hi (inclusive) of wind w's space on the lanes
+ * in `lanes` (bit e: particle e, at x, y, z lane e, velocity v[e]), added to f in fixed point.
+ * Each candidate is tested against all 8 lanes at once; a hit's test and its dv are the very
+ * operations the one-particle sum would do, and fixed point makes the order of the sum free. */
+inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int w, const float8 x, const float8 y,
+                       const float8 z, const float3 *v, const float reach2, const float coupling,
+                       __global const int *space_dims, __global const int *space_cell_start,
+                       __global const int *cell_start, __global const float *cell_wind, long *f)
+{
+    const int8 lane_bit = (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    const int8 wanted = ((int8)(lanes) & lane_bit) != 0;
+    /* the cells of one row along x are consecutive, and so are their entries: one run a row */
+    for (int cz = lo.z; cz <= hi.z; ++cz)
+        for (int cy = lo.y; cy <= hi.y; ++cy) {
+            const int row = cell_index((int3)(0, cy, cz), w, space_dims, space_cell_start);
+            const int end = cell_start[row + hi.x + 1];
+            for (int e = cell_start[row + lo.x]; e < end; ++e) {
+                const float4 p = load4(2 * (size_t)e, cell_wind);
+                const float8 rx = p.x - x, ry = p.y - y, rz = p.z - z;
+                const int8 hit = (rx * rx + ry * ry + rz * rz < reach2) & wanted & lane_bit;
+                const int mask = hit.s0 | hit.s1 | hit.s2 | hit.s3 | hit.s4 | hit.s5 | hit.s6 | hit.s7;
+                if (mask == 0) continue;
+                const float3 u = load4(2 * (size_t)e + 1, cell_wind).xyz;
+                for (int k = 0; k < LATTICE_LANES; ++k) {
+                    if (!(mask >> k & 1)) continue;
+                    const float3 dv = coupling * (u - v[k]);
+                    f[3 * k] += quantize(dv.x);
+                    f[3 * k + 1] += quantize(dv.y);
+                    f[3 * k + 2] += quantize(dv.z);
+                }
+            }
+        }
+}
+
+/* One work-item per lattice block (LATTICE_LANES consecutive particles of one tree, as the
+ * lattice steps them): the block's particles that lie in a cell with wind around are tested
+ * together against the wind particles of the cells around all of them (their 3x3x3 cells' union:
+ * a block along a column of the lattice spans 2 or 3 cells, so about 45 cells instead of 8 x 27),
+ * or, where the union is larger than the particles' own neighbourhoods together (a block that
+ * wraps to another column), each against its own 3x3x3 cells. Either way a particle meets every
+ * wind particle of its own 3x3x3 cells (every hit lies there: cells are at least a reach wide),
+ * and its sum is the same to the bit. */
 __kernel void collide_gather(const int count,
+                             const int lattice_blocks,
                              const int path_count,
                              __global const float *space_lo,
                              __global const float *space_inv_edge,
@@ -198,43 +243,61 @@ __kernel void collide_gather(const int count,
                              __global const int *cell_start,
                              __global const uchar *cell_near,
                              __global const float *cell_wind,
-                             __global const int *particle_tree,
+                             __global const int *tree_particle_start,
+                             __global const int *lattice_block_tree,
+                             __global const int *tree_lattice_block_start,
                              __global const float *tree_particle_radius,
                              __global const float *particle_pos,
                              __global const float *particle_vel,
                              __global float *particle_force_big)
 {
-    const int i = get_global_id(0);
-    if (i >= count) return;
-    const float3 x = load3(i, particle_pos);
-    const float3 v = load3(i, particle_vel);
-    const float r_particle = tree_particle_radius[particle_tree[i]];
-    long fx = 0, fy = 0, fz = 0;
+    const int b = get_global_id(0);
+    if (b >= lattice_blocks) return;
+    const int tree = lattice_block_tree[b];
+    const int i0 = tree_particle_start[tree] + (b - tree_lattice_block_start[tree]) * LATTICE_LANES;
+    const int lanes = least(LATTICE_LANES, tree_particle_start[tree + 1] - i0);
+    const float r_particle = tree_particle_radius[tree];
+    float px[LATTICE_LANES], py[LATTICE_LANES], pz[LATTICE_LANES];
+    float3 v[LATTICE_LANES];
+    long f[3 * LATTICE_LANES];
+    for (int k = 0; k < LATTICE_LANES; ++k) {
+        const float3 q = k < lanes ? load3(i0 + k, particle_pos) : (float3)(0.0f);
+        px[k] = q.x; py[k] = q.y; pz[k] = q.z;
+        v[k] = k < lanes ? load3(i0 + k, particle_vel) : (float3)(0.0f);
+        f[3 * k] = f[3 * k + 1] = f[3 * k + 2] = 0;
+    }
+    const float8 x = load8_private(px), y = load8_private(py), z = load8_private(pz);
     for (int w = 0; w < path_count; ++w) {
-        int3 c;
-        if (!cell_of(x, w, space_lo, space_inv_edge, space_dims, &c)) continue;
-        if (!cell_near[cell_index(c, w, space_dims, space_cell_start)]) continue;
         const int3 n = load3_int(w, space_dims);
-        const int3 lo = most3(c - 1, (int3)(0));
-        const int3 hi = least3(c + 1, n - 1);
+        int3 cell[LATTICE_LANES];
+        int3 lo = n, hi = (int3)(-1);
+        int active = 0, actives = 0;
+        for (int k = 0; k < lanes; ++k) {
+            int3 c;
+            if (!cell_of((float3)(px[k], py[k], pz[k]), w, space_lo, space_inv_edge, space_dims, &c)) continue;
+            if (!cell_near[cell_index(c, w, space_dims, space_cell_start)]) continue;
+            active |= 1 << k;
+            ++actives;
+            cell[k] = c;
+            lo = least3(lo, most3(c - 1, (int3)(0)));
+            hi = most3(hi, least3(c + 1, n - 1));
+        }
+        if (active == 0) continue;
         const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = path_coupling[w];
-        /* the cells of one row along x are consecutive, and so are their entries: 9 runs */
-        for (int z = lo.z; z <= hi.z; ++z)
-            for (int y = lo.y; y <= hi.y; ++y) {
-                const int row = cell_index((int3)(0, y, z), w, space_dims, space_cell_start);
-                const int end = cell_start[row + hi.x + 1];
-                for (int e = cell_start[row + lo.x]; e < end; ++e) {
-                    const float4 p = load4(2 * (size_t)e, cell_wind);
-                    const float3 r = p.xyz - x;
-                    if (r.x * r.x + r.y * r.y + r.z * r.z >= reach2) continue;
-                    const float3 dv = coupling * (load4(2 * (size_t)e + 1, cell_wind).xyz - v);
-                    fx += quantize(dv.x);
-                    fy += quantize(dv.y);
-                    fz += quantize(dv.z);
-                }
-            }
+        const int3 span = hi - lo + 1;
+        if (span.x * span.y * span.z <= 27 * actives) {
+            gather_box(lo, hi, active, w, x, y, z, v, reach2, coupling, space_dims, space_cell_start, cell_start,
+                       cell_wind, f);
+            continue;
+        }
+        for (int k = 0; k < lanes; ++k)
+            if (active >> k & 1)
+                gather_box(most3(cell[k] - 1, (int3)(0)), least3(cell[k] + 1, n - 1), 1 << k, w, x, y, z, v, reach2,
+                           coupling, space_dims, space_cell_start, cell_start, cell_wind, f);
     }
-    store3((float3)(convert_float(fx), convert_float(fy), convert_float(fz)) * (1.0f / FORCE_QUANTUM), i, particle_force_big);
+    for (int k = 0; k < lanes; ++k)
+        store3((float3)(convert_float(f[3 * k]), convert_float(f[3 * k + 1]), convert_float(f[3 * k + 2]))
+                   * (1.0f / FORCE_QUANTUM), i0 + k, particle_force_big);
 }

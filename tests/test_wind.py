@@ -79,7 +79,7 @@ def collide_rig(rt, n_wind=3000, n_particles=4000, seed=2):
     plan = plan_winds(spec, DT, 4, 96, *boxes)
     lo = plan.space_lo[0]
     particles = (rng.uniform(lo - 0.5, lo + 3.5, (n_particles, 3)).astype(np.float32),
-                 rng.normal(0, 0.5, (n_particles, 3)).astype(np.float32), rng.integers(0, 2, n_particles).astype(np.int32))
+                 rng.normal(0, 0.5, (n_particles, 3)).astype(np.float32), np.sort(rng.integers(0, 2, n_particles)).astype(np.int32))
     rig = Rig(rt, spec, boxes, particles=particles)
     N, hi = plan.slot_count, plan.space_hi[0]
     wind_pos = rng.uniform(lo - 1, hi + 1, (N, 3)).astype(np.float32)  # some outside the space

@@ -88,11 +88,15 @@ def _hits(x, wind_pos, reach):
     return d2 < reach * reach
 
 
-def collide_gather(count, path_count, space_lo, space_inv_edge, space_dims, space_cell_start, path_radius,
-                   path_coupling, cell_start, cell_near, cell_wind, particle_tree, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
+def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, space_dims, space_cell_start,
+                   path_radius, path_coupling, cell_start, cell_near, cell_wind, tree_particle_start,
+                   lattice_block_tree, tree_lattice_block_start, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
                    chunk: int = 200_000):
     """A cell with no wind particle around it holds no hit, so skipping it (as the kernel does)
-    changes nothing: this walks the 3x3x3 cells of every particle inside a space."""
+    changes nothing: this walks the 3x3x3 cells of every particle inside a space, one particle at
+    a time (the kernel's blocks of particles meet the same wind particles; fixed point makes the
+    sums equal whatever the order)."""
+    particle_tree = np.repeat(np.arange(len(tree_particle_start) - 1), np.diff(np.asarray(tree_particle_start)))
     x_all = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
     r_all = np.asarray(tree_particle_radius, f32)[np.asarray(particle_tree)[:count]]

@@ -8,7 +8,8 @@ import numpy as np
 
 from ..fields import Scalar
 
-LAUNCH_ARGS = {"collide_near": {"cell_rows": Scalar(np.int32, "", "rows of cells along x over all winds' spaces (the work-items)")}}
+LAUNCH_ARGS = {"collide_near": {"cell_rows": Scalar(np.int32, "", "rows of cells along x over all winds' spaces (the work-items)")},
+               "collide_gather": {"lattice_blocks": Scalar(np.int32, "", "lattice blocks (work-items: LATTICE_LANES particles each)")}}
 
 
 def scan_layout(cells: int) -> tuple[int, int]:
@@ -33,5 +34,8 @@ def bin_wind(model, params, state) -> None:
 
 
 def gather(model, params, state) -> None:
-    """F_big = sum over hits of c (v_wind - v_particle), per voxel particle, in fixed point."""
-    model.backend.launch("collide", "collide_gather", model.dims["particles"], params, model, state)
+    """F_big = sum over hits of c (v_wind - v_particle), per voxel particle, in fixed point; a
+    work-item per lattice block (its particles tested together against the cells around them)."""
+    blocks = model.dims["lattice_blocks"]
+    model.backend.launch("collide", "collide_gather", model.dims["particles"], params, model, state, items=blocks,
+                         lattice_blocks=blocks)

@@ -321,14 +321,24 @@ def snapshot(state, plan: WindPlan) -> dict:
 
 def standalone(backend, plan: WindPlan, particles=None, tree_h=None):
     """(model, params, state) of the winds alone, optionally with bare voxel particles
-    ``(pos (P,3), vel (P,3), tree (P,))`` of trees with voxel edges ``tree_h``: for tools and
+    ``(pos (P,3), vel (P,3), tree (P,))`` of trees with voxel edges ``tree_h``, each tree's
+    particles consecutive (``tree`` ascending), in lattice blocks as a forest's: for tools and
     tests that study the wind without trees."""
+    from ..constants import LATTICE_LANES
     from ..model import Model, Params, State, dims
     pos, vel, tree = particles if particles is not None else (np.zeros((0, 3), np.float32),) * 2 + (np.zeros(0, np.int32),)
+    tree = np.asarray(tree, np.int32)
+    if np.any(np.diff(tree) < 0):
+        raise ValueError("standalone: each tree's particles must be consecutive (tree ascending)")
     tree_h = np.zeros(0, np.float32) if tree_h is None else np.asarray(tree_h, np.float32)
-    d = dims(trees=len(tree_h), particles=len(pos), **plan.dims())
+    per_tree = np.bincount(tree, minlength=len(tree_h)).astype(np.int64)
+    blocks = -(-per_tree // LATTICE_LANES)
+    d = dims(trees=len(tree_h), particles=len(pos), lattice_blocks=int(blocks.sum()), **plan.dims())
     host = plan.model_arrays()
-    host.update(tree_h=tree_h, tree_particle_radius=0.5 * tree_h, particle_tree=np.asarray(tree, np.int32))
+    host.update(tree_h=tree_h, tree_particle_radius=0.5 * tree_h, particle_tree=tree,
+                tree_particle_start=np.concatenate([[0], np.cumsum(per_tree)]).astype(np.int32),
+                tree_lattice_block_start=np.concatenate([[0], np.cumsum(blocks)]).astype(np.int32),
+                lattice_block_tree=np.repeat(np.arange(len(tree_h)), blocks).astype(np.int32))
     model = Model.allocate(backend, d, host)
     state = State.allocate(backend, d, {"wind_birth": -np.ones(plan.slot_count, np.int32),
                                         "particle_pos": np.asarray(pos, np.float32),
