@@ -39,9 +39,10 @@ class Entity:
         return int(self.tree_start[-1])
 
 
-def _entity(tree_variant: np.ndarray, variant_sizes: list[int]) -> Entity:
+def _entity(tree_variant: np.ndarray, variant_sizes: list[int], keep: np.ndarray | None = None) -> Entity:
+    """``keep``: per tree, False for a tree without elements of this kind (its template's are skipped)."""
     template_start = _starts(variant_sizes)
-    sizes = [variant_sizes[k] for k in tree_variant]
+    sizes = [variant_sizes[k] if keep is None or keep[i] else 0 for i, k in enumerate(tree_variant)]
     return Entity(_starts(sizes), template_start[tree_variant].astype(np.int32),
                   np.repeat(np.arange(len(tree_variant), dtype=np.int32), sizes))
 
@@ -122,8 +123,10 @@ class Build:
         self.lattice_blocks = _entity(tv, self.template_lattice_blocks)
         self.bones = _entity(tv, sizes["bone"])
         self.branch_vertices = _entity(tv, sizes["branch_vertex"])
-        self.leaves = _entity(tv, sizes["leaf"])
-        self.leaf_vertices = _entity(tv, sizes["leaf_vertex"])
+        # A halo tree has no leaves: contacts move leaves out of capsules and never push anything
+        # with them, so no halo leaf can reach the tile's frames (about a fifth of a tree's steps).
+        self.leaves = _entity(tv, sizes["leaf"], self.tree_output)
+        self.leaf_vertices = _entity(tv, sizes["leaf_vertex"], self.tree_output)
         self.gust_on = scene.noise.gust_amplitude > 0 and not self.paper  # gusts are ours: off in paper mode
         # every level interpolates the same gust grid: the full-resolution lattice's
         self.gust_grids = ([gust_grid(la, scene.noise.gust_size, fine[k]) for la, k in zip(lat, self.variant_template)]

@@ -56,6 +56,11 @@ def test_a_forest_in_tiles_gives_the_whole_forests_cache_bit_for_bit(tmp_path, c
     if contacts:
         assert whole.frame(2).stats["contact_capsule_pairs"] > 10
         assert halos == [4, 6, 6, 4]  # two rings of neighbours: the end tiles simulate 6 of the 8 trees
+        # halo trees carry no leaves (none of theirs can reach the tile's frames): a tile holds its
+        # own two trees' leaves only, and still gives the whole forest's bits above
+        from clsway.build import Build
+        per_tree = Build(scene).leaf_vertices.count // 8
+        assert all(Build(scene, TileSpec(k, 4)).leaf_vertices.count == 2 * per_tree for k in (1, 2))
     else:
         assert halos == [0, 0, 0, 0]
         # each tile bins the wind in its own trees' part of the collision space (the test sees
