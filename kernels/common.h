@@ -116,6 +116,8 @@ inline float8 root8(float8 x)
 }
 inline float dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline float norm3(float3 a) { return root(dot3(a, a)); }
+/* a / |a| (a divided by its length: the NumPy references' normalisation; no rescaling for huge or tiny a). */
+inline float3 unit3(float3 a) { return a / norm3(a); }
 inline float magnitude(float x) { return CLSWAY_FABS(x); }
 inline float3 cross3(float3 a, float3 b) { return (float3)(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x); }
 inline float3 fmin3(float3 a, float3 b) { return (float3)(CLSWAY_FMIN(a.x, b.x), CLSWAY_FMIN(a.y, b.y), CLSWAY_FMIN(a.z, b.z)); }

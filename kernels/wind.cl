@@ -46,20 +46,20 @@ inline float3 path_tangent_at(float s, int w, __global const int *path_start, __
 {
     const int first = path_start[w];
     const int last = path_start[w + 1] - 1;
-    const float u = fmax(s, 0.0f) / path_spacing[w];
-    const int i = min((int)u, last - first - 1);
-    const float t = fmin(u - (float)i, 1.0f);
+    const float u = CLSWAY_FMAX(s, 0.0f) / path_spacing[w];
+    const int i = least((int)u, last - first - 1);
+    const float t = CLSWAY_FMIN(u - (float)i, 1.0f);
     const float3 a = load3(first + i, path_tangent);
     const float3 b = load3(first + i + 1, path_tangent);
-    return normalize(a + t * (b - a));
+    return unit3(a + t * (b - a));
 }
 
 /* Right-handed frame (N1, N2, axis) around a unit axis, continuous for every non-vertical axis. */
 inline void frame_around(float3 axis, float3 *n1, float3 *n2)
 {
-    const float3 helper = fabs(axis.y) < 0.999f ? (float3)(0.0f, 1.0f, 0.0f) : (float3)(1.0f, 0.0f, 0.0f);
-    *n1 = normalize(cross(helper, axis));
-    *n2 = cross(axis, *n1);
+    const float3 helper = magnitude(axis.y) < 0.999f ? (float3)(0.0f, 1.0f, 0.0f) : (float3)(1.0f, 0.0f, 0.0f);
+    *n1 = unit3(cross3(helper, axis));
+    *n2 = cross3(axis, *n1);
 }
 
 inline float uniform01(uint word)
@@ -71,7 +71,7 @@ inline float uniform01(uint word)
 inline float3 cone_local(uint a, uint b, float cos_cone)
 {
     const float c = 1.0f - uniform01(a) * (1.0f - cos_cone);
-    const float s = sqrt(fmax(1.0f - c * c, 0.0f));
+    const float s = root(CLSWAY_FMAX(1.0f - c * c, 0.0f));
     const float phi = 6.283185307179586f * uniform01(b);
     return (float3)(s * cos(phi), s * sin(phi), c);
 }
@@ -141,7 +141,7 @@ __kernel void wind_emit(const int count,
         const float3 t = load3(path_start[w], path_tangent);
         float3 n1, n2;
         frame_around(t, &n1, &n2);
-        const float r = 0.5f * emit_width * sqrt(uniform01(r0.v[3]));
+        const float r = 0.5f * emit_width * root(uniform01(r0.v[3]));
         const float psi = 6.283185307179586f * uniform01(r1.v[0]);
         store3(load3(path_start[w], path_pos) + r * cos(psi) * n1 + r * sin(psi) * n2, slot, wind_pos);
         store3(turn, slot, wind_dir);
@@ -163,7 +163,7 @@ __kernel void wind_emit(const int count,
         store3(load3(parent, wind_pos), slot, wind_pos);
         store3(turn.x * n1 + turn.y * n2 + turn.z * axis, slot, wind_dir);
         const float age = (float)(wind_step - emit_parent_birth) * dt;
-        wind_speed0[slot] = fmax(wind_speed0[parent] - segment_decay[emit_segment - 1] * age, 0.0f);
+        wind_speed0[slot] = CLSWAY_FMAX(wind_speed0[parent] - segment_decay[emit_segment - 1] * age, 0.0f);
         wind_arc[slot] = wind_arc[parent];
     }
     wind_birth[slot] = wind_step;

@@ -125,7 +125,7 @@ def test_checkpoint_holds_every_state_field_but_scratch(rt):
         sim.restore({**saved, "leaf_vertex_pos": saved["leaf_vertex_pos"][:-1]})
 
 
-BUILTINS_THAT_CALL = r"\b(vload\d+|vstore\d+|select|sqrt|length|dot|fabs|fmax|fmin|min|max)\s*\("
+BUILTINS_THAT_CALL = r"\b(vload\d+|vstore\d+|select|sqrt|length|dot|cross|normalize|fabs|fmax|fmin|min|max)\s*\("
 
 
 def _code(source: str) -> str:
@@ -136,10 +136,11 @@ def test_hot_kernels_use_the_inlined_helpers():
     """Where PoCL's built-in library was compiled for another CPU than the host's (haswell's
     against an AMD EPYC's znver3), a built-in stays a call per lane: the lattice, leaves and
     wind-gather kernels ran 1.2-1.7x slower so. Every load and store goes through common.h's
-    helpers, and the per-step stages call no built-in of that kind at all."""
+    helpers, and the per-step stages call no built-in of that kind at all (wind_advance's normalize,
+    cross and fmax had made the wind's warm-up and steps 1.1-1.4x slower)."""
     for path in sorted(kernel_dir().glob("*.cl")):
         assert not re.search(r"\b(vload|vstore)\d+\s*\(", _code(path.read_text())), path.name
-    for stage in ("lattice", "leaves"):
+    for stage in ("lattice", "leaves", "wind"):
         found = re.findall(BUILTINS_THAT_CALL, _code((kernel_dir() / f"{stage}.cl").read_text()))
         assert not found, (stage, found)
     gather = _code((kernel_dir() / "collide.cl").read_text()).split("void collide_gather")[1]

@@ -197,7 +197,8 @@ def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: floa
     if int(np.prod(n)) > MAX_CELLS:
         raise SceneError(f"{origin}: wind[{w}].radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
                          f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
-                         "raise the radius or raise a (a narrower space)")
+                         "raise the radius, raise a (a narrower space), or simulate the forest in tiles "
+                         "(--tile K/N, or --dask with --tiles N: each tile's space covers its own trees)")
     return s_lo, e, n
 
 
