@@ -49,7 +49,6 @@ class TaskResult:
 @dataclass
 class TaskFailure:
     """A task's error of a kind in NOT_RETRIED, returned to :func:`gather`, which raises it."""
-    name: str
     error: ClswayError
 
 
@@ -136,7 +135,7 @@ def simulate_tile(scene, out_dir: str, tile: str, frames: list[int], device, vox
         cache = simulate(scene, out_dir, frames=frames, device=device, voxels=voxels, progress=False,
                          checkpoint_every=checkpoint_every, checkpoint_minutes=checkpoint_minutes, tile=tile)
     except NOT_RETRIED as exc:
-        return TaskFailure(f"simulate tile {tile}", exc)
+        return TaskFailure(exc)
     manifest = cache.tile_manifests[TileSpec.parse(tile).index - 1]
     return TaskResult(f"simulate tile {tile}", _worker_name(), manifest.get("device", ""),
                       list(manifest["frames"]), round(time.perf_counter() - started, 3), _peak_rss())
@@ -150,7 +149,7 @@ def render_chunk(scene, cache_dir: str, output: str, frames: list[int], options:
         stats = render_sequence(scene, cache_dir, output, frames=frames, progress=False, skip_existing=True,
                                 log=lambda line: None, **options)
     except NOT_RETRIED as exc:
-        return TaskFailure(f"render {frames[0]}-{frames[-1]}", exc)
+        return TaskFailure(exc)
     return TaskResult(f"render {frames[0]}-{frames[-1]}", _worker_name(), "", list(stats.frames),
                       round(time.perf_counter() - started, 3), _peak_rss())
 

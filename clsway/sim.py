@@ -235,10 +235,7 @@ class Simulation:
         asked for, so that ranges split over farm machines give the same frames. Raises
         :class:`SimulationError` (after the good frames have been yielded) when a stage produces
         NaN, inf or a runaway speed."""
-        frames = sorted(int(x) for x in frames)
-        if frames and frames[0] < self.frame_time:
-            raise ValueError(f"frame {frames[0]} is before the simulation's current frame {self.frame_time}")
-        for index in frames:
+        for index in sorted(int(x) for x in frames):  # advance refuses a frame before the current one
             started = time.perf_counter()
             self.advance(index)
             yield self._frame(index, voxels, time.perf_counter() - started)

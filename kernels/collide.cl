@@ -269,7 +269,7 @@ __kernel void collide_gather(const int count,
     const float8 x = load8_private(px), y = load8_private(py), z = load8_private(pz);
     for (int w = 0; w < path_count; ++w) {
         const int3 n = load3_int(w, space_dims);
-        int3 cell[LATTICE_LANES];
+        int3 near_lo[LATTICE_LANES], near_hi[LATTICE_LANES];  /* each lane's 3x3x3 cells, clipped to the space */
         int3 lo = n, hi = (int3)(-1);
         int active = 0, actives = 0;
         for (int k = 0; k < lanes; ++k) {
@@ -278,9 +278,10 @@ __kernel void collide_gather(const int count,
             if (!cell_near[cell_index(c, w, space_dims, space_cell_start)]) continue;
             active |= 1 << k;
             ++actives;
-            cell[k] = c;
-            lo = least3(lo, most3(c - 1, (int3)(0)));
-            hi = most3(hi, least3(c + 1, n - 1));
+            near_lo[k] = most3(c - 1, (int3)(0));
+            near_hi[k] = least3(c + 1, n - 1);
+            lo = least3(lo, near_lo[k]);
+            hi = most3(hi, near_hi[k]);
         }
         if (active == 0) continue;
         const float reach = path_radius[w] + r_particle;
@@ -294,8 +295,8 @@ __kernel void collide_gather(const int count,
         }
         for (int k = 0; k < lanes; ++k)
             if (active >> k & 1)
-                gather_box(most3(cell[k] - 1, (int3)(0)), least3(cell[k] + 1, n - 1), 1 << k, w, x, y, z, v, reach2,
-                           coupling, space_dims, space_cell_start, cell_start, cell_wind, f);
+                gather_box(near_lo[k], near_hi[k], 1 << k, w, x, y, z, v, reach2, coupling, space_dims, space_cell_start,
+                           cell_start, cell_wind, f);
     }
     for (int k = 0; k < lanes; ++k)
         store3((float3)(convert_float(f[3 * k]), convert_float(f[3 * k + 1]), convert_float(f[3 * k + 2]))

@@ -99,7 +99,7 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
     particle_tree = np.repeat(np.arange(len(tree_particle_start) - 1), np.diff(np.asarray(tree_particle_start)))
     x_all = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
-    r_all = np.asarray(tree_particle_radius, f32)[np.asarray(particle_tree)[:count]]
+    r_all = np.asarray(tree_particle_radius, f32)[particle_tree[:count]]
     records = np.asarray(cell_wind, f32).reshape(-1, 8)
     wp, wv = records[:, 0:3], records[:, 4:7]
     start = np.asarray(cell_start)
