@@ -121,7 +121,8 @@ class MitsubaForest:
                                                                                 topology.tree_count))
         self.scene = mi.load_dict(self._scene_dict(ground))
         self.params = mi.traverse(self.scene)
-        self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "hide_emitters": True})
+        self.path = mi.load_dict({"type": "path", "max_depth": int(spec.max_depth), "rr_depth": int(spec.rr_depth),
+                                 "hide_emitters": True})
         sun = self.towards_sun()
         self.aov = mi.load_dict({"type": "clsway_aov", "sun_x": sun[0], "sun_y": sun[1], "sun_z": sun[2]})
         self.ids = mi.load_dict({"type": "clsway_ids"})

@@ -125,6 +125,26 @@ def test_the_sky_layer_is_the_sky_and_is_blue_overhead(ground_scene):
     assert open_sky.sum() > 100 and np.all(sky[open_sky].sum(-1) > 0)
 
 
+def test_russian_roulette_keeps_the_mean_brightness(ground_scene):
+    scene, cache, folder = ground_scene
+    scene.camera = CameraSpec(keys=[CameraKey(frame=1, position=(0.0, 6.0, 14.0), target=(0.0, 3.0, 0.0), fov=50.0)])
+    scene.render.sun_elevation, scene.render.exposure, scene.render.max_depth = 40.0, 0.0, 6
+    mean, image = {}, {}
+    for rr in (1, 6):  # from the first bounce on, and never (6 = max_depth: no bounce reaches it)
+        scene.render.rr_depth = rr
+        out = folder / f"rr{rr}" / "f.####.exr"
+        render_sequence(scene, cache, str(out), frames=[1], spp=64, resolution=(96, 54), aovs=[], half=False,
+                        progress=False, log=lambda _: None)
+        _, ch = exr_reader.read(folder / f"rr{rr}" / "f.0001.exr")
+        image[rr] = np.stack([ch[c] for c in "RGB"], -1).astype(float)
+        mean[rr] = image[rr].mean()
+    scene.render.rr_depth = 2
+    assert not np.array_equal(image[1], image[6])  # the roulette did end paths
+    # unbiased: 330 k samples put the mean within ~0.2% of its value; a roulette that ended paths
+    # without weighting the survivors would lose most of the indirect light, several per cent
+    assert mean[1] == pytest.approx(mean[6], rel=0.01), mean
+
+
 def test_old_light_keys_say_what_replaced_them(tmp_path):
     path = tmp_path / "old.toml"
     path.write_text("[render]\nsun_intensity = 3.0\n")
