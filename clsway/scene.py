@@ -253,6 +253,8 @@ class RenderSpec:
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
     leaf_copies: int = key(4, "", "Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)
+    leaf_size: float = key(1.6, "", "Size of every rendered leaf of broadleaf species and OBJ trees (the simulated one and its copies) against the simulated leaf, about its petiole: leaf area grows as its square, the triangle count stays (1.6: the paper's leaf count reads as a summer crown). The simulation, its cache and `--leaves simulated` USD keep the simulated size.", positive_up_to(4.0))
+    conifer_leaf_size: float = key(2.5, "", "The same for the sprays of `conifer`-preset species.", positive_up_to(4.0))
     leaf_lod_pixels: float = key(0.0, "pixels", "Level of detail by distance (off by default: no speed-up measured yet, docs/method.md): where a leaf is shorter than this on screen (try 2), its copies shrink away (the last copy from twice this, each over an octave) and the leaves that remain grow to keep the crown's leaf area; shrunk copies leave the BVH (render/foliage.py). 0: every copy everywhere.", non_negative)
     leaf_color: tuple[float, float, float] = key([0.16, 0.30, 0.07], "linear RGB", "Leaf base colour (broadleaf species and OBJ trees).", _unit_colour)
     conifer_color: tuple[float, float, float] = key([0.055, 0.12, 0.06], "linear RGB", "Needle base colour of `conifer`-preset species: darker and bluer than broadleaf crowns.", _unit_colour)

@@ -134,8 +134,7 @@ class _Forest:
         leaf_tris = top.leaf_triangles
         if leaves == "rendered":
             from .render.foliage import Foliage  # what the renderer draws, built as it builds it
-            spec = scene.render
-            self.foliage = Foliage(top, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed)
+            self.foliage = Foliage.for_scene(scene, top)
             leaf_tree = self.foliage.replicate(leaf_tree)
             leaf_uv = self.foliage.replicate(leaf_uv)
             leaf_rest = self.foliage.positions(leaf_rest)

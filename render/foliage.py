@@ -64,7 +64,8 @@ class LeafLod:
 class Foliage:
     """Built once from the topology; ``positions(leaf_positions)`` per frame."""
 
-    def __init__(self, topology, copies: int, spread: float, seed: int = 0):
+    def __init__(self, topology, copies: int, spread: float, seed: int = 0, size=1.0):
+        """``size``: of the drawn leaves against the simulated ones, one value or one per leaf."""
         self.copies = int(copies)
         leaf = topology.leaf_vertex_leaf.astype(np.int64)
         rest = topology.leaf_rest_positions.astype(np.float64)
@@ -72,6 +73,7 @@ class Foliage:
         self.leaf = leaf
         L = int(leaf.max()) + 1 if len(leaf) else 0
         self.leaf_count = L
+        self.size = np.broadcast_to(np.asarray(size, np.float64), (L,))
         petiole = topology.leaf_vertex_petiole.astype(bool)
         weight = np.where(petiole, 1.0, 0.0)
         count = np.maximum(np.bincount(leaf, weight, L), 1)
@@ -87,7 +89,7 @@ class Foliage:
         self.side = _argmax_per(leaf, side, L)
         self._outline = self._grid_outline(leaf, petiole, L)
         self._recent = {}
-        self.leaf_length = np.maximum(_max_per(leaf, d, L), 1e-6)  # anchor to tip, m
+        self.leaf_length = self.size * np.maximum(_max_per(leaf, d, L), 1e-6)  # anchor to tip as drawn, m
         rng = np.random.default_rng(seed)
         K = self.copies - 1
         # copy k of a leaf: turned by up to ~70 degrees, mostly about the leaf's normal, and moved
@@ -97,6 +99,17 @@ class Foliage:
         self.turn = _rotations((axis / np.linalg.norm(axis, axis=2, keepdims=True) * angle).reshape(-1, 3)).reshape(K, L, 3, 3)
         self.offset = rng.uniform(-1, 1, (K, L, 3)) * np.array([1.0, 1.0, 0.4]) * spread
         self.scale = rng.uniform(0.8, 1.15, (K, L, 1, 1))
+
+    @classmethod
+    def for_scene(cls, scene, topology) -> "Foliage":
+        """The rendered leaves the scene's render keys ask for (the renderer's and the USD's)."""
+        from ..forest import template_presets
+        spec = scene.render
+        by_template = np.array([spec.conifer_leaf_size if p == "conifer" else spec.leaf_size for p in template_presets(scene)])
+        leaf_tree = np.zeros(int(topology.leaf_vertex_leaf.max()) + 1 if len(topology.leaf_vertex_leaf) else 0, np.int64)
+        leaf_tree[topology.leaf_vertex_leaf.astype(np.int64)] = topology.leaf_vertex_tree
+        size = by_template[topology.tree_template.astype(np.int64)][leaf_tree] if len(by_template) else 1.0
+        return cls(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed, size=size)
 
     @staticmethod
     def _grid_outline(leaf, petiole, L):
@@ -172,14 +185,14 @@ class Foliage:
         v = self.outlined(simulated)
         a = self._anchor(simulated)
         size, grow = self.lod_factors(a, lod)
-        drawn = v if lod is None else a[self.leaf] + grow[self.leaf, None] * (v - a[self.leaf])
+        drawn = v if lod is None and np.all(self.size == 1.0) else a[self.leaf] + (self.size * grow)[self.leaf, None] * (v - a[self.leaf])
         if self.copies == 1:
             return drawn.astype(np.float32)
         F = _frame(a, simulated[self.tip], simulated[self.side])    # (L,3,3) leaf frame this frame
         local = np.einsum("lji,lj->li", F[self.leaf], v - a[self.leaf])  # vertices in their leaf's frame
         out = [drawn]
         for k in range(self.copies - 1):
-            M = F @ (self.scale[k] * (size[k] * grow)[:, None, None] * self.turn[k])  # (L,3,3)
+            M = F @ (self.scale[k] * (self.size * size[k] * grow)[:, None, None] * self.turn[k])  # (L,3,3)
             moved = np.einsum("lij,lj->li", M[self.leaf], local) + a[self.leaf] + np.einsum("lij,lj->li", F, self.offset[k])[self.leaf]
             if lod is not None:
                 moved[size[k][self.leaf] == 0] = np.nan  # gone: out of the BVH

@@ -317,7 +317,7 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     log(f"render: Mitsuba variant {stats.variant} ({stats.variant_reason})")
     started = time.perf_counter()
     topology = cache.topology
-    foliage = Foliage(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed)
+    foliage = Foliage.for_scene(scene, topology)
     leaf_colour, ground, bark = forest_look(scene, topology, foliage)
     forest = adapter.MitsubaForest(topology, spec, job.width, job.height, stats.variant, foliage, leaf_colour, ground, bark)
     log(f"render: exposure {forest.exposure:+.2f} EV ({'metered: 18% grey ground at 0.18' if forest.exposure_metered else 'render.exposure'})")

@@ -426,6 +426,42 @@ def test_leaf_lod_keeps_the_leaf_area_and_never_pops(conifer):
     assert gone_before > 0 and np.isnan(previous[N:]).mean() > 0.9
 
 
+def test_leaf_size_grows_every_drawn_leaf_about_its_petiole(conifer):
+    """Each rendered leaf is the same leaf scaled by its size (every distance within it times the
+    size, its area times the square), the simulated leaf about its own petiole; the triangles
+    stay; the scene's keys give conifer sprays their own size."""
+    top = _top(conifer)
+    rest = conifer.leaf_vertex_rest.astype(np.float32)
+    tris = conifer.leaf_triangles
+    leaves = int(conifer.leaf_vertex_leaf.max()) + 1
+    size = np.where(np.arange(leaves) % 2 == 0, 1.0, 1.7)       # per leaf: half of them grown
+    one, grown = Foliage(top, 3, 0.2, seed=1), Foliage(top, 3, 0.2, seed=1, size=size)
+    a, b = one.positions(rest).astype(np.float64), grown.positions(rest).astype(np.float64)
+    rendered = one.rendered_leaf()
+    first = np.zeros(rendered.max() + 1, np.int64)
+    first[rendered[::-1]] = np.arange(len(rendered))[::-1]      # each rendered leaf's first vertex
+    span = lambda p: np.linalg.norm(p - p[first[rendered]], axis=1)
+    expected = np.tile(size[conifer.leaf_vertex_leaf], 3)
+    far = span(a) > 1e-3
+    np.testing.assert_allclose(span(b)[far] / span(a)[far], expected[far], rtol=2e-3)
+    petiole = conifer.leaf_vertex_petiole.astype(bool)           # the simulated leaf keeps its petiole
+    N = len(rest)
+    np.testing.assert_allclose(b[:N][petiole & (expected[:N] > 1)].mean(0), a[:N][petiole & (expected[:N] > 1)].mean(0), atol=1e-5)
+    per_tri = lambda p, t: 0.5 * np.linalg.norm(np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]), axis=1)
+    t3 = one.triangles(tris)
+    np.testing.assert_allclose(per_tri(b, t3), per_tri(a, t3) * expected[t3[:, 0]] ** 2, rtol=5e-3, atol=1e-9)
+    # the keys: a broadleaf template and a conifer one, one tree each
+    scene = clsway.Scene(trees=[clsway.TreeSpec(preset="broadleaf"), clsway.TreeSpec(preset="conifer")])
+    scene.render.leaf_size, scene.render.conifer_leaf_size = 1.3, 2.2
+
+    class Forest(top):
+        tree_template = np.array([1, 0], np.int32)                  # tree 0 a conifer, tree 1 broadleaf
+        leaf_vertex_tree = (conifer.leaf_vertex_leaf % 2).astype(np.int32)
+    keyed = Foliage.for_scene(scene, Forest)
+    np.testing.assert_allclose(keyed.size, np.where(np.arange(leaves) % 2 == 0, 2.2, 1.3))
+    assert len(keyed.triangles(tris)) == scene.render.leaf_copies * len(tris)
+
+
 def test_each_frame_is_placed_once(conifer):
     """A frame drawn beside its neighbours (motion vectors) is placed once and kept for the next
     two frames; another camera's level of detail is another placement."""

@@ -166,7 +166,8 @@ def test_rendered_leaves_are_the_renderers_copies(cached):
     scene, cache, folder = cached
     out = folder / "rendered" / "forest.usdc"
     stats = export_usd(scene, cache, out, frames="2", leaves="rendered", progress=False)
-    foliage = Foliage(cache.topology, 2, scene.render.leaf_spread, seed=scene.scene.seed)
+    foliage = Foliage.for_scene(scene, cache.topology)
+    assert foliage.copies == 2 and foliage.size.min() > 1  # the scene's keys, and the drawn leaves grown
     drawn = foliage.positions(cache.frame(2).leaf_positions)
     tree = foliage.replicate(cache.topology.leaf_vertex_tree)
     stage = Usd.Stage.Open(str(out))
