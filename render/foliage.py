@@ -74,6 +74,8 @@ class Foliage:
         L = int(leaf.max()) + 1 if len(leaf) else 0
         self.leaf_count = L
         self.size = np.broadcast_to(np.asarray(size, np.float64), (L,))
+        per = len(leaf) // L if L else 0
+        self._per = per if per and len(leaf) == per * L and np.array_equal(leaf, np.repeat(np.arange(L), per)) else 0
         petiole = topology.leaf_vertex_petiole.astype(bool)
         weight = np.where(petiole, 1.0, 0.0)
         count = np.maximum(np.bincount(leaf, weight, L), 1)
@@ -182,22 +184,38 @@ class Foliage:
         """(copies * N, 3) float32 positions of the rendered leaves for one frame; with ``lod``,
         copies shrink with distance (NaN where gone) and the rest grow to keep the leaf area."""
         simulated = leaf_positions.astype(np.float64)
-        v = self.outlined(simulated)
+        v = self._by_leaf(self.outlined(simulated))
         a = self._anchor(simulated)
         size, grow = self.lod_factors(a, lod)
-        drawn = v if lod is None and np.all(self.size == 1.0) else a[self.leaf] + (self.size * grow)[self.leaf, None] * (v - a[self.leaf])
-        if self.copies == 1:
-            return drawn.astype(np.float32)
-        F = _frame(a, simulated[self.tip], simulated[self.side])    # (L,3,3) leaf frame this frame
-        local = np.einsum("lji,lj->li", F[self.leaf], v - a[self.leaf])  # vertices in their leaf's frame
-        out = [drawn]
+        out = np.empty((self.copies,) + v.shape, np.float32)
+        anchor = self._per_vertex(a)
+        arm = v - anchor                                              # petiole to vertex
+        out[0] = v if lod is None and np.all(self.size == 1.0) else anchor + self._per_vertex(self.size * grow)[..., None] * arm
+        if self.copies > 1:
+            F = _frame(a, simulated[self.tip], simulated[self.side])   # (L,3,3) leaf frame this frame
+            local = self._apply(F.transpose(0, 2, 1), arm)            # vertices in their leaf's frame
         for k in range(self.copies - 1):
             M = F @ (self.scale[k] * (self.size * size[k] * grow)[:, None, None] * self.turn[k])  # (L,3,3)
-            moved = np.einsum("lij,lj->li", M[self.leaf], local) + a[self.leaf] + np.einsum("lij,lj->li", F, self.offset[k])[self.leaf]
+            moved = self._apply(M, local)
+            moved += self._per_vertex(a + np.einsum("lij,lj->li", F, self.offset[k]))
             if lod is not None:
-                moved[size[k][self.leaf] == 0] = np.nan  # gone: out of the BVH
-            out.append(moved)
-        return np.concatenate(out).astype(np.float32)
+                moved = np.where((self._per_vertex(size[k]) == 0)[..., None], np.nan, moved)  # gone: out of the BVH
+            out[k + 1] = moved
+        return out.reshape(-1, 3)
+
+    def _by_leaf(self, per_vertex: np.ndarray) -> np.ndarray:
+        """Vertices laid out as (L, per, 3) when every leaf has the same vertex count in order (the
+        generated grids), so per-leaf values broadcast instead of being gathered 12 times over; else (N, 3)."""
+        return per_vertex.reshape(self.leaf_count, self._per, 3) if self._per else per_vertex
+
+    def _per_vertex(self, per_leaf: np.ndarray) -> np.ndarray:
+        """A per-leaf array against ``_by_leaf``'s vertices: broadcast or gathered."""
+        return per_leaf[:, None] if self._per else per_leaf[self.leaf]
+
+    def _apply(self, M: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Each leaf's (L,3,3) matrix times its vertices (``_by_leaf``'s layout): one batched
+        matmul over the leaves (at the paper's 577 k leaves 0.2 s, the per-vertex einsum 0.9 s)."""
+        return x @ M.transpose(0, 2, 1) if self._per else np.einsum("lij,lj->li", M[self.leaf], x)
 
 
 def _max_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:
