@@ -2,7 +2,8 @@
 itself and copies turned about its petiole and spread around it, all carried by the simulated
 leaf's own frame every frame (so they flutter and sway with it). The paper's leaf count (2,884
 leaves of 12 cm on a 12 m tree) renders as a bare early-spring crown; a summer crown needs
-several times the leaf area, and the simulation need not pay for it.
+several times the leaf area, and the simulation need not pay for it: the copies, and every drawn
+leaf grown about its petiole by ``size`` (``render.leaf_size``, ``conifer_leaf_size``), give it.
 
 Leaves of the generated species are 3 x 4 grids (three vertices across, four rows from the
 petiole to the tip) whose outline is a blunt hexagon; the renderer draws them with a narrow
