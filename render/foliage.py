@@ -106,12 +106,8 @@ class Foliage:
     @classmethod
     def for_scene(cls, scene, topology) -> "Foliage":
         """The rendered leaves the scene's render keys ask for (the renderer's and the USD's)."""
-        from ..forest import template_presets
         spec = scene.render
-        by_template = np.array([spec.conifer_leaf_size if p == "conifer" else spec.leaf_size for p in template_presets(scene)])
-        leaf_tree = np.zeros(int(topology.leaf_vertex_leaf.max()) + 1 if len(topology.leaf_vertex_leaf) else 0, np.int64)
-        leaf_tree[topology.leaf_vertex_leaf.astype(np.int64)] = topology.leaf_vertex_tree
-        size = by_template[topology.tree_template.astype(np.int64)][leaf_tree] if len(by_template) else 1.0
+        size = by_preset(scene, topology, spec.conifer_leaf_size, spec.leaf_size)[leaf_trees(topology)]
         return cls(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed, size=size)
 
     @staticmethod
@@ -217,6 +213,21 @@ class Foliage:
         """Each leaf's (L,3,3) matrix times its vertices (``_by_leaf``'s layout): one batched
         matmul over the leaves (at the paper's 577 k leaves 0.2 s, the per-vertex einsum 0.9 s)."""
         return x @ M.transpose(0, 2, 1) if self._per else np.einsum("lij,lj->li", M[self.leaf], x)
+
+
+def by_preset(scene, topology, conifer, other) -> np.ndarray:
+    """Per tree, ``conifer`` where its template is of the `conifer` preset, else ``other``."""
+    from ..forest import template_presets
+    values = np.array([conifer if p == "conifer" else other for p in template_presets(scene)], np.float64)
+    return values[topology.tree_template.astype(np.int64)]
+
+
+def leaf_trees(topology) -> np.ndarray:
+    """(L,) int64 the tree of each simulated leaf."""
+    leaf = topology.leaf_vertex_leaf.astype(np.int64)
+    tree = np.zeros(int(leaf.max()) + 1 if len(leaf) else 0, np.int64)
+    tree[leaf] = topology.leaf_vertex_tree
+    return tree
 
 
 def _max_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:

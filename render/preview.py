@@ -117,9 +117,9 @@ def preview_frame(exr_path, exposure: float = 0.0, paths=(), wind_positions=None
     return image
 
 
-# imageio-ffmpeg's 0-10 scale, x264's CRF 22 here: at 8 (CRF 10) the 16-spp noise took 21.6 MB
-# for 10 s of 640x360 (wind_corridor), at CRF 22 it takes 5.7 MB and reads the same.
-MP4_QUALITY = 5.6
+# x264's constant rate factor: at 10 (imageio-ffmpeg's quality 8) the 16-spp noise took 21.6 MB for
+# 10 s of 640x360 (wind_corridor), at 22 it takes 7.0 MB and reads the same.
+MP4_CRF = 22
 
 
 def write_mp4(path, images, fps: float) -> None:
@@ -141,7 +141,8 @@ def _write_mp4(imageio_ffmpeg, path, images, fps: float) -> None:
                 rgb = rgb[: rgb.shape[0] // 2 * 2, : rgb.shape[1] // 2 * 2]
                 if writer is None:
                     writer = imageio_ffmpeg.write_frames(tmp, (rgb.shape[1], rgb.shape[0]), fps=fps, codec="libx264",
-                                                         pix_fmt_out="yuv420p", macro_block_size=2, quality=MP4_QUALITY,
+                                                         pix_fmt_out="yuv420p", macro_block_size=2, quality=None,
+                                                         output_params=["-crf", str(MP4_CRF)],
                                                          ffmpeg_log_level="error")
                     writer.send(None)
                 writer.send(np.ascontiguousarray(rgb))

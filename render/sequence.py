@@ -21,7 +21,7 @@ from ..scene import Scene, check_aovs, load_scene
 from ..topology import vertex_wind
 from .camera import CameraPose, framing_points, pose_at, project
 from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
-from .foliage import Foliage
+from .foliage import Foliage, by_preset, leaf_trees
 
 WIND_MATTE_SCALE = 5.0  # m/s^2: the wind matte is 1 - exp(-|F_big| / this)
 BACKGROUND_Z = 1.0e10   # Z where no geometry is seen (as Blender writes it)
@@ -95,14 +95,10 @@ def compose_channels(beauty: np.ndarray, aov: dict, tree: np.ndarray, pose: Came
 def forest_look(scene: Scene, topology, foliage: Foliage):
     """(rendered leaf vertex colours, ground textures or None for a flat ground, bark albedo or
     None for flat bark) for the renderer."""
-    from ..forest import template_presets
     from .look import bark_texture, ground_textures, leaf_colours
     spec = scene.render
-    base = np.array([spec.conifer_color if p == "conifer" else spec.leaf_color for p in template_presets(scene)], np.float64)
-    by_tree = base[topology.tree_template.astype(np.int64)]
-    leaf_tree = np.zeros(foliage.leaf_count, np.int64)
-    leaf_tree[foliage.leaf] = topology.leaf_vertex_tree
-    colour = leaf_colours(by_tree, leaf_tree, foliage.leaf_count, foliage.copies, spec.leaf_color_variation,
+    by_tree = by_preset(scene, topology, spec.conifer_color, spec.leaf_color)
+    colour = leaf_colours(by_tree, leaf_trees(topology), foliage.leaf_count, foliage.copies, spec.leaf_color_variation,
                           scene.scene.seed)[foliage.rendered_leaf()]
     ground = ground_textures(spec.ground_color, spec.ground_variation, scene.scene.seed) if spec.ground_variation > 0 else None
     bark = bark_texture(spec.bark_color, spec.bark_variation, scene.scene.seed) if spec.bark_variation > 0 else None
