@@ -3,11 +3,17 @@
     python bench/wind.py corridor [--frames 300] [--plot out/wind_corridor.png] [--json]
     python bench/wind.py cost [--frames 24]          # forest.toml per frame, with and without wind
     python bench/wind.py pool [--frames 300]         # the paper's emission: pool, drops, cost
+    python bench/wind.py sway SCENE CACHE [--resolution 640x360]  # what a rendered shot can show
 
 corridor: RMS leaf displacement per tree on scenes/wind_corridor.toml, grouped by the tree's
 distance from the path (on it: < 3 m; beside; far), and the ratio on-path / the rest.
 cost: the same run of scenes/forest.toml with its wind and with the wind removed, side by side.
 pool: wind particles alone (no trees), 300 frames of the paper's 3-stage emission.
+sway: from a simulated cache, per tree by distance from the first wind path: lean (mean leaf
+offset from rest) and sway (RMS about the mean) over frames 100-146, every other one (a shorter
+cache: every other frame it holds), and leaf speed over frame pairs (f, f+1), f = 10, 30, ...;
+lean and sway also in pixels at the scene's camera, in the middle of those frames, at
+--resolution: whether the wind can be seen at all.
 """
 import argparse
 import json
@@ -111,15 +117,69 @@ def pool(frames: int):
             "samples": counts}
 
 
+SWAY_FRAMES = range(100, 148, 2)
+SPEED_FRAMES = range(10, 240, 20)
+SWAY_BANDS = [(0.0, 4.0), (4.0, 8.0), (8.0, 20.0), (20.0, np.inf)]  # m from the path, across it
+
+
+def sway(scene_path: str, cache_dir: str, resolution: tuple[int, int]):
+    from clsway.path import WindPath
+    from clsway.render.camera import framing_points, pose_at
+    scene, cache = clsway.load_scene(scene_path), clsway.open_cache(cache_dir)
+    topology, fps = cache.topology, scene.time.fps
+    tree, rest = topology.leaf_vertex_tree, topology.leaf_rest_positions.astype(np.float64)
+    trees = topology.tree_count
+    leaves = np.bincount(tree, minlength=trees)
+    per_tree = lambda values: np.bincount(tree, values, trees) / leaves
+    base = topology.tree_transform.reshape(-1, 3, 4)[:, :, 3].astype(np.float64)
+    path = WindPath(np.asarray(scene.wind[0].points, np.float64), scene.wind[0].kind)
+    on_ground = lambda x: x * [1.0, 0.0, 1.0]  # distance across the path, whatever its height
+    nearest = path.position(path.closest(np.column_stack([base[:, 0], np.full(trees, path.points[0, 1]), base[:, 2]])))
+    distance = np.linalg.norm(on_ground(base) - on_ground(nearest), axis=1)
+    frames = [f for f in SWAY_FRAMES if f in cache.frames] or cache.frames[1::2]  # short caches: what they hold
+    total, square, lean = np.zeros_like(rest), np.zeros(len(rest)), np.zeros(trees)
+    for f in frames:
+        x = cache.frame(f).leaf_positions.astype(np.float64)
+        total += x
+        square += (x * x).sum(1)
+        lean += per_tree(np.linalg.norm(x - rest, axis=1))
+    mean = total / len(frames)
+    sway_rms = np.sqrt(per_tree(np.maximum(square / len(frames) - (mean * mean).sum(1), 0.0)))
+    lean /= len(frames)
+    speed = np.mean([per_tree(np.linalg.norm(cache.frame(f + 1).leaf_positions - cache.frame(f).leaf_positions, axis=1)) * fps
+                     for f in SPEED_FRAMES if f + 1 in cache.frames], axis=0)
+    width, height = resolution
+    pose = pose_at(scene.camera, frames[len(frames) // 2], framing_points(topology), width / height)
+    focal = width / (2 * np.tan(np.radians(pose.fov) / 2))
+    per_metre = focal / np.linalg.norm(base - np.asarray(pose.position), axis=1)  # px per m across the view
+    bands = []
+    for lo, hi in SWAY_BANDS:
+        s = (distance >= lo) & (distance < hi)
+        if s.any():
+            bands.append({"from_m": lo, "to_m": None if np.isinf(hi) else hi, "trees": int(s.sum()),
+                          "lean_cm": round(100 * float(lean[s].mean()), 2), "sway_rms_cm": round(100 * float(sway_rms[s].mean()), 2),
+                          "leaf_speed_cm_s": round(100 * float(speed[s].mean()), 2),
+                          "leaf_speed_range_cm_s": [round(100 * float(speed[s].min()), 2), round(100 * float(speed[s].max()), 2)],
+                          "lean_px": round(float((lean * per_metre)[s].mean()), 2), "sway_px": round(float((sway_rms * per_metre)[s].mean()), 3)})
+    return {"scene": scene_path, "resolution": f"{width}x{height}", "sway_frames": [frames[0], frames[-1]], "bands": bands}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["corridor", "cost", "pool"])
+    parser.add_argument("what", choices=["corridor", "cost", "pool", "sway"])
+    parser.add_argument("scene", nargs="?", help="sway: the scene")
+    parser.add_argument("cache", nargs="?", help="sway: its simulated cache")
+    parser.add_argument("--resolution", default="640x360")
     parser.add_argument("--frames", type=int, default=None)
     parser.add_argument("--plot", default=None)
     parser.add_argument("--json", action="store_true")
     a = parser.parse_args()
     if a.what == "corridor":
         result = corridor(a.frames or 300, a.plot)
+    elif a.what == "sway":
+        if not (a.scene and a.cache):
+            parser.error("sway needs SCENE and CACHE")
+        result = sway(a.scene, a.cache, tuple(int(v) for v in a.resolution.split("x")))
     elif a.what == "cost":
         result = cost(a.frames or 24)
     else:
