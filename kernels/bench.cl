@@ -32,5 +32,7 @@ __kernel void bench_fma(const int count, const int bench_fma_rounds, __global fl
         c0 = c0 * a + b; c1 = c1 * a + b; c2 = c2 * a + b; c3 = c3 * a + b;
         c4 = c4 * a + b; c5 = c5 * a + b; c6 = c6 * a + b; c7 = c7 * a + b;
     }
-    store16(((c0 + c1) + (c2 + c3)) + ((c4 + c5) + (c6 + c7)), i, bench_fma_out);
+    const float16 sum = ((c0 + c1) + (c2 + c3)) + ((c4 + c5) + (c6 + c7));
+    store8(sum.lo, 2 * i, bench_fma_out);
+    store8(sum.hi, 2 * i + 1, bench_fma_out);
 }

@@ -56,7 +56,6 @@ inline int8 load8_int(size_t i, __global const int *p)
     p += 8 * i;
     return (int8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
 }
-inline float16 load16(size_t i, __global const float *p) { return (float16)(load8(2 * i, p), load8(2 * i + 1, p)); }
 inline void store3(float3 v, size_t i, __global float *p) { p += 3 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; }
 inline void store4(float4 v, size_t i, __global float *p) { p += 4 * i; p[0] = v.x; p[1] = v.y; p[2] = v.z; p[3] = v.w; }
 inline void store8(float8 v, size_t i, __global float *p)
@@ -64,21 +63,22 @@ inline void store8(float8 v, size_t i, __global float *p)
     p += 8 * i;
     p[0] = v.s0; p[1] = v.s1; p[2] = v.s2; p[3] = v.s3; p[4] = v.s4; p[5] = v.s5; p[6] = v.s6; p[7] = v.s7;
 }
-inline void store16(float16 v, size_t i, __global float *p) { store8(v.lo, 2 * i, p); store8(v.hi, 2 * i + 1, p); }
-/* 8 packed triples from row i0 on, as x, y, z lanes. */
+/* 8 packed triples from row i0 on, as x, y, z lanes. Three 8-wide loads, never a 16-wide value:
+ * PoCL 3.0 on an AVX-512 host compiles for a target without it, and a program that passes
+ * 512-bit vectors between functions builds, but its cached binary loses its kernels
+ * (clCreateKernel: INVALID_KERNEL_NAME in the next process). */
 inline void load_lanes(__global const float *a, const int i0, float8 *x, float8 *y, float8 *z)
 {
-    const float16 p = load16(0, a + 3 * i0);
-    const float8 q = load8(0, a + 3 * i0 + 16);
-    *x = (float8)(p.s0369, p.scf, q.s25);
-    *y = (float8)(p.s147a, p.sd, q.s036);
-    *z = (float8)(p.s258b, p.se, q.s147);
+    const float8 p = load8(0, a + 3 * i0), q = load8(0, a + 3 * i0 + 8), r = load8(0, a + 3 * i0 + 16);
+    *x = (float8)(p.s0, p.s3, p.s6, q.s1, q.s4, q.s7, r.s2, r.s5);
+    *y = (float8)(p.s1, p.s4, p.s7, q.s2, q.s5, r.s0, r.s3, r.s6);
+    *z = (float8)(p.s2, p.s5, q.s0, q.s3, q.s6, r.s1, r.s4, r.s7);
 }
 
 inline void store_lanes(__global float *a, const int i0, const float8 x, const float8 y, const float8 z)
 {
-    store16((float16)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2, z.s2, x.s3, y.s3, z.s3,
-                       x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0);
+    store8((float8)(x.s0, y.s0, z.s0, x.s1, y.s1, z.s1, x.s2, y.s2), 0, a + 3 * i0);
+    store8((float8)(z.s2, x.s3, y.s3, z.s3, x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0 + 8);
     store8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
 }
 /* 8 values `stride` floats apart, as lanes (an element's field of 8 consecutive elements stored whole). */

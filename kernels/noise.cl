@@ -105,7 +105,9 @@ __kernel void noise_init(const int count,
 
 /* mul_hi of 8 lanes by a constant, in plain integer arithmetic (the built-in mul_hi is a call per
  * lane on PoCL, common.h). */
-inline uint8 mul_hi8(const uint8 a, const uint m) { return convert_uint8((convert_ulong8(a) * (ulong)m) >> 32); }
+/* in halves: no 512-bit vector (ulong8) crosses a function (see load_lanes in common.h) */
+inline uint4 mul_hi4(const uint4 a, const uint m) { return convert_uint4((convert_ulong4(a) * (ulong)m) >> 32); }
+inline uint8 mul_hi8(const uint8 a, const uint m) { return (uint8)(mul_hi4(a.lo, m), mul_hi4(a.hi, m)); }
 
 /* Philox4x32-10 of 8 counters under one key: bit for bit Random123's philox4x32 (pyopencl's,
  * which white3 and the tail of noise_advance call), its rounds written out on lanes. */
