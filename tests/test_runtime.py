@@ -85,3 +85,23 @@ def test_no_platform_message(monkeypatch):
     monkeypatch.setattr(cl, "get_platforms", boom)
     with pytest.raises(runtime.DeviceError, match="no OpenCL platform found.*pocl-binary-distribution"):
         runtime.list_devices()
+
+
+def test_every_program_keeps_its_kernels_when_loaded_from_the_cache(tmp_path):
+    """Each .cl built in one process and loaded from PoCL's cache in a second still lists its
+    kernels: PoCL 3.0 on an AVX-512 host lost them for programs that pass 512-bit vectors
+    between functions (common.h, load_lanes)."""
+    import os
+    import subprocess
+    import sys
+    script = ("import pyopencl as cl\n"
+              "from clsway.runtime import get_runtime\n"
+              "from clsway.kernel_source import stages\n"
+              "rt = get_runtime(None)\n"
+              "print(','.join(s for s in stages() if not rt.program(s).get_info(cl.program_info.KERNEL_NAMES)))\n")
+    env = {**os.environ, "POCL_CACHE_DIR": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+            for _ in range(2)]  # the first builds and fills the cache, the second reads it
+    for run in runs:
+        assert run.returncode == 0, run.stderr[-2000:]
+        assert run.stdout.strip() == "", f"programs without kernels: {run.stdout.strip()}"
