@@ -15,9 +15,10 @@ from .constants import LATTICE_LANES
 from .lattice import Lattice, LatticeError, block_table, build_lattice, gust_grid
 from .scene import Scene
 from .stages import contacts as contact_stage
+from .stages.branches import root_anchor
 from .stages import watchdog
 from .stages import wind as wind_stage
-from .stages.leaves import leaf_substeps, leaves_uniform, vertex_springs
+from .stages.leaves import flutter_table, leaf_across, leaf_normals, leaf_substeps, leaves_uniform, vertex_springs
 from .stages.noise import NoiseFilter, design, state_factor
 from .tiles import WHOLE, TileSpec, halo, partition
 from .topology import Topology
@@ -140,6 +141,9 @@ class Build:
         uniform = [leaves_uniform(t, sp) for t, sp in zip(f.templates, springs)]
         self.tree_leaf_lanes = np.array([uniform[self.variant_template[v]] for v in self.tree_variant], np.uint8)
         self.leaf_substeps = max(leaf_substeps(t, scene.leaves, scene.dt) for t in f.templates)
+        # flutter only where a wind can hit leaves, and not in the paper's model
+        self.flutter_table = (flutter_table(scene.dt, tuple(scene.leaves.flutter_band), scene.scene.seed)
+                              if scene.wind and scene.leaves.flutter > 0 and not self.paper else np.zeros(0, np.float32))
         bone_radius = [contact_stage.bone_radius(t) for t in f.templates]
         self.bone_radius = [bone_radius[k] for k in self.variant_template]
         # the capsules' grid may cover the simulated trees only: no contact depends on its extent
@@ -241,13 +245,14 @@ class Build:
                    contact_branch_vertices=out["branch_vertices"] if g else 0, contact_cells=g.cell_count if g else 0,
                    contact_entries=g.capacity if g else 0, contact_scan_blocks=g.scan_blocks if g else 0)
         out["watch_blocks"] = watchdog.blocks(max(out["particles"], out["bones"], out["branch_vertices"], out["leaf_vertices"]))
+        out["flutter_samples"] = len(self.flutter_table)
         return out
 
     def derived_params(self) -> dict:
         """What Params takes from the build rather than the scene."""
         f = self.noise_filter
         out = dict(noise_sections=f.sections, noise_rank=state_factor(f).shape[1], noise_gain=f.gain,
-                   leaf_substeps=self.leaf_substeps)
+                   leaf_substeps=self.leaf_substeps, flutter_samples=len(self.flutter_table))
         if self.wind_plan is not None:
             p = self.wind_plan
             out.update(cell_total=p.cell_count, scan_block_size=p.scan_block_size, path_count=len(p.paths))
@@ -296,12 +301,17 @@ class Build:
             d["contact_grid_lo"], d["contact_grid_dims"] = self.contact_grid.lo, self.contact_grid.dims
         d["template_branch_vertex_bones"] = _cat([t.branch_vertex_bones for t in tpl], np.int32)
         d["template_branch_vertex_weights"] = _cat([t.branch_vertex_weights for t in tpl], np.float32)
+        d["template_branch_vertex_anchor"] = _cat([root_anchor(t.branch_vertex_rest[:, 1], 0.0 if self.paper else
+                                                               self.scene.bones.root_height) for t in tpl], np.float32)
         d["template_leaf_vertex_start"] = _concat_csr([t.leaf_vertex_start for t in tpl])
         d["template_leaf_bone"] = _cat([t.leaf_bone for t in tpl], np.int32)
         d["template_leaf_vertex_particle"] = _cat([la.leaf_vertex_particle for la in lat], np.int32)
         d["template_leaf_vertex_R"] = _cat([la.leaf_vertex_R for la in lat], np.float32)
         d["template_leaf_vertex_leaf"] = _cat([t.leaf_vertex_leaf for t in tpl], np.int32)
         d["template_leaf_vertex_petiole"] = _cat([t.leaf_vertex_petiole for t in tpl], np.uint8)
+        d["template_leaf_vertex_across"] = _cat([leaf_across(t) for t in tpl], np.float32)
+        d["template_leaf_normal"] = _cat([leaf_normals(t) for t in tpl], np.float32)
+        d["flutter_table"] = self.flutter_table
         d["template_spring_start"] = _concat_csr([s[0] for s in self.springs])
         d["template_spring_other"] = _cat([s[1] for s in self.springs], np.int32)
         d["template_spring_weight"] = _cat([s[2] for s in self.springs], np.float32)

@@ -31,14 +31,15 @@ f32, i32, u32, u8 = np.float32, np.int32, np.uint32, np.uint8
 #   along x), scan_blocks;
 #   contact_bones, contact_leaf_vertices, contact_branch_vertices (bones, leaf and branch vertices
 #   with contacts on, else 0), contact_cells, contact_entries, contact_scan_blocks; watch_blocks
-#   (blocks of WATCH_BLOCK rows of the largest entity the frame's health check reads).
+#   (blocks of WATCH_BLOCK rows of the largest entity the frame's health check reads);
+#   flutter_samples (the leaves' flutter signal, one sample a step).
 DIMENSIONS = ("trees", "particles", "template_particles", "lattice_blocks", "template_lattice_blocks", "bones",
               "template_bones", "branch_vertices", "template_branch_vertices", "leaves", "template_leaves", "leaf_vertices",
               "template_leaf_vertices",
               "template_springs", "gust_nodes", "gust_template_particles", "noise_sections", "noise_taps", "noise_rank",
               "paths", "path_samples", "segments", "wind_slots", "cells", "cell_rows", "scan_blocks",
               "contact_bones", "contact_leaf_vertices", "contact_branch_vertices", "contact_cells", "contact_entries",
-              "contact_scan_blocks", "watch_blocks")
+              "contact_scan_blocks", "watch_blocks", "flutter_samples")
 
 
 def dims(**sizes) -> dict[str, int]:
@@ -115,6 +116,8 @@ class Model(Arrays):
     tree_template_branch_vertex_start = Field(("trees",), i32, "", "first template branch vertex of the tree's template", "branches")
     template_branch_vertex_bones = Field(("template_branch_vertices", SKIN_BONES), i32, "", "template-local skin bones", "branches")
     template_branch_vertex_weights = Field(("template_branch_vertices", SKIN_BONES), f32, "", "skin weights (rows sum to 1)", "branches")
+    template_branch_vertex_anchor = Field(("template_branch_vertices",), f32, "", "share of the rest position kept (the "
+                                          "trunk rooted at the ground: 1 there, 0 from bones.root_height up)", "branches")
     branch_vertex_rest = Field(("branch_vertices", 3), f32, "m", "world rest positions", "branches")
     # leaves and leaf vertices
     leaf_tree = Field(("leaves",), i32, "", "tree of each leaf", "leaves")
@@ -130,6 +133,10 @@ class Model(Arrays):
     template_leaf_vertex_R = Field(("template_leaf_vertices",), f32, "m", "rest distance to it (template frame)", "leaves")
     template_leaf_vertex_leaf = Field(("template_leaf_vertices",), i32, "", "template-local leaf of each vertex", "leaves")
     template_leaf_vertex_petiole = Field(("template_leaf_vertices",), u8, "", "1 on the petiole row", "leaves")
+    template_leaf_vertex_across = Field(("template_leaf_vertices",), f32, "", "place across the leaf, -1 .. 1 (0 on the midrib): "
+                                        "the twist's lever", "leaves")
+    template_leaf_normal = Field(("template_leaves", 3), f32, "", "unit rest normal of each leaf (template frame)", "leaves")
+    flutter_table = Field(("flutter_samples",), f32, "", "the flutter signal: unit RMS, one sample a step, periodic", "leaves")
     template_spring_start = Field(("template_leaf_vertices+1",), i32, "", "springs of each vertex (each spring seen from both ends)", "leaves")
     template_spring_other = Field(("template_springs",), i32, "", "template-local vertex at the spring's other end", "leaves")
     template_spring_weight = Field(("template_springs",), f32, "", "weight w: k = k0 (k_tip + (k_petiole - k_tip) w)", "leaves")
@@ -149,6 +156,7 @@ class Model(Arrays):
     path_tangent = Field(("path_samples", 3), f32, "", "unit tangents there", "wind")
     path_radius = Field(("paths",), f32, "m", "wind particle radius", "wind")
     path_coupling = Field(("paths",), f32, "1/s", "c: a hit changes the voxel particle's velocity by c dt (v_wind - v)", "wind")
+    path_drag = Field(("paths",), f32, "s^2/m^2", "improved: a hit's weight is |v_wind|^2 times this (DRAG_REFERENCE_SPEED^-2: drag grows as the square of the wind's speed); 0: weight 1 (paper)", "wind")
     space_lo = Field(("paths", 3), f32, "m", "collision space corner", "wind")
     space_inv_edge = Field(("paths",), f32, "1/m", "1 / cell edge", "wind")
     space_dims = Field(("paths", 3), i32, "cells", "cells along x, y, z", "wind")
@@ -183,17 +191,20 @@ class State(Arrays):
     leaf_vertex_vel = Field(("leaf_vertices", 3), f32, "m/s", "leaf vertex velocities", "leaves", double=True)
     leaf_driver = Field(("leaves",), i32, "", "forest index of each leaf's driver vertex, -1 for none", "leaves")
     leaf_drive = Field(("leaves", 3), f32, "m/s^2", "the driver's force per unit mass", "leaves")
+    leaf_flutter = Field(("leaves", 3), f32, "m/s^2", "the wind's flap of each leaf (on every vertex off the petiole row)", "leaves")
+    leaf_flutter_twist = Field(("leaves", 3), f32, "m/s^2", "its twist (times each vertex's place across the leaf)", "leaves")
     wind_birth = Field(("wind_slots",), i32, "steps", "birth wind step, -1 for a dead or unborn slot", "wind")
     wind_pos = Field(("wind_slots", 3), f32, "m", "wind particle positions", "wind")
     wind_dir = Field(("wind_slots", 3), f32, "", "unit direction (in the path's frame, or the world's)", "wind")
     wind_vel = Field(("wind_slots", 3), f32, "m/s", "velocity of the last step, 0 when dead", "wind")
     wind_speed0 = Field(("wind_slots",), f32, "m/s", "speed at birth", "wind")
     wind_arc = Field(("wind_slots",), f32, "m", "arc length along the path", "wind")
+    wind_gust = Field(("wind_slots",), f32, "", "gust factor at birth: multiplies the push (improved)", "wind", fill=1.0)
     segment_unborn = Field(("segments", 2), i32, "particles", "births dropped (slot alive), splits orphaned (parent gone)", "wind")
     wind_cell = Field(("wind_slots",), i32, "", "collision cell of each slot, -1 if not binned", "wind", scratch=True)
     cell_count = Field(("cells",), i32, "", "binning counts (0 between steps)", "wind", scratch=True)
     cell_start = Field(("cells+1",), i32, "", "first entry of each cell", "wind", scratch=True)
-    cell_wind = Field(("wind_slots", 8), f32, "m, m/s", "binned wind particles grouped by cell: position, 0, velocity, 0", "wind", scratch=True)
+    cell_wind = Field(("wind_slots", 8), f32, "m, m/s", "binned wind particles grouped by cell: position, 0, velocity, weight", "wind", scratch=True)
     cell_near = Field(("cells",), u8, "", "1 where the 3x3x3 cells around a cell hold a wind particle", "wind", scratch=True)
     scan_block_sum = Field(("scan_blocks",), i32, "", "wind particles per scan block", "wind", scratch=True)
     # contacts: resolved per frame from the above, never read back by the dynamics
@@ -247,6 +258,10 @@ class Params:
     leaf_strain_limit: float = param(f32, "", "largest relative stretch of a triangle edge (improved only; 0: off)")
     leaf_petiole_slack: float = param(f32, "m", "largest petiole-to-twig gap (improved only; < 0: off)", -1.0)
     leaf_limit_iterations: int = param(i32, "", "Gauss-Seidel passes of the strain limiter")
+    leaf_hold: float = param(f32, "1/s^2", "pull of non-petiole leaf vertices towards their carried rest (improved only)")
+    leaf_flutter_gain: float = param(f32, "", "flutter per unit |F_big| (improved, with a wind, only)")
+    leaf_flutter_max: float = param(f32, "m/s^2", "the flutter's soft ceiling", 1.0)
+    flutter_samples: int = param(i32, "steps", "length of the flutter table")
     leaf_substeps: int = param(int, "", "leaf substeps per step (host only)", 1)
     settle_iterations: int = param(int, "", "equilibrium iterations before the first step (host only; improved only)")
     settle_steps: int = param(int, "steps", "steps simulated before step 0, unseen (host only; improved only)")
@@ -282,7 +297,8 @@ class Params:
                    leaf_d_tip=s.leaves.d_tip, leaf_tie=improved(s.leaves.tie),
                    leaf_strain_limit=improved(s.leaves.strain_limit),
                    leaf_petiole_slack=-1.0 if paper else s.leaves.petiole_slack,
-                   leaf_limit_iterations=s.leaves.limit_iterations,
+                   leaf_limit_iterations=s.leaves.limit_iterations, leaf_hold=improved(s.leaves.hold),
+                   leaf_flutter_gain=improved(s.leaves.flutter) if s.wind else 0.0, leaf_flutter_max=s.leaves.flutter_max,
                    settle_iterations=0 if paper else s.lattice.settle_iterations,
                    settle_steps=0 if paper else max(0, round((s.time.settle - s.time.preroll) / s.dt)),
                    wind_in_steps=0 if paper or not s.wind else round(s.time.wind_in / s.dt), **derived)

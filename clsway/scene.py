@@ -76,6 +76,12 @@ def in_range(lo, hi):
     return check
 
 
+def frequency_band(v):
+    if not all(x > 0 for x in v):
+        return f"must be > 0, got {_show(v)}"
+    return None if v[0] < v[1] <= 50.0 else f"must be [low, high] with low < high <= 50, got {_show(v)}"
+
+
 def frame_range(v):
     try:
         _frames.parse_frames(v)
@@ -157,12 +163,17 @@ class LeafSpec:
     strain_limit: float = key(0.03, "", "Largest stretch or compression of a leaf triangle edge, relative to its rest length, after every leaf substep (a position-based limiter; bending and twisting stay free). Improved fidelity only; 0: off.", in_range(0.0, 1.0))
     limit_iterations: int = key(32, "", "Most Gauss-Seidel passes of the strain limiter per leaf and substep; it stops as soon as a pass finds every edge within the limit (most leaves: one pass).", at_least_up_to(1, 256))
     petiole_slack: float = key(0.0, "m", "Largest distance of a petiole-row vertex from where its twig carries it, after every leaf substep (0: the petiole row moves with its twig; a slack s lets the petiole row stretch by up to 2 s over its edge length). Improved fidelity only.", non_negative_up_to(1.0))
+    hold: float = key(250.0, "1/s^2", "Pull of every leaf vertex off the petiole row towards where its twig carries its rest position: the petiole's stiffness against bending and twisting, which the springs (they keep the leaf's shape, not its angle) do not give; a leaf swings about its rest pose at about sqrt(hold) / 2 pi Hz (2.5 Hz at 250). Improved fidelity only; 0: none (a leaf turns freely about its petiole row).", non_negative_up_to(1e5))
+    flutter: float = key(3.0, "", "Flutter of the leaves the wind hits: each takes a flap and a twist along its normal, each g |F_big| / (1 + g |F_big| / `flutter_max`) with g this and |F_big| the wind's push on its voxel particle (which grows as the square of the wind's speed), times its own sample of a random signal in `flutter_band` (unit RMS). Improved fidelity with a wind only; 0: none.", non_negative_up_to(1000.0))
+    flutter_max: float = key(80.0, "m/s^2", "Soft ceiling of the flutter's acceleration: the push is spread over the road's cross-section as its wind particles are (a leaf in the road's core takes 30 times the median's), and leaves in a strong wind streamline instead of thrashing harder.", positive_up_to(1e5))
+    flutter_band: tuple[float, float] = key([1.0, 6.0], "Hz", "Frequencies of the flutter signal `[low, high]` (leaves in wind flutter at a few Hz).", frequency_band)
 
 
 @dataclass
 class BoneSpec:
     return_rate: float = key(3.0, "1/s", "Spring of every bone tip (end effector) towards its rest position moved by its voxel particle's displacement: the tree deforms with its box (paper Fig. 10) and returns to rest with it. Improved fidelity only (`paper`: 0).", non_negative)
     damping: float = key(2.0, "1/s", "Velocity damping of the bone tips (end effectors).", non_negative)
+    root_height: float = key(1.0, "m", "The trunk is rooted: a branch vertex this far above its tree's base or lower follows the skinned bones only by 1 - smoothstep(0, root_height, height), so the ground ring stays put and the trunk bends from it like a clamped beam (the first bone's tilt had moved the ring at the ground by up to 1.3 cm). Improved fidelity only; 0: every vertex fully skinned.", non_negative_up_to(100.0))
 
 
 @dataclass
@@ -218,8 +229,8 @@ class WindSpec:
     coupling: float = key(0.05, "1/s", "Coupling c of eq. 5 (docs/method.md): a hit changes the voxel particle's velocity by c dt (v_wind - v_particle); 0 turns the wind's force off.", non_negative)
     a: float = key(2.0, "", "Eq. 6: the collision space widens the path's x and z extent by extent / a on each side.", positive)
     b: float = key(1.0, "", "Eq. 6: the collision space widens the path's y extent by b x the tallest tree box inside it.", non_negative)
-    gust: float = key(0.0, "", "Gusts: the birth speed of stage 1 varies in time by this fraction (RMS) of `speed`, a smooth random signal (power falling as 1/f^2 around `gust_period`), so that trees sway about their lean; 0: the paper's steady wind. Improved fidelity only.", in_range(0.0, 0.9))
-    gust_period: float = key(4.0, "s", "Typical period of the gusts.", positive_up_to(600.0))
+    gust: float = key(0.2, "", "Gusts: each stage-1 particle carries from its birth a gust factor 1 + this x s(t) (children inherit it), s a unit-RMS random signal with the von Karman spectrum of wind turbulence whose strongest gusts come every `gust_period`, and its hits push by the square of it (as drag grows with the square of the wind's speed). The particles keep the wind's speed, so a gust is carried down the path at the wind's speed, as a front (fronts about `speed` x `gust_period` apart; docs/method.md, \"Gusts\"). 0.2 puts the RMS of the push on the road trees about its mean at 0.3-0.6 of the mean (the square law doubles the fluctuation), as the wind over a canopy does (sigma_u / U 0.4-0.6 at its top). Each wind has its own gusts. Improved fidelity only (`paper`: the paper's steady wind); 0: steady.", in_range(0.0, 0.9))
+    gust_period: float = key(10.0, "s", "Period of the strongest gusts (the peak of the gust spectrum's power per octave; the spectrum carries on through the crowns' sway, 0.2-0.6 Hz): gusts over a 13 m canopy come every 5-20 s, as fronts 6-10 canopy heights apart.", positive_up_to(600.0))
     start_frame: int | None = key(None, "frame", "First births at this frame's time (default: none, the wind has always blown: its particles fill the path before the preroll starts).")
     capacity: int = key(0, "particles", "Wind particle pool size; 0: what the emission needs in steady state. Births that find the pool full are dropped and counted in the frame stats.", at_least_up_to(0, 1 << 30))
     stages: list[WindStageSpec] = key(_paper_stages(), "", check=lambda v: None if v else "needs at least one stage, got none", doc="Emission stages, `[[wind.stages]]` tables (default: the paper's three, 200 births a frame, then splits of 2 and 1).")
@@ -251,6 +262,8 @@ class RenderSpec:
     light_groups: bool = key(False, "", "Render the beauty as two light groups, `sun.R/G/B` and `skylight.R/G/B` (the sun's and the sky's light, each with its bounces), whose sum is `R G B`; costs a second beauty render.")
     denoise: bool = key(False, "", "Also write `denoised.R/G/B`: the beauty through Intel Open Image Denoise (CPU), guided by the albedo and normal passes (needs `pip install 'clsway[denoise]'`; previews show it).")
     aov_spp: int = key(4, "samples", "Samples per pixel of the AOV pass (Z, N, albedo, mattes).", at_least(1))
+    seed: int = key(0, "", "Mixed into every frame's sampler seed (with `scene.seed`): render a frame again with another value for a second, independent sample of its noise.", at_least_up_to(0, 1 << 30))
+    fixed_seed: bool = key(False, "", "The same sampler seed in every frame (default: a new one each frame, from the frame's number): wherever nothing moved, the noise stays put, so a locked-off shot does not crawl and a frame-to-frame difference shows motion only (bench/visibility.py); on a moving camera the grain then stays fixed to the screen.")
     leaf_copies: int = key(4, "", "Rendered leaves per simulated leaf: copies turned about its petiole and spread around it, each following it (the paper's leaf count reads as a bare spring canopy); 1: the simulated leaves only.", at_least(1))
     leaf_spread: float = key(0.25, "m", "How far the copies of a leaf are spread from it.", non_negative)
     leaf_size: float = key(1.6, "", "Size of every rendered leaf of broadleaf species and OBJ trees (the simulated one and its copies) against the simulated leaf, about its petiole: leaf area grows as its square, the triangle count stays (1.6: the paper's leaf count reads as a summer crown). The simulation, its cache and `--leaves simulated` USD keep the simulated size.", positive_up_to(4.0))
@@ -260,6 +273,8 @@ class RenderSpec:
     conifer_color: tuple[float, float, float] = key([0.055, 0.12, 0.06], "linear RGB", "Needle base colour of `conifer`-preset species: darker and bluer than broadleaf crowns.", _unit_colour)
     leaf_color_variation: float = key(0.15, "", "Spread of leaf colour: each tree's crown shifts in value and hue (lighter and yellower, or darker and bluer) by about this share, and each leaf by about half of it. 0: every leaf its species' colour.", in_range(0.0, 1.0))
     leaf_translucency: float = key(0.45, "", "Share of the light a leaf lets through (diffuse transmission).", in_range(0.0, 1.0))
+    underside_color: tuple[float, float, float] = key([0.42, 0.50, 0.30], "linear RGB", "The pale grey-green a leaf's underside is mixed towards: undersides reflect 7-13% of the light against 4.5% for the upper side, so a leaf turned by a gust shows lighter. Every leaf's upper side faces the sky at rest.", _unit_colour)
+    underside_mix: float = key(0.6, "", "Share of `underside_color` in a leaf's underside (the rest is the leaf's own colour; the underside is rougher too): 0.6 makes it about 1.5x as light and less saturated. 0: both sides alike.", in_range(0.0, 1.0))
     bark_color: tuple[float, float, float] = key([0.22, 0.16, 0.11], "linear RGB", "Bark colour (its mean).", _unit_colour)
     bark_variation: float = key(1.0, "", "Contrast of the bark's procedural furrows (render/look.py; once around a trunk, 2 m up it). 0: flat `bark_color`.", in_range(0.0, 1.0))
     ground_color: tuple[float, float, float] = key([0.17, 0.20, 0.09], "linear RGB", "Mean albedo of the grass on the ground (a plane at y = 0, 4 km across).", _unit_colour)

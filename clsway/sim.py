@@ -223,7 +223,7 @@ class Simulation:
         self._mark("branches_solve")
         branches.skin(m, p, s)                                      # SSD of the branch vertices
         self._mark("branches_skin")
-        leaves.drive(m, p, s)                                       # each leaf's driver vertex
+        leaves.drive(m, p, s, self.step_count)                      # each leaf's driver vertex; its flutter
         self._mark("leaves_drive")
         leaves.integrate(m, p, s)                                   # mass-spring leaves, petiole tie
         self._mark("leaves_integrate")

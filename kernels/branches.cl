@@ -29,6 +29,8 @@
  *   tree_template_branch_vertex_start (T,) int32 first template branch vertex of the tree's template
  *   template_branch_vertex_bones   (Nbt,4) int32   template-local bones of each vertex
  *   template_branch_vertex_weights (Nbt,4) float32 their skin weights (rows sum to 1)
+ *   template_branch_vertex_anchor (Nbt,) float32 share of its rest position a vertex keeps (1 at the
+ *                                              ground, 0 from bones.root_height up: the trunk is rooted)
  *   branch_vertex_rest, branch_vertex_pos (Nb,3) float32  world rest pose / out: skinned now (m)
  * Scalars: dt (s); drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); bone_damping (1/s);
  *          bone_return_rate (1/s: each tip target is pulled towards its home, the rest tip moved
@@ -199,7 +201,8 @@ __kernel void branches_solve(const int count,
     }
 }
 
-/* SSD (linear blend skinning): v' = sum_k w_k M_{b_k} v, one work-item per branch vertex. */
+/* SSD (linear blend skinning): v' = sum_k w_k M_{b_k} v, one work-item per branch vertex; a vertex
+ * near the ground keeps its share `anchor` of its rest position (the trunk is rooted). */
 __kernel void branches_skin(const int count,
                             __global const int *branch_vertex_tree,
                             __global const int *tree_branch_vertex_start,
@@ -207,6 +210,7 @@ __kernel void branches_skin(const int count,
                             __global const int *tree_bone_start,
                             __global const int *template_branch_vertex_bones,
                             __global const float *template_branch_vertex_weights,
+                            __global const float *template_branch_vertex_anchor,
                             __global const float *bone_matrix,
                             __global const float *branch_vertex_rest,
                             __global float *branch_vertex_pos)
@@ -223,5 +227,7 @@ __kernel void branches_skin(const int count,
         const int b = tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k];
         out += w * affine_apply(bone_matrix + 12 * b, p);
     }
+    const float anchor = template_branch_vertex_anchor[t];
+    if (anchor > 0.0f) out += anchor * (p - out);
     store3(out, i, branch_vertex_pos);
 }

@@ -7,7 +7,13 @@
  * positions and velocities are copied into the cells (so that the gather reads each run of cells
  * as one stream instead of chasing a slot index into the wind arrays), and each voxel particle
  * gathers
- *     F_big = sum over hits p of c (v_p - v_vp)   (= sum of dv_p / dt, dv_p = c dt (v_p - v_vp))
+ *     F_big = sum over hits p of c w_p (v_p - v_vp)   (= sum of dv_p / dt, dv_p = c w_p dt (v_p - v_vp))
+ * with w_p = 1 (paper) or, improved, (g_p |v_p| / 6.5)^2 (m/s: the default wind's mean birth speed,
+ * clsway.stages.wind.DRAG_REFERENCE_SPEED; g_p the particle's gust factor): the wind particles of
+ * a faster wind stand further apart (a frame's births spread over a longer stretch of path), so
+ * with w_p = 1 a faster wind would hit no harder; with it, the push grows as the square of the
+ * wind's speed, as drag does. A gust is a particle's push, not its speed: the gusts' pattern is
+ * carried down the path at the wind's own speed (Taylor's frozen turbulence), as fronts.
  * Wind particles outside every space are never binned; voxel particles outside test nothing.
  * The order of particles within a cell depends on the atomics, so the gather sums fixed-point
  * integers (steps of 1/FORCE_QUANTUM m/s^2): the sum, and so the run, is the same whatever that
@@ -24,6 +30,8 @@
  *   space_cell_start  (W+1,)  int32    first cell of each wind's space
  *   path_radius       (W,)    float32  wind particle radius (m)
  *   path_coupling     (W,)    float32  c (1/s)
+ *   path_drag         (W,)    float32  a hit's weight is (g_p |v_p|)^2 x this (s^2/m^2; 0: weight 1, the paper's)
+ *   wind_gust         (N,)    float32  gust factor g_p of each slot
  *   wind_birth        (N,)    int32    birth step, -1 when dead
  *   wind_pos          (N,3)   float32  positions (m)
  *   wind_vel          (N,3)   float32  velocities (m/s)
@@ -32,7 +40,7 @@
  *   scan_block_sum    (Sb,)   int32    particles in each scan block of scan_block_size cells
  *   cell_start        (C+1,)  int32    first entry of each cell; [C] = entries in all
  *   cell_wind         (N,8)   float32  binned wind particles grouped by cell: position (m), 0,
- *                                      velocity (m/s), 0 (32 bytes: one aligned half cache line)
+ *                                      velocity (m/s), weight (32 bytes: one aligned half cache line)
  *   cell_near         (C,)    uint8    out of near: 1 where the 3x3x3 cells around a cell (in its space) hold a wind particle
  *   tree_particle_start (T+1,) int32   first voxel particle of each tree
  *   lattice_block_tree (B,)   int32    tree of each lattice block (LATTICE_LANES consecutive particles)
@@ -123,6 +131,9 @@ __kernel void collide_scan_cells(const int count,
 }
 
 __kernel void collide_scatter(const int count,
+                              __global const int *wind_path,
+                              __global const float *path_drag,
+                              __global const float *wind_gust,
                               __global const int *wind_cell,
                               __global const int *cell_start,
                               __global const float *wind_pos,
@@ -135,8 +146,12 @@ __kernel void collide_scatter(const int count,
     const int cell = wind_cell[i];
     if (cell < 0) return;
     const int e = cell_start[cell] + atomic_dec(&cell_count[cell]) - 1;
+    const float3 u = load3(i, wind_vel);
+    const float drag = path_drag[wind_path[i]];
+    const float g = wind_gust[i];
+    const float weight = drag > 0.0f ? ((u.x * u.x + u.y * u.y) + u.z * u.z) * (g * g) * drag : 1.0f;
     store4((float4)(load3(i, wind_pos), 0.0f), 2 * (size_t)e, cell_wind);
-    store4((float4)(load3(i, wind_vel), 0.0f), 2 * (size_t)e + 1, cell_wind);
+    store4((float4)(u, weight), 2 * (size_t)e + 1, cell_wind);
 }
 
 /* count = cells; one work-item per row of cells along x (cell_rows of them over all winds' spaces):
@@ -211,10 +226,11 @@ inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int 
                 const int8 hit = (rx * rx + ry * ry + rz * rz < reach2) & wanted & lane_bit;
                 const int mask = hit.s0 | hit.s1 | hit.s2 | hit.s3 | hit.s4 | hit.s5 | hit.s6 | hit.s7;
                 if (mask == 0) continue;
-                const float3 u = load4(2 * (size_t)e + 1, cell_wind).xyz;
+                const float4 u = load4(2 * (size_t)e + 1, cell_wind);
+                const float push = coupling * u.w;
                 for (int k = 0; k < LATTICE_LANES; ++k) {
                     if (!(mask >> k & 1)) continue;
-                    const float3 dv = coupling * (u - v[k]);
+                    const float3 dv = push * (u.xyz - v[k]);
                     f[3 * k] += quantize(dv.x);
                     f[3 * k + 1] += quantize(dv.y);
                     f[3 * k + 2] += quantize(dv.z);

@@ -5,6 +5,17 @@
  * where the twig's bone carries the vertex's rest position). Semi-implicit Euler, in
  * leaf substeps of leaf_dt per simulation step dt.
  *
+ * Improved fidelity adds the wind's flutter and the leaf's hold (docs/method.md, "Flutter"):
+ * leaves_drive gives each leaf hit by the wind two accelerations along its rest normal, a flap
+ * and a twist, each a = g |F_big| / (1 + g |F_big| / a_max) (g = leaves.flutter, a_max =
+ * leaves.flutter_max; |F_big| of its petiole's voxel particle grows as the square of the wind's
+ * speed) x its own sample of one band-limited (1-6 Hz) unit signal
+ * (flutter_table, read at the step, from an offset hashed from the tree's forest index and the
+ * leaf's index in its tree: the same in every tile); leaves_integrate gives every non-petiole
+ * vertex the flap plus the twist times its place across the leaf (-1 .. 1), and pulls it towards
+ * where its twig carries its rest position (leaves.hold: the petiole's stiffness against bending
+ * and twisting, which the springs, keeping only the leaf's shape, do not have).
+ *
  * Buffers (L leaves and N leaf vertices over the forest; Lt, Nt, Et over all templates; T trees):
  *   leaf_tree                        (L,)     int32    tree of each leaf
  *   tree_leaf_start                  (T+1,)   int32    first leaf of each tree
@@ -22,6 +33,13 @@
  *   template_spring_other            (Et,)    int32    template-local vertex at the other end
  *   template_spring_weight           (Et,)    float32  weight w: k = k0 (k_tip + (k_petiole - k_tip) w), D likewise
  *   template_spring_limited          (Et,)    uint8    1 for the springs the limiter holds (structural, shear)
+ *   template_leaf_normal             (Lt,3)   float32  unit rest normal of each template leaf (template frame)
+ *   template_leaf_vertex_across      (Nt,)    float32  place of each vertex across its leaf: -1 .. 1 (0 on the midrib)
+ *   tree_key                         (T,)     uint32   each tree's index in the whole forest
+ *   tree_transform                   (T,12)   float32  row-major 3x4 template frame -> world
+ *   flutter_table                    (F,)     float32  the flutter signal, unit RMS, one sample a step, periodic
+ *   particle_force_big               (P,3)    float32  F_big this step (m/s^2)
+ *   leaf_flutter, leaf_flutter_twist (L,3)    float32  out (drive) / in (integrate): flap and twist (m/s^2)
  *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
  *   tree_leaves_carried              (T,)     uint8    1: a coarser level of detail; the tree's leaves ride
  *                                                      rigidly on their twigs' bones (no driver, springs or limiter)
@@ -37,7 +55,9 @@
  *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (leaves_limit: in/out, in place;
  *                                                      leaves_integrate, leaf by leaf, sums the forces (m/s^2) in
  *                                                      vel_next first)
- * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_dt (s, one substep);
+ * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_flutter_gain (0: no
+ *          flutter), leaf_flutter_max (m/s^2); flutter_step (the step, modulo flutter_samples = F); leaf_hold (1/s^2, 0: none);
+ *          leaf_dt (s, one substep);
  *          leaf_alpha (how far through the step the substep ends, for the tie's moving target);
  *          dt (s, the simulation step); leaf_k0 (1/s^2), leaf_d0 (1/s) and the relative weights
  *          leaf_k_petiole, leaf_k_tip, leaf_d_petiole, leaf_d_tip; leaf_tie (0: no petiole tie);
@@ -61,8 +81,21 @@ inline void twig_carry(int bone, float3 rest, __global const float *bone_matrix_
     *after = affine_apply(bone_matrix + 12 * bone, rest);
 }
 
+/* A well-mixed 32-bit hash (lowbias32): the flutter table's offset of a leaf. */
+inline uint flutter_hash(uint x)
+{
+    x ^= x >> 16; x *= 0x7FEB352Du;
+    x ^= x >> 15; x *= 0x846CA68Bu;
+    x ^= x >> 16;
+    return x;
+}
+
 __kernel void leaves_drive(const int count,
                            const float drive_r_min,
+                           const float leaf_flutter_gain,
+                           const float leaf_flutter_max,
+                           const int flutter_step,
+                           const int flutter_samples,
                            __global const int *leaf_tree,
                            __global const int *tree_leaf_start,
                            __global const int *tree_template_leaf_start,
@@ -75,9 +108,16 @@ __kernel void leaves_drive(const int count,
                            __global const float *tree_scale,
                            __global const float *tree_h,
                            __global const uchar *tree_leaves_carried,
+                           __global const uint *tree_key,
+                           __global const float *tree_transform,
+                           __global const float *template_leaf_normal,
+                           __global const float *flutter_table,
                            __global const float *particle_accel,
+                           __global const float *particle_force_big,
                            __global int *leaf_driver,
-                           __global float *leaf_drive)
+                           __global float *leaf_drive,
+                           __global float *leaf_flutter,
+                           __global float *leaf_flutter_twist)
 {
     const int l = get_global_id(0);
     if (l >= count) return;
@@ -85,6 +125,8 @@ __kernel void leaves_drive(const int count,
     if (tree_leaves_carried[tree]) {
         leaf_driver[l] = -1;
         store3((float3)(0.0f), l, leaf_drive);
+        store3((float3)(0.0f), l, leaf_flutter);
+        store3((float3)(0.0f), l, leaf_flutter_twist);
         return;
     }
     const int tl = template_index(l, tree, tree_leaf_start, tree_template_leaf_start);
@@ -103,6 +145,28 @@ __kernel void leaves_drive(const int count,
     }
     leaf_driver[l] = best < 0 ? -1 : tree_leaf_vertex_start[tree] + best;
     store3(best_force, l, leaf_drive);
+    float3 flap = (float3)(0.0f), twist = (float3)(0.0f);
+    if (leaf_flutter_gain > 0.0f) {
+        const float push = norm3(load3(pbase + template_leaf_vertex_particle[a], particle_force_big));
+        if (push > 0.0f) {
+            const uint in_tree = (uint)(l - tree_leaf_start[tree]);
+            const int offset = (int)(flutter_hash(tree_key[tree] * 0x9E3779B9u + in_tree) % (uint)flutter_samples);
+            int k1 = offset + flutter_step;
+            if (k1 >= flutter_samples) k1 -= flutter_samples;
+            int k2 = k1 + flutter_samples / 2;
+            if (k2 >= flutter_samples) k2 -= flutter_samples;
+            __global const float *m = tree_transform + 12 * tree;
+            const float3 n0 = load3(tl, template_leaf_normal);
+            const float3 n = unit3((float3)(m[0] * n0.x + m[1] * n0.y + m[2] * n0.z, m[4] * n0.x + m[5] * n0.y + m[6] * n0.z,
+                                            m[8] * n0.x + m[9] * n0.y + m[10] * n0.z));
+            const float drive = leaf_flutter_gain * push;
+            const float scale = drive / (1.0f + drive / leaf_flutter_max);
+            flap = (scale * flutter_table[k1]) * n;
+            twist = (scale * flutter_table[k2]) * n;
+        }
+    }
+    store3(flap, l, leaf_flutter);
+    store3(twist, l, leaf_flutter_twist);
 }
 
 #if LEAF_LANES != 8
@@ -161,6 +225,9 @@ inline void matrix_lanes(__global const float *bone_matrix, const int8 bone, flo
 inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_alpha, const float dt, const float leaf_k0,
                            const float leaf_k_petiole, const float leaf_k_tip, const float leaf_d0,
                            const float leaf_d_petiole, const float leaf_d_tip, const float leaf_tie,
+                           const float leaf_flutter_gain, const float leaf_hold,
+                           __global const float *template_leaf_vertex_across, __global const float *leaf_flutter,
+                           __global const float *leaf_flutter_twist,
                            __global const uchar *tree_leaves_carried, __global const int *leaf_tree,
                            __global const int *tree_leaf_start, __global const int *tree_template_leaf_start,
                            __global const int *template_leaf_vertex_start, __global const int *tree_leaf_vertex_start,
@@ -212,11 +279,21 @@ inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_al
         store3(f, i, leaf_vertex_vel_next);
     }
     const int driver = leaf_driver[l];
+    const float3 flap = leaf_flutter_gain > 0.0f ? load3(l, leaf_flutter) : (float3)(0.0f);
+    const float3 twist = leaf_flutter_gain > 0.0f ? load3(l, leaf_flutter_twist) : (float3)(0.0f);
     for (int t = a; t < b; ++t) {
         const int i = vbase + (t - tbase);
         const float3 x = load3(i, leaf_vertex_pos), v = load3(i, leaf_vertex_vel);
         float3 f = load3(i, leaf_vertex_vel_next);
         if (driver == i) f += load3(l, leaf_drive);
+        if (!template_leaf_vertex_petiole[t]) {
+            if (leaf_flutter_gain > 0.0f) f += flap + template_leaf_vertex_across[t] * twist;
+            if (leaf_hold > 0.0f) {
+                float3 before, after;
+                twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
+                f -= leaf_hold * (x - (before + leaf_alpha * (after - before)));
+            }
+        }
         if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
             float3 before, after;
             twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
@@ -258,6 +335,9 @@ inline void leaf_lanes_store(const float8 *x, const float8 *y, const float8 *z, 
 inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, const float leaf_alpha, const float dt,
                             const float leaf_k0, const float leaf_k_petiole, const float leaf_k_tip, const float leaf_d0,
                             const float leaf_d_petiole, const float leaf_d_tip, const float leaf_tie,
+                            const float leaf_flutter_gain, const float leaf_hold,
+                            __global const float *template_leaf_vertex_across, __global const float *leaf_flutter,
+                            __global const float *leaf_flutter_twist,
                             __global const int *tree_leaf_start, __global const int *tree_template_leaf_start,
                             __global const int *template_leaf_vertex_start, __global const int *tree_leaf_vertex_start,
                             __global const int *tree_template_leaf_vertex_start, __global const int *tree_bone_start,
@@ -313,10 +393,15 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
     float8 dx, dy, dz;
     load_lanes(leaf_drive, l0, &dx, &dy, &dz);
     float8 before_m[12], after_m[12];
-    if (leaf_tie > 0.0f) {
+    if (leaf_tie > 0.0f || leaf_hold > 0.0f) {
         const int8 bone = (int8)(tree_bone_start[tree]) + load8_int(0, template_leaf_bone + tl);
         matrix_lanes(bone_matrix_prev, bone, before_m);
         matrix_lanes(bone_matrix, bone, after_m);
+    }
+    float8 ex = (float8)(0.0f), ey = ex, ez = ex, tx = ex, ty = ex, tz = ex;
+    if (leaf_flutter_gain > 0.0f) {
+        load_lanes(leaf_flutter, l0, &ex, &ey, &ez);
+        load_lanes(leaf_flutter_twist, l0, &tx, &ty, &tz);
     }
     const float tie = leaf_tie * leaf_k0 * leaf_k_petiole, tie_damp = leaf_d0 * leaf_d_petiole;
     for (int t = a; t < b; ++t) {
@@ -324,6 +409,20 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
         const int8 drives = driver == (int8)(vbase + li) + lane * n;
         float8 gx = pick8(fx[m], fx[m] + dx, drives), gy = pick8(fy[m], fy[m] + dy, drives);
         float8 gz = pick8(fz[m], fz[m] + dz, drives);
+        if (!template_leaf_vertex_petiole[t]) {
+            if (leaf_flutter_gain > 0.0f) {
+                const float8 c = load8_strided(template_leaf_vertex_across + t, (size_t)n);  /* lane e: leaf tl + e */
+                gx += ex + c * tx; gy += ey + c * ty; gz += ez + c * tz;
+            }
+            if (leaf_hold > 0.0f) {
+                float8 bx, by, bz, ax, ay, az;
+                affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
+                affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
+                gx -= leaf_hold * (px[m] - (bx + leaf_alpha * (ax - bx)));
+                gy -= leaf_hold * (py[m] - (by + leaf_alpha * (ay - by)));
+                gz -= leaf_hold * (pz[m] - (bz + leaf_alpha * (az - bz)));
+            }
+        }
         if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
             float8 bx, by, bz, ax, ay, az;
             affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
@@ -357,6 +456,8 @@ __kernel void leaves_integrate(const int count,
                                const float leaf_d_petiole,
                                const float leaf_d_tip,
                                const float leaf_tie,
+                               const float leaf_flutter_gain,
+                               const float leaf_hold,
                                __global const uchar *tree_leaves_carried,
                                __global const uchar *tree_leaf_lanes,
                                __global const int *leaf_tree,
@@ -371,11 +472,14 @@ __kernel void leaves_integrate(const int count,
                                __global const int *template_spring_start,
                                __global const int *template_spring_other,
                                __global const float *template_spring_weight,
+                               __global const float *template_leaf_vertex_across,
                                __global const float *bone_matrix_prev,
                                __global const float *bone_matrix,
                                __global const float *leaf_vertex_rest,
                                __global const int *leaf_driver,
                                __global const float *leaf_drive,
+                               __global const float *leaf_flutter,
+                               __global const float *leaf_flutter_twist,
                                __global const float *leaf_vertex_pos,
                                __global const float *leaf_vertex_vel,
                                __global float *leaf_vertex_pos_next,
@@ -386,7 +490,8 @@ __kernel void leaves_integrate(const int count,
     const int tree = leaf_tree[l0];
     if (leaves_as_lanes(l0, count, tree, leaf_tree, tree_leaf_lanes, tree_leaves_carried)) {
         integrate_lanes(l0, tree, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
-                        leaf_d_tip, leaf_tie, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
+                        leaf_d_tip, leaf_tie, leaf_flutter_gain, leaf_hold, template_leaf_vertex_across, leaf_flutter,
+                        leaf_flutter_twist, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
                         tree_leaf_vertex_start, tree_template_leaf_vertex_start, tree_bone_start,
                         template_leaf_vertex_petiole, template_leaf_bone, template_spring_start, template_spring_other,
                         template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest, leaf_driver, leaf_drive,
@@ -395,7 +500,8 @@ __kernel void leaves_integrate(const int count,
     }
     for (int l = l0; l < least(l0 + LEAF_LANES, count); ++l)
         integrate_leaf(l, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
-                       leaf_d_tip, leaf_tie, tree_leaves_carried, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                       leaf_d_tip, leaf_tie, leaf_flutter_gain, leaf_hold, template_leaf_vertex_across, leaf_flutter,
+                       leaf_flutter_twist, tree_leaves_carried, leaf_tree, tree_leaf_start, tree_template_leaf_start,
                        template_leaf_vertex_start, tree_leaf_vertex_start, tree_template_leaf_vertex_start,
                        tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone, template_spring_start,
                        template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix, leaf_vertex_rest,

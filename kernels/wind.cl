@@ -30,6 +30,8 @@
  *   wind_dir            (N,3)   float32  in/out: unit direction (path frame at wind_arc, or world)
  *   wind_speed0         (N,)    float32  in/out: speed at birth (m/s)
  *   wind_arc            (N,)    float32  in/out: arc length along the path (m)
+ *   wind_gust           (N,)    float32  in/out: the gust factor at birth (1: the steady wind; children inherit it):
+ *                                        multiplies the particle's push, not its speed (collide.cl)
  *   wind_vel            (N,3)   float32  out: velocity this step (m/s), 0 when dead
  *   segment_unborn      (S,2)   int32    in/out: per segment, births dropped because the slot was
  *                                        alive [s,0], and splits whose parent was gone [s,1]
@@ -105,6 +107,7 @@ __kernel void wind_emit(const int count,
                         const float dt,
                         const float emit_speed,
                         const float emit_speed_jitter,
+                        const float emit_gust,
                         const float emit_cos_cone,
                         const float emit_width,
                         __global const int *segment_path,
@@ -120,6 +123,7 @@ __kernel void wind_emit(const int count,
                         __global float *wind_dir,
                         __global float *wind_speed0,
                         __global float *wind_arc,
+                        __global float *wind_gust,
                         __global int *segment_unborn)
 {
     const int j = get_global_id(0);
@@ -147,6 +151,7 @@ __kernel void wind_emit(const int count,
         store3(turn, slot, wind_dir);
         wind_speed0[slot] = emit_speed + emit_speed_jitter * uniform01(r0.v[2]);
         wind_arc[slot] = 0.0f;
+        wind_gust[slot] = emit_gust;
     } else {
         const int parent = emit_parent_base + j / emit_children;
         if (wind_birth[parent] != emit_parent_birth) {
@@ -165,6 +170,7 @@ __kernel void wind_emit(const int count,
         const float age = (float)(wind_step - emit_parent_birth) * dt;
         wind_speed0[slot] = CLSWAY_FMAX(wind_speed0[parent] - segment_decay[emit_segment - 1] * age, 0.0f);
         wind_arc[slot] = wind_arc[parent];
+        wind_gust[slot] = wind_gust[parent];
     }
     wind_birth[slot] = wind_step;
 }

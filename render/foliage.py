@@ -91,6 +91,7 @@ class Foliage:
         side = np.linalg.norm(r - (r * t).sum(1, keepdims=True) * t, axis=1)
         self.side = _argmax_per(leaf, side, L)
         self._outline = self._grid_outline(leaf, petiole, L)
+        self._rest = topology.leaf_rest_positions
         self._recent = {}
         self.leaf_length = self.size * np.maximum(_max_per(leaf, d, L), 1e-6)  # anchor to tip as drawn, m
         rng = np.random.default_rng(seed)
@@ -109,6 +110,18 @@ class Foliage:
         spec = scene.render
         size = by_preset(scene, topology, spec.conifer_leaf_size, spec.leaf_size)[leaf_trees(topology)]
         return cls(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed, size=size)
+
+    def facing_down(self, leaf_triangles: np.ndarray) -> np.ndarray:
+        """(L,) bool: the leaves whose triangles, as modelled, face the ground at rest (their
+        area-weighted normal points down): :meth:`triangles` turns them over, so that every leaf's
+        front (its upper side, the darker one) faces the sky."""
+        tris = np.asarray(leaf_triangles, np.int64)
+        if not len(tris):
+            return np.zeros(self.leaf_count, bool)
+        rest = np.asarray(self._rest, np.float64)
+        a, b, c = rest[tris[:, 0]], rest[tris[:, 1]], rest[tris[:, 2]]
+        up = np.cross(b - a, c - a)[:, 1]
+        return np.bincount(self.leaf[tris[:, 0]], up, self.leaf_count) < 0
 
     @staticmethod
     def _grid_outline(leaf, petiole, L):
@@ -138,8 +151,14 @@ class Foliage:
                          for k in range(3)], 1)
 
     def triangles(self, leaf_triangles: np.ndarray) -> np.ndarray:
-        """(copies * T, 3) triangles over the copies' vertices (copy k's vertices follow copy k-1's)."""
-        return np.concatenate([leaf_triangles + k * self.vertex_count for k in range(self.copies)]).astype(np.int32)
+        """(copies * T, 3) triangles over the copies' vertices (copy k's vertices follow copy k-1's),
+        each leaf's wound so that its front faces the sky at rest (the copies turn mostly about the
+        leaf's normal, so they keep its side up)."""
+        t = np.asarray(leaf_triangles, np.int64)
+        if len(t):
+            flip = self.facing_down(t)[self.leaf[t[:, 0]]]
+            t = np.where(flip[:, None], t[:, [0, 2, 1]], t)
+        return np.concatenate([t + k * self.vertex_count for k in range(self.copies)]).astype(np.int32)
 
     def rendered_leaf(self) -> np.ndarray:
         """(copies * N,) int64: per rendered vertex, its rendered leaf (copy k of leaf l: k * leaf_count + l)."""

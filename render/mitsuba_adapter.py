@@ -84,6 +84,22 @@ def choose_variant(requested: str | None = None) -> tuple[str, str]:
     return "scalar_rgb", why
 
 
+def leaf_bsdf(spec, coloured: bool) -> dict:
+    """The leaves' BSDF (a Mitsuba dict): thin and translucent; with render.underside_mix, a
+    lighter, greyer, rougher underside on the mesh's back (every leaf's front faces the sky at
+    rest, render/foliage.py), so that a leaf turned over by a gust reads. Mitsuba 3.9.1's
+    `twosided` takes two BSDFs, the first for the front, and keeps their transmission only with its
+    undocumented `allow_transmission`. ``coloured``: the base colour from the mesh's vertex_color."""
+    colour = {"type": "mesh_attribute", "name": "vertex_color"} if coloured else {"type": "rgb", "value": list(spec.leaf_color)}
+    thin = lambda base, roughness: {"type": "principledthin", "base_color": base, "diff_trans": float(spec.leaf_translucency),
+                                    "roughness": roughness, "spec_tint": 0.0}
+    if spec.underside_mix <= 0:
+        return thin(colour, 0.55)
+    back = {"type": "blendbsdf", "weight": float(spec.underside_mix), "bsdf_0": thin(colour, 0.75),
+            "bsdf_1": thin({"type": "rgb", "value": list(spec.underside_color)}, 0.8)}
+    return {"type": "twosided", "allow_transmission": True, "front": thin(colour, 0.55), "back": back}
+
+
 class MitsubaForest:
     """``MitsubaForest(topology, render_spec, width, height, variant)``; per frame
     ``set_frame(index, leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
@@ -177,11 +193,7 @@ class MitsubaForest:
         return mesh
 
     def _leaf_bsdf(self, coloured: bool):
-        s = self.spec
-        colour = {"type": "mesh_attribute", "name": "vertex_color"} if coloured else \
-            {"type": "rgb", "value": list(s.leaf_color)}
-        return self.mi.load_dict({"type": "principledthin", "base_color": colour,
-                                  "diff_trans": float(s.leaf_translucency), "roughness": 0.55, "spec_tint": 0.0})
+        return self.mi.load_dict(leaf_bsdf(self.spec, coloured))
 
     def _bark_bsdf(self, bark):
         from .look import BARK_TILE

@@ -219,7 +219,7 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
                 near[when] = (other, f.leaf_positions, f.branch_positions)
     forest.set_frame(index, frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
     t1 = time.perf_counter()
-    seed = frame_seed(scene.scene.seed, index)
+    seed = frame_seed(scene.scene.seed + spec.seed, 0 if spec.fixed_seed else index)
     groups = {}
     if spec.light_groups:
         # one seed for both: the same camera samples, so both alphas are the beauty's

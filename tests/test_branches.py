@@ -75,7 +75,20 @@ def test_rigid_turn_of_the_whole_tree_skins_rigidly(device):
     np.testing.assert_allclose(s.host("tip_pos"), turned, atol=2e-3)
     branches.skin(sim.model, sim.params, s)
     rest_vertices = sim.model.host("branch_vertex_rest")
-    np.testing.assert_allclose(s.host("branch_vertex_pos"), (rest_vertices - base) @ R.T + base, atol=5e-3)
+    rigid = (rest_vertices - base) @ R.T + base
+    # rooted: the trunk's foot keeps its share of the rest pose, from all of it at the ground to
+    # none at bones.root_height up; everything above turns rigidly
+    m = sim.model
+    t = m.host("tree_template_branch_vertex_start")[m.host("branch_vertex_tree")] + np.arange(len(rest_vertices)) \
+        - m.host("tree_branch_vertex_start")[m.host("branch_vertex_tree")]
+    anchor = m.host("template_branch_vertex_anchor")[t][:, None]
+    height = rest_vertices[:, 1] - base[1]
+    assert np.all(anchor[height <= 0] == 1) and np.all(anchor[height >= sim.scene.bones.root_height] == 0)
+    assert 0 < np.count_nonzero(anchor) < len(anchor)
+    np.testing.assert_allclose(s.host("branch_vertex_pos"), rigid + anchor * (rest_vertices - rigid), atol=5e-3)
+    ground = height <= 0.10
+    assert np.abs(s.host("branch_vertex_pos")[ground] - rest_vertices[ground]).max() < 2e-3 < \
+        np.abs(rigid[ground] - rest_vertices[ground]).max()
 
 
 def test_skin_of_identity_matrices_is_the_rest_pose(sim):

@@ -35,7 +35,7 @@ def test_paper_gives_no_force_at_R_zero_and_improved_clamps(device):
         particles = m.host("template_leaf_vertex_particle")[start[0]:start[2]]
         accel[particles] = [0.0, 1.0, 0.0]
         sim.state.write("particle_accel", accel)
-        leaves.drive(m, sim.params, sim.state)
+        leaves.drive(m, sim.params, sim.state, 0)
         drive = sim.state.host("leaf_drive")
         assert drive[0, 1] == pytest.approx(want_zero, rel=1e-6), fidelity
         assert drive[1, 1] == pytest.approx(2.0, rel=1e-6), fidelity

@@ -147,7 +147,7 @@ def test_stages_with_a_coarse_tree_match_the_reference(lod_sim):
     assert_fields_close(device, reference, {"particle_pos": 1e-5, "particle_vel": 2e-3, "particle_accel": 2e-2})
     device, reference = on_both(sim, branches.drive)
     assert_fields_close(device, reference, {"tip_vel": 1e-4, "tip_target": 1e-5, "tip_home": 1e-5})
-    device, reference = on_both(sim, leaves.drive)
+    device, reference = on_both(sim, leaves.drive, 0)
     assert_fields_close(device, reference, {"leaf_driver": 0, "leaf_drive": (1e-4, 1e-6)})
     carried = slice(sim.build.leaves.tree_start[1], sim.build.leaves.tree_start[2])
     assert np.all(device.host("leaf_driver")[carried] == -1)

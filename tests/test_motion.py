@@ -24,6 +24,7 @@ def _windy_conifer(fidelity, coupling, voxel_size=None):
     scene = small_scene(fidelity, wind=True)
     scene.noise.amplitude = 0.0  # the motion is the wind's alone
     scene.wind[0].coupling = coupling
+    scene.wind[0].gust = 0.0  # a steady wind, then none: the swing-back alone (gusts: tests/test_gusts.py)
     scene.lattice.voxel_size = voxel_size
     sim = clsway.Simulation(scene.validate())
     # The leaves never act back on the lattice: carried on their twigs (as a coarse level of

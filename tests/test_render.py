@@ -475,3 +475,60 @@ def test_each_frame_is_placed_once(conifer):
     assert fol.placed(5, rest, lod) is not first
     fol.placed(6, rest), fol.placed(7, rest)
     assert fol.placed(5, rest) is not first  # evicted: only the last three are kept
+
+
+def test_every_drawn_leaf_faces_the_sky_and_its_underside_is_lighter(conifer):
+    """The drawn triangles of every leaf face up at rest (its front, the upper side); the leaf
+    BSDF's back, its underside, reflects more and is less saturated than its front (real
+    undersides: 7-13% against 4.5%), and both sides still let light through."""
+    from clsway.render.mitsuba_adapter import leaf_bsdf
+
+    class Top:
+        leaf_vertex_leaf = conifer.leaf_vertex_leaf
+        leaf_rest_positions = conifer.leaf_vertex_rest
+        leaf_vertex_petiole = conifer.leaf_vertex_petiole
+    fol = Foliage(Top, copies=1, spread=0.0, seed=1)
+    assert fol.facing_down(conifer.leaf_triangles).any()  # as modelled, some face the ground
+    tris = fol.triangles(conifer.leaf_triangles).astype(np.int64)
+    rest = conifer.leaf_vertex_rest.astype(np.float64)
+    up = np.cross(rest[tris[:, 1]] - rest[tris[:, 0]], rest[tris[:, 2]] - rest[tris[:, 0]])[:, 1]
+    per_leaf = np.bincount(conifer.leaf_vertex_leaf[tris[:, 0]], up)
+    assert np.all(per_leaf >= 0)
+    import mitsuba as mi
+    mi.set_variant("scalar_rgb")
+    spec = RenderSpec()
+    bsdf = mi.load_dict(leaf_bsdf(spec, coloured=False))
+    si = mi.SurfaceInteraction3f()
+    si.sh_frame = mi.Frame3f([0.0, 0.0, 1.0])
+    si.wavelengths = []
+    ctx = mi.BSDFContext()
+
+    def reflected(side: float, material=bsdf) -> np.ndarray:  # light and eye on one side, 24 degrees off the normal
+        si.wi = mi.Vector3f(0.4, 0.0, side * 0.9165)
+        return np.array(material.eval(ctx, si, mi.Vector3f(-0.4, 0.0, side * 0.9165))) / 0.9165
+
+    def transmitted(side: float) -> np.ndarray:
+        si.wi = mi.Vector3f(0.0, 0.0, side)
+        return np.array(bsdf.eval(ctx, si, mi.Vector3f(0.0, 0.0, -side)))
+
+    front, back = reflected(1.0), reflected(-1.0)
+    luminance = lambda c: float(c @ [0.2126, 0.7152, 0.0722])
+    saturation = lambda c: float((c.max() - c.min()) / c.max())
+    assert luminance(back) > 1.3 * luminance(front)
+    assert saturation(back) < 0.8 * saturation(front)
+    assert luminance(transmitted(1.0)) > 0 and luminance(transmitted(-1.0)) > 0
+    both_alike = mi.load_dict(leaf_bsdf(RenderSpec(underside_mix=0.0), coloured=False))
+    np.testing.assert_allclose(reflected(1.0, both_alike), reflected(-1.0, both_alike), rtol=1e-5)
+    np.testing.assert_allclose(reflected(1.0, both_alike), front, rtol=1e-5)
+
+
+def test_a_fixed_seed_keeps_the_sampler_seed_and_render_seed_changes_it():
+    from clsway.render.sequence import frame_seed
+    assert frame_seed(3, 1) != frame_seed(3, 2)
+    scene = tiny_scene()
+    seeds = {}
+    for fixed, extra in ((False, 0), (True, 0), (True, 1)):
+        scene.render.fixed_seed, scene.render.seed = fixed, extra
+        seeds[fixed, extra] = [frame_seed(scene.scene.seed + scene.render.seed, 0 if fixed else f) for f in (1, 2)]
+    assert seeds[False, 0][0] != seeds[False, 0][1]
+    assert seeds[True, 0][0] == seeds[True, 0][1] != seeds[True, 1][0]

@@ -101,7 +101,7 @@ def test_gather_equals_brute_force(sim):
         len(pick), sim.params.path_count, m.host("space_lo"), m.host("space_inv_edge"), m.host("space_dims"),
         m.host("path_radius"), m.host("path_coupling"), m.host("wind_path"), s.host("wind_birth"), s.host("wind_pos"),
         s.host("wind_vel"), m.host("particle_tree")[pick], m.host("tree_particle_radius"), s.host("particle_pos")[pick],
-        s.host("particle_vel")[pick])
+        s.host("particle_vel")[pick], path_drag=m.host("path_drag"), wind_gust=s.host("wind_gust"))
     assert len(hit) > 100 and np.count_nonzero(want.any(axis=1)) == len(hit)
     np.testing.assert_array_equal(force[pick], want)
 
@@ -165,11 +165,17 @@ def test_branches_skin_matches(sim):
 @pytest.mark.parametrize("fidelity", ["improved", "paper"])
 def test_leaves_drive_matches(sim, paper_sim, fidelity):
     s = sim if fidelity == "improved" else paper_sim
-    perturb(s.state, {"particle_accel": 1.0}, seed=6)
-    device, reference = on_both(s, leaves.drive)
-    assert_fields_close(device, reference, {"leaf_driver": 0, "leaf_drive": (1e-4, 1e-6)})  # float32 of forces up to 1e3
+    perturb(s.state, {"particle_accel": 1.0, "particle_force_big": 5.0}, seed=6)
+    device, reference = on_both(s, leaves.drive, 1234)
+    assert_fields_close(device, reference, {"leaf_driver": 0, "leaf_drive": (1e-4, 1e-6),  # float32 of forces up to 1e3
+                                            "leaf_flutter": (1e-4, 1e-5), "leaf_flutter_twist": (1e-4, 1e-5)})
     driver = device.host("leaf_driver")
     assert np.all(s.topology.leaf_vertex_leaf[driver] == np.arange(len(driver)))  # one driver per leaf, its own
+    flap = np.linalg.norm(device.host("leaf_flutter"), axis=1)
+    if fidelity == "improved":  # flutter where the wind pushes; none in the paper's model
+        assert np.count_nonzero(flap) > 0.9 * len(flap)
+    else:
+        assert not flap.any()
 
 
 @pytest.mark.parametrize("fidelity", ["improved", "paper"])
@@ -177,7 +183,8 @@ def test_leaves_integrate_matches(sim, paper_sim, fidelity):
     """Spring forces k0 * strain * length ~ 1e3 * 0.1 * 0.1 = 10 m/s^2: velocities to 2e-3 m/s,
     positions to 2e-5 m, over the step's leaf substeps."""
     s = sim if fidelity == "improved" else paper_sim
-    perturb(s.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002}, seed=7)
+    perturb(s.state, {"leaf_vertex_pos": 0.005, "leaf_vertex_vel": 0.05, "bone_matrix": 0.002, "leaf_flutter": 20.0,
+                      "leaf_flutter_twist": 20.0}, seed=7)
     springs_only = lambda m, p, st: leaves.integrate(m, replace(p, leaf_strain_limit=0.0, leaf_petiole_slack=-1.0), st)
     device, reference = on_both(s, springs_only)
     assert_fields_close(device, reference, {"leaf_vertex_pos": 2e-5, "leaf_vertex_vel": 2e-3})

@@ -289,23 +289,26 @@ def test_paper_fidelity_reads_eq_6_literally():
     np.testing.assert_allclose([lo[0], hi[0]], [-15, 45])
 
 
-def test_gusts_vary_the_birth_speed_smoothly_and_deterministically(rt):
+def test_gusts_vary_the_push_of_the_births_smoothly_and_deterministically(rt):
     t = np.arange(0, 600, 1 / 24)
     g = gust_factor(t, 0.3, 4.0, seed=1, wind=0)
     assert abs(np.std(g) - 0.3) < 0.05 and abs(np.mean(g) - 1) < 0.05 and g.min() >= 0.1
     assert np.array_equal(g, gust_factor(t, 0.3, 4.0, seed=1, wind=0))        # a function of time
     assert not np.array_equal(g, gust_factor(t, 0.3, 4.0, seed=1, wind=1))    # each wind its own
-    assert np.abs(np.diff(g)).max() < 0.1                                     # smooth from frame to frame
+    assert np.sqrt(np.mean(np.diff(g) ** 2)) < 0.25 * np.std(g)               # correlated from frame to frame
     assert np.array_equal(gust_factor(t, 0.0, 4.0, 1, 0), np.ones_like(t))
-    # in the pool: stage-1 birth speeds follow the gusts; without gusts they stay in [v0, v0 + jitter]
-    for gust in (0.0, 0.4):
-        spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)], gust=gust, stages=[WindStageSpec(births=20, lifetime=8.0)])
-        field = Rig(rt, [spec])
+    # in the pool: stage-1 particles carry the gust of their birth (1 without gusts, and in the
+    # paper's model), later stages their parent's; their speeds stay the wind's, in [v0, v0 + jitter]
+    for gust, paper in ((0.0, False), (0.4, False), (0.4, True)):
+        spec = WindSpec(points=[(0, 5, 0), (60, 5, 0)], gust=gust,
+                        stages=[WindStageSpec(births=20, lifetime=8.0), WindStageSpec(births=2, split_age=0.5, lifetime=2.0)])
+        field = Rig(rt, [spec], paper=paper)
         field.warm_up()
-        birth, speed0 = field.state.host("wind_birth"), field.state.host("wind_speed0")
-        alive = birth >= 0
-        factor = gust_factor(birth[alive] * DT, gust, spec.gust_period, 5, 0)  # the Rig's seed, wind 0
-        v0 = speed0[alive] / factor  # the gust scales speed and jitter alike: back to 6 + U(0, 1)
-        assert v0.min() >= 6.0 - 1e-4 and v0.max() <= 7.0 + 1e-4
-        if gust:
-            assert speed0[alive].std() > 0.2 * 6.0  # and the gusts are really there
+        birth, speed0, carried = (field.state.host(k) for k in ("wind_birth", "wind_speed0", "wind_gust"))
+        stage = field.plan.slot_stage()
+        first = (birth >= 0) & (stage == 0)
+        assert speed0[first].min() >= 6.0 - 1e-4 and speed0[first].max() <= 7.0 + 1e-4
+        want = gust_factor(birth[first] * DT, 0.0 if paper else gust, spec.gust_period, 5, 0)  # the Rig's seed, wind 0
+        np.testing.assert_allclose(carried[first], want, rtol=1e-6)
+        children = (birth >= 0) & (stage == 1)
+        assert children.sum() > 100 and set(np.unique(carried[children])) <= set(np.unique(carried[birth >= 0]))

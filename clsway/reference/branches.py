@@ -108,8 +108,8 @@ def branches_solve(count, dt, bone_return_rate, bone_keep_length, tree_bone_star
 
 
 def branches_skin(count, branch_vertex_tree, tree_branch_vertex_start, tree_template_branch_vertex_start,
-                  tree_bone_start, template_branch_vertex_bones, template_branch_vertex_weights, bone_matrix,
-                  branch_vertex_rest, branch_vertex_pos):
+                  tree_bone_start, template_branch_vertex_bones, template_branch_vertex_weights,
+                  template_branch_vertex_anchor, bone_matrix, branch_vertex_rest, branch_vertex_pos):
     tree, t = _template_index(count, branch_vertex_tree, tree_branch_vertex_start, tree_template_branch_vertex_start)
     p = np.asarray(branch_vertex_rest, np.float64)[:count]
     out = np.zeros_like(p)
@@ -118,4 +118,5 @@ def branches_skin(count, branch_vertex_tree, tree_branch_vertex_start, tree_temp
         b = np.asarray(tree_bone_start)[tree] + np.asarray(template_branch_vertex_bones)[t, k]
         m = np.asarray(bone_matrix, np.float64).reshape(-1, 3, 4)[b]
         out += w[:, None] * (np.einsum("nij,nj->ni", m[:, :, :3], p) + m[:, :, 3])
-    branch_vertex_pos[:count] = out
+    anchor = np.asarray(template_branch_vertex_anchor, np.float64)[t][:, None]
+    branch_vertex_pos[:count] = np.where(anchor > 0, out + anchor * (p - out), out)

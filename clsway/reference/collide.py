@@ -49,9 +49,19 @@ def collide_scan_cells(count, cell_total, scan_block_size, cell_count, scan_bloc
     cell_start[:cell_total + 1] = np.concatenate([[0], np.cumsum(np.asarray(cell_count)[:cell_total])])
 
 
-def collide_scatter(count, wind_cell, cell_start, wind_pos, wind_vel, cell_count, cell_wind):
-    """Position, 0, velocity, 0 of the binned particles grouped by cell, in slot order within a
-    cell (the kernel's order within a cell is the atomics': compare per cell as sets); the counts
+def hit_weight(wind_vel, wind_gust, wind_path, path_drag) -> np.ndarray:
+    """(n,) float32 weight of each wind particle's hits: (g |v|)^2 x its path's drag, or 1 where
+    the drag is 0 (paper fidelity), in the kernel's float32 order."""
+    u = np.asarray(wind_vel, f32).reshape(-1, 3)
+    g = np.asarray(wind_gust, f32)
+    drag = np.asarray(path_drag, f32)[np.asarray(wind_path)]
+    square = ((u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]).astype(f32) + u[:, 2] * u[:, 2]).astype(f32)
+    return np.where(drag > 0, ((square * (g * g).astype(f32)).astype(f32) * drag).astype(f32), f32(1.0)).astype(f32)
+
+
+def collide_scatter(count, wind_path, path_drag, wind_gust, wind_cell, cell_start, wind_pos, wind_vel, cell_count, cell_wind):
+    """Position, 0, velocity, weight of the binned particles grouped by cell, in slot order within
+    a cell (the kernel's order within a cell is the atomics': compare per cell as sets); the counts
     go back to 0, as the kernel's do."""
     cell = np.asarray(wind_cell)[:count]
     binned = np.flatnonzero(cell >= 0)
@@ -60,6 +70,8 @@ def collide_scatter(count, wind_cell, cell_start, wind_pos, wind_vel, cell_count
     records[:len(order)] = 0
     records[:len(order), 0:3] = np.asarray(wind_pos, f32).reshape(-1, 3)[order]
     records[:len(order), 4:7] = np.asarray(wind_vel, f32).reshape(-1, 3)[order]
+    records[:len(order), 7] = hit_weight(np.asarray(wind_vel).reshape(-1, 3)[order], np.asarray(wind_gust)[order],
+                                         np.asarray(wind_path)[order], path_drag)
     cell_count[:] = 0
 
 
@@ -101,7 +113,7 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
     v_all = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
     r_all = np.asarray(tree_particle_radius, f32)[particle_tree[:count]]
     records = np.asarray(cell_wind, f32).reshape(-1, 8)
-    wp, wv = records[:, 0:3], records[:, 4:7]
+    wp, wv, ww = records[:, 0:3], records[:, 4:7], records[:, 7]
     start = np.asarray(cell_start)
     out = np.zeros((count, 3), f32)
     offsets = np.array(list(itertools.product((-1, 0, 1), repeat=3)))
@@ -122,7 +134,8 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
                 e = np.repeat(start[cells], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
                 hit = _hits(x_all[lo:hi][owner], wp[e], np.repeat(reach[ok], sizes))
                 owner, e = owner[hit], e[hit]
-                dv_parts.append((f32(path_coupling[w]) * (wv[e] - v_all[lo:hi][owner])).astype(f32))
+                push = (f32(path_coupling[w]) * ww[e]).astype(f32)
+                dv_parts.append((push[:, None] * (wv[e] - v_all[lo:hi][owner])).astype(f32))
                 owner_parts.append(owner)
         if dv_parts:
             out[lo:hi] = _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts), hi - lo)
@@ -131,12 +144,14 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
 
 def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,
                        wind_birth, wind_pos, wind_vel, particle_tree, tree_particle_radius, particle_pos, particle_vel,
-                       pairs_per_chunk: int = 4_000_000):
+                       path_drag=None, wind_gust=None, pairs_per_chunk: int = 4_000_000):
     """F_big (count,3) from every (voxel particle, live wind particle in its space) pair: no bins."""
     x = np.asarray(particle_pos, f32).reshape(-1, 3)[:count]
     v = np.asarray(particle_vel, f32).reshape(-1, 3)[:count]
     r_particle = np.asarray(tree_particle_radius, f32)[np.asarray(particle_tree)[:count]]
     wp, wv = np.asarray(wind_pos, f32).reshape(-1, 3), np.asarray(wind_vel, f32).reshape(-1, 3)
+    weight = hit_weight(wv, np.ones(len(wv), f32) if wind_gust is None else wind_gust, wind_path,
+                        np.zeros(int(path_count), f32) if path_drag is None else path_drag)
     dv_parts, owner_parts = [], []
     for w in range(int(path_count)):
         _, inside = cell_of(x, w, space_lo, space_inv_edge, space_dims)
@@ -151,7 +166,8 @@ def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, 
             r = (wp[mine][None, :, :] - x[i][:, None, :]).astype(f32)
             d2 = (r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1]).astype(f32) + r[..., 2] * r[..., 2]
             pi, pj = np.nonzero(d2 < (reach[i] * reach[i])[:, None])
-            dv_parts.append((f32(path_coupling[w]) * (wv[mine[pj]] - v[i[pi]])).astype(f32))
+            push = (f32(path_coupling[w]) * weight[mine[pj]]).astype(f32)
+            dv_parts.append((push[:, None] * (wv[mine[pj]] - v[i[pi]])).astype(f32))
             owner_parts.append(i[pi])
     if not dv_parts:
         return np.zeros((count, 3), f32)

@@ -19,10 +19,23 @@ def _carried(bone_matrix, bone, rest):
     return np.einsum("nij,nj->ni", m[:, :, :3], np.asarray(rest, np.float64)) + m[:, :, 3]
 
 
-def leaves_drive(count, drive_r_min, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
-                 tree_leaf_vertex_start, tree_template_leaf_vertex_start, template_leaf_vertex_particle,
-                 template_leaf_vertex_R, tree_particle_start, tree_scale, tree_h, tree_leaves_carried, particle_accel,
-                 leaf_driver, leaf_drive):
+def flutter_hash(x: np.ndarray) -> np.ndarray:
+    """kernels/leaves.cl's flutter_hash (lowbias32) on uint32 arrays."""
+    x = np.asarray(x, np.uint32).copy()
+    x ^= x >> np.uint32(16)
+    x *= np.uint32(0x7FEB352D)
+    x ^= x >> np.uint32(15)
+    x *= np.uint32(0x846CA68B)
+    x ^= x >> np.uint32(16)
+    return x
+
+
+def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, flutter_step, flutter_samples, leaf_tree, tree_leaf_start,
+                 tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+                 tree_template_leaf_vertex_start, template_leaf_vertex_particle, template_leaf_vertex_R,
+                 tree_particle_start, tree_scale, tree_h, tree_leaves_carried, tree_key, tree_transform,
+                 template_leaf_normal, flutter_table, particle_accel, particle_force_big, leaf_driver, leaf_drive,
+                 leaf_flutter, leaf_flutter_twist):
     tree = np.asarray(leaf_tree)[:count]
     tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
     start = np.asarray(template_leaf_vertex_start)
@@ -53,6 +66,28 @@ def leaves_drive(count, drive_r_min, leaf_tree, tree_leaf_start, tree_template_l
     driver[carried], drive[carried] = -1, 0.0
     leaf_driver[:count] = driver
     leaf_drive[:count] = drive
+    flap, twist = np.zeros((count, 3)), np.zeros((count, 3))
+    if leaf_flutter_gain > 0:
+        p0 = np.asarray(tree_particle_start)[tree] + np.asarray(template_leaf_vertex_particle)[a]
+        push = np.linalg.norm(np.asarray(particle_force_big, np.float64).reshape(-1, 3)[p0], axis=1)
+        in_tree = (np.arange(count) - np.asarray(tree_leaf_start)[tree]).astype(np.uint32)
+        key = np.asarray(tree_key, np.uint32)[tree] * np.uint32(0x9E3779B9) + in_tree
+        n_samples = int(flutter_samples)
+        k1 = (flutter_hash(key) % np.uint32(n_samples)).astype(np.int64) + int(flutter_step)
+        k1 = np.where(k1 >= n_samples, k1 - n_samples, k1)
+        k2 = k1 + n_samples // 2
+        k2 = np.where(k2 >= n_samples, k2 - n_samples, k2)
+        m = np.asarray(tree_transform, np.float64).reshape(-1, 3, 4)[tree, :, :3]
+        normal = np.einsum("nij,nj->ni", m, np.asarray(template_leaf_normal, np.float64).reshape(-1, 3)[tl])
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        table = np.asarray(flutter_table, np.float64)
+        on = (push > 0) & ~carried
+        drive = float(leaf_flutter_gain) * push
+        scale = drive / (1.0 + drive / float(leaf_flutter_max))
+        flap[on] = (scale * table[k1])[on, None] * normal[on]
+        twist[on] = (scale * table[k2])[on, None] * normal[on]
+    leaf_flutter[:count] = flap
+    leaf_flutter_twist[:count] = twist
 
 
 def _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
@@ -72,12 +107,12 @@ def _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, 
 
 
 def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
-                     leaf_d_tip, leaf_tie, tree_leaves_carried, tree_leaf_lanes, leaf_tree, tree_leaf_start,
-                     tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
+                     leaf_d_tip, leaf_tie, leaf_flutter_gain, leaf_hold, tree_leaves_carried, tree_leaf_lanes, leaf_tree,
+                     tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
                      tree_template_leaf_vertex_start, tree_bone_start, template_leaf_vertex_petiole, template_leaf_bone,
-                     template_spring_start, template_spring_other, template_spring_weight, bone_matrix_prev, bone_matrix,
-                     leaf_vertex_rest, leaf_driver, leaf_drive, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next,
-                     leaf_vertex_vel_next):
+                     template_spring_start, template_spring_other, template_spring_weight, template_leaf_vertex_across,
+                     bone_matrix_prev, bone_matrix, leaf_vertex_rest, leaf_driver, leaf_drive, leaf_flutter,
+                     leaf_flutter_twist, leaf_vertex_pos, leaf_vertex_vel, leaf_vertex_pos_next, leaf_vertex_vel_next):
     """Per vertex, its springs seen from its end (the kernel evaluates each once and gives it to
     both ends: the same sum in exact arithmetic), in float64. tree_leaf_lanes only chooses how the
     kernel steps the leaves (8 as vector lanes, or one by one), never what it gets."""
@@ -111,6 +146,14 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     tl = np.asarray(tree_template_leaf_start)[tree] + leaf - np.asarray(tree_leaf_start)[tree]
     bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
     rest_v = np.asarray(leaf_vertex_rest, f64)[vertex]
+    blade = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[t] == 0)
+    if leaf_flutter_gain > 0:
+        across = np.asarray(template_leaf_vertex_across, f64)[t[blade]][:, None]
+        f[blade] += np.asarray(leaf_flutter, f64)[leaf[blade]] + across * np.asarray(leaf_flutter_twist, f64)[leaf[blade]]
+    if leaf_hold > 0:
+        before = _carried(bone_matrix_prev, bone[blade], rest_v[blade])
+        after = _carried(bone_matrix, bone[blade], rest_v[blade])
+        f[blade] -= float(leaf_hold) * (x[blade] - (before + float(leaf_alpha) * (after - before)))
     if leaf_tie > 0:
         pet = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[t] == 1)
         before, after = _carried(bone_matrix_prev, bone[pet], rest_v[pet]), _carried(bone_matrix, bone[pet], rest_v[pet])

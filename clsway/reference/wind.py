@@ -57,9 +57,9 @@ def world_dir(slots, w, follow, path_start, path_spacing, path_tangent, wind_dir
 
 
 def wind_emit(count, seed, emit_segment, emit_serial_base, wind_step, emit_slot_base, emit_parent_base, emit_children,
-              emit_parent_birth, dt, emit_speed, emit_speed_jitter, emit_cos_cone, emit_width, segment_path,
+              emit_parent_birth, dt, emit_speed, emit_speed_jitter, emit_gust, emit_cos_cone, emit_width, segment_path,
               segment_stage, segment_decay, segment_follow, path_start, path_spacing, path_pos, path_tangent,
-              wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc, segment_unborn):
+              wind_birth, wind_pos, wind_dir, wind_speed0, wind_arc, wind_gust, segment_unborn):
     seg = int(emit_segment)
     w, stage = int(segment_path[seg]), int(segment_stage[seg])
     j = np.arange(count)
@@ -85,6 +85,7 @@ def wind_emit(count, seed, emit_segment, emit_serial_base, wind_step, emit_slot_
         dirs[born] = local[free]
         wind_speed0[born] = (f32(emit_speed) + f32(emit_speed_jitter) * uniform01(r0[:, 2]))[free]
         wind_arc[born] = 0
+        wind_gust[born] = f32(emit_gust)
     else:
         parent = int(emit_parent_base) + j // int(emit_children)
         alive = np.asarray(wind_birth)[parent] == int(emit_parent_birth)
@@ -104,6 +105,7 @@ def wind_emit(count, seed, emit_segment, emit_serial_base, wind_step, emit_slot_
         dirs[slot] = local[:, 0:1] * n1 + local[:, 1:2] * n2 + local[:, 2:3] * axis
         wind_speed0[slot] = new_speed
         wind_arc[slot] = np.asarray(wind_arc)[parent]
+        wind_gust[slot] = np.asarray(wind_gust)[parent]
         born = slot
     wind_birth[born] = int(wind_step)
 

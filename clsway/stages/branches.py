@@ -4,7 +4,20 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
+
 LAUNCH_ARGS: dict = {}
+
+
+def root_anchor(height: np.ndarray, root_height: float) -> np.ndarray:
+    """(n,) float32 share of its rest position each branch vertex at ``height`` m above its tree's
+    base keeps: 1 - smoothstep(0, root_height, height), so the trunk's ring at the ground stays
+    put and the skinned motion grows from it with zero slope, as a beam clamped at its foot bends
+    (the first bone's tilt alone moves the ring). ``root_height`` 0: 0 everywhere (plain SSD)."""
+    if root_height <= 0:
+        return np.zeros(len(height), np.float32)
+    u = np.clip(np.asarray(height, np.float64) / root_height, 0.0, 1.0)
+    return (1.0 - u * u * (3.0 - 2.0 * u)).astype(np.float32)
 
 
 def drive(model, params, state) -> None:

@@ -15,7 +15,10 @@ _SUBSTEP = {
     "leaf_dt": Scalar(np.float32, "s", "one leaf substep"),
     "leaf_alpha": Scalar(np.float32, "", "how far through the step the substep ends (the tie's moving target)"),
 }
-LAUNCH_ARGS = {"leaves_integrate": _SUBSTEP, "leaves_limit": _SUBSTEP}
+LAUNCH_ARGS = {"leaves_integrate": _SUBSTEP, "leaves_limit": _SUBSTEP,
+               "leaves_drive": {"flutter_step": Scalar(np.int32, "steps", "the step, modulo the flutter table's length")}}
+
+FLUTTER_PERIOD = 40.0  # s: the flutter table repeats after at least this long (each leaf reads it from its own offset)
 
 # Arithmetic floor of leaves_integrate per substep (clsway bench), counted like the lattice's: per
 # spring (each evaluated once, from its lower end), r and |r| (9), the rest length (9), k and D
@@ -45,6 +48,62 @@ def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     limited = np.tile(template.spring_kind != SPRING_BEND, 2)[order]
     start = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))]).astype(np.int32)
     return start, other[order].astype(np.int32), weight.astype(np.float32), limited.astype(np.uint8)
+
+
+def flutter_table(dt: float, band: tuple[float, float], seed: int) -> np.ndarray:
+    """(F,) float32: the flutter signal, one sample a step of ``dt``, F a power of two covering
+    FLUTTER_PERIOD: white noise band-passed to ``band`` (Hz; the edges roll off over a tenth of
+    an octave), periodic (cut in frequency), unit RMS. A leaf reads it from its own offset, so
+    neighbouring leaves flutter independently; the same seed and step give the same table."""
+    n = 1 << max(8, math.ceil(math.log2(FLUTTER_PERIOD / dt)))
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x666C7574])
+    spectrum = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, dt)
+    lo, hi = band
+    octaves = np.where(f < lo, np.log2(lo / np.maximum(f, 1e-9)), np.where(f > hi, np.log2(np.maximum(f, 1e-9) / hi), 0.0))
+    spectrum *= np.exp(-0.5 * (octaves / 0.1) ** 2)
+    spectrum[0] = 0.0
+    signal = np.fft.irfft(spectrum, n)
+    return (signal / np.sqrt(np.mean(signal ** 2))).astype(np.float32)
+
+
+def leaf_normals(template) -> np.ndarray:
+    """(Lt,3) float32 unit normal of each template leaf at rest: the sum of its triangles'
+    area-weighted normals (any leaf with triangles; +y where a leaf has none or no area)."""
+    rest = np.asarray(template.leaf_vertex_rest, np.float64)
+    tris = np.asarray(template.leaf_triangles, np.int64)
+    out = np.zeros((template.leaf_count, 3))
+    if len(tris):
+        cross = np.cross(rest[tris[:, 1]] - rest[tris[:, 0]], rest[tris[:, 2]] - rest[tris[:, 0]])
+        np.add.at(out, np.asarray(template.leaf_vertex_leaf)[tris[:, 0]], cross)
+    length = np.linalg.norm(out, axis=1)
+    out = np.where(length[:, None] > 0, out / np.maximum(length, 1e-30)[:, None], [0.0, 1.0, 0.0])
+    return out.astype(np.float32)
+
+
+def leaf_across(template) -> np.ndarray:
+    """(Nt,) float32 place of each leaf vertex across its leaf, -1 .. 1: its offset from the
+    petiole row's middle along that row, over the leaf's largest such offset (0 for every vertex
+    of a leaf whose petiole row is one vertex: no twist)."""
+    rest = np.asarray(template.leaf_vertex_rest, np.float64)
+    petiole = np.asarray(template.leaf_vertex_petiole) == 1
+    leaf = np.asarray(template.leaf_vertex_leaf, np.int64)
+    L = template.leaf_count
+    count = np.bincount(leaf[petiole], minlength=L).astype(np.float64)
+    middle = np.stack([np.bincount(leaf[petiole], rest[petiole, k], L) for k in range(3)], 1) / np.maximum(count, 1)[:, None]
+    first = np.full(L, -1, np.int64)
+    last = np.full(L, -1, np.int64)
+    idx = np.flatnonzero(petiole)
+    first[leaf[idx[::-1]]] = idx[::-1]
+    last[leaf[idx]] = idx
+    axis = np.where((first >= 0)[:, None], rest[np.maximum(last, 0)] - rest[np.maximum(first, 0)], 0.0)
+    length = np.linalg.norm(axis, axis=1)
+    axis = axis / np.maximum(length, 1e-30)[:, None]
+    along = np.einsum("ij,ij->i", rest - middle[leaf], axis[leaf])
+    widest = np.zeros(L)
+    np.maximum.at(widest, leaf, np.abs(along))
+    out = np.where((length[leaf] > 0) & (widest[leaf] > 0), along / np.maximum(widest[leaf], 1e-30), 0.0)
+    return np.clip(out, -1.0, 1.0).astype(np.float32)
 
 
 def leaves_uniform(template, springs=None) -> bool:
@@ -110,14 +169,17 @@ def leaf_substeps(template, spec, dt: float) -> int:
     k = spec.stiffness * (spec.k_tip + (spec.k_petiole - spec.k_tip) * w)
     d = spec.damping * (spec.d_tip + (spec.d_petiole - spec.d_tip) * w)
     petiole = np.asarray(template.leaf_vertex_petiole, np.float64)
-    omega = math.sqrt(_laplacian_peak(template, k, spec.tie * spec.stiffness * spec.k_petiole * petiole))
+    pull = spec.tie * spec.stiffness * spec.k_petiole * petiole + spec.hold * (1.0 - petiole)
+    omega = math.sqrt(_laplacian_peak(template, k, pull))
     c = _laplacian_peak(template, d, spec.damping * spec.d_petiole * petiole)
     return max(1, math.ceil(omega * dt), math.ceil(c * dt))
 
 
-def drive(model, params, state) -> None:
-    """Steps 1-2: per leaf, the vertex with the largest |a_vp h / R| and its force."""
-    model.backend.launch("leaves", "leaves_drive", model.dims["leaves"], params, model, state)
+def drive(model, params, state, step: int) -> None:
+    """Steps 1-2: per leaf, the vertex with the largest |a_vp h / R| and its force; and, with
+    flutter, each leaf's flap and twist at ``step``."""
+    model.backend.launch("leaves", "leaves_drive", model.dims["leaves"], params, model, state,
+                         flutter_step=int(step) % max(params.flutter_samples, 1))
 
 
 def integrate(model, params, state) -> None:

@@ -31,7 +31,8 @@ LAUNCH_ARGS = {
         "emit_parent_base": _int("stage k > 1: first slot of the parents' batch"),
         "emit_children": _int("stage k > 1: children per parent"),
         "emit_parent_birth": _int("stage k > 1: the wind step the parents were born at"),
-        "emit_speed": Scalar(np.float32, "m/s", "stage 1: birth speed (with its gust)"),
+        "emit_speed": Scalar(np.float32, "m/s", "stage 1: birth speed"),
+        "emit_gust": Scalar(np.float32, "", "stage 1: the gust factor of the batch (later stages: their parent's)"),
         "emit_speed_jitter": Scalar(np.float32, "m/s", "stage 1: random addition to it, at most"),
         "emit_cos_cone": Scalar(np.float32, "", "cosine of the stage's cone half-angle"),
         "emit_width": Scalar(np.float32, "m", "stage 1: diameter of the birth disc"),
@@ -86,6 +87,7 @@ class WindPlan:
     space_cell_start: np.ndarray  # (W+1,) int32
     radius: np.ndarray          # (W,) float32 m
     coupling: np.ndarray        # (W,) float32 1/s
+    drag: np.ndarray            # (W,) float32 s^2/m^2: a hit weighs |v|^2 x this (improved: DRAG_REFERENCE_SPEED^-2), or 1 (0: paper)
 
     @property
     def cell_count(self) -> int:
@@ -124,6 +126,7 @@ class WindPlan:
             "wind_segment": slot_segment, "wind_path": self.slot_wind(),
             "path_start": self.path_start, "path_spacing": self.path_spacing, "path_pos": self.path_pos,
             "path_tangent": self.path_tangent, "path_radius": self.radius, "path_coupling": self.coupling,
+            "path_drag": self.drag,
             "space_lo": self.space_lo, "space_inv_edge": (1.0 / self.space_edge).astype(np.float32),
             "space_dims": self.space_dims, "space_cell_start": self.space_cell_start,
         }
@@ -149,6 +152,11 @@ class WindPlan:
 
 
 MAX_CELLS = 1 << 25
+# Improved fidelity: a hit weighs (|v| / this)^2, so that the push grows as the square of the wind's
+# speed, as drag does (with the paper's weight 1 a faster wind hits no harder: its particles stand
+# further apart). The default wind's mean birth speed (6 + U(0, 1) m/s): there a hit weighs 1 on
+# average and wind.coupling means what it did.
+DRAG_REFERENCE_SPEED = 6.5  # m/s
 SWAY_MARGIN = 3.0  # m: voxel particles further than this from their rest box are simply not hit
 
 
@@ -245,20 +253,29 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
         space_hi=np.array([lo + n * e for lo, e, n in grids], f32).reshape(-1, 3),
         space_edge=np.array([g[1] for g in grids], f32), space_dims=np.array(dims, i32).reshape(-1, 3),
         space_cell_start=np.array([0] + list(np.cumsum([int(np.prod(n)) for n in dims])), i32),
-        radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32))
+        radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32),
+        drag=np.full(len(winds), 0.0 if paper else 1.0 / DRAG_REFERENCE_SPEED ** 2, f32))
+
+
+GUST_BAND = (0.25, 8.0)  # the gust signal's frequencies, in units of 1 / gust_period: up to 0.8 Hz at 10 s (the crowns sway at 0.2-0.6 Hz; faster turbulence is the leaves' flutter)
+GUST_TONES = 64
 
 
 def gust_factor(t: np.ndarray, gust: float, period: float, seed: int, wind: int) -> np.ndarray:
-    """The speed multiplier of stage-1 births at times t (s): 1 + gust * s(t), with s a sum of 24
-    sinusoids, frequencies log-spaced over [1/(4 period), 4/period], amplitudes falling as 1/f
-    (power as 1/f^2), random phases from (seed, wind), unit RMS; clipped at 0.1. A pure
-    function of time: split ranges and resumed runs see the same gusts."""
+    """The speed multiplier of stage-1 births at times t (s): 1 + gust * s(t), clipped at 0.1,
+    with s(t) unit RMS and the von Karman spectrum of wind turbulence, S(f) ~ (1 + (f/f0)^2)^-5/6
+    (flat below f0, f^-5/3 above), f0 set so that f S(f), the power per octave, peaks at 1 / period:
+    the strongest gusts come about every ``period`` s, and the spectrum carries on, weaker, through
+    the crowns' sway (0.2-0.6 Hz) where they swing trees. A sum of GUST_TONES sinusoids at
+    log-spaced frequencies over GUST_BAND / period with random phases from (seed, wind): a pure
+    function of time, so split ranges and resumed runs see the same gusts, and each wind its own."""
     t = np.asarray(t, np.float64)
     if gust <= 0:
         return np.ones_like(t)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x6775, int(wind)])
-    f = np.geomspace(0.25 / period, 4.0 / period, 24)
-    amp = 1.0 / f
+    f = np.geomspace(GUST_BAND[0] / period, GUST_BAND[1] / period, GUST_TONES)
+    f0 = 1.0 / (period * np.sqrt(1.5))  # where f (1 + (f/f0)^2)^-5/6 peaks: f = sqrt(1.5) f0
+    amp = np.sqrt(f * (1.0 + (f / f0) ** 2) ** (-5.0 / 6.0))  # log-spaced tones: power ~ f S(f)
     amp *= np.sqrt(2.0 / np.sum(amp ** 2))  # unit RMS
     phase = rng.uniform(0, 2 * np.pi, len(f))
     signal = np.sum(amp[:, None] * np.sin(2 * np.pi * f[:, None] * t.ravel()[None, :] + phase[:, None]), axis=0)
@@ -278,12 +295,12 @@ def emit_batches(plan: WindPlan, wind_step: int) -> list[dict]:
             parent_base = parent.offset + (batch % parent.batches) * parent.batch_size
             parent_birth = wind_step - (seg.delay - parent.delay)
         gust = 1.0
-        if seg.stage == 0 and spec.gust > 0 and not plan.paper:  # later stages inherit their parent's speed
+        if seg.stage == 0 and spec.gust > 0 and not plan.paper:  # later stages inherit their parent's gust
             gust = float(gust_factor(np.array(wind_step * plan.dt), spec.gust, spec.gust_period, plan.seed, seg.wind))
         out.append(dict(count=seg.batch_size, emit_segment=k, emit_serial_base=(batch * seg.batch_size) & 0xFFFFFFFF,
                         wind_step=wind_step, emit_slot_base=slot_base, emit_parent_base=parent_base,
-                        emit_children=seg.children, emit_parent_birth=parent_birth, emit_speed=spec.speed * gust,
-                        emit_speed_jitter=spec.speed_jitter * gust, emit_cos_cone=seg.cos_cone,
+                        emit_children=seg.children, emit_parent_birth=parent_birth, emit_speed=spec.speed,
+                        emit_speed_jitter=spec.speed_jitter, emit_gust=gust, emit_cos_cone=seg.cos_cone,
                         emit_width=spec.width if seg.stage == 0 and not plan.paper else 0.0))
     return out
 
