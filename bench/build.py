@@ -19,7 +19,7 @@ for n in map(int, args.trees.split(",")):
     side = max(20.0, (n * 6.0 ** 2 * 2.2) ** 0.5)
     scene = clsway.Scene(forest=clsway.ForestSpec(count=n, area=(side, side), min_spacing=6.0),
                          trees=[clsway.TreeSpec(preset="broadleaf", variants=2), clsway.TreeSpec(preset="conifer")]).validate()
-    clsway.forest._template_cached.cache_clear()  # each count pays for its own trees
+    clsway.forest.clear_template_cache()  # each count pays for its own trees
     t = time.perf_counter()
     sim = clsway.Simulation(scene)
     total = time.perf_counter() - t

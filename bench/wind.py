@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import clsway
-from clsway.backend import get_backend
+from clsway.runtime import get_backend
 from clsway.stages import wind
 from clsway.stages.wind import plan_winds
 

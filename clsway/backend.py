@@ -1,6 +1,7 @@
-"""Backends run the kernels: OpenCL (:class:`clsway.runtime.OpenCLBackend`) or the NumPy
-reference (:class:`NumpyBackend`), behind one interface, so that a stage, or a whole step, runs on
-either and the two can be compared.
+"""Backends run the kernels: OpenCL (:class:`clsway.runtime.Runtime`) or the NumPy reference
+(:class:`NumpyBackend`), behind one interface, so that a stage, or a whole step, runs on either
+and the two can be compared. This module knows no device: :func:`clsway.runtime.get_backend`
+picks one (the layers read one way: kernel_source, backend, runtime).
 
 A launch binds arguments to the kernel's parameters **by name**, as read from its ``.cl`` signature
 (:mod:`clsway.kernel_source`): each parameter is looked up in the keyword arguments, then in the
@@ -84,7 +85,7 @@ class Backend:
                 value = getattr(sources[where], args.get(name, name))
             else:
                 owner = sources[where]
-                value = owner._back[field] if back else owner._front[field]
+                value = owner.buffer(field, back)
                 nbytes, row = owner.sizes(field)
                 moved += nbytes if whole or nbytes < count * row else count * row
                 swaps |= swap
@@ -174,13 +175,3 @@ class NumpyBackend(Backend):
     def memory_limits(self) -> tuple[int, int]:
         return 1 << 62, 1 << 62
 
-
-def get_backend(device=None) -> Backend:
-    """A backend for ``device``: a Backend is used as it is, ``"numpy"`` gives the NumPy
-    reference, anything else an OpenCL device (:func:`clsway.runtime.get_runtime`)."""
-    if isinstance(device, Backend):
-        return device
-    if isinstance(device, str) and device.strip().lower() == "numpy":
-        return NumpyBackend()
-    from .runtime import get_runtime
-    return get_runtime(device)

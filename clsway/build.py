@@ -22,10 +22,7 @@ from .stages.leaves import flutter_table, leaf_across, leaf_normals, leaf_subste
 from .stages.noise import NoiseFilter, design, state_factor
 from .tiles import WHOLE, TileSpec, halo, partition
 from .topology import Topology
-
-
-def _starts(sizes) -> np.ndarray:
-    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
+from .indexing import start_offsets
 
 
 @dataclass
@@ -42,15 +39,15 @@ class Entity:
 
 def _entity(tree_variant: np.ndarray, variant_sizes: list[int], keep: np.ndarray | None = None) -> Entity:
     """``keep``: per tree, False for a tree without elements of this kind (its template's are skipped)."""
-    template_start = _starts(variant_sizes)
+    template_start = start_offsets(variant_sizes)
     sizes = [variant_sizes[k] if keep is None or keep[i] else 0 for i, k in enumerate(tree_variant)]
-    return Entity(_starts(sizes), template_start[tree_variant].astype(np.int32),
+    return Entity(start_offsets(sizes), template_start[tree_variant].astype(np.int32),
                   np.repeat(np.arange(len(tree_variant), dtype=np.int32), sizes))
 
 
 def _concat_csr(starts: list[np.ndarray]) -> np.ndarray:
     """Join per-template CSR start arrays into one over the concatenated element arrays."""
-    base = _starts([a[-1] for a in starts])
+    base = start_offsets([a[-1] for a in starts])
     return np.concatenate([a[:-1] + base[k] for k, a in enumerate(starts)] + [base[-1:]]).astype(np.int32)
 
 
@@ -118,7 +115,7 @@ class Build:
                  "branch_vertex": [len(t.branch_vertex_rest) for t in tpl], "leaf": [t.leaf_count for t in tpl],
                  "leaf_vertex": [len(t.leaf_vertex_rest) for t in tpl]}
         # where each tree's elements start in the whole forest's arrays: the frames' global numbering
-        self.whole_tree_start = {k: _starts([v[i] for i in whole_variant]) for k, v in sizes.items()}
+        self.whole_tree_start = {k: start_offsets([v[i] for i in whole_variant]) for k, v in sizes.items()}
         self.particles = _entity(tv, sizes["particle"])
         self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
         self.lattice_blocks = _entity(tv, self.template_lattice_blocks)

@@ -32,6 +32,7 @@ from .atomic import atomic_write_bytes
 from .errors import CacheError
 from .tiles import WHOLE, TileSpec
 from .topology import Frame, Topology
+from .indexing import start_offsets
 
 FORMAT = "clsway-cache"
 # 2: wind arrays in frames, vertex particles in the topology; 3: encoded positions; 4: tiles, a
@@ -291,9 +292,9 @@ class Cache:
             count = np.zeros(total_trees, np.int64)
             for t, c in zip(trees, per_tile):
                 count[t] = c
-            start = np.concatenate([[0], np.cumsum(count)])
+            start = start_offsets(count, np.int64)
             # a tile's row r of tree g lands at g's start plus its place within g
-            self._dest[entity] = [np.repeat(start[t] - np.concatenate([[0], np.cumsum(c)[:-1]]), c) + np.arange(c.sum())
+            self._dest[entity] = [np.repeat(start[t] - start_offsets(c, np.int64)[:-1], c) + np.arange(c.sum())
                                   for t, c in zip(trees, per_tile)]
         lv, bv = self._dest["leaf_vertex"], self._dest["branch_vertex"]
         rows = lambda name, dest: _scatter([getattr(t, name) for t in tops], dest)

@@ -217,11 +217,11 @@ def render_on_cluster(client, scene, cache_dir, output: str, frames=None, chunk:
     """Render the cache's ``frames`` (default: all) as tasks of ``chunk`` contiguous frames
     (default: the frames split evenly over twice the workers)."""
     from .cache import open_cache
-    from .render.sequence import _frames_to_render
+    from .render.sequence import frames_to_render
     from .scene import Scene, load_scene
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    frame_list = sorted(_frames_to_render(open_cache(cache_dir), frames))  # refuses frames not in the cache
+    frame_list = sorted(frames_to_render(open_cache(cache_dir), frames))  # refuses frames not in the cache
     size = chunk or max(1, -(-len(frame_list) // (2 * max(1, worker_count(client)))))
     cache, out = str(Path(cache_dir).resolve()), str(Path(output).resolve())
     futures = [client.submit(render_chunk, scene, cache, out, part, options, retries=RETRIES, pure=False,
@@ -234,7 +234,7 @@ def require_device_on_workers(client, device=None) -> None:
     """Every worker has the OpenCL device (the first check a job makes: one clear message instead
     of a task failing on each worker in turn)."""
     def probe(device):
-        from .backend import get_backend
+        from .runtime import get_backend
         return get_backend(device).description
     try:
         client.run(probe, device)

@@ -161,16 +161,18 @@ class Arrays:
     def swap(self, name: str) -> None:
         self._front[name], self._back[name] = self._back[name], self._front[name]
 
+    def buffer(self, name: str, back: bool = False):
+        """The backend's buffer of a field (its back buffer, of a double-buffered field, with ``back``)."""
+        return self._back[name] if back else self._front[name]
+
     def host(self, name: str, back: bool = False) -> np.ndarray:
         """A host copy of a field, in its declared shape."""
         f = self.FIELDS[name]
-        buffer = self._back[name] if back else self._front[name]
-        return self.backend.download(buffer, f.resolve(self.dims), np.dtype(f.dtype))
+        return self.backend.download(self.buffer(name, back), f.resolve(self.dims), np.dtype(f.dtype))
 
     def write(self, name: str, array, back: bool = False) -> None:
         """Overwrite a field (its declared shape and dtype) with a host array."""
-        buffer = self._back[name] if back else self._front[name]
-        self.backend.write(buffer, self._checked(name, array))
+        self.backend.write(self.buffer(name, back), self._checked(name, array))
 
     # checkpoints --------------------------------------------------------------------------
     def checkpoint_keys(self) -> list[tuple[str, str, bool]]:

@@ -42,6 +42,11 @@ def _template_cached(preset, seed, height, leaf_length, leaf_grid, name, obj, le
     return generate(preset, seed, height=height, leaf_length=leaf_length, leaf_grid=leaf_grid, name=name)
 
 
+def clear_template_cache() -> None:
+    """Forget the templates built so far in this process (benchmarks that time the build)."""
+    _template_cached.cache_clear()
+
+
 def build_templates(scene: Scene) -> tuple[list[TreeTemplate], list[int]]:
     templates, species = [], []
     for s, spec in enumerate(scene.trees):

@@ -12,6 +12,7 @@ from .atomic import atomic_output
 from .cache import Cache, CacheWriter, open_cache, tile_dir
 from .errors import CacheError, SceneError
 from .frames import Progress, as_frame_list
+from .kernel_source import changed_sources, digests
 from .scene import Scene, load_scene
 from .sim import CHECKPOINT_VERSION, Simulation
 from .tiles import WHOLE, TileSpec
@@ -121,14 +122,18 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     todo = [f for f in frame_list if f not in done]
     if not todo:  # e.g. `clsway run` again with new render keys: nothing to build
         return open_cache(out_dir)
+    changed = changed_sources(writer.manifest["kernels"]) if done and "kernels" in writer.manifest else []
+    if changed:  # its frames would not be one simulation's
+        raise CacheError(f"{writer.manifest_path}: the frames in this cache were simulated by other kernels: "
+                         f"{', '.join(changed)} changed since; simulate into a new folder (or delete this one)")
     sim = Simulation(scene, device=device, tile=tile)
     device_name = sim.backend.description
     if writer.manifest.get("device", device_name) != device_name and writer.manifest["frames"]:
         # redone whole, topology too (the rest poses are placed on the device): no tile mixes devices
-        writer.manifest.update(frames=[], device=device_name, topology_written=False)
+        writer.manifest.update(frames=[], device=device_name, topology_written=False, kernels=digests())
         todo = sorted(set(frame_list) | done)
     b = sim.build
-    writer.write_topology(sim.topology, {"device": device_name, "halo_trees": int((~b.tree_output).sum()),
+    writer.write_topology(sim.topology, {"device": device_name, "kernels": digests(), "halo_trees": int((~b.tree_output).sum()),
                                          "tree_particles": np.diff(b.particles.tree_start)[b.tree_output].tolist(),
                                          "leaf_vertices": int(len(sim.topology.leaf_rest_positions)),
                                          "branch_vertices": int(len(sim.topology.branch_rest_positions))})

@@ -4,10 +4,17 @@ The ``.cl`` file is the one declaration of a kernel's parameters: their names, o
 Both backends bind arguments to those names (:mod:`clsway.backend`), scalars are converted to the
 types read here, and a test checks that every parameter has a declared field of that name and
 dtype. No pyopencl here: tests and tools can read signatures without a device.
+
+A process reads the kernel folder once, all of it (:func:`sources`), and both the signatures and
+the programs built come from that one snapshot (``common.h`` pasted in, not read again by the
+compiler): a kernel edited under a running job changes nothing in it. Each source's digest is in
+every launch plan and in the caches a job writes (:func:`digests`), so that a cache continued by
+other kernels is refused naming the file that changed.
 """
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import re
 from dataclasses import dataclass
@@ -90,13 +97,53 @@ def parse_signatures(stage: str, text: str) -> dict[str, Signature]:
     return out
 
 
+COMMON = "common.h"
+_INCLUDE_COMMON = '#include "common.h"'
+
+
+@functools.lru_cache(maxsize=8)
+def _snapshot(folder: Path) -> dict[str, str]:
+    """Every ``.cl`` and ``.h`` of the folder, read once: file name -> text."""
+    return {p.name: p.read_text() for p in sorted(folder.iterdir()) if p.suffix in (".cl", ".h")}
+
+
+def sources() -> dict[str, str]:
+    """This process's snapshot of the kernel folder (file name -> text)."""
+    return _snapshot(kernel_dir())
+
+
+def program_source(stage: str) -> str:
+    """The text of ``kernels/<stage>.cl`` to build, from the snapshot, with common.h pasted in
+    where it is included (the compiler then reads no kernel file itself)."""
+    snapshot = sources()
+    name = f"{stage}.cl"
+    if name not in snapshot:
+        raise DeviceError(f"{kernel_dir() / name}: kernel source not found")
+    text = snapshot[name]
+    lines = text.split("\n")
+    for k, line in enumerate(lines):
+        if line.strip() == _INCLUDE_COMMON:  # #line keeps the compiler's messages in each file's own lines
+            lines[k] = f'#line 1 "{COMMON}"\n{snapshot.get(COMMON, "")}\n#line {k + 2} "{name}"'
+    return "\n".join(lines)
+
+
+def digests() -> dict[str, str]:
+    """File name -> the first 16 hex digits of the SHA-256 of its text, for every kernel source."""
+    return {name: hashlib.sha256(text.encode()).hexdigest()[:16] for name, text in sources().items()}
+
+
+def changed_sources(recorded: dict[str, str]) -> list[str]:
+    """The kernel files whose digest differs from ``recorded`` (added and removed ones too)."""
+    now = digests()
+    return sorted(name for name in set(now) | set(recorded) if now.get(name) != recorded.get(name))
+
+
 @functools.lru_cache(maxsize=None)
 def _signatures(folder: Path, stage: str) -> dict[str, Signature]:
-    path = folder / f"{stage}.cl"
-    try:
-        return parse_signatures(stage, path.read_text())
-    except FileNotFoundError:
-        raise DeviceError(f"{path}: kernel source not found") from None
+    text = _snapshot(folder).get(f"{stage}.cl")
+    if text is None:
+        raise DeviceError(f"{folder / stage}.cl: kernel source not found")
+    return parse_signatures(stage, text)
 
 
 @functools.lru_cache(maxsize=None)

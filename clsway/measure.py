@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .indexing import start_offsets
+
 
 def triangle_edges(topology) -> np.ndarray:
     """(E,2) int: every edge of the leaf triangles, once."""
@@ -116,7 +118,7 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
     lo, dims, inv = grid.lo, grid.dims, np.float32(1.0 / grid.edge)
     count = np.zeros(grid.cell_count, np.int32)
     ref.contacts_count(bones, inv, capsule, lo, dims, count)
-    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+    start = start_offsets(count)
     entry = np.zeros(int(start[-1]), np.int32)
     ref.contacts_scatter(bones, inv, len(entry), capsule, lo, dims, start, count, entry)
     push, pairs = np.zeros((bones, 3), np.float32), np.zeros(bones, np.int32)
@@ -131,6 +133,6 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
     inside = 0
     for first in range(0, len(positions), chunk):
         part = slice(first, first + chunk)
-        depth, _, _ = ref._leaf_vertex_deepest(positions[part], rest[part], tree[part], own[part], inv, *rules)
+        depth, _, _ = ref.leaf_vertex_deepest(positions[part], rest[part], tree[part], own[part], inv, *rules)
         inside += int(np.count_nonzero(depth > 0))
     return {"leaf_vertices_in_capsules": inside, "capsule_pairs": int(pairs.sum())}

@@ -20,7 +20,7 @@ __all__ = ["PathError", "WindPath", "collision_space"]
 SAMPLES_PER_SEGMENT = 64
 
 
-def _catmull_rom_segment(p0, p1, p2, p3, t, alpha):
+def catmull_rom_segment(p0, p1, p2, p3, t, alpha):
     """Barry-Goldman pyramidal form of one Catmull-Rom segment, t in [0,1] (array)."""
     def knot(ti, a, b):
         return ti + max(float(np.linalg.norm(b - a)) ** alpha, 1e-12)
@@ -72,7 +72,7 @@ class WindPath:
             return np.concatenate(parts + [p[-1:]])
         ext = np.concatenate([[2 * p[0] - p[1]], p, [2 * p[-1] - p[-2]]])  # reflected end points
         t = np.linspace(0, 1, SAMPLES_PER_SEGMENT + 1)[:-1]
-        parts = [_catmull_rom_segment(ext[i], ext[i + 1], ext[i + 2], ext[i + 3], t, 0.5) for i in range(len(p) - 1)]
+        parts = [catmull_rom_segment(ext[i], ext[i + 1], ext[i + 2], ext[i + 3], t, 0.5) for i in range(len(p) - 1)]
         return np.concatenate(parts + [p[-1:]])
 
     @property

@@ -29,10 +29,10 @@ os.environ.setdefault(
 import numpy as np  # noqa: E402
 import pyopencl as cl  # noqa: E402
 
-from .backend import Backend  # noqa: E402
+from .backend import Backend, NumpyBackend  # noqa: E402
 from .constants import kernel_defines  # noqa: E402
 from .errors import DeviceError  # noqa: E402
-from .kernel_source import kernel_dir  # noqa: E402
+from .kernel_source import kernel_dir, program_source  # noqa: E402
 
 BUILD_OPTIONS = ("-cl-std=CL1.2",)
 
@@ -172,7 +172,7 @@ class Runtime(Backend):
             if stage not in self._programs:
                 folder = kernel_dir()
                 path = folder / f"{stage}.cl"
-                source = path.read_text()
+                source = program_source(stage)
                 options = [*BUILD_OPTIONS, "-I", str(folder), *(f"-D{d}" for d in kernel_defines())]
                 try:
                     self._programs[stage] = cl.Program(self.context, source).build(options=options)
@@ -264,6 +264,16 @@ def get_runtime(device=None) -> Runtime:
         if key not in _runtimes:
             _runtimes[key] = Runtime(chosen)
         return _runtimes[key]
+
+
+def get_backend(device=None) -> Backend:
+    """A backend for ``device``: a Backend is used as it is, ``"numpy"`` gives the NumPy
+    reference, anything else an OpenCL device (:func:`get_runtime`)."""
+    if isinstance(device, Backend):
+        return device
+    if isinstance(device, str) and device.strip().lower() == "numpy":
+        return NumpyBackend()
+    return get_runtime(device)
 
 
 def describe_devices() -> list[str]:

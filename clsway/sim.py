@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .backend import get_backend
+from .runtime import get_backend
 from .build import Build, largest_buffer, memory_estimate
 from .errors import DeviceError, SimulationError
 from .model import Model, Params, State

@@ -379,9 +379,9 @@ def export_usd(scene: Scene | str | Path, cache, output, frames=None, leaves: st
         raise UsdError(f"leaves must be one of {', '.join(LEAVES)}, got {leaves!r}")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    from .render.sequence import _checked_cache, _frames_to_render
-    cache = _checked_cache(scene, cache)
-    todo = _frames_to_render(cache, frames)
+    from .render.sequence import checked_cache, frames_to_render
+    cache = checked_cache(scene, cache)
+    todo = frames_to_render(cache, frames)
     output = Path(output)
     if output.suffix not in (".usd", ".usdc", ".usda"):
         raise UsdError(f"{output}: the output must end in .usd, .usdc or .usda")

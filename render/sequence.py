@@ -168,7 +168,7 @@ def cryptomatte_layers(forest, names: CryptoNames, side: int, seed: int) -> tupl
     return channels, header
 
 
-def _frames_to_render(cache: Cache, frames) -> list[int]:
+def frames_to_render(cache: Cache, frames) -> list[int]:
     frame_list = as_frame_list(frames, cache.frames)
     cached = set(cache.frames)
     missing = [f for f in frame_list if f not in cached]
@@ -179,7 +179,7 @@ def _frames_to_render(cache: Cache, frames) -> list[int]:
     return frame_list
 
 
-def _checked_cache(scene: Scene, cache) -> Cache:
+def checked_cache(scene: Scene, cache) -> Cache:
     cache = cache if isinstance(cache, Cache) else open_cache(cache)
     if cache.scene_hash != scene.hash():
         raise CacheError(f"{cache.dir}: this cache was simulated from another scene (hash {cache.scene_hash}, "
@@ -281,8 +281,8 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    cache = _checked_cache(scene, cache)
-    frame_list = _frames_to_render(cache, frames)
+    cache = checked_cache(scene, cache)
+    frame_list = frames_to_render(cache, frames)
     frame_path(output, 0)  # a bad pattern fails before anything is built
     spec = scene.render
     width, height = resolution or spec.resolution

@@ -9,6 +9,7 @@ from clsway import measure
 from clsway.reference import contacts as ref
 from clsway.scene import ContactSpec
 from clsway.stages import contacts
+from clsway.indexing import start_offsets
 from conftest import RUNTIMES
 from sim_helpers import on_both
 
@@ -88,7 +89,7 @@ def _grid_of(capsule):
     lo, dims, inv = np.array([-2, -2, -2], np.float32), np.array([8, 8, 8], np.int32), np.float32(2.0)
     count = np.zeros(512, np.int32)
     ref.contacts_count(len(capsule), inv, capsule, lo, dims, count)
-    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+    start = start_offsets(count)
     entry = np.zeros(start[-1], np.int32)
     ref.contacts_scatter(len(capsule), inv, len(entry), capsule, lo, dims, start, count, entry)
     return lo, dims, inv, start, entry

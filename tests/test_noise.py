@@ -47,7 +47,7 @@ def test_init_matches_reference_and_is_stationary(rt):
     np.testing.assert_allclose(got, reference.host("noise_state"), rtol=0, atol=1e-5)
     # The rank-4 factor keeps the whole covariance: L L^T matches it to 1e-4 of its largest entry.
     factor = noise.state_factor(f)
-    P_full = noise._stationary_covariance(f)
+    P_full = noise.stationary_covariance(f)
     assert np.abs(factor.astype(np.float64) @ factor.T - P_full).max() < 1e-4 * np.abs(P_full).max()
     # The output slot's variance is 1 from the start: no transient.
     assert got[:, :, -1].std() == pytest.approx(1.0, abs=0.05)

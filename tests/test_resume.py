@@ -244,3 +244,30 @@ def test_the_lead_in_to_a_late_first_frame_is_checkpointed_and_resumes(tmp_path,
     clsway.simulate(scene, out, frames="6", progress=False, checkpoint_minutes=1e-9)
     assert restored == [True]
     np.testing.assert_array_equal(clsway.open_cache(out).frame(6).leaf_positions, whole.frame(6).leaf_positions)
+
+
+def test_a_cache_continued_by_other_kernels_is_refused_naming_the_file(tmp_path, monkeypatch):
+    """Frames simulated by one version of the kernels and then more by another would not be one
+    simulation: the cache records its kernels' digests and refuses, naming what changed. With
+    nothing left to simulate (new render keys, say) it is simply read."""
+    import shutil
+    from clsway.errors import CacheError
+    from clsway.kernel_source import kernel_dir
+    scene_path = tmp_path / "resume.toml"
+    scene_path.write_text(SCENE)
+    scene = clsway.load_scene(scene_path)
+    original = tmp_path / "kernels_a"
+    shutil.copytree(kernel_dir(), original)
+    monkeypatch.setenv("CLSWAY_KERNEL_DIR", str(original))
+    clsway.simulate(scene, tmp_path / "cache", frames="1-2", progress=False)
+    edited = tmp_path / "kernels_b"
+    shutil.copytree(original, edited)
+    (edited / "leaves.cl").write_text((edited / "leaves.cl").read_text() + "\n/* a later edit */\n")
+    monkeypatch.setenv("CLSWAY_KERNEL_DIR", str(edited))
+    try:
+        clsway.simulate(scene, tmp_path / "cache", frames="1-3", progress=False)
+    except CacheError as exc:
+        assert "leaves.cl" in str(exc) and "other kernels" in str(exc) and "wind.cl" not in str(exc)
+    else:
+        raise AssertionError("a cache continued by other kernels was not refused")
+    assert clsway.simulate(scene, tmp_path / "cache", frames="1-2", progress=False).frames == [1, 2]

@@ -4,6 +4,7 @@ import pytest
 
 from clsway import runtime
 from clsway.backend import NumpyBackend
+from clsway.indexing import start_offsets
 
 
 def test_devices_found_and_default_is_listed():
@@ -45,12 +46,34 @@ def test_one_runtime_per_device_and_kernels_cached(rt):
     assert "-cl-std=CL1.2" in runtime.BUILD_OPTIONS
 
 
-def test_kernel_build_error_names_the_file(rt, tmp_path, monkeypatch):
-    (tmp_path / "common.h").write_text("")
-    (tmp_path / "broken.cl").write_text("__kernel void broken_run(__global float *x) { x[0] = undefined_name; }")
-    monkeypatch.setattr(runtime, "kernel_dir", lambda: tmp_path)
-    with pytest.raises(runtime.DeviceError, match="broken.cl"):
-        rt.program("broken")
+def test_kernel_build_error_names_the_file_and_its_line(rt, tmp_path, monkeypatch):
+    (tmp_path / "common.h").write_text("/* shared */\n#define TWO 2\n")
+    (tmp_path / "broken.cl").write_text('#include "common.h"\n\n__kernel void broken_run(__global float *x)\n'
+                                        "{\n    x[0] = undefined_name * TWO;\n}\n")
+    monkeypatch.setenv("CLSWAY_KERNEL_DIR", str(tmp_path))
+    with pytest.raises(runtime.DeviceError, match="broken.cl") as info:
+        runtime.Runtime(rt.device).program("broken")
+    assert "broken.cl:5:" in str(info.value)  # the line in its own file: common.h pasted in under #line
+
+
+def test_a_process_builds_from_its_first_read_of_the_kernels(rt, tmp_path, monkeypatch):
+    """The kernel folder is read once, whole: a kernel edited under a running job (here between
+    the first launch of one stage and the first of another) changes neither the signatures nor
+    the programs the job uses."""
+    import shutil
+    from clsway import kernel_source
+    folder = tmp_path / "kernels"
+    shutil.copytree(kernel_source.kernel_dir(), folder)
+    monkeypatch.setenv("CLSWAY_KERNEL_DIR", str(folder))
+    fresh = runtime.Runtime(rt.device)
+    before = kernel_source.digests()
+    fresh.program("forest")
+    text = (folder / "watchdog.cl").read_text()
+    (folder / "watchdog.cl").write_text(text.replace("__kernel void watchdog_scan(const int count,",
+                                                     "__kernel void watchdog_scan(const int count, const int surprise,"))
+    assert kernel_source.digests() == before
+    assert "surprise" not in [p.name for p in kernel_source.signature("watchdog", "watchdog_scan").params]
+    assert "surprise" not in fresh.program("watchdog").get_info(cl.program_info.SOURCE)
 
 
 def test_forest_place_matches_reference(rt):
@@ -59,7 +82,7 @@ def test_forest_place_matches_reference(rt):
     T, V = 7, 300
     sizes = rng.integers(1, 80, T)
     args = dict(tree_template_place_start=rng.integers(0, V - 80, T).astype(np.int32),
-                tree_place_start=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32),
+                tree_place_start=start_offsets(sizes),
                 place_tree=np.repeat(np.arange(T, dtype=np.int32), sizes),
                 tree_transform=rng.normal(size=(T, 12)).astype(np.float32),
                 template_place_pos=rng.normal(scale=5.0, size=(V, 3)).astype(np.float32))

@@ -13,6 +13,7 @@ from clsway.reference import wind as ref_wind
 from clsway.scene import WindSpec, WindStageSpec
 from clsway.stages import collide, wind
 from clsway.stages.wind import gust_factor, plan_winds
+from clsway.indexing import start_offsets
 from sim_helpers import assert_fields_close
 
 DT = 1 / 96
@@ -116,7 +117,7 @@ def test_scan_matches_reference_on_random_counts(rt):
             backend.launch("collide", kernel, rig.dims["scan_blocks"], rig.params, model, state)
         out.append((state.host("scan_block_sum"), state.host("cell_start")))
     np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], np.concatenate([[0], np.cumsum(counts)]))
+    np.testing.assert_array_equal(out[0][1], start_offsets(counts, np.int64))
 
 
 def test_gather_is_the_same_whatever_the_order_within_cells(rt):

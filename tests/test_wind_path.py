@@ -34,10 +34,10 @@ def test_centripetal_has_no_loop_where_uniform_would():
     x = path.position(np.linspace(0, path.length, 2000))[:, 0]
     assert np.all(np.diff(x) > -1e-6)  # it never runs backwards along x
     # ... where the uniform parametrisation (alpha 0) does: the test can tell them apart.
-    from clsway.path import _catmull_rom_segment
+    from clsway.path import catmull_rom_segment
     ext = np.concatenate([[2 * pts[0] - pts[1]], pts, [2 * pts[-1] - pts[-2]]])
     t = np.linspace(0, 1, 400)
-    uniform = np.concatenate([_catmull_rom_segment(*ext[i:i + 4], t, 0.0)[:, 0] for i in range(3)])
+    uniform = np.concatenate([catmull_rom_segment(*ext[i:i + 4], t, 0.0)[:, 0] for i in range(3)])
     assert np.diff(uniform).min() < -1e-3
 
 

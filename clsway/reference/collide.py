@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 
 from ..constants import FORCE_QUANTUM
+from ..indexing import start_offsets
 
 QUANTUM = np.float32(FORCE_QUANTUM)
 f32 = np.float32
@@ -46,7 +47,7 @@ def collide_scan_blocks(count, cell_total, scan_block_size, cell_count, scan_blo
 
 
 def collide_scan_cells(count, cell_total, scan_block_size, cell_count, scan_block_sum, cell_start):
-    cell_start[:cell_total + 1] = np.concatenate([[0], np.cumsum(np.asarray(cell_count)[:cell_total])])
+    cell_start[:cell_total + 1] = start_offsets(np.asarray(cell_count)[:cell_total], np.int64)
 
 
 def hit_weight(wind_vel, wind_gust, wind_path, path_drag) -> np.ndarray:

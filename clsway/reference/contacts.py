@@ -203,7 +203,7 @@ def _joint_neighbours(a, b, tree, tree_bone_start, tree_template_bone_start, tem
     return ((pa >= 0) & (base + pa == b)) | ((pb >= 0) & (base + pb == a))
 
 
-def _leaf_vertex_deepest(x, rest, tree, own, inv_edge, tree_bone_start, tree_template_bone_start, template_bone_parent,
+def leaf_vertex_deepest(x, rest, tree, own, inv_edge, tree_bone_start, tree_template_bone_start, template_bone_parent,
                          bone_tree, template_bone_radius, tree_scale, bone_rest_head, bone_rest_tail, bone_capsule, contact_grid_lo,
                          contact_grid_dims, contact_cell_start, contact_cell_entry):
     """Per vertex (n,): the depth of the deepest capsule it lies in by the leaves' rules (0: none),
@@ -312,7 +312,7 @@ def contacts_leaves(count, contact_inv_edge, leaf_tree, tree_leaf_start, tree_te
     active = np.ones(len(vertex), bool)
     for round in range(CONTACT_ROUNDS):
         at = np.flatnonzero(active)
-        depth, n, capsule = _leaf_vertex_deepest(out[at], rest[at], tree[leaf[at]], own[leaf[at]], contact_inv_edge, *rules)
+        depth, n, capsule = leaf_vertex_deepest(out[at], rest[at], tree[leaf[at]], own[leaf[at]], contact_inv_edge, *rules)
         if round == 0:
             leaf_vertex_contact[vertex] = depth > 0
         hit = np.flatnonzero((depth > 0) & ~on_petiole[at])  # the hinge cannot move the petiole row

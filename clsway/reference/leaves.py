@@ -5,6 +5,7 @@ import numpy as np
 
 from ..constants import LIMIT_TOLERANCE
 from .branches import drive_gain
+from ..indexing import start_offsets
 
 
 def _vertex_bone(tree, t, tree_template_leaf_start, template_leaf_vertex_leaf, tree_bone_start, template_leaf_bone):
@@ -51,7 +52,7 @@ def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, flutte
     n = np.einsum("ij,ij->i", f, f)
     # the first vertex of its leaf with the largest |F| (the kernel's strict > keeps the first)
     order = np.lexsort((np.arange(len(n)), -n, leaf))
-    first = order[np.concatenate([[0], np.cumsum(sizes)[:-1]])[sizes > 0]] if len(order) else order
+    first = order[start_offsets(sizes, np.int64)[:-1][sizes > 0]] if len(order) else order
     driver = -np.ones(count, np.int32)
     drive = np.zeros((count, 3))
     has = sizes > 0

@@ -10,6 +10,7 @@ import numpy as np
 from ..constants import LEAF_LANE_VERTICES, LEAF_LANES
 from ..fields import Scalar
 from ..trees.template import SPRING_BEND
+from ..indexing import start_offsets
 
 _SUBSTEP = {
     "leaf_dt": Scalar(np.float32, "s", "one leaf substep"),
@@ -46,7 +47,7 @@ def vertex_springs(template) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     order = np.argsort(owner, kind="stable")
     weight = np.tile(template.spring_weight, 2)[order]
     limited = np.tile(template.spring_kind != SPRING_BEND, 2)[order]
-    start = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))]).astype(np.int32)
+    start = start_offsets(np.bincount(owner, minlength=len(template.leaf_vertex_rest)))
     return start, other[order].astype(np.int32), weight.astype(np.float32), limited.astype(np.uint8)
 
 

@@ -94,11 +94,11 @@ def design(beta: float, dt: float, f_min: float = 0.02, f_max: float = 20.0, per
             zeros.append(math.exp(-2 * math.pi * fp * r ** (b / 2) * dt))
             poles.append(math.exp(-2 * math.pi * fp * dt))
     unit = NoiseFilter(np.array(zeros, np.float32), np.array(poles, np.float32), 1.0)
-    variance = _stationary_covariance(unit)[-1, -1] if unit.sections else 1.0
+    variance = stationary_covariance(unit)[-1, -1] if unit.sections else 1.0
     return NoiseFilter(unit.zero, unit.pole, float(1.0 / math.sqrt(variance)))
 
 
-def _stationary_covariance(f: NoiseFilter) -> np.ndarray:
+def stationary_covariance(f: NoiseFilter) -> np.ndarray:
     """P = Σ_j A^j B Bᵀ (Aᵀ)^j by doubling (converges as the slowest pole^(2^m) -> 0)."""
     A, B = f.matrices()
     P = np.outer(B, B)
@@ -117,7 +117,7 @@ def state_factor(f: NoiseFilter) -> np.ndarray:
     carry > 99.999% of the variance, for every β here; a full draw costs 8x more at start-up)."""
     if f.sections == 0:
         return np.zeros((1, 1), np.float32)
-    w, V = np.linalg.eigh(_stationary_covariance(f))
+    w, V = np.linalg.eigh(stationary_covariance(f))
     order = np.argsort(w)[::-1][:STATE_RANK]
     return (V[:, order] * np.sqrt(np.clip(w[order], 0, None))).astype(np.float32)
 
@@ -186,7 +186,7 @@ def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None
     """(count, steps) float32: ``count`` independent 1/f^β signals of unit variance, sampled
     every ``dt`` seconds, from the same kernel the simulation uses (signal j is particle j//3,
     axis j%3). ``device``: as for :class:`clsway.Simulation` (``"numpy"`` for the reference)."""
-    from ..backend import get_backend
+    from ..runtime import get_backend
     backend = get_backend(device)
     particles = (int(count) + 2) // 3
     arrays, params = bank_arrays(backend, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)

@@ -18,6 +18,7 @@ from ..errors import SceneError
 from ..fields import Scalar
 from ..path import WindPath, collision_space
 from .collide import scan_layout
+from ..indexing import start_offsets
 
 TABLE_SPACING = 0.1      # m of arc between path table entries
 
@@ -245,14 +246,14 @@ def plan_winds(winds, dt: float, substeps: int, preroll_steps: int, tree_lo: np.
     return WindPlan(
         winds=list(winds), seed=int(seed), dt=float(dt), paper=bool(paper), paths=paths, segments=segments, first_step=first,
         warmup_steps=warmup, substeps=substeps, slot_count=offset, needed=needed,
-        path_start=np.array([0] + list(np.cumsum([len(t[0]) for t in tables])), i32),
+        path_start=start_offsets([len(t[0]) for t in tables]),
         path_spacing=np.array([t[2] for t in tables], f32),
         path_pos=np.concatenate([t[0] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
         path_tangent=np.concatenate([t[1] for t in tables]).astype(f32) if tables else np.zeros((0, 3), f32),
         space_lo=np.array([g[0] for g in grids], f32).reshape(-1, 3),
         space_hi=np.array([lo + n * e for lo, e, n in grids], f32).reshape(-1, 3),
         space_edge=np.array([g[1] for g in grids], f32), space_dims=np.array(dims, i32).reshape(-1, 3),
-        space_cell_start=np.array([0] + list(np.cumsum([int(np.prod(n)) for n in dims])), i32),
+        space_cell_start=start_offsets([int(np.prod(n)) for n in dims]),
         radius=np.array([w.radius for w in winds], f32), coupling=np.array([w.coupling for w in winds], f32),
         drag=np.full(len(winds), 0.0 if paper else 1.0 / DRAG_REFERENCE_SPEED ** 2, f32))
 
@@ -354,8 +355,8 @@ def standalone(backend, plan: WindPlan, particles=None, tree_h=None):
     d = dims(trees=len(tree_h), particles=len(pos), lattice_blocks=int(blocks.sum()), **plan.dims())
     host = plan.model_arrays()
     host.update(tree_h=tree_h, tree_particle_radius=0.5 * tree_h, particle_tree=tree,
-                tree_particle_start=np.concatenate([[0], np.cumsum(per_tree)]).astype(np.int32),
-                tree_lattice_block_start=np.concatenate([[0], np.cumsum(blocks)]).astype(np.int32),
+                tree_particle_start=start_offsets(per_tree),
+                tree_lattice_block_start=start_offsets(blocks),
                 lattice_block_tree=np.repeat(np.arange(len(tree_h)), blocks).astype(np.int32))
     model = Model.allocate(backend, d, host)
     state = State.allocate(backend, d, {"wind_birth": -np.ones(plan.slot_count, np.int32),

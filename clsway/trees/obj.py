@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import SceneError
 from .template import SPRING_BEND, SPRING_SHEAR, SPRING_STRUCTURAL, TreeTemplate
+from ..indexing import start_offsets
 
 
 class ObjError(SceneError):
@@ -242,7 +243,7 @@ def load_obj(path, leaf_names=("leaf", "leaves", "foliage", "needle"), name: str
     new_index = np.empty(len(order), np.int64)
     new_index[order] = np.arange(len(order))
     l_pos = v[l_ids][order]
-    leaf_vertex_start = np.concatenate([[0], np.cumsum(np.bincount(leaf_of_vertex, minlength=len(leaves)))]).astype(np.int32)
+    leaf_vertex_start = start_offsets(np.bincount(leaf_of_vertex, minlength=len(leaves)))
     faces_new = [[int(new_index[i]) for i in f] for f in local_faces]
     pairs, kinds = _leaf_springs(faces_new, l_pos)
     weight = np.zeros(len(l_pos))
