@@ -63,13 +63,16 @@ class Build:
     resolution, so that without level of detail variants and templates are the same; the coarser
     variants the forest uses follow. What the frames show (topology, species) stays per template."""
 
-    def __init__(self, scene: Scene, tile: TileSpec | None = None):
+    def __init__(self, scene: Scene, tile: TileSpec | None = None, trees=None):
         """``tile``: build only that tile's trees (plus, with contacts on, their halo; see
         clsway.tiles), with every forest-wide choice made as for the whole forest: the wind plan,
         the levels of detail, the variants and the leaf substeps, and the trees' noise keyed by
-        their index in the whole forest."""
+        their index in the whole forest. ``trees``: instead of a tile, these trees (whole-forest
+        indices), each as it moves in the whole forest (the editor's preview)."""
         self.scene = scene
         self.tile = tile or WHOLE
+        if trees is not None and self.tile.count > 1:
+            raise ValueError("a build takes a tile or a list of trees, not both")
         self.origin = str(scene.source) if scene.source else "<python scene>"
         self.paper = scene.scene.fidelity == "paper"
         t0 = time.perf_counter()
@@ -94,11 +97,17 @@ class Build:
             raise SceneError(f"{self.origin}: lod.max_level: {exc}") from None
         self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
         self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode
-        try:
-            own = partition(whole.tree_position[:, [0, 2]], self.tile.count)[self.tile.index - 1]
-        except ValueError as exc:
-            raise SceneError(f"{self.origin}: forest.count: tile {self.tile}: {exc}") from None
-        ring = halo(*whole_box, own) if self.contacts_on and self.tile.count > 1 else np.zeros(0, np.int32)
+        subset = trees is not None or self.tile.count > 1
+        if trees is not None:
+            own = np.unique(np.asarray(trees, np.int32))
+            if len(own) == 0 or own[0] < 0 or own[-1] >= whole.tree_count:
+                raise SceneError(f"{self.origin}: trees {own.tolist()[:5]}...: the forest has trees 0-{whole.tree_count - 1}")
+        else:
+            try:
+                own = partition(whole.tree_position[:, [0, 2]], self.tile.count)[self.tile.index - 1]
+            except ValueError as exc:
+                raise SceneError(f"{self.origin}: forest.count: tile {self.tile}: {exc}") from None
+        ring = halo(*whole_box, own) if self.contacts_on and subset else np.zeros(0, np.int32)
         self.tree_global = np.union1d(own, ring).astype(np.int32)  # the trees simulated, in the whole forest's order
         self.tree_output = np.isin(self.tree_global, own)          # which of them the frames show
         self._output_rows: dict[str, np.ndarray] = {}
@@ -150,7 +159,7 @@ class Build:
             self.wind_plan = wind_stage.plan_winds(scene.wind, scene.dt, scene.time.substeps,
                                                    round(scene.time.preroll / scene.dt), *whole_box, whole_h_full,
                                                    self.origin, paper=self.paper, seed=scene.scene.seed,
-                                                   clip=self.tree_box if self.tile.count > 1 else None)
+                                                   clip=self.tree_box if subset else None)
 
     def output_rows(self, entity: str) -> np.ndarray | None:
         """Rows of ``entity`` ('particle', 'leaf_vertex', 'branch_vertex', ...) in the simulated

@@ -13,7 +13,7 @@ import sys
 import click
 
 from . import __version__
-from .errors import ClswayError, FrameRangeError
+from .errors import ClswayError, FrameRangeError, InputError
 from .frames import parse_frames, with_neighbours
 
 
@@ -314,6 +314,23 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
     from .scene import load_scene
     done = preview_sequence(load_scene(scene), exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_wind, exposure)
     click.echo(f"previewed {len(done)} frames" + (f" to {mp4_path}" if mp4_path else ""))
+
+
+@main.command()
+@SCENE
+@click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True, help="Port to listen on (0: any free one).")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address to listen on; anything but loopback lets other machines reach the editor (a warning says so).")
+@click.option("--no-browser", is_flag=True, help="Print the URL only; do not open a browser.")
+@_exits
+def edit(scene, port, host, no_browser):
+    """Draw SCENE's wind paths in the browser: the forest in plan, each path's curve, road and
+    collision space, the trees it reaches, a preview; saves the scene file with its comments kept."""
+    from .editor.server import serve
+    try:
+        serve(scene, port=port, host=host, open_browser=not no_browser, echo=click.echo)
+    except OSError as exc:
+        raise InputError(f"clsway edit: cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
 @main.command()

@@ -1,0 +1,192 @@
+"""The scene file the editor edits: read with tomlkit, so that writing it back keeps every comment,
+the order of the keys and their formatting; only the keys the user changed are touched (an
+untouched load-and-save is byte-identical). Edits are checked by the scene loader itself before
+anything is written, and a save is refused when the file changed on disk since it was read."""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import re
+from pathlib import Path
+
+import tomlkit
+from tomlkit.items import AoT, Table
+
+from ..atomic import atomic_write_bytes
+from ..errors import SceneError
+from ..scene import WindSpec, WindStageSpec, scene_from_dict
+
+WIND_KEYS = tuple(f.name for f in dataclasses.fields(WindSpec) if f.name != "stages")
+STAGE_KEYS = tuple(f.name for f in dataclasses.fields(WindStageSpec))
+_FIELD = re.compile(r":\s*(wind\[\d+\](?:\.stages\[\d+\])?\.\w+|wind\[\d+\](?:\.stages\[\d+\])?|wind)\s*:")
+
+
+class StaleFile(Exception):
+    """The file changed on disk since it was read: saving would lose those changes."""
+
+
+def digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def field_of(message: str) -> str | None:
+    """The key path a loader message names (``wind[1].speed``), if it names one of the winds'."""
+    m = _FIELD.search(message)
+    return m.group(1) if m else None
+
+
+def _plain(value):
+    """A JSON/TOML value: tuples to lists, NumPy and tomlkit numbers to Python's, integral floats
+    of points kept as written."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    return float(value)
+
+
+def _point_value(x: float):
+    """A coordinate as the file should show it: millimetres, whole metres as integers."""
+    x = round(float(x), 3)
+    return int(x) if x == int(x) else x
+
+
+class SceneDocument:
+    """``SceneDocument(path)``: the scene file ``path`` and its winds as plain dicts."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.reload()
+
+    def reload(self) -> None:
+        self.data = self.path.read_bytes()
+        self.digest = digest(self.data)
+        self.doc = tomlkit.parse(self.data.decode("utf-8"))
+
+    # the winds as the page edits them ---------------------------------------------------------
+    def winds(self) -> list[dict]:
+        """Every wind with every key (the file's values, else the defaults), stages included."""
+        scene = scene_from_dict(self.doc.unwrap(), source=self.path)
+        return [wind_dict(w) for w in scene.wind]
+
+    def scene_with(self, winds: list[dict]):
+        """The scene as it would load with ``winds`` in place of the file's: raises SceneError with
+        the loader's own message (file, key, problem)."""
+        doc = self._edited(winds)
+        return scene_from_dict(doc.unwrap(), source=self.path)
+
+    def _edited(self, winds: list[dict]):
+        doc = copy.deepcopy(self.doc)
+        apply_winds(doc, winds, self.winds_as_written(doc))
+        return doc
+
+    @staticmethod
+    def winds_as_written(doc) -> list[dict]:
+        """The keys each ``[[wind]]`` table of ``doc`` writes (not the defaults), plain."""
+        aot = doc.get("wind")
+        if aot is None:
+            return []
+        return [_plain_table(t) for t in aot]
+
+    def save(self, winds: list[dict], loaded_digest: str) -> str:
+        """Write ``winds`` into the file if it is still the one loaded (``loaded_digest``), only
+        the changed keys, atomically; returns the new digest. Raises StaleFile (nothing written)
+        when the file changed on disk, SceneError when the loader refuses the edit."""
+        now = self.path.read_bytes()
+        if digest(now) != loaded_digest:
+            raise StaleFile(f"{self.path} changed on disk since it was loaded; reload it (your edits stay in the page) "
+                            "or save elsewhere")
+        if digest(now) != self.digest:
+            self.reload()
+        doc = self._edited(winds)
+        scene_from_dict(doc.unwrap(), source=self.path)  # the loader's own check, before anything is written
+        data = tomlkit.dumps(doc).encode("utf-8")
+        if data != now:
+            atomic_write_bytes(self.path, data)
+        self.data, self.digest, self.doc = data, digest(data), doc
+        return self.digest
+
+
+def wind_dict(spec: WindSpec) -> dict:
+    out = {k: _plain(getattr(spec, k)) for k in WIND_KEYS}
+    out["stages"] = [{k: _plain(getattr(s, k)) for k in STAGE_KEYS} for s in spec.stages]
+    return out
+
+
+def _plain_table(table) -> dict:
+    out = {}
+    for k, v in table.items():
+        if k == "stages":
+            out[k] = [_plain_table(s) for s in v]
+        else:
+            out[k] = _plain(v.unwrap() if hasattr(v, "unwrap") else v)
+    return out
+
+
+def _defaults(cls) -> dict:
+    return {f.name: _plain(f.default if f.default is not dataclasses.MISSING else f.default_factory())
+            for f in dataclasses.fields(cls) if f.name != "stages"}
+
+
+def _set_keys(table: Table, new: dict, written: dict, defaults: dict, keys) -> None:
+    """Write into ``table`` the keys of ``new`` that differ from what the table holds (``written``,
+    or the default where it holds nothing); remove none the user did not change."""
+    for k in keys:
+        if k not in new:
+            continue
+        value = _plain(new[k])
+        before = written.get(k, defaults.get(k))
+        if value == before:
+            continue
+        if value is None:
+            if k in table:
+                del table[k]
+            continue
+        if k == "points":
+            array = tomlkit.array()
+            for p in value:
+                array.append([_point_value(x) for x in p])
+            table[k] = array
+        else:
+            table[k] = value
+
+
+def apply_winds(doc, winds: list[dict], written: list[dict]) -> None:
+    """Make ``doc``'s ``[[wind]]`` tables say ``winds``: changed keys rewritten in place (their
+    comments kept), winds and stages added or removed at the end."""
+    wind_defaults, stage_defaults = _defaults(WindSpec), _defaults(WindStageSpec)
+    if "wind" not in doc:
+        if not winds:
+            return
+        doc.append("wind", tomlkit.aot())
+    aot: AoT = doc["wind"]
+    while len(aot) > len(winds):
+        aot.body.pop()  # a removed path: its table and the comments inside it go
+    for i, new in enumerate(winds):
+        if i == len(aot):
+            aot.append(tomlkit.table())
+            written.append({})
+        table, before = aot[i], written[i]
+        _set_keys(table, new, before, wind_defaults, WIND_KEYS)
+        if "stages" in new:
+            stages = [dict(s) for s in new["stages"]]
+            old_stages = before.get("stages")
+            if old_stages is None:
+                if stages != [ {**stage_defaults, **s} for s in wind_dict(WindSpec()).get("stages", [])]:
+                    table["stages"] = tomlkit.aot()
+                    for s in stages:
+                        t = tomlkit.table()
+                        _set_keys(t, s, {}, stage_defaults, STAGE_KEYS)
+                        table["stages"].append(t)
+                continue
+            stage_aot = table["stages"]
+            while len(stage_aot) > len(stages):
+                stage_aot.body.pop()
+            for k, s in enumerate(stages):
+                if k == len(stage_aot):
+                    stage_aot.append(tomlkit.table())
+                    old_stages.append({})
+                _set_keys(stage_aot[k], s, old_stages[k], stage_defaults, STAGE_KEYS)

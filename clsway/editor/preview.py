@@ -1,0 +1,110 @@
+"""The editor's real preview: the wind stages and a short, coarse simulation of the trees the
+wind reaches, in a background thread, with progress and a cancel; per tree its lean and its
+crown's sway (the RMS of its leaves' mean offset about its mean), which the page colours crowns by.
+
+Coarse: every previewed tree at the coarsest level of detail (a voxel edge of 4 h, its leaves
+carried on their twigs), the start cut to half a second, 2 s of frames: the motion is the
+simulation's own, at a fraction of its cost (bench/lod.py measures what the levels keep)."""
+from __future__ import annotations
+
+import copy
+import threading
+import time
+
+import numpy as np
+
+PREVIEW_FRAMES = 48
+
+
+class Cancelled(Exception):
+    pass
+
+
+def preview_scene(scene):
+    """The scene as the preview simulates it: coarse and short (see the module's docstring)."""
+    s = copy.deepcopy(scene)
+    s.lod.enabled, s.lod.max_level, s.lod.pixels = True, 2, 1e9  # every tree at the coarsest level
+    s.time.preroll, s.time.settle, s.time.wind_in = 0.5, 0.0, 0.5
+    s.contacts.enabled = False
+    return s.validate()
+
+
+def run_preview(scene, trees: list[int], frames: int = PREVIEW_FRAMES, progress=None, cancelled=lambda: False) -> dict:
+    """Simulate ``trees`` (forest indices) of ``scene`` coarsely for ``frames`` frames; returns per
+    tree its lean and sway (cm) and the seconds it took. ``progress(done, total)`` after each
+    frame; raises Cancelled as soon as ``cancelled()`` says so."""
+    from ..sim import Simulation
+    started = time.perf_counter()
+    sim = Simulation(preview_scene(scene), trees=np.asarray(trees, np.int32))
+    topo = sim.topology
+    T = topo.tree_count
+    tree = topo.leaf_vertex_tree
+    rest = topo.leaf_rest_positions.astype(np.float64)
+    count = np.maximum(np.bincount(tree, minlength=T), 1)
+    mine = {int(g): k for k, g in enumerate(topo.tree_index)}
+    centroid = []
+    for k, frame in enumerate(sim.run(range(1, frames + 1))):
+        if cancelled():
+            raise Cancelled()
+        offset = frame.leaf_positions - rest
+        centroid.append(np.stack([np.bincount(tree, offset[:, a], T) for a in range(3)], 1) / count[:, None])
+        if progress:
+            progress(k + 1, frames)
+    c = np.array(centroid)
+    mean = c.mean(0)
+    sway = np.sqrt(((c - mean) ** 2).sum(2).mean(0))
+    lean = np.linalg.norm(mean, axis=1)
+    return {"trees": [{"index": g, "sway_cm": round(100 * float(sway[k]), 2), "lean_cm": round(100 * float(lean[k]), 2)}
+                      for g, k in sorted(mine.items())],
+            "frames": frames, "seconds": round(time.perf_counter() - started, 1)}
+
+
+class Preview:
+    """One preview at a time, in a daemon thread; :meth:`status` is what the page polls."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._cancel = threading.Event()
+        self._state = {"state": "idle"}
+        self._thread = None
+
+    def start(self, scene, trees: list[int]) -> None:
+        self.cancel()
+        if self._thread is not None:
+            self._thread.join()
+        self._cancel = threading.Event()
+        cancel = self._cancel
+        with self._lock:
+            self._state = {"state": "running", "done": 0, "total": PREVIEW_FRAMES, "trees": trees, "started": time.time()}
+
+        def work():
+            try:
+                if not trees:
+                    result = {"trees": [], "frames": 0, "seconds": 0.0}
+                else:
+                    result = run_preview(scene, trees, progress=self._progress, cancelled=cancel.is_set)
+                self._set(state="done", result=result)
+            except Cancelled:
+                self._set(state="cancelled")
+            except Exception as exc:  # shown in the page; the editor keeps running
+                self._set(state="error", error=f"{type(exc).__name__}: {exc}")
+
+        self._thread = threading.Thread(target=work, name="clsway-preview", daemon=True)
+        self._thread.start()
+
+    def _progress(self, done: int, total: int) -> None:
+        self._set(done=done, total=total)
+
+    def _set(self, **values) -> None:
+        with self._lock:
+            self._state = {**self._state, **values}
+
+    def cancel(self) -> None:
+        self._cancel.set()
+
+    def status(self) -> dict:
+        with self._lock:
+            out = dict(self._state)
+        if "started" in out:
+            out["seconds"] = round(time.time() - out["started"], 1)
+        return out

@@ -1,0 +1,266 @@
+"""`clsway edit`: the scene document (comments kept, untouched saves byte-identical, stale files
+refused), the server's guards (token, Host, Origin, bad and oversized bodies), the loader's own
+errors, the trees the wind reaches against a simulation; and, where Debian's Chromium and
+Playwright are installed, the page driven with pointer events."""
+import difflib
+import json
+import shutil
+import tomllib
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clsway
+from clsway.editor.document import SceneDocument, StaleFile
+from clsway.editor.server import MAX_BODY, start
+from clsway.path import WindPath
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = sorted((ROOT / "scenes").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SCENES, ids=[p.name for p in SCENES])
+def test_an_untouched_load_and_save_is_byte_identical(path, tmp_path):
+    copy = tmp_path / path.name
+    shutil.copy(path, copy)
+    doc = SceneDocument(copy)
+    doc.save(doc.winds(), doc.digest)
+    assert copy.read_bytes() == path.read_bytes()
+
+
+def test_a_save_writes_only_the_changed_lines_and_keeps_every_comment(tmp_path):
+    scene = tmp_path / "forest.toml"
+    shutil.copy(ROOT / "scenes" / "forest.toml", scene)
+    before = scene.read_text()
+    doc = SceneDocument(scene)
+    winds = doc.winds()
+    winds[0]["points"][1] = [-7.25, 6.5, -5.125]
+    winds[0]["speed"] = 7.5
+    winds[0]["stages"][1]["cone"] = 12.0
+    doc.save(winds, doc.digest)
+    after = scene.read_text()
+    data = tomllib.loads(after)
+    assert data["wind"][0]["points"][1] == [-7.25, 6.5, -5.125] and data["wind"][0]["speed"] == 7.5
+    assert data["wind"][0]["stages"][1]["cone"] == 12.0
+    comments = [line for line in before.splitlines() if line.lstrip().startswith("#")]
+    assert all(line in after.splitlines() for line in comments)
+    changed = [line for line in difflib.unified_diff(before.splitlines(), after.splitlines(), lineterm="", n=0)
+               if line[:1] in "+-" and not line.startswith(("+++", "---"))]
+    assert len(changed) == 6, changed  # points, speed, cone: each one line out, one in
+    assert clsway.load_scene(scene).wind[0].speed == 7.5
+
+
+def test_a_stale_file_is_refused_and_nothing_is_lost(tmp_path):
+    scene = tmp_path / "corridor.toml"
+    shutil.copy(ROOT / "scenes" / "wind_corridor.toml", scene)
+    doc = SceneDocument(scene)
+    loaded = doc.digest
+    scene.write_text(scene.read_text() + "\n# edited elsewhere\n")
+    edited = scene.read_bytes()
+    winds = doc.winds()
+    winds[0]["speed"] = 9.0
+    with pytest.raises(StaleFile, match="changed on disk"):
+        doc.save(winds, loaded)
+    assert scene.read_bytes() == edited
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("edit")
+    scene = folder / "wind_corridor.toml"
+    shutil.copy(ROOT / "scenes" / "wind_corridor.toml", scene)
+    running = start(scene, 0)
+    yield running, scene
+    running.stop()
+
+
+def request(running, path, body=None, headers=None, raw=None, token=True):
+    base = running.url.split("/?")[0]
+    h = {"X-Clsway-Token": running.token} if token else {}
+    h.update(headers or {})
+    data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
+    if data is not None:
+        h.setdefault("Content-Type", "application/json")
+    req = urllib.request.Request(base + path, data=data, headers=h, method="POST" if data is not None else "GET")
+    try:
+        with urllib.request.urlopen(req, timeout=120) as f:
+            return f.status, json.loads(f.read() or b"{}")
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read() or b"{}")
+
+
+def test_requests_need_the_token_the_host_and_a_local_origin(server):
+    running, _ = server
+    port = running.server.server_address[1]
+    assert running.server.server_address[0] == "127.0.0.1"
+    assert request(running, "/api/scene")[0] == 200
+    status, body = request(running, "/api/scene", token=False)
+    assert status == 403 and "token" in body["error"]
+    status, body = request(running, "/api/scene", headers={"X-Clsway-Token": "guess"})
+    assert status == 403
+    status, body = request(running, "/api/scene", headers={"Host": f"evil.example:{port}"})
+    assert status == 403 and "Host" in body["error"]
+    status, body = request(running, "/api/evaluate", {"winds": []}, headers={"Origin": "http://evil.example"})
+    assert status == 403 and "Origin" in body["error"]
+    assert request(running, "/api/evaluate", {"winds": []}, headers={"Origin": f"http://127.0.0.1:{port}"})[0] == 200
+    with urllib.request.urlopen(running.url, timeout=30) as f:  # the page: no script from elsewhere
+        assert "default-src 'self'" in f.headers["Content-Security-Policy"]
+        assert running.token in f.read().decode()
+
+
+def test_bad_json_and_oversized_bodies_get_a_400_and_the_server_goes_on(server):
+    running, scene = server
+    before = scene.read_bytes()
+    status, body = request(running, "/api/save", raw=b"{not json")
+    assert status == 400 and "not JSON" in body["error"]
+    status, body = request(running, "/api/save", raw=b"x" * (MAX_BODY + 1))
+    assert status == 400 and "at most" in body["error"]
+    status, body = request(running, "/api/save", {"winds": "all of them", "digest": "x"})
+    assert status == 400
+    assert request(running, "/api/scene")[0] == 200
+    assert scene.read_bytes() == before
+
+
+def test_a_value_the_loader_refuses_comes_back_with_its_message_and_nothing_is_written(server):
+    running, scene = server
+    before = scene.read_bytes()
+    _, data = request(running, "/api/scene")
+    winds = data["winds"]
+    winds[0]["speed"] = -1.0
+    status, body = request(running, "/api/evaluate", {"winds": winds})
+    assert status == 200 and not body["ok"] and body["field"] == "wind[0].speed"
+    assert str(scene) in body["error"] and "must be > 0" in body["error"]
+    status, body = request(running, "/api/save", {"winds": winds, "digest": data["digest"]})
+    assert not body["ok"] and body["field"] == "wind[0].speed"
+    assert scene.read_bytes() == before
+
+
+def test_the_plan_draws_the_projects_own_curve(server):
+    running, _ = server
+    _, data = request(running, "/api/scene")
+    assert len(data["forest"]["trees"]) == 12
+    wind = data["winds"][0]
+    path = WindPath(np.array(wind["points"], float), wind["kind"])
+    curve = np.array(data["plan"][0]["curve"])
+    arc = np.arange(len(curve)) * data["plan"][0]["spacing"]
+    assert np.abs(curve - path.position(arc)).max() < 1e-3  # the table the page draws is WindPath's
+
+
+def test_the_trees_highlighted_are_the_ones_the_simulation_hits():
+    """The corridor: the z = 0 row, not the z = 20 row; against the wind's push on each tree in
+    a real simulation of the scene (a tree is hit where its push is over 2% of the largest)."""
+    from clsway.editor.plan import forest_plan, wind_plan
+    scene = clsway.load_scene(ROOT / "scenes" / "wind_corridor.toml")
+    trees = forest_plan(scene)["trees"]
+    reached = set(wind_plan(scene, trees)[0]["reached"])
+    z = {t["index"]: round(t["z"]) for t in trees}
+    assert reached == {k for k, v in z.items() if v == 0}
+    scene.time.preroll, scene.time.settle, scene.time.wind_in = 0.0, 0.0, 0.0
+    sim = clsway.Simulation(scene.validate())
+    frame = next(sim.run([2]))
+    push = np.bincount(sim.build.particles.element_tree, frame.particle_wind_force, sim.dims["trees"])
+    hit = set(np.flatnonzero(push > 0.02 * push.max()).tolist())
+    assert hit == reached and not {k for k, v in z.items() if v == 20} & hit
+
+
+# ---- the page, in a real browser ----------------------------------------------------------------
+def _browser():
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return None, "playwright is not installed (pip install playwright; never `playwright install`)"
+    if chromium is None:
+        return None, "no chromium on PATH (apt-get install chromium, which `make` does as root)"
+    return chromium, ""
+
+
+CHROMIUM, NO_BROWSER = _browser()
+needs_browser = pytest.mark.skipif(CHROMIUM is None, reason=f"browser tests skipped: {NO_BROWSER}")
+
+
+@needs_browser
+def test_the_page_draws_edits_refuses_and_saves(tmp_path):
+    from playwright.sync_api import sync_playwright
+    scene = tmp_path / "wind_corridor.toml"
+    shutil.copy(ROOT / "scenes" / "wind_corridor.toml", scene)
+    original = scene.read_text()
+    running = start(scene, 0)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM)
+            # the page's own CSP forbids eval, which Playwright's waits use: bypassed for the test only
+            page = browser.new_page(viewport={"width": 1400, "height": 820}, bypass_csp=True)
+            errors = []
+            page.on("pageerror", lambda e: errors.append(f"{e}: {e.stack}"))
+            page.goto(running.url)
+            page.wait_for_function("window.editor && window.editor.ready", timeout=120_000)
+            assert page.evaluate("window.editor.scene.forest.trees.length") == 12
+            canvas = page.locator("#plan").bounding_box()
+
+            def at(x, z):
+                sx, sz = page.evaluate(f"window.editor.toScreen({x}, {z})")
+                return canvas["x"] + sx, canvas["y"] + sz
+
+            def settle():  # the server has judged the latest edit
+                page.wait_for_function("window.editor.evaluated !== undefined && !document.hidden", timeout=30_000)
+                page.wait_for_timeout(400)
+
+            # draw a new path of three points with the pointer
+            page.click("#add-path")
+            for x, z in ((-20.0, 14.0), (0.0, 13.0), (20.0, 14.0)):
+                page.mouse.click(*at(x, z))
+            settle()
+            assert page.evaluate("window.editor.winds.length") == 2
+            assert page.evaluate("window.editor.winds[1].points.length") == 3
+            # drag the middle point 4 m down-plan (+z)
+            page.mouse.move(*at(0.0, 13.0))
+            page.mouse.down()
+            page.mouse.move(*at(0.0, 15.0), steps=4)
+            page.mouse.move(*at(0.0, 16.0), steps=4)
+            page.mouse.up()
+            settle()
+            assert page.evaluate("window.editor.winds[1].points[1]")[2] == pytest.approx(16.0, abs=0.3)
+            # insert a point on the curve between the first two, then delete it, then undo the delete
+            curve = page.evaluate("window.editor.plan[1].curve")
+            q = curve[len(curve) // 4]
+            page.mouse.click(*at(q[0], q[2]))
+            settle()
+            assert page.evaluate("window.editor.winds[1].points.length") == 4
+            inserted = page.evaluate("window.editor.winds[1].points[1]")
+            assert inserted[0] == pytest.approx(q[0], abs=0.01)
+            page.keyboard.press("Delete")
+            settle()
+            assert page.evaluate("window.editor.winds[1].points.length") == 3
+            page.keyboard.press("Control+z")
+            settle()
+            assert page.evaluate("window.editor.winds[1].points.length") == 4
+            drawn = page.evaluate("window.editor.winds[1].points")
+            # a bad speed: the loader's message beside the field, the file untouched
+            page.fill("#wind-speed", "-1")
+            page.press("#wind-speed", "Enter")
+            page.locator("#fields .problem").wait_for(timeout=30_000)
+            message = page.inner_text("#fields .problem")
+            assert "wind[1].speed" in message and "must be > 0" in message
+            page.click("#save")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('not saved')")
+            assert scene.read_text() == original
+            page.fill("#wind-speed", "5.5")
+            page.press("#wind-speed", "Enter")
+            settle()
+            page.click("#save")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')", timeout=30_000)
+            page.screenshot(path=str(tmp_path / "editor.png"))
+            browser.close()
+        assert not errors, errors
+        data = tomllib.loads(scene.read_text())
+        assert len(data["wind"]) == 2 and data["wind"][1]["speed"] == 5.5
+        np.testing.assert_allclose(data["wind"][1]["points"], drawn, atol=5e-4)  # as drawn, to the millimetre
+        after = scene.read_text().splitlines()
+        assert all(line in after for line in original.splitlines() if line.lstrip().startswith("#"))
+        assert after[: len(original.splitlines())] == original.splitlines()  # the original's lines untouched
+    finally:
+        running.stop()
