@@ -394,9 +394,14 @@ class Build:
             return []
         lo, hi = self.tree_box
         out = []
+        curves = self.scene.curve_imports()
         for w, path in enumerate(p.paths):
             inside = np.all((hi >= p.space_lo[w]) & (lo <= p.space_hi[w]), axis=1)
+            curve = curves.get(w)
             out.append({"index": w, "length": round(path.length, 3),
+                        **({"curve": self.scene.wind[w].curve, "curve_prim": curve.prim, "curve_kind": curve.source_kind,
+                            "curve_points": len(curve.points), "curve_deviation_cm": round(100 * curve.deviation, 2)}
+                           if curve else {}),
                         "slots": int(sum(s.slots for s in p.segments if s.wind == w)), "needed": p.needed[w],
                         "space_lo": p.space_lo[w].tolist(), "space_size": (p.space_hi[w] - p.space_lo[w]).tolist(),
                         "cells": int(p.space_cell_start[w + 1] - p.space_cell_start[w]),

@@ -318,6 +318,18 @@ def preview(scene, exr_pattern, cache_dir, frames, png_pattern, mp4_path, show_w
 
 @main.command()
 @SCENE
+@click.option("-o", "--output", "output", default="out/layout.usda", show_default=True, help="The layout file (.usda, .usdc, .usd).")
+@_exits
+def layout(scene, output):
+    """SCENE's forest as light proxies (trunks, crown hulls), the ground, the camera and the wind
+    paths in USD, with no simulation: to draw wind paths over in Blender, Houdini or Maya."""
+    from .usd import export_layout
+    done = export_layout(scene, output)
+    click.echo(f"wrote {output}: {done['trees']} trees, {done['winds']} wind paths" + (", the camera" if done["camera"] else ""))
+
+
+@main.command()
+@SCENE
 @click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True, help="Port to listen on (0: any free one).")
 @click.option("--host", default="127.0.0.1", show_default=True,
               help="Address to listen on; anything but loopback lets other machines reach the editor (a warning says so).")

@@ -205,6 +205,9 @@ def info_text(stats: dict) -> str:
     lines.append(f"  device memory: about {mem['total'] / 2**30:.2f} GiB of {mem['device'] / 2**30:.1f} GiB ("
                  + ", ".join(f"{k} {v / 2**30:.2f}" for k, v in mem.items() if k not in ("total", "device")) + ")")
     for w in stats.get("winds", []):
+        if "curve" in w:
+            lines.append(f"  wind {w['index']}: from {w['curve']} ({w['curve_prim']}, {w['curve_kind']}): "
+                         f"{w['curve_points']} control points, at most {w['curve_deviation_cm']} cm from the drawn curve")
         size = " x ".join(f"{x:.0f}" for x in w["space_size"])
         lines.append(f"  wind {w['index']}: path {w['length']:.1f} m, pool {w['slots']:,} particles "
                      f"(steady state needs {w['needed']:,}), collision space {size} m in {w['cells']:,} cells of "

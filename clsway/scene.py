@@ -219,7 +219,9 @@ def _points(v):
 
 @dataclass
 class WindSpec:
-    points: tuple[tuple[float, float, float], ...] = key([], "m", "Control points of the wind path `[[x, y, z], ...]`, at least 2; the wind blows from the first to the last.", _points)
+    points: tuple[tuple[float, float, float], ...] = key([], "m", "Control points of the wind path `[[x, y, z], ...]`, at least 2; the wind blows from the first to the last. Or give `curve`.", _points)
+    curve: str = key("", "path", "A USD file (.usda, .usdc, .usd) whose curve is the wind path, drawn in a DCC, instead of `points`; relative to the scene file. BasisCurves (linear, or cubic bezier, bspline, catmullRom) or NurbsCurves, with the prim's transform, the stage's metersPerUnit (it must be authored) and upAxis applied; fitted with control points until our spline is within 2 cm of it (`clsway info` says how close). The cache's hash follows the points, not the file's name.")
+    prim: str = key("", "", "With `curve`: the curve prim to read (e.g. `/root/road/road`), where the file holds several.")
     kind: str = key("catmull-rom", "", "Curve through the points: centripetal Catmull-Rom, or straight segments.",
                     choices=("catmull-rom", "linear"))
     speed: float = key(6.0, "m/s", "Speed v0 of a stage-1 particle at birth (paper: 0.25 scene units a frame).", positive_up_to(500.0))
@@ -387,6 +389,10 @@ class Scene:
                 if stage.split_age >= parent.lifetime:
                     raise SceneError(f"{where}.stages[{k}].split_age: must be below the lifetime of stage {k} "
                                      f"({parent.lifetime:g} s), got {stage.split_age:g}: its parents would be dead")
+            if wind.curve:
+                self._import_curve(i, wind, where)
+            elif wind.prim:
+                raise SceneError(f"{where}.prim: names a prim of a curve file, but wind.curve is not set")
             try:
                 WindPath(wind.points, wind.kind)
             except ValueError as exc:
@@ -398,6 +404,26 @@ class Scene:
                     where = f"trees[{i}]" if len(self.trees) > 1 else "trees"
                     raise SceneError(f"{origin}: {where}.obj: file not found: {path}")
         return self
+
+    def _import_curve(self, index: int, wind, where: str) -> None:
+        """wind.points (and kind) from its curve file, once per file version (clsway.usd_curves)."""
+        from .usd_curves import read_curve
+        path = self.resolve(wind.curve)
+        stamp = (str(path.resolve()), wind.prim, path.stat().st_mtime_ns if path.is_file() else None)
+        imported = getattr(wind, "_imported", None)
+        if imported is not None and imported[0] == stamp:
+            return
+        if wind.points:
+            raise SceneError(f"{where}: points and curve: give one of them (points, or a curve file to read them from)")
+        curve = read_curve(path, wind.prim, where + ".curve")
+        # millimetres, as the editor writes them when baked, so that a baked path hashes the same (+ 0.0: no -0.0)
+        wind.points = tuple(tuple(round(float(x), 3) + 0.0 for x in p) for p in curve.points)
+        wind.kind = curve.kind
+        wind._imported = (stamp, curve)
+
+    def curve_imports(self) -> dict[int, "object"]:
+        """wind index -> the ImportedCurve its points came from (winds given by a curve file)."""
+        return {i: w._imported[1] for i, w in enumerate(self.wind) if getattr(w, "_imported", None)}
 
     def resolve(self, relative: str) -> Path:
         p = Path(relative)
@@ -421,6 +447,9 @@ class Scene:
         ``lod.enabled`` the camera and ``render.resolution`` choose the trees' levels, so they are
         simulation keys too; without, the ``lod`` section is left out."""
         data = {k: v for k, v in self.to_dict().items() if render or k not in RENDER_SECTIONS}
+        for wind in data.get("wind", []):  # a curve file's points are what count, not its name
+            wind.pop("curve", None)
+            wind.pop("prim", None)
         if not self.lod.enabled:
             del data["lod"]  # off, the simulation is what it was before the section existed: caches stay valid
         elif not render:

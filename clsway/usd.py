@@ -428,3 +428,85 @@ def export_usd(scene: Scene | str | Path, cache, output, frames=None, leaves: st
     finally:
         bar.close()
     return stats
+
+
+def export_layout(scene: Scene | str | Path, output) -> dict:
+    """The scene as light proxies to draw wind paths over in a DCC (``clsway layout``): per tree a
+    trunk (a cylinder) and a crown hull (its outline in plan, extruded from the crown's bottom to
+    its top), the ground (the forest's area, or 100 m around it), the camera at its first key (or
+    the automatic one at frame 1) and every wind path as simulated (a linear curve every 25 cm).
+    No simulation. metersPerUnit 1, Y up; written atomically. Returns what it wrote."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+    from .editor.plan import forest_plan
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    output = Path(output)
+    if output.suffix not in (".usda", ".usdc", ".usd"):
+        raise UsdError(f"{output}: a layout is a .usda, .usdc or .usd file")
+    plan = forest_plan(scene)
+    stage = Usd.Stage.CreateInMemory(output.name)
+    root = UsdGeom.Xform.Define(stage, "/layout")
+    stage.SetDefaultPrim(root.GetPrim())
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    for t in plan["trees"]:
+        base = f"/layout/{tree_name(t['index'])}"
+        UsdGeom.Xform.Define(stage, base)
+        trunk = UsdGeom.Cylinder.Define(stage, f"{base}/trunk")
+        trunk.CreateAxisAttr(UsdGeom.Tokens.y)
+        trunk.CreateRadiusAttr(float(t["trunk"]))
+        height = float(t["bottom"]) + 0.5 * (float(t["top"]) - float(t["bottom"]))
+        trunk.CreateHeightAttr(height)
+        trunk.AddTranslateOp().Set(Gf.Vec3d(t["x"], 0.5 * height, t["z"]))
+        outline = np.asarray(t["outline"], np.float64)
+        n = len(outline)
+        ring = lambda y: np.column_stack([outline[:, 0], np.full(n, y), outline[:, 1]])
+        points = np.concatenate([ring(t["bottom"]), ring(t["top"])]).astype(np.float32)
+        sides = [[k, (k + 1) % n, n + (k + 1) % n, n + k] for k in range(n)]
+        faces = sides + [list(range(n - 1, -1, -1)), list(range(n, 2 * n))]
+        crown = UsdGeom.Mesh.Define(stage, f"{base}/crown")
+        crown.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
+        crown.CreateFaceVertexCountsAttr(Vt.IntArray([len(f) for f in faces]))
+        crown.CreateFaceVertexIndicesAttr(Vt.IntArray([i for f in faces for i in f]))
+        crown.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(points)))
+        crown.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    xz = np.array([[t["x"], t["z"]] for t in plan["trees"]]) if plan["trees"] else np.zeros((1, 2))
+    w, d = plan["area"]
+    half = np.array([w, d]) / 2 if w > 0 and d > 0 else np.abs(xz).max(0) + 50.0
+    ground = UsdGeom.Mesh.Define(stage, "/layout/ground")
+    corners = np.array([[-half[0], 0, -half[1]], [half[0], 0, -half[1]], [half[0], 0, half[1]], [-half[0], 0, half[1]]], np.float32)
+    ground.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(corners))
+    ground.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
+    ground.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 3, 2, 1]))  # facing up
+    ground.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(corners)))
+    from .render.camera import CameraPose
+    keys = sorted(scene.camera.keys, key=lambda k: k.frame)
+    if keys:
+        pose = CameraPose(np.array(keys[0].position, float), np.array(keys[0].target, float), keys[0].fov)
+        camera = UsdGeom.Camera.Define(stage, "/layout/camera")
+        aperture = 36.0
+        aspect = scene.render.resolution[0] / scene.render.resolution[1]
+        camera.CreateHorizontalApertureAttr(aperture)
+        camera.CreateVerticalApertureAttr(aperture / aspect)
+        camera.CreateFocalLengthAttr(0.5 * aperture / math.tan(math.radians(pose.fov) / 2))
+        camera.CreateClippingRangeAttr(Gf.Vec2f(0.1, 10000.0))
+        camera.AddTransformOp().Set(_camera_matrix(pose))
+    for k, spec in enumerate(scene.wind):
+        wind = WindPath(np.asarray(spec.points, np.float64), spec.kind)
+        n = max(int(math.ceil(wind.length / PATH_SAMPLE_SPACING)), 1)
+        points = wind.position(np.linspace(0.0, wind.length, n + 1)).astype(np.float32)
+        curve = UsdGeom.BasisCurves.Define(stage, f"/layout/wind_{k}")
+        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
+        curve.CreateCurveVertexCountsAttr(Vt.IntArray([len(points)]))
+        curve.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
+        curve.CreateWidthsAttr(Vt.FloatArray([2.0 * spec.radius]))
+        curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        curve.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(points)))
+    root.GetPrim().CreateAttribute("clsway:scene", Sdf.ValueTypeNames.String, custom=True).Set(scene.scene.name)
+    text = stage.GetRootLayer().ExportToString()
+    with atomic_output(output, suffix=output.suffix) as tmp:
+        layer = Sdf.Layer.CreateAnonymous(output.suffix)
+        layer.ImportFromString(text)
+        if not layer.Export(tmp):
+            raise UsdError(f"{output}: USD could not write the layout")
+    return {"trees": len(plan["trees"]), "winds": len(scene.wind), "camera": bool(keys), "path": str(output)}

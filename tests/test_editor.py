@@ -264,3 +264,24 @@ def test_the_page_draws_edits_refuses_and_saves(tmp_path):
         assert after[: len(original.splitlines())] == original.splitlines()  # the original's lines untouched
     finally:
         running.stop()
+
+
+def test_a_path_from_a_curve_file_stays_there_until_baked(tmp_path):
+    text = (ROOT / "scenes" / "wind_corridor.toml").read_text()
+    start = text.index("points = [[")
+    end = text.index("\n", start)
+    shutil.copy(ROOT / "tests" / "fixtures" / "dcc" / "road_bezier.usda", tmp_path / "road.usda")
+    scene = tmp_path / "corridor.toml"
+    scene.write_text(text[:start] + 'curve = "road.usda"' + text[end:])
+    original = scene.read_bytes()
+    doc = SceneDocument(scene)
+    winds = doc.winds()
+    assert winds[0]["curve"] == "road.usda" and len(winds[0]["points"]) > 4
+    doc.save(winds, doc.digest)  # untouched: the points stay in the curve file
+    assert scene.read_bytes() == original
+    from_curve = clsway.load_scene(scene).hash()
+    winds[0]["curve"] = ""  # the page's "bake into the scene"
+    doc.save(winds, doc.digest)
+    data = tomllib.loads(scene.read_text())
+    assert "curve" not in data["wind"][0] and len(data["wind"][0]["points"]) == len(winds[0]["points"])
+    assert clsway.load_scene(scene).hash() == from_curve  # the same points: the same simulation

@@ -141,7 +141,7 @@ def _set_keys(table: Table, new: dict, written: dict, defaults: dict, keys) -> N
         before = written.get(k, defaults.get(k))
         if value == before:
             continue
-        if value is None:
+        if value is None or (value == "" and defaults.get(k) == ""):  # back to unset: the key goes
             if k in table:
                 del table[k]
             continue
@@ -170,7 +170,10 @@ def apply_winds(doc, winds: list[dict], written: list[dict]) -> None:
             aot.append(tomlkit.table())
             written.append({})
         table, before = aot[i], written[i]
-        _set_keys(table, new, before, wind_defaults, WIND_KEYS)
+        # a path read from a curve file keeps its points there (the page shows them locked); baking
+        # it clears `curve`, and then its points are written
+        keys = [k for k in WIND_KEYS if k not in ("points", "kind")] if new.get("curve") else WIND_KEYS
+        _set_keys(table, new, before, wind_defaults, keys)
         if "stages" in new:
             stages = [dict(s) for s in new["stages"]]
             old_stages = before.get("stages")

@@ -279,9 +279,14 @@ function drawProfile() {
 
 // ---- pointer: add, drag, insert, select; pan and zoom ----------------------------------------
 let drag = null;
+function isLocked() {
+  const wind = state.winds[state.selected];
+  if (wind && wind.curve) { setStatus("this path comes from a curve file: bake it into the scene to edit its points"); return true; }
+  return false;
+}
 function pickPoint(px, py) {
   const wind = state.winds[state.selected];
-  if (!wind) return -1;
+  if (!wind || wind.curve) return -1;
   let best = -1, bestD = PICK_PX;
   wind.points.forEach((pt, k) => {
     const [sx, sz] = toScreen(pt[0], pt[2]);
@@ -343,6 +348,7 @@ plan.addEventListener("pointerup", ev => {
     return;
   }
   if (d.moved) return;
+  if (state.winds.length && isLocked()) return;
   const hit = pickCurve(px, py);
   const [x, z] = toWorld(px, py);
   if (!state.winds.length) { addPath([x, NEW_POINT_Y, z]); return; }
@@ -377,7 +383,7 @@ document.addEventListener("keydown", ev => {
 
 function deletePoint() {
   const wind = state.winds[state.selected];
-  if (!wind || state.point < 0) return;
+  if (!wind || state.point < 0 || isLocked()) return;
   edit(winds => { winds[state.selected].points.splice(state.point, 1); });
   state.point = -1;
   draw();
@@ -387,6 +393,7 @@ function addPath(first) {
   edit(winds => {
     const template = clone(winds[state.selected] || state.defaultWind);
     template.points = first ? [first] : [];
+    template.curve = ""; template.prim = "";
     winds.push(template);
   });
   state.selected = state.winds.length - 1;
@@ -409,6 +416,15 @@ function renderForm() {
   state.winds.forEach((w, k) => { const o = document.createElement("option"); o.value = k; o.textContent = `wind[${k}] (${w.points.length} points)`; select.appendChild(o); });
   select.value = state.selected;
   const wind = state.winds[state.selected];
+  const locked = $("locked");
+  locked.innerHTML = "";
+  if (wind && wind.curve) {
+    locked.textContent = `Drawn in a DCC: ${wind.curve}${wind.prim ? " " + wind.prim : ""} (${wind.points.length} control points, read by the server). Locked: edit the curve there, or `;
+    const bake = document.createElement("button");
+    bake.id = "bake"; bake.textContent = "bake it into the scene";
+    bake.addEventListener("click", () => edit(winds => { winds[state.selected].curve = ""; winds[state.selected].prim = ""; }));
+    locked.appendChild(bake);
+  }
   const form = $("fields"), stages = $("stages");
   form.innerHTML = ""; stages.innerHTML = "";
   const err = state.error;
