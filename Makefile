@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 # PoCL's compiled-kernel cache, inside the checkout so that CI's runs reuse it.
 export POCL_CACHE_DIR ?= $(CURDIR)/.cache/pocl
 
-.PHONY: demo test setup llvm oclgrind keys golden clean
+.PHONY: demo test setup llvm oclgrind chromium keys golden clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,14 @@ oclgrind:
 	     && { apt-get install -y -q oclgrind >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q oclgrind >/dev/null 2>&1; }; } \
 	     || echo "note: oclgrind not installed (apt-get install oclgrind): the kernel memory checks will be skipped"; }
 
+# Debian's Chromium, which the editor's browser tests drive through Playwright (tests/test_editor.py;
+# never `playwright install`, which downloads a browser of its own). Without it they are skipped.
+chromium:
+	@command -v chromium >/dev/null \
+	|| { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	     && { apt-get install -y -q chromium >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; }; } \
+	     || echo "note: chromium not installed (apt-get install chromium): the editor's browser tests will be skipped"; }
+
 setup: $(BIN)/.installed llvm oclgrind
 
 # Simulate the default scene, then render it: 48 EXR frames in out/ (a few minutes on 2 cores).
@@ -38,7 +46,7 @@ demo: setup
 # One worker per core, a test file per worker (its module fixtures are built once): the suite is
 # mostly single-threaded Python, NumPy and Mitsuba between kernel launches.
 TEST_WORKERS ?= 2
-test: setup
+test: setup chromium
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # docs/keys.md is generated from the key declarations (tests/test_scene.py fails when it is stale).

@@ -131,6 +131,20 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
     base_y = topo.tree_transform.reshape(-1, 3, 4)[:, 1, 3][topo.branch_vertex_tree]
     ring = np.flatnonzero(branch_rest[:, 1] - base_y < ROOTED_HEIGHT)
     particle_tree = sim.build.particles.element_tree
+    # screen motion of a sample of each band's leaf vertices, frame to frame, at the camera
+    from clsway.render.camera import framing_points, pose_at, project
+    width, height = resolution
+    vertex_band = np.full(len(rest), -1)
+    if distance is not None:
+        for k, (lo, hi) in enumerate(BANDS):
+            vertex_band[np.isin(tree, np.flatnonzero((distance >= lo) & (distance < hi)))] = k
+    else:
+        vertex_band[:] = 0
+    pick = np.concatenate([rng.choice(np.flatnonzero(vertex_band == k), min(20000, int((vertex_band == k).sum())), replace=False)
+                           for k in range(len(BANDS)) if (vertex_band == k).any()])
+    points = framing_points(topo)
+    screen_motion = {k: [] for k in range(len(BANDS))}
+    previous_screen = None
     centroid, push, rel_series = [], [], []
     speed2 = np.zeros(T)
     flutter2 = np.zeros(T)
@@ -143,6 +157,13 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
             writer.write_frame(frame)
         x = frame.leaf_positions.astype(np.float64)
         centroid.append(np.stack([np.bincount(tree, (x - rest)[:, k], T) for k in range(3)], 1) / leaves_per_tree[:, None])
+        pose = pose_at(scene.camera, frame.index, points, width / height)
+        screen, _ = project(x[pick], pose.world_to_ndc(width, height), width, height)
+        if previous_screen is not None:
+            moved = np.linalg.norm(screen - previous_screen, axis=1)
+            for k in screen_motion:
+                screen_motion[k].append(moved[vertex_band[pick] == k])
+        previous_screen = screen
         rel = x[tip].mean(1) - x[petiole].mean(1)
         rel_series.append(rel[sample].astype(np.float32))
         if previous is not None:
@@ -178,7 +199,10 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
         s = (distance >= lo) & (distance < hi) if distance is not None else np.ones(T, bool)
         if not s.any():
             continue
-        bands.append({"from_m": lo, "to_m": None if np.isinf(hi) else hi, "trees": int(s.sum()),
+        k_band = [k for k, b in enumerate(BANDS) if b == (lo, hi)][0] if distance is not None else 0
+        moved = np.concatenate(screen_motion[k_band]) if screen_motion.get(k_band) else np.zeros(1)
+        bands.append({"leaf_px_per_frame_median": round(float(np.median(moved)), 3),
+                      "leaf_px_per_frame_p90": round(float(np.percentile(moved, 90)), 3),"from_m": lo, "to_m": None if np.isinf(hi) else hi, "trees": int(s.sum()),
                       "lean_cm": round(100 * float(lean[s].mean()), 2),
                       "crown_sway_cm": round(100 * float(sway[s].mean()), 2),
                       "sway_over_lean": round(float(sway[s].mean() / max(lean[s].mean(), 1e-9)), 2),

@@ -38,6 +38,9 @@ CONTACT_BISECTIONS = 16
 # The least turn that takes a whole leaf out of a capsule is looked for at CONTACT_TURN_SAMPLES
 # angles up to 90 degrees, then bisected.
 CONTACT_TURN_SAMPLES = 16
+# Each tree's wind push (the sum of |F_big| over its voxel particles) is summed by 32-bit integer
+# atomics in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (a tree in the corridor's road: about 3.5e5).
+TREE_PUSH_QUANTUM = 16.0
 # The per-frame health check reads its field in blocks of WATCH_BLOCK rows (one work-item each).
 WATCH_BLOCK = 1024
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
@@ -50,7 +53,7 @@ WIND_KEY = 0x77696E64    # "wind"
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int",
                  "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int", "LATTICE_BLOCK_GATHER": "int", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
-                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
+                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "TREE_PUSH_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
                  "CONTACT_TURN_SAMPLES": "int",
                  "WATCH_BLOCK": "int"}
 

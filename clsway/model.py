@@ -172,6 +172,8 @@ class State(Arrays):
     particle_vel = Field(("particles", 3), f32, "m/s", "voxel particle velocities", "lattice", double=True)
     particle_accel = Field(("particles", 3), f32, "m/s^2", "a_vp = dv/dt of the last step", "lattice")
     particle_force_big = Field(("particles", 3), f32, "m/s^2", "F_big: the wind's force per unit mass", "lattice")
+    tree_push = Field(("trees",), i32, "m/s^2 / TREE_PUSH_QUANTUM", "sum of |F_big| over the tree's voxel particles, this step",
+                      "wind", scratch=True)
     noise_state = Field(("particles", 3, "noise_taps"), f32, "", "filter state per particle and axis", "noise")
     noise_value = Field(("particles", 3), f32, "", "the noise interval's unit-variance sample", "noise")
     noise_prev = Field(("particles", 3), f32, "", "the sample before it (the lattice interpolates between the two)", "noise")
@@ -261,6 +263,7 @@ class Params:
     leaf_hold: float = param(f32, "1/s^2", "pull of non-petiole leaf vertices towards their carried rest (improved only)")
     leaf_flutter_gain: float = param(f32, "", "flutter per unit |F_big| (improved, with a wind, only)")
     leaf_flutter_max: float = param(f32, "m/s^2", "the flutter's soft ceiling", 1.0)
+    leaf_flutter_crown: float = param(f32, "", "share of its crown's mean push every leaf's flutter adds")
     flutter_samples: int = param(i32, "steps", "length of the flutter table")
     leaf_substeps: int = param(int, "", "leaf substeps per step (host only)", 1)
     settle_iterations: int = param(int, "", "equilibrium iterations before the first step (host only; improved only)")
@@ -299,6 +302,7 @@ class Params:
                    leaf_petiole_slack=-1.0 if paper else s.leaves.petiole_slack,
                    leaf_limit_iterations=s.leaves.limit_iterations, leaf_hold=improved(s.leaves.hold),
                    leaf_flutter_gain=improved(s.leaves.flutter) if s.wind else 0.0, leaf_flutter_max=s.leaves.flutter_max,
+                   leaf_flutter_crown=s.leaves.flutter_crown,
                    settle_iterations=0 if paper else s.lattice.settle_iterations,
                    settle_steps=0 if paper else max(0, round((s.time.settle - s.time.preroll) / s.dt)),
                    wind_in_steps=0 if paper or not s.wind else round(s.time.wind_in / s.dt), **derived)

@@ -50,6 +50,9 @@
  *   particle_pos      (P,3)   float32  voxel particle positions (m)
  *   particle_vel      (P,3)   float32  voxel particle velocities (m/s)
  *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
+ *   tree_push         (T,)    int32    in/out (zeroed before the gather): each tree's sum of |F_big| over its particles,
+ *                                      in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (per block, rounded, by integer atomics:
+ *                                      the same whatever the order)
  * Scalars: cell_total (C), scan_block_size, path_count (W), lattice_blocks (B: the gather's work-items).
  */
 #include "common.h"
@@ -265,7 +268,8 @@ __kernel void collide_gather(const int count,
                              __global const float *tree_particle_radius,
                              __global const float *particle_pos,
                              __global const float *particle_vel,
-                             __global float *particle_force_big)
+                             __global float *particle_force_big,
+                             __global int *tree_push)
 {
     const int b = get_global_id(0);
     if (b >= lattice_blocks) return;
@@ -314,7 +318,12 @@ __kernel void collide_gather(const int count,
                 gather_box(near_lo[k], near_hi[k], 1 << k, w, x, y, z, v, reach2, coupling, space_dims, space_cell_start,
                            cell_start, cell_wind, f);
     }
-    for (int k = 0; k < lanes; ++k)
-        store3((float3)(convert_float(f[3 * k]), convert_float(f[3 * k + 1]), convert_float(f[3 * k + 2]))
-                   * (1.0f / FORCE_QUANTUM), i0 + k, particle_force_big);
+    float total = 0.0f;
+    for (int k = 0; k < lanes; ++k) {
+        const float3 force = (float3)(convert_float(f[3 * k]), convert_float(f[3 * k + 1]), convert_float(f[3 * k + 2]))
+                             * (1.0f / FORCE_QUANTUM);
+        store3(force, i0 + k, particle_force_big);
+        total += norm3(force);
+    }
+    if (total > 0.0f) atomic_add(&tree_push[tree], convert_int_rte(total * TREE_PUSH_QUANTUM));
 }

@@ -7,9 +7,9 @@
  *
  * Improved fidelity adds the wind's flutter and the leaf's hold (docs/method.md, "Flutter"):
  * leaves_drive gives each leaf hit by the wind two accelerations along its rest normal, a flap
- * and a twist, each a = g |F_big| / (1 + g |F_big| / a_max) (g = leaves.flutter, a_max =
- * leaves.flutter_max; |F_big| of its petiole's voxel particle grows as the square of the wind's
- * speed) x its own sample of one band-limited (1-6 Hz) unit signal
+ * and a twist, each a = g P / (1 + g P / a_max) (g = leaves.flutter, a_max = leaves.flutter_max,
+ * P = |F_big| of its petiole's voxel particle + leaves.flutter_crown x its crown's mean |F_big|,
+ * which grow as the square of the wind's speed) x its own sample of one band-limited (1-6 Hz) unit signal
  * (flutter_table, read at the step, from an offset hashed from the tree's forest index and the
  * leaf's index in its tree: the same in every tile); leaves_integrate gives every non-petiole
  * vertex the flap plus the twist times its place across the leaf (-1 .. 1), and pulls it towards
@@ -39,6 +39,7 @@
  *   tree_transform                   (T,12)   float32  row-major 3x4 template frame -> world
  *   flutter_table                    (F,)     float32  the flutter signal, unit RMS, one sample a step, periodic
  *   particle_force_big               (P,3)    float32  F_big this step (m/s^2)
+ *   tree_push                        (T,)     int32    each tree's sum of |F_big| (steps of 1 / TREE_PUSH_QUANTUM m/s^2)
  *   leaf_flutter, leaf_flutter_twist (L,3)    float32  out (drive) / in (integrate): flap and twist (m/s^2)
  *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
  *   tree_leaves_carried              (T,)     uint8    1: a coarser level of detail; the tree's leaves ride
@@ -56,7 +57,7 @@
  *                                                      leaves_integrate, leaf by leaf, sums the forces (m/s^2) in
  *                                                      vel_next first)
  * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_flutter_gain (0: no
- *          flutter), leaf_flutter_max (m/s^2); flutter_step (the step, modulo flutter_samples = F); leaf_hold (1/s^2, 0: none);
+ *          flutter), leaf_flutter_max (m/s^2), leaf_flutter_crown (0: none); flutter_step (the step, modulo flutter_samples = F); leaf_hold (1/s^2, 0: none);
  *          leaf_dt (s, one substep);
  *          leaf_alpha (how far through the step the substep ends, for the tie's moving target);
  *          dt (s, the simulation step); leaf_k0 (1/s^2), leaf_d0 (1/s) and the relative weights
@@ -94,6 +95,7 @@ __kernel void leaves_drive(const int count,
                            const float drive_r_min,
                            const float leaf_flutter_gain,
                            const float leaf_flutter_max,
+                           const float leaf_flutter_crown,
                            const int flutter_step,
                            const int flutter_samples,
                            __global const int *leaf_tree,
@@ -114,6 +116,7 @@ __kernel void leaves_drive(const int count,
                            __global const float *flutter_table,
                            __global const float *particle_accel,
                            __global const float *particle_force_big,
+                           __global const int *tree_push,
                            __global int *leaf_driver,
                            __global float *leaf_drive,
                            __global float *leaf_flutter,
@@ -147,7 +150,11 @@ __kernel void leaves_drive(const int count,
     store3(best_force, l, leaf_drive);
     float3 flap = (float3)(0.0f), twist = (float3)(0.0f);
     if (leaf_flutter_gain > 0.0f) {
-        const float push = norm3(load3(pbase + template_leaf_vertex_particle[a], particle_force_big));
+        /* the push on the leaf's own particle, and its crown's: a crown the wind hits stirs the air
+         * through it, so its sheltered leaves flutter too (leaves.flutter_crown) */
+        const float crown = (float)tree_push[tree] * (1.0f / TREE_PUSH_QUANTUM)
+                            / (float)(tree_particle_start[tree + 1] - pbase);
+        const float push = norm3(load3(pbase + template_leaf_vertex_particle[a], particle_force_big)) + leaf_flutter_crown * crown;
         if (push > 0.0f) {
             const uint in_tree = (uint)(l - tree_leaf_start[tree]);
             const int offset = (int)(flutter_hash(tree_key[tree] * 0x9E3779B9u + in_tree) % (uint)flutter_samples);

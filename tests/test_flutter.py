@@ -104,3 +104,12 @@ def test_flutter_comes_with_the_wind_push_and_saturates(device):
         assert 0.6 < np.sqrt(np.mean(signal[hit] ** 2)) < 1.4
         assert signal[hit].max() <= np.abs(table).max() * (1 + 1e-4)
         assert flap.max() < ceiling * np.abs(table).max()
+        # the crown's push: every leaf of a pushed tree flutters, the sheltered ones too
+        from clsway.constants import TREE_PUSH_QUANTUM
+        s.write("particle_force_big", np.zeros_like(push))
+        s.write("tree_push", np.array([int(20.0 * P * TREE_PUSH_QUANTUM)], np.int32))  # a mean push of 20 m/s^2
+        leaves.drive(m, sim.params, s, 500)
+        crown = np.linalg.norm(s.host("leaf_flutter"), axis=1)
+        drive = g * sim.params.leaf_flutter_crown * 20.0
+        expected = drive / (1 + drive / ceiling) * np.abs(table).max()
+        assert np.count_nonzero(crown) == len(crown) and crown.max() <= expected * (1 + 1e-4)

@@ -83,7 +83,7 @@ def test_binning_and_gather_match_exactly(sim):
         np.testing.assert_array_equal(np.unique(got[start[c]:start[c + 1]], axis=0),
                                       np.unique(want[start[c]:start[c + 1]], axis=0))
     device, reference = on_both(sim, collide.gather)
-    assert_fields_close(device, reference, {"particle_force_big": 0})  # fixed point: exact
+    assert_fields_close(device, reference, {"particle_force_big": 0, "tree_push": 0})  # fixed point: exact
     force = device.host("particle_force_big")
     assert np.count_nonzero(force.any(axis=1)) > 100
 

@@ -98,7 +98,8 @@ def test_collide_matches_reference_on_random_particles(rt):
     rig.collide()
     reference.collide()
     assert_fields_close(rig.state, reference.state, {"wind_cell": 0, "cell_near": 0, "cell_start": 0, "cell_count": 0,
-                                                     "particle_force_big": 0})
+                                                     "particle_force_big": 0, "tree_push": 0})
+    assert rig.state.host("tree_push").sum() > 0
     cell, birth = rig.state.host("wind_cell"), rig.state.host("wind_birth")
     assert 0 < (cell >= 0).sum() < (birth >= 0).sum()  # outside particles are not binned
     near = rig.state.host("cell_near")

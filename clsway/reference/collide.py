@@ -101,10 +101,31 @@ def _hits(x, wind_pos, reach):
     return d2 < reach * reach
 
 
+def tree_push_sum(force: np.ndarray, tree_particle_start, lattice_lanes: int) -> np.ndarray:
+    """(T,) int32: each tree's sum of |F_big| as collide_gather makes it: per lattice block of
+    ``lattice_lanes`` particles the lanes' float32 norms summed in order, rounded to steps of
+    1 / TREE_PUSH_QUANTUM, then summed per tree."""
+    from ..constants import TREE_PUSH_QUANTUM
+    f = np.asarray(force, f32).reshape(-1, 3)
+    norm = np.sqrt(((f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1]).astype(f32) + f[:, 2] * f[:, 2]).astype(f32)).astype(f32)
+    start = np.asarray(tree_particle_start, np.int64)
+    out = np.zeros(len(start) - 1, np.int64)
+    for t in range(len(start) - 1):
+        n = norm[start[t]:start[t + 1]]
+        pad = np.zeros(-(-len(n) // lattice_lanes) * lattice_lanes, f32)
+        pad[:len(n)] = n
+        total = np.zeros(len(pad) // lattice_lanes, f32)
+        for k in range(lattice_lanes):  # the kernel's order: lane after lane, in float32
+            total = (total + pad[k::lattice_lanes]).astype(f32)
+        q = np.rint((total * f32(TREE_PUSH_QUANTUM)).astype(f32)).astype(np.int64)
+        out[t] = q[total > 0].sum()
+    return out.astype(np.int32)
+
+
 def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, space_dims, space_cell_start,
                    path_radius, path_coupling, cell_start, cell_near, cell_wind, tree_particle_start,
                    lattice_block_tree, tree_lattice_block_start, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
-                   chunk: int = 200_000):
+                   tree_push, chunk: int = 200_000):
     """A cell with no wind particle around it holds no hit, so skipping it (as the kernel does)
     changes nothing: this walks the 3x3x3 cells of every particle inside a space, one particle at
     a time (the kernel's blocks of particles meet the same wind particles; fixed point makes the
@@ -141,6 +162,8 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
         if dv_parts:
             out[lo:hi] = _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts), hi - lo)
     particle_force_big.reshape(-1, 3)[:count] = out
+    from ..constants import LATTICE_LANES
+    tree_push[:] = np.asarray(tree_push) + tree_push_sum(out, tree_particle_start, LATTICE_LANES)
 
 
 def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,

@@ -31,11 +31,11 @@ def flutter_hash(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, flutter_step, flutter_samples, leaf_tree, tree_leaf_start,
+def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, leaf_flutter_crown, flutter_step, flutter_samples, leaf_tree, tree_leaf_start,
                  tree_template_leaf_start, template_leaf_vertex_start, tree_leaf_vertex_start,
                  tree_template_leaf_vertex_start, template_leaf_vertex_particle, template_leaf_vertex_R,
                  tree_particle_start, tree_scale, tree_h, tree_leaves_carried, tree_key, tree_transform,
-                 template_leaf_normal, flutter_table, particle_accel, particle_force_big, leaf_driver, leaf_drive,
+                 template_leaf_normal, flutter_table, particle_accel, particle_force_big, tree_push, leaf_driver, leaf_drive,
                  leaf_flutter, leaf_flutter_twist):
     tree = np.asarray(leaf_tree)[:count]
     tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
@@ -70,7 +70,11 @@ def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, flutte
     flap, twist = np.zeros((count, 3)), np.zeros((count, 3))
     if leaf_flutter_gain > 0:
         p0 = np.asarray(tree_particle_start)[tree] + np.asarray(template_leaf_vertex_particle)[a]
-        push = np.linalg.norm(np.asarray(particle_force_big, np.float64).reshape(-1, 3)[p0], axis=1)
+        from ..constants import TREE_PUSH_QUANTUM
+        start = np.asarray(tree_particle_start)
+        crown = np.asarray(tree_push, np.float64)[tree] / TREE_PUSH_QUANTUM / (start[tree + 1] - start[tree])
+        push = np.linalg.norm(np.asarray(particle_force_big, np.float64).reshape(-1, 3)[p0], axis=1) \
+            + float(leaf_flutter_crown) * crown
         in_tree = (np.arange(count) - np.asarray(tree_leaf_start)[tree]).astype(np.uint32)
         key = np.asarray(tree_key, np.uint32)[tree] * np.uint32(0x9E3779B9) + in_tree
         n_samples = int(flutter_samples)

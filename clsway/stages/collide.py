@@ -37,5 +37,6 @@ def gather(model, params, state) -> None:
     """F_big = sum over hits of c (v_wind - v_particle), per voxel particle, in fixed point; a
     work-item per lattice block (its particles tested together against the cells around them)."""
     blocks = model.dims["lattice_blocks"]
+    state.zero("tree_push")
     model.backend.launch("collide", "collide_gather", model.dims["particles"], params, model, state, items=blocks,
                          lattice_blocks=blocks)
