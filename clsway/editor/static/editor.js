@@ -443,7 +443,7 @@ function renderForm() {
     const label = document.createElement("label"); label.htmlFor = id; label.textContent = name;
     const unit = document.createElement("span"); unit.className = "unit"; unit.textContent = ref.unit;
     const doc = document.createElement("span"); doc.className = "doc";
-    doc.textContent = ref.doc.split(/(?<=[.:;]) /)[0];  // its first sentence; all of it on hover
+    doc.textContent = ref.doc.length > 150 ? ref.doc.slice(0, 147).replace(/\s+\S*$/, "") + " …" : ref.doc;  // all of it on hover
     doc.title = ref.doc; label.title = ref.doc;
     div.append(label, input, unit);
     if (err && err.field === `wind[${state.selected}].${name}`) {
