@@ -39,9 +39,19 @@ chromium:
 
 setup: $(BIN)/.installed llvm oclgrind
 
-# Simulate the default scene, then render it: 48 EXR frames in out/ (a few minutes on 2 cores).
+# Simulate the default scene, render it to 48 EXR frames in out/ and tone-map them into out/forest.mp4.
+DEMO_RESOLUTION ?= 480x270
+DEMO_SPP ?= 16
 demo: setup
-	$(BIN)/clsway run scenes/forest.toml --cache out/forest_cache -o 'out/forest.####.exr' --resolution 480x270 --spp 16
+	$(BIN)/clsway run scenes/forest.toml --cache out/forest_cache -o 'out/forest.####.exr' --resolution $(DEMO_RESOLUTION) --spp $(DEMO_SPP)
+	$(BIN)/clsway preview scenes/forest.toml --exr 'out/forest.####.exr' --mp4 out/forest.mp4
+	@echo
+	@echo "The demo is done:"
+	@echo "  out/forest.mp4                  the 48 frames as a movie: open it in any video player"
+	@echo "  out/forest.0001.exr ... 0048    the frames, multilayer EXRs (beauty, depth, normals, mattes, motion"
+	@echo "                                  vectors, Cryptomatte): Nuke, Blender's compositor, or clsway preview"
+	@echo "  out/forest_cache/               the simulation: clsway render, clsway usd (for Blender, Houdini, Maya)"
+	@echo "Draw your own wind road: .venv/bin/clsway edit scenes/forest.toml"
 
 # One worker per core, a test file per worker (its module fixtures are built once): the suite is
 # mostly single-threaded Python, NumPy and Mitsuba between kernel launches.

@@ -2,7 +2,7 @@
 (docs/method.md, "Gusts and flutter") is judged by.
 
     python bench/motion.py SCENE [--frames 1-120] [--cache DIR] [--resolution 1280x720]
-                           [--plot out/fronts.png] [--json out/motion.json]
+                           [--plot out/fronts.png] [--json out/motion.json] [--set wind.speed=8 ...]
 
 Runs the simulation live (it needs the bones for the petiole gap), every frame of ``--frames``;
 with ``--cache`` it also writes the frames there, as ``clsway simulate`` would (the same bytes:
@@ -102,8 +102,22 @@ def front_speed(push: np.ndarray, arc: np.ndarray, road: np.ndarray, fps: float,
     return {"trees": out, "front_speed_m_s": None if speed is None else round(speed, 2)}
 
 
-def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=None):
-    scene = clsway.load_scene(scene_path)
+def with_keys(scene, assignments):
+    """The scene with ``section.key=value`` assignments (every wind's key for ``wind.*``), validated."""
+    for item in assignments or []:
+        name, _, text = item.partition("=")
+        section, key = name.split(".", 1)
+        value = json.loads(text)
+        targets = getattr(scene, section)
+        for target in targets if isinstance(targets, list) else [targets]:
+            if not hasattr(target, key):
+                raise SystemExit(f"--set {item}: no key {name}")
+            setattr(target, key, value)
+    return scene.validate()
+
+
+def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=None, assignments=None):
+    scene = with_keys(clsway.load_scene(scene_path), assignments)
     frame_list = sorted(set(int(f) for f in as_frame_list(frames, scene.frame_list)))
     sim = clsway.Simulation(scene, device=device)
     topo, fps = sim.topology, scene.time.fps
@@ -270,8 +284,10 @@ def main():
     parser.add_argument("--device", default=None)
     parser.add_argument("--plot", default=None)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=JSON",
+                        help="change a key before the run, e.g. --set wind.speed=8 (every wind's)")
     a = parser.parse_args()
-    result = measure(a.scene, a.frames, a.cache, tuple(int(v) for v in a.resolution.split("x")), a.device)
+    result = measure(a.scene, a.frames, a.cache, tuple(int(v) for v in a.resolution.split("x")), a.device, a.set)
     series = result.pop("_series")
     text = json.dumps(result, indent=1)
     if a.json:

@@ -13,9 +13,10 @@ spline, across it, as bench/motion.py), off the road when half show trees over 2
 
 Printed per motion: the median and p90 over road tiles and frame pairs, the median over off-road
 ones, their ratio, and the ROC AUC of telling a road tile from an off-road one by its motion (0.5:
-no better than chance). Controls: the same with the road band moved 30 m sideways (a band the
-wind does not cross: the AUC falls to 0.5 or below), and the noise pair itself as if it were
-motion (two seeds of one frame: AUC near 0.5, so the luminance measure is not noise).
+no better than chance). Controls: the same with the road band moved ``--shift`` (30) m sideways
+either way (bands the wind does not cross: the AUC falls to 0.5 or below; none where no tree
+stands there), and the noise pair itself as if it were motion (two seeds of one frame: AUC near
+0.5, so the luminance measure is not noise).
 """
 from __future__ import annotations
 
@@ -113,12 +114,13 @@ def summary(road: np.ndarray, off: np.ndarray) -> dict:
 
 
 def measure(scene_path: str, cache_dir: str, pattern: str, noise_exr: str | None = None, frames=None,
-            map_path: str | None = None) -> dict:
+            map_path: str | None = None, shift: float = SHIFT_M) -> dict:
     scene = clsway.load_scene(scene_path)
     topology = clsway.open_cache(cache_dir).topology
     path = WindPath(np.asarray(scene.wind[0].points, np.float64), scene.wind[0].kind)
     bands = {}
-    for name, p in (("wind road", path), (f"control: band moved {SHIFT_M:g} m sideways", shifted(path, SHIFT_M))):
+    for name, p in (("wind road", path), (f"control: band moved {shift:g} m sideways", shifted(path, shift)),
+                    (f"control: band moved {-shift:g} m sideways", shifted(path, -shift))):
         d = tree_distances(p, topology)
         bands[name] = (d < ROAD_M, d > OFF_M)
     available = existing_frames(pattern)
@@ -196,12 +198,13 @@ def main():
     parser.add_argument("--frames", default=None, help="frame range of the first frames of the pairs (default: all)")
     parser.add_argument("--json", default=None)
     parser.add_argument("--map", default=None)
+    parser.add_argument("--shift", type=float, default=SHIFT_M, help="the control band's sideways shift, both ways (m)")
     a = parser.parse_args()
     frames = None
     if a.frames:
         from clsway.frames import parse_frames
         frames = parse_frames(a.frames)
-    result = measure(a.scene, a.cache, a.exr, a.noise_exr, frames, a.map)
+    result = measure(a.scene, a.cache, a.exr, a.noise_exr, frames, a.map, a.shift)
     text = json.dumps(result, indent=1)
     if a.json:
         Path(a.json).write_text(text)
