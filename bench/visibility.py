@@ -4,7 +4,7 @@
                                [--noise-exr other_seed.0010.exr] [--frames 10-40] [--json F] [--map F.png]
 
 Per pixel, two motions between each frame f and f+1: the forward motion vectors (px a frame,
-the EXR's ``forward.u/v``) and the change of log luminance (render with ``render.fixed_seed``, so
+the EXR's ``forward.u/v``) and the change of log luminance (render with ``render.seed_mode = "camera"`` or ``"fixed"``, so
 that a pixel whose surface did not move keeps its Monte Carlo noise; ``--noise-exr``: the first
 frame rendered again with another ``--seed``, whose difference from it measures the noise, taken
 off every tile's mean square change). The frame is cut into 16 x 16 tiles; a tile belongs to the

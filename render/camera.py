@@ -115,6 +115,7 @@ def pose_at(camera, frame: float, points: np.ndarray, aspect: float) -> CameraPo
     for a, b in zip(keys, keys[1:]):
         if a.frame <= frame <= b.frame:
             t = (frame - a.frame) / (b.frame - a.frame) if b.frame > a.frame else 0.0
-            lerp = lambda x, y: (1 - t) * np.array(x, float) + t * np.array(y, float)
-            return CameraPose(lerp(a.position, b.position), lerp(a.target, b.target), (1 - t) * a.fov + t * b.fov)
+            # x + t (y - x): exactly x between equal keys, so a held camera is still to the bit
+            lerp = lambda x, y: np.array(x, float) + t * (np.array(y, float) - np.array(x, float))
+            return CameraPose(lerp(a.position, b.position), lerp(a.target, b.target), a.fov + t * (b.fov - a.fov))
     raise AssertionError("unreachable: keys are sorted")

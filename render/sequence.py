@@ -32,6 +32,26 @@ def frame_seed(scene_seed: int, frame: int) -> int:
     return (int(scene_seed) * 1_000_003 + int(frame) * 7919) & 0x7FFFFFFF
 
 
+def seed_frame(camera, mode: str, frame: int, points: np.ndarray, aspect: float) -> int:
+    """The frame number a frame's sampler seed is drawn from (``render.seed_mode``): its own
+    (``frame``), 0 (``fixed``), or the first frame of the camera's hold it belongs to (``camera``:
+    0 where the camera has not moved since its first key, so a locked-off shot is ``fixed``)."""
+    if mode == "frame":
+        return frame
+    if mode == "fixed" or len(camera.keys) < 2:
+        return 0
+    first_key = min(k.frame for k in camera.keys)
+    still = lambda a, b: (np.array_equal(a.position, b.position) and np.array_equal(a.target, b.target)
+                          and a.fov == b.fov)
+    f, pose = frame, pose_at(camera, frame, points, aspect)
+    while f > first_key:
+        before = pose_at(camera, f - 1, points, aspect)
+        if not still(before, pose):
+            return f
+        f, pose = f - 1, before
+    return 0
+
+
 @dataclass
 class RenderStats:
     variant: str = ""
@@ -219,7 +239,7 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
                 near[when] = (other, f.leaf_positions, f.branch_positions)
     forest.set_frame(index, frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
     t1 = time.perf_counter()
-    seed = frame_seed(scene.scene.seed + spec.seed, 0 if spec.fixed_seed else index)
+    seed = frame_seed(scene.scene.seed + spec.seed, seed_frame(scene.camera, spec.seed_mode, index, points, aspect))
     groups = {}
     if spec.light_groups:
         # one seed for both: the same camera samples, so both alphas are the beauty's

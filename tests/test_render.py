@@ -3,6 +3,7 @@ metadata promised; farm behaviour (atomic frames, --skip-existing, split ranges)
 foliage geometry; previews."""
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -522,13 +523,16 @@ def test_every_drawn_leaf_faces_the_sky_and_its_underside_is_lighter(conifer):
     np.testing.assert_allclose(reflected(1.0, both_alike), front, rtol=1e-5)
 
 
-def test_a_fixed_seed_keeps_the_sampler_seed_and_render_seed_changes_it():
-    from clsway.render.sequence import frame_seed
+def test_the_sampler_seed_follows_the_camera_holds_and_render_seed_changes_it():
+    from clsway.render.sequence import frame_seed, seed_frame
     assert frame_seed(3, 1) != frame_seed(3, 2)
-    scene = tiny_scene()
-    seeds = {}
-    for fixed, extra in ((False, 0), (True, 0), (True, 1)):
-        scene.render.fixed_seed, scene.render.seed = fixed, extra
-        seeds[fixed, extra] = [frame_seed(scene.scene.seed + scene.render.seed, 0 if fixed else f) for f in (1, 2)]
-    assert seeds[False, 0][0] != seeds[False, 0][1]
-    assert seeds[True, 0][0] == seeds[True, 0][1] != seeds[True, 1][0]
+    scene = clsway.load_scene(Path(__file__).resolve().parent.parent / "scenes" / "paper_forest.toml")
+    points = np.zeros((1, 3))  # the paper shot's camera is held for frames 1-84, then dollies
+    held = {mode: [seed_frame(scene.camera, mode, f, points, 16 / 9) for f in (1, 40, 84, 85, 86)]
+            for mode in ("camera", "frame", "fixed")}
+    assert held["camera"] == [0, 0, 0, 85, 86]
+    assert held["frame"] == [1, 40, 84, 85, 86]
+    assert held["fixed"] == [0, 0, 0, 0, 0]
+    locked = tiny_scene()  # no keys: a camera that never moves
+    assert {seed_frame(locked.camera, "camera", f, points, 16 / 9) for f in (1, 2, 9)} == {0}
+    assert frame_seed(scene.scene.seed + 0, 0) != frame_seed(scene.scene.seed + 1, 0)
