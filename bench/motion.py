@@ -85,13 +85,17 @@ def front_speed(push: np.ndarray, arc: np.ndarray, road: np.ndarray, fps: float,
     if len(trees) < 2:
         return None
     trees = trees[np.argsort(arc[trees])]
-    x = push[:, trees] - push[:, trees].mean(0)
-    x /= np.maximum(x.std(0), 1e-12)
+    x = push[:, trees]
     n, lags = len(x), np.arange(0, int(max_lag_s * fps) + 1)
     reference = x[:, 0]
+
+    def pearson(a, b):  # of the overlap alone, so that it stays within [-1, 1]
+        a, b = a - a.mean(), b - b.mean()
+        return float(np.sum(a * b) / max(np.sqrt(np.sum(a * a) * np.sum(b * b)), 1e-30))
+
     out = []
     for j, t in enumerate(trees):
-        corr = [np.mean(reference[: n - k] * x[k:, j]) for k in lags if n - k > n // 3]
+        corr = [pearson(reference[: n - k], x[k:, j]) for k in lags if n - k > n // 3]
         best = int(np.argmax(corr))
         out.append({"tree": int(t), "arc_m": round(float(arc[t]), 2), "lag_s": round(float(lags[best] / fps), 3),
                     "correlation": round(float(corr[best]), 3)})
