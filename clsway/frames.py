@@ -54,7 +54,8 @@ class Progress:
     """A tqdm bar (frames done, time left) on a terminal; plain ``Progress: NN%`` lines
     otherwise, which Deadline, OpenCue, Tractor and friends parse."""
 
-    def __init__(self, total: int, label: str = "frames", stream=None, enabled: bool = True, unit: str = "frame"):
+    def __init__(self, total: int, label: str = "frames", stream=None, enabled: bool = True, unit: str = "frame",
+                 prefix: str = "Progress"):
         self.total = max(int(total), 1)
         self.done = 0
         self.stream = stream or sys.stderr
@@ -63,6 +64,7 @@ class Progress:
         self._last_percent = -1
         self._start = time.monotonic()
         self.unit = unit
+        self.prefix = prefix  # farms parse "Progress:"; a start-up's steps say "Start-up:" instead
         if enabled and getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
 
@@ -80,7 +82,7 @@ class Progress:
             self._last_percent = percent
             elapsed = time.monotonic() - self._start
             left = elapsed / self.done * (self.total - self.done) if self.done else 0.0
-            print(f"Progress: {percent}% ({self.done}/{self.total} {self.unit}s, {left:.0f} s left)", file=self.stream, flush=True)
+            print(f"{self.prefix}: {percent}% ({self.done}/{self.total} {self.unit}s, {left:.0f} s left)", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self._bar is not None:

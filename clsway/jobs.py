@@ -149,7 +149,11 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
         todo = [f for f in todo if f > frame]
         writer.manifest.setdefault("resumed_from", []).append(frame)  # for a farm's log: where each rerun began
     else:
-        sim.preroll()  # before the bar starts, so that its time-left estimate is about frames
+        start_bar = Progress(sim.startup_steps, label="start-up", enabled=progress, unit="step", prefix="Start-up")
+        try:  # before the frames' bar, so that its time-left estimate is about frames
+            sim.preroll(on_step=start_bar.update)
+        finally:
+            start_bar.close()
     since, since_time, write_seconds = 0, time.monotonic(), 0.0
 
     def save() -> None:

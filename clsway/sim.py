@@ -150,7 +150,25 @@ class Simulation:
         self.stage_seconds[stage] = self.stage_seconds.get(stage, 0.0) + now - self._mark_time
         self._mark_time = now
 
-    def start(self) -> None:
+    STARTUP_REPORT_STEPS = 24  # a start-up's progress every this many steps (the queue drained each time)
+
+    @property
+    def startup_steps(self) -> int:
+        """Steps before frame 0 still to run: the wind-in, the settle and the preroll."""
+        if self.step_count != 0 or self._started:
+            return 0
+        p = self.params
+        return p.wind_in_steps + p.settle_steps + round(self.scene.time.preroll / self.scene.dt)
+
+    def _startup_step(self, on_step) -> None:
+        self.step()
+        if on_step is not None:
+            self._startup_done = getattr(self, "_startup_done", 0) + 1
+            if self._startup_done % self.STARTUP_REPORT_STEPS == 0:
+                self.backend.finish()  # the steps are queued, not done, until the device says so
+                on_step(self.STARTUP_REPORT_STEPS)
+
+    def start(self, on_step=None) -> None:
         """Before the first step: the wind has been blowing (its particles fill the paths); in
         improved fidelity the trees start in equilibrium with the forcing of the moment, then,
         with a wind, move ``time.wind_in`` seconds damped (``WIND_IN_DAMPING`` x) into the wind,
@@ -173,11 +191,11 @@ class Simulation:
                                   bone_damping=normal.bone_damping * self.WIND_IN_DAMPING)
             try:
                 for _ in range(p.wind_in_steps):
-                    self.step()
+                    self._startup_step(on_step)
             finally:
                 self.params = normal
         for _ in range(p.settle_steps):
-            self.step()
+            self._startup_step(on_step)
         self.stats["build_seconds"]["settle"] = round(time.perf_counter() - started, 3)
 
     def _settle(self) -> None:
@@ -251,11 +269,17 @@ class Simulation:
             self.step()
         self.frame_time = frame
 
-    def preroll(self) -> None:
-        """Simulate ``time.preroll`` seconds before frame 0, once (``run`` calls it)."""
+    def preroll(self, on_step=None) -> None:
+        """Simulate ``time.preroll`` seconds before frame 0, once (``run`` calls it), the start
+        first; ``on_step(n)`` as each n of those steps is done (:attr:`startup_steps` in all)."""
         if self.step_count == 0:
+            if not self._started:
+                self.start(on_step)
             for _ in range(round(self.scene.time.preroll / self.scene.dt)):
-                self.step()
+                self._startup_step(on_step)
+            if on_step is not None:
+                self.backend.finish()
+                on_step(self._startup_done % self.STARTUP_REPORT_STEPS if hasattr(self, "_startup_done") else 0)
 
     # Frames and checks --------------------------------------------------------------------
     def _contacts(self, stats: dict) -> tuple[np.ndarray, np.ndarray]:

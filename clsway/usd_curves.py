@@ -148,7 +148,10 @@ def read_curve(path, prim_path: str = "", origin: str | None = None) -> Imported
     origin = origin or str(path)
     if not path.is_file():
         raise SceneError(f"{origin}: curve file {path} not found")
-    stage = Usd.Stage.Open(str(path))
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Exception as exc:  # pxr.Tf.ErrorException: USD raises on a file it cannot read
+        raise SceneError(f"{origin}: {path}: not a USD file USD can open ({str(exc).strip().splitlines()[-1]})") from None
     if stage is None:
         raise SceneError(f"{origin}: {path}: not a USD file USD can open")
     mpu, up = _stage_frame(stage, f"{origin}: {path}")
@@ -170,8 +173,12 @@ def read_curve(path, prim_path: str = "", origin: str | None = None) -> Imported
     points_attr = curve.GetPointsAttr()
     if points_attr.GetNumTimeSamples() > 1 or UsdGeom.Xformable(prim).TransformMightBeTimeVarying():
         warnings.warn(f"{where}: the curve is animated; its first time is read (a wind path does not move)", stacklevel=2)
-    time = Usd.TimeCode.EarliestTime() if points_attr.GetNumTimeSamples() else Usd.TimeCode.Default()
-    cv = np.array(points_attr.Get(time), np.float64)
+    animated = points_attr.GetNumTimeSamples() > 0 or UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+    time = Usd.TimeCode.EarliestTime() if animated else Usd.TimeCode.Default()
+    authored = points_attr.Get(time)
+    if authored is None:
+        raise SceneError(f"{where}: has no points")
+    cv = np.array(authored, np.float64).reshape(-1, 3)
     counts = list(curve.GetCurveVertexCountsAttr().Get(time) or [len(cv)])
     if len(counts) != 1:
         raise SceneError(f"{where}: holds {len(counts)} curves in one prim; a wind path is one curve (split them)")
@@ -185,7 +192,10 @@ def read_curve(path, prim_path: str = "", origin: str | None = None) -> Imported
         if ctype == "linear":
             dense, kind, label = cv, "linear", "BasisCurves linear"
         elif basis == "bezier":
-            dense, kind, label = _bezier(cv), "catmull-rom", "BasisCurves cubic bezier"
+            try:
+                dense, kind, label = _bezier(cv), "catmull-rom", "BasisCurves cubic bezier"
+            except ValueError as exc:
+                raise SceneError(f"{where}: {exc}") from None
         elif basis in ("bspline", "catmullRom"):
             if wrap == "pinned":  # phantom end points, so that the curve starts and ends at the first and last
                 cv = np.concatenate([[2 * cv[0] - cv[1]], cv, [2 * cv[-1] - cv[-2]]])
@@ -197,9 +207,11 @@ def read_curve(path, prim_path: str = "", origin: str | None = None) -> Imported
     else:
         nc = UsdGeom.NurbsCurves(prim)
         order = int((nc.GetOrderAttr().Get(time) or [4])[0])
-        knots = np.array(nc.GetKnotsAttr().Get(time), np.float64)
+        knots = np.array(nc.GetKnotsAttr().Get(time) or [], np.float64)
         weights_attr = nc.GetPointWeightsAttr()
         weights = np.array(weights_attr.Get(time), np.float64) if weights_attr.HasAuthoredValue() else np.ones(len(cv))
+        if len(weights) != len(cv):
+            raise SceneError(f"{where}: {len(weights)} point weights for {len(cv)} points")
         try:
             dense = _nurbs(cv, weights, knots, order)
         except ValueError as exc:

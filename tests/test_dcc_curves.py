@@ -122,6 +122,12 @@ def test_unauthored_units_closed_several_and_animated_curves(tmp_path):
     with pytest.warns(UserWarning, match="animated"):
         curve = read_curve(write_curve(tmp_path / "animated.usda", cv, animated=True))
     assert curve.points[0][1] == pytest.approx(6.0, abs=1e-3)  # its first time
+    with pytest.raises(SceneError, match=r"/root/road0/curve: a cubic bezier curve needs 3n \+ 1 points, got 5"):
+        read_curve(write_curve(tmp_path / "bezier5.usda", cv + [[40, 6, 0]], basis="bezier", wrap="nonperiodic"))
+    broken = tmp_path / "broken.usda"
+    broken.write_text("#usda 1.0\n(\n  this is not usd\n")
+    with pytest.raises(SceneError, match="broken.usda: not a USD file"):
+        read_curve(broken)
 
 
 def test_a_scene_takes_its_path_from_a_curve_and_hashes_the_points(tmp_path):

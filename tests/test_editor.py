@@ -15,7 +15,8 @@ import pytest
 
 import clsway
 from clsway.editor.document import SceneDocument, StaleFile
-from clsway.editor.server import MAX_BODY, start
+from clsway.editor.server import MAX_BODY, host_headers, start
+from clsway.errors import SceneError
 from clsway.path import WindPath
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -285,3 +286,81 @@ def test_a_path_from_a_curve_file_stays_there_until_baked(tmp_path):
     data = tomllib.loads(scene.read_text())
     assert "curve" not in data["wind"][0] and len(data["wind"][0]["points"]) == len(winds[0]["points"])
     assert clsway.load_scene(scene).hash() == from_curve  # the same points: the same simulation
+
+
+TWO_WINDS = """[scene]
+name = "two roads"
+
+[[trees]]
+preset = "broadleaf"
+
+[[wind]]
+# the first road: its own comment
+points = [[-10, 5, 0], [10, 5, 0]]
+speed = 5.0
+
+[[wind]]
+# the second road
+points = [[-10, 6, 8], [10, 6, 8]]
+speed = 7.0
+"""
+
+
+def test_removing_the_first_of_two_winds_deletes_its_table_and_keeps_the_second_whole(tmp_path):
+    scene = tmp_path / "two.toml"
+    scene.write_text(TWO_WINDS)
+    doc = SceneDocument(scene)
+    winds = doc.winds()
+    assert [w["source"] for w in winds] == [0, 1]
+    doc.save(winds[1:], doc.digest)  # the page's "remove path" on wind[0]
+    after = scene.read_text()
+    assert "the first road" not in after and "# the second road" in after
+    data = tomllib.loads(after)
+    assert len(data["wind"]) == 1 and data["wind"][0]["speed"] == 7.0 and data["wind"][0]["points"][0] == [-10, 6, 8]
+    with pytest.raises(SceneError, match="in order"):
+        doc.scene_with([{**doc.winds()[0], "source": 5}])
+
+
+def test_the_page_cannot_name_a_curve_file_the_scene_does_not(tmp_path):
+    scene = tmp_path / "two.toml"
+    scene.write_text(TWO_WINDS)
+    before = scene.read_bytes()
+    doc = SceneDocument(scene)
+    winds = doc.winds()
+    winds[0]["curve"] = str(ROOT / "tests" / "fixtures" / "dcc" / "road_bezier.usda")
+    with pytest.raises(SceneError, match="not a curve this scene names"):
+        doc.save(winds, doc.digest)
+    winds[0]["curve"], winds[0]["prim"] = "", "/root/anything"
+    with pytest.raises(SceneError, match="prim without a curve"):
+        doc.scene_with(winds)
+    assert scene.read_bytes() == before
+
+
+def test_a_file_changed_on_disk_is_reloaded_by_the_next_scene_request(tmp_path):
+    scene = tmp_path / "corridor.toml"
+    shutil.copy(ROOT / "scenes" / "wind_corridor.toml", scene)
+    running = start(scene, 0)
+    try:
+        _, first = request(running, "/api/scene")
+        scene.write_text(scene.read_text().replace("speed = 6.0", "speed = 6.5", 1))
+        _, second = request(running, "/api/scene")
+        assert second["digest"] != first["digest"] and second["winds"][0]["speed"] == 6.5
+        second["winds"][0]["speed"] = 7.0
+        status, body = request(running, "/api/save", {"winds": second["winds"], "digest": second["digest"]})
+        assert status == 200 and body["ok"], body
+        assert clsway.load_scene(scene).wind[0].speed == 7.0
+        status, body = request(running, "/api/save", {"winds": []}, headers={"Content-Length": "\u00b2"})
+        assert status == 400
+    finally:
+        running.stop()
+
+
+def test_host_headers_name_this_server_only():
+    local = host_headers("127.0.0.1", 8765)
+    assert local >= {"127.0.0.1:8765", "localhost:8765", "[::1]:8765"} and "evil.example:8765" not in local
+    assert "127.0.0.1" not in local  # a bare host only on port 80
+    assert "localhost" in host_headers("127.0.0.1", 80)
+    import socket
+    wildcard = host_headers("0.0.0.0", 8765)
+    assert f"{socket.gethostname()}:8765" in wildcard and not any(h.startswith("0.0.0.0") for h in wildcard)
+

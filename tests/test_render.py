@@ -54,7 +54,7 @@ def test_exrs_open_in_an_independent_reader(rendered):
         assert kinds["R"] == 1 and kinds["A"] == 1 and kinds["N.X"] == 1  # half by default
         assert kinds["Z"] == 2 and kinds["tree.id"] == 2  # depth and IDs stay float
         assert header["clsway/frame"] == f and header["clsway/spp"] == 2
-        assert header["clsway/seed"] == frame_seed(3, f)
+        assert header["clsway/seed"] == frame_seed(3, 0)  # a camera that never moves keeps one seed (seed_mode "camera")
         assert header["clsway/scene_hash"] == scene.hash() == cache.scene_hash
         assert header["software"].startswith(f"clsway {clsway.__version__} (Mitsuba 3.9.1")
         assert header["worldToCamera"].shape == (4, 4) and header["worldToNDC"].shape == (4, 4)

@@ -70,18 +70,28 @@ class SceneDocument:
     def winds(self) -> list[dict]:
         """Every wind with every key (the file's values, else the defaults), stages included."""
         scene = scene_from_dict(self.doc.unwrap(), source=self.path)
-        return [wind_dict(w) for w in scene.wind]
+        return [{**wind_dict(w), "source": i} for i, w in enumerate(scene.wind)]
 
     def scene_with(self, winds: list[dict]):
         """The scene as it would load with ``winds`` in place of the file's: raises SceneError with
         the loader's own message (file, key, problem)."""
-        doc = self._edited(winds)
-        return scene_from_dict(doc.unwrap(), source=self.path)
+        try:
+            doc = self._edited(winds)
+            return scene_from_dict(doc.unwrap(), source=self.path)
+        except SceneError:
+            raise
+        except (TypeError, ValueError, AttributeError) as exc:  # a value of the wrong shape from the page
+            raise SceneError(f"{self.path}: wind: {exc}") from None
 
     def _edited(self, winds: list[dict]):
         doc = copy.deepcopy(self.doc)
-        apply_winds(doc, winds, self.winds_as_written(doc))
+        written = self.winds_as_written(doc)
+        check_curves(winds, written, self.path)
+        apply_winds(doc, winds, written)
         return doc
+
+    def changed_on_disk(self) -> bool:
+        return digest(self.path.read_bytes()) != self.digest
 
     @staticmethod
     def winds_as_written(doc) -> list[dict]:
@@ -101,13 +111,31 @@ class SceneDocument:
                             "or save elsewhere")
         if digest(now) != self.digest:
             self.reload()
+        self.scene_with(winds)  # the loader's own check, before anything is written
         doc = self._edited(winds)
-        scene_from_dict(doc.unwrap(), source=self.path)  # the loader's own check, before anything is written
         data = tomlkit.dumps(doc).encode("utf-8")
+        if digest(self.path.read_bytes()) != loaded_digest:  # again: the loader's check may have taken seconds
+            raise StaleFile(f"{self.path} changed on disk while the edit was checked; reload it (your edits stay in "
+                            "the page) or save elsewhere")
         if data != now:
             atomic_write_bytes(self.path, data)
         self.data, self.digest, self.doc = data, digest(data), doc
         return self.digest
+
+
+def check_curves(winds: list[dict], written: list[dict], path: Path) -> None:
+    """The page may keep or clear a wind's ``curve`` and ``prim``, never name others: the editor
+    reads only the curve files the scene itself names (a client never names a file)."""
+    named = {(w.get("curve"), w.get("prim", "")) for w in written if w.get("curve")}
+    for i, w in enumerate(winds):
+        if not isinstance(w, dict):
+            raise SceneError(f"{path}: wind[{i}]: must be a table")
+        curve, prim = w.get("curve") or "", w.get("prim") or ""
+        if curve and (curve, prim) not in named:
+            raise SceneError(f"{path}: wind[{i}].curve: {curve!r} (prim {prim!r}) is not a curve this scene names; "
+                             "the editor keeps or bakes the scene's own curve files, it opens no other")
+        if prim and not curve:
+            raise SceneError(f"{path}: wind[{i}].prim: a prim without a curve file")
 
 
 def wind_dict(spec: WindSpec) -> dict:
@@ -154,17 +182,34 @@ def _set_keys(table: Table, new: dict, written: dict, defaults: dict, keys) -> N
             table[k] = value
 
 
+def _sources(winds: list[dict], tables: int) -> set[int]:
+    """The file's tables the page's winds came from (``source``: the index ``winds()`` gave; new
+    paths have none and follow the kept ones); without any ``source``, the first len(winds)."""
+    sources = [w.get("source") for w in winds]
+    if all(s is None for s in sources):
+        return set(range(min(len(winds), tables)))
+    given = [s for s in sources if s is not None]
+    if any(not isinstance(s, int) or isinstance(s, bool) or not 0 <= s < tables for s in given) \
+            or given != sorted(set(given)) or sources[:len(given)] != given:
+        raise SceneError(f"wind: sources {sources}: each must be one of the file's {tables} winds, in order, "
+                         "new paths after them")
+    return set(given)
+
+
 def apply_winds(doc, winds: list[dict], written: list[dict]) -> None:
     """Make ``doc``'s ``[[wind]]`` tables say ``winds``: changed keys rewritten in place (their
-    comments kept), winds and stages added or removed at the end."""
+    comments kept), removed winds' tables deleted (``source``), new winds and stages added at the end."""
     wind_defaults, stage_defaults = _defaults(WindSpec), _defaults(WindStageSpec)
     if "wind" not in doc:
         if not winds:
             return
         doc.append("wind", tomlkit.aot())
     aot: AoT = doc["wind"]
-    while len(aot) > len(winds):
-        aot.body.pop()  # a removed path: its table and the comments inside it go
+    kept = _sources(winds, len(aot))
+    for i in reversed(range(len(aot))):
+        if i not in kept:
+            del aot[i]  # a removed path: its table and the comments inside it go
+    written[:] = [written[i] for i in sorted(kept)]
     for i, new in enumerate(winds):
         if i == len(aot):
             aot.append(tomlkit.table())
@@ -173,6 +218,8 @@ def apply_winds(doc, winds: list[dict], written: list[dict]) -> None:
         # a path read from a curve file keeps its points there (the page shows them locked); baking
         # it clears `curve`, and then its points are written
         keys = [k for k in WIND_KEYS if k not in ("points", "kind")] if new.get("curve") else WIND_KEYS
+        if new.get("curve") and not before.get("curve") and "points" in table:
+            del table["points"]  # a table that gains a curve: its points would contradict it
         _set_keys(table, new, before, wind_defaults, keys)
         if "stages" in new:
             stages = [dict(s) for s in new["stages"]]

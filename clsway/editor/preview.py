@@ -63,41 +63,45 @@ class Preview:
     """One preview at a time, in a daemon thread; :meth:`status` is what the page polls."""
 
     def __init__(self):
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()       # guards _state and _job
+        self._starting = threading.Lock()   # one start at a time: cancel, join, launch
         self._cancel = threading.Event()
         self._state = {"state": "idle"}
         self._thread = None
+        self._job = 0
 
     def start(self, scene, trees: list[int]) -> None:
-        self.cancel()
-        if self._thread is not None:
-            self._thread.join()
-        self._cancel = threading.Event()
-        cancel = self._cancel
+        with self._starting:
+            self._cancel.set()
+            if self._thread is not None:
+                self._thread.join()
+            cancel = self._cancel = threading.Event()
+            with self._lock:
+                self._job += 1
+                job = self._job
+                self._state = {"state": "running", "done": 0, "total": PREVIEW_FRAMES, "trees": trees,
+                               "started": time.time()}
+
+            def work():
+                try:
+                    if not trees:
+                        result = {"trees": [], "frames": 0, "seconds": 0.0}
+                    else:
+                        result = run_preview(scene, trees, progress=lambda d, t: self._set(job, done=d, total=t),
+                                             cancelled=cancel.is_set)
+                    self._set(job, state="done", result=result)
+                except Cancelled:
+                    self._set(job, state="cancelled")
+                except Exception as exc:  # shown in the page; the editor keeps running
+                    self._set(job, state="error", error=f"{type(exc).__name__}: {exc}")
+
+            self._thread = threading.Thread(target=work, name="clsway-preview", daemon=True)
+            self._thread.start()
+
+    def _set(self, job: int, **values) -> None:
         with self._lock:
-            self._state = {"state": "running", "done": 0, "total": PREVIEW_FRAMES, "trees": trees, "started": time.time()}
-
-        def work():
-            try:
-                if not trees:
-                    result = {"trees": [], "frames": 0, "seconds": 0.0}
-                else:
-                    result = run_preview(scene, trees, progress=self._progress, cancelled=cancel.is_set)
-                self._set(state="done", result=result)
-            except Cancelled:
-                self._set(state="cancelled")
-            except Exception as exc:  # shown in the page; the editor keeps running
-                self._set(state="error", error=f"{type(exc).__name__}: {exc}")
-
-        self._thread = threading.Thread(target=work, name="clsway-preview", daemon=True)
-        self._thread.start()
-
-    def _progress(self, done: int, total: int) -> None:
-        self._set(done=done, total=total)
-
-    def _set(self, **values) -> None:
-        with self._lock:
-            self._state = {**self._state, **values}
+            if job == self._job:  # a superseded job's last words are not the page's news
+                self._state = {**self._state, **values}
 
     def cancel(self) -> None:
         self._cancel.set()

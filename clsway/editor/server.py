@@ -5,7 +5,9 @@ nothing more, and the editor then adds no dependency but tomlkit (comment-keepin
 listens on 127.0.0.1 unless told otherwise; every request must carry the token printed in the
 URL (query ``token`` or header ``X-Clsway-Token``), a Host header naming this server and, where
 the browser sends one, an Origin of this server, so that a page on another site cannot drive it.
-The client never names a file: the server reads and writes only the scene it was started with.
+The client never names a file: the server reads and writes only the scene it was started with,
+and reads only the curve files that scene names (a wind's ``curve`` may be kept or cleared, never
+changed to another file).
 Bad JSON or an oversized request gets a 400 with a message, and the server keeps running.
 
 API (JSON): ``GET /api/scene`` (the plan, the winds, the keys' reference, the file's digest),
@@ -18,7 +20,9 @@ from __future__ import annotations
 import dataclasses
 import hmac
 import json
+import re
 import secrets
+import socket
 import threading
 import time
 import webbrowser
@@ -63,6 +67,11 @@ class Editor:
         self.lock = threading.Lock()
 
     def scene_json(self) -> dict:
+        with self.lock:
+            if self.document.changed_on_disk():  # edited elsewhere: a reload of the page shows that file
+                self.document.reload()
+                self.scene = load_scene(self.path)
+                self.forest = forest_plan(self.scene)
         winds = self.document.winds()
         return {"name": self.scene.scene.name, "file": self.path.name, "digest": self.document.digest,
                 "forest": self.forest, "winds": winds, "plan": wind_plan(self.scene, self.forest["trees"]),
@@ -139,7 +148,7 @@ def make_handler(editor: Editor, token: str, hosts: set[str]):
 
         def _body(self) -> dict:
             length = self.headers.get("Content-Length")
-            if length is None or not length.isdigit():
+            if length is None or not re.fullmatch(r"[0-9]{1,12}", length):
                 raise BadRequest("a request body needs a Content-Length")
             if int(length) > MAX_BODY:
                 raise BadRequest(f"request body of {int(length):,} bytes: at most {MAX_BODY:,}")
@@ -168,14 +177,16 @@ def make_handler(editor: Editor, token: str, hosts: set[str]):
             if not self._allowed():
                 return
             try:
-                if route in STATIC:
-                    self._send(HTTPStatus.OK, page[route], STATIC[route][1])
-                elif route == "/api/scene":
+                if route == "/api/scene":
                     self._json(HTTPStatus.OK, editor.scene_json())
+                elif route in STATIC:
+                    self._send(HTTPStatus.OK, page[route], STATIC[route][1])
                 elif route == "/api/preview":
                     self._json(HTTPStatus.OK, editor.preview.status())
                 else:
                     self._refuse(HTTPStatus.NOT_FOUND, f"no such page: {route}")
+            except SceneError as exc:
+                self._refuse(HTTPStatus.OK, str(exc))
             except Exception as exc:  # the server keeps running; the page shows the message
                 self._refuse(HTTPStatus.INTERNAL_SERVER_ERROR, f"{type(exc).__name__}: {exc}")
 
@@ -201,6 +212,8 @@ def make_handler(editor: Editor, token: str, hosts: set[str]):
                     self._refuse(HTTPStatus.NOT_FOUND, f"no such request: {route}")
             except BadRequest as exc:
                 self._refuse(HTTPStatus.BAD_REQUEST, str(exc))
+            except SceneError as exc:  # a scene file edited elsewhere into one the loader refuses
+                self._refuse(HTTPStatus.OK, str(exc))
             except Exception as exc:
                 self._refuse(HTTPStatus.INTERNAL_SERVER_ERROR, f"{type(exc).__name__}: {exc}")
 
@@ -221,24 +234,53 @@ class Running:
         self.server.server_close()
 
 
+class ThreadingHTTPServer6(ThreadingHTTPServer):
+    address_family = socket.AF_INET6
+
+
+WILDCARDS = ("0.0.0.0", "", "::")
+
+
+def host_headers(host: str, port: int) -> set[str]:
+    """The Host (and Origin) values that name this server: its loopback names and ``host``; for a
+    wildcard bind this machine's names and addresses too (a page on another site, even one whose
+    name was rebound to this address, sends its own name and is refused)."""
+    names = {"127.0.0.1", "localhost", "::1", host}
+    if host in WILDCARDS:
+        names |= {socket.gethostname(), socket.getfqdn()}
+        for name in (socket.gethostname(), socket.getfqdn()):
+            try:
+                names |= {info[4][0] for info in socket.getaddrinfo(name, None)}
+            except OSError:
+                pass
+    names -= set(WILDCARDS)
+    out = set()
+    for name in names:
+        shown = f"[{name}]" if ":" in name else name
+        out.add(f"{shown}:{port}")
+        if port == 80:  # browsers leave the default port out
+            out.add(shown)
+    return out
+
+
 def start(scene_path, port: int = 0, host: str = "127.0.0.1") -> Running:
     """Serve the editor for ``scene_path`` in a background thread (``port`` 0: any free one)."""
     editor = Editor(scene_path)
     token = secrets.token_urlsafe(18)
-    server = ThreadingHTTPServer((host, port), None)
+    server = (ThreadingHTTPServer6 if ":" in host else ThreadingHTTPServer)((host, port), None)
     server.daemon_threads = True
     bound = server.server_address[1]
-    hosts = {f"127.0.0.1:{bound}", f"localhost:{bound}", f"{host}:{bound}"}
+    hosts = host_headers(host, bound)
     server.RequestHandlerClass = make_handler(editor, token, hosts)
     thread = threading.Thread(target=server.serve_forever, name="clsway-edit", daemon=True)
     thread.start()
-    shown = "127.0.0.1" if host in ("127.0.0.1", "0.0.0.0", "") else host
+    shown = "127.0.0.1" if host in ("127.0.0.1",) + WILDCARDS else (f"[{host}]" if ":" in host else host)
     return Running(server, thread, f"http://{shown}:{bound}/?token={token}", token, editor)
 
 
 def serve(scene_path, port: int = 8765, host: str = "127.0.0.1", open_browser: bool = True, echo=print) -> None:
     """Run the editor until interrupted (the CLI's ``clsway edit``)."""
-    if host not in ("127.0.0.1", "localhost"):
+    if host not in ("127.0.0.1", "localhost", "::1"):
         echo(f"warning: listening on {host}: anyone who can reach this machine and has the URL can edit {scene_path}")
     running = start(scene_path, port, host)
     echo(f"clsway edit: {running.editor.path}\n  open {running.url}\n  (Ctrl+C to stop)")

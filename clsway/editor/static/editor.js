@@ -393,7 +393,7 @@ function addPath(first) {
   edit(winds => {
     const template = clone(winds[state.selected] || state.defaultWind);
     template.points = first ? [first] : [];
-    template.curve = ""; template.prim = "";
+    template.curve = ""; template.prim = ""; delete template.source;  // a new table, not a copy of that one
     winds.push(template);
   });
   state.selected = state.winds.length - 1;
