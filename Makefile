@@ -39,16 +39,20 @@ chromium:
 
 setup: $(BIN)/.installed llvm oclgrind
 
-# Simulate the default scene, render it to 48 EXR frames in out/ and tone-map them into out/forest.mp4.
+# Simulate the default scene, render its first second to EXR frames in out/ and tone-map them into
+# out/forest.mp4: under 10 minutes from a fresh clone on 2 cores (docs/benchmarks.md, "The demo").
+# Fewer frames keep each frame's look, where 320x180 or 8 spp with the denoiser lose it
+# (docs/demo_tradeoff.png); DEMO_FRAMES=1-48 gives the scene's whole two seconds.
+DEMO_FRAMES ?= 1-24
 DEMO_RESOLUTION ?= 480x270
 DEMO_SPP ?= 16
 demo: setup
-	$(BIN)/clsway run scenes/forest.toml --cache out/forest_cache -o 'out/forest.####.exr' --resolution $(DEMO_RESOLUTION) --spp $(DEMO_SPP)
+	$(BIN)/clsway run scenes/forest.toml --cache out/forest_cache -o 'out/forest.####.exr' --frames $(DEMO_FRAMES) --resolution $(DEMO_RESOLUTION) --spp $(DEMO_SPP)
 	$(BIN)/clsway preview scenes/forest.toml --exr 'out/forest.####.exr' --mp4 out/forest.mp4
 	@echo
 	@echo "The demo is done:"
-	@echo "  out/forest.mp4                  the 48 frames as a movie: open it in any video player"
-	@echo "  out/forest.0001.exr ... 0048    the frames, multilayer EXRs (beauty, depth, normals, mattes, motion"
+	@echo "  out/forest.mp4                  the frames as a movie: open it in any video player"
+	@echo "  out/forest.####.exr             the frames, multilayer EXRs (beauty, depth, normals, mattes, motion"
 	@echo "                                  vectors, Cryptomatte): Nuke, Blender's compositor, or clsway preview"
 	@echo "  out/forest_cache/               the simulation: clsway render, clsway usd (for Blender, Houdini, Maya)"
 	@echo "Draw your own wind road: .venv/bin/clsway edit scenes/forest.toml"
