@@ -114,7 +114,7 @@ def summary(road: np.ndarray, off: np.ndarray) -> dict:
 
 
 def measure(scene_path: str, cache_dir: str, pattern: str, noise_exr: str | None = None, frames=None,
-            map_path: str | None = None, shift: float = SHIFT_M) -> dict:
+            map_path: str | None = None, shift: float = SHIFT_M, off_m: float = OFF_M) -> dict:
     scene = clsway.load_scene(scene_path)
     topology = clsway.open_cache(cache_dir).topology
     path = WindPath(np.asarray(scene.wind[0].points, np.float64), scene.wind[0].kind)
@@ -122,7 +122,7 @@ def measure(scene_path: str, cache_dir: str, pattern: str, noise_exr: str | None
     for name, p in (("wind road", path), (f"control: band moved {shift:g} m sideways", shifted(path, shift)),
                     (f"control: band moved {-shift:g} m sideways", shifted(path, -shift))):
         d = tree_distances(p, topology)
-        bands[name] = (d < ROAD_M, d > OFF_M)
+        bands[name] = (d < ROAD_M, d > off_m)
     available = existing_frames(pattern)
     wanted = set(available) if frames is None else set(frames)
     pairs = [f for f in available if f in wanted and f + 1 in available]
@@ -153,7 +153,7 @@ def measure(scene_path: str, cache_dir: str, pattern: str, noise_exr: str | None
                     square = square - noise_square[chosen]
                 per_band[name]["vectors"][k].append(v)
                 per_band[name]["luminance"][k].append(np.sqrt(np.maximum(square, 0.0)))
-    out = {"scene": scene_path, "exr": pattern, "pairs": [pairs[0], pairs[-1]], "tile": TILE,
+    out = {"scene": scene_path, "exr": pattern, "pairs": [pairs[0], pairs[-1]], "tile": TILE, "off_road_m": off_m,
            "noise_exr": noise_exr, "bands": {}}
     for name, kinds in per_band.items():
         out["bands"][name] = {kind: summary(np.concatenate(r), np.concatenate(o)) for kind, (r, o) in kinds.items()}
@@ -198,13 +198,15 @@ def main():
     parser.add_argument("--frames", default=None, help="frame range of the first frames of the pairs (default: all)")
     parser.add_argument("--json", default=None)
     parser.add_argument("--map", default=None)
+    parser.add_argument("--off", type=float, default=OFF_M,
+                        help="off-road trees stand over this far from the path (m; the default forest has none over 20)")
     parser.add_argument("--shift", type=float, default=SHIFT_M, help="the control band's sideways shift, both ways (m)")
     a = parser.parse_args()
     frames = None
     if a.frames:
         from clsway.frames import parse_frames
         frames = parse_frames(a.frames)
-    result = measure(a.scene, a.cache, a.exr, a.noise_exr, frames, a.map, a.shift)
+    result = measure(a.scene, a.cache, a.exr, a.noise_exr, frames, a.map, a.shift, a.off)
     text = json.dumps(result, indent=1)
     if a.json:
         Path(a.json).write_text(text)
