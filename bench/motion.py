@@ -3,8 +3,11 @@
 
     python bench/motion.py SCENE [--frames 1-120] [--cache DIR] [--resolution 1280x720]
                            [--plot out/fronts.png] [--json out/motion.json] [--set wind.speed=8 ...]
+                           [--from-cache DIR]
 
-Runs the simulation live (it needs the bones for the petiole gap), every frame of ``--frames``;
+Runs the simulation live (it needs the bones for the petiole gap), every frame of ``--frames``,
+or reads the frames a run wrote (``--from-cache``: the same figures, no petiole gap; the cache's
+16-bit positions add about 0.2% to the leaf strain: corridor p99 3.25% against 3.07% live);
 with ``--cache`` it also writes the frames there, as ``clsway simulate`` would (the same bytes:
 render from it). Per band of distance from the first wind path (trunk to path spline, across it):
 
@@ -29,6 +32,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -120,13 +124,25 @@ def with_keys(scene, assignments):
     return scene.validate()
 
 
-def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=None, assignments=None):
+def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=None, assignments=None,
+            from_cache: str | None = None):
     scene = with_keys(clsway.load_scene(scene_path), assignments)
     frame_list = sorted(set(int(f) for f in as_frame_list(frames, scene.frame_list)))
-    sim = clsway.Simulation(scene, device=device)
-    topo, fps = sim.topology, scene.time.fps
+    source = None
+    if from_cache:  # the frames a run wrote: everything but the petiole gap, which needs the bones
+        source = clsway.open_cache(from_cache)
+        frame_list = [f for f in frame_list if f in set(source.frames)]
+        topo = source.topology
+        sim = SimpleNamespace(topology=topo)
+        particle_tree = np.repeat(np.arange(topo.tree_count), source.tile_manifests[0]["tree_particles"]) \
+            if len(source.tile_manifests) == 1 else None
+    else:
+        sim = clsway.Simulation(scene, device=device)
+        topo = sim.topology
+        particle_tree = sim.build.particles.element_tree
+    fps = scene.time.fps
     writer = None
-    if cache_dir:
+    if cache_dir and source is None:
         writer = CacheWriter(cache_dir, scene.hash(), scene.scene.name,
                              info={"fps": fps, "substeps": scene.time.substeps, "trees": scene.forest.count})
         writer.write_topology(topo, {"device": sim.backend.description, "halo_trees": 0,
@@ -148,7 +164,6 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
     branch_rest = topo.branch_rest_positions.astype(np.float64)
     base_y = topo.tree_transform.reshape(-1, 3, 4)[:, 1, 3][topo.branch_vertex_tree]
     ring = np.flatnonzero(branch_rest[:, 1] - base_y < ROOTED_HEIGHT)
-    particle_tree = sim.build.particles.element_tree
     # screen motion of a sample of each band's leaf vertices, frame to frame, at the camera
     from clsway.render.camera import framing_points, pose_at, project
     width, height = resolution
@@ -170,7 +185,7 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
     previous = previous_rel = None
     pairs = 0
     started = time.perf_counter()
-    for frame in sim.run(frame_list):
+    for frame in (sim.run(frame_list) if source is None else (source.frame(f) for f in frame_list)):
         if writer is not None:
             writer.write_frame(frame)
         x = frame.leaf_positions.astype(np.float64)
@@ -190,11 +205,13 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
             pairs += 1
         previous, previous_rel = x, rel
         force = frame.particle_wind_force
-        push.append(np.bincount(particle_tree, force, T) if force is not None else np.zeros(T))
+        push.append(np.bincount(particle_tree, force, T) if force is not None and particle_tree is not None
+                    else np.zeros(T))
         strain = edge_strain(topo, x, edges)
         strain_p99.append(float(np.percentile(strain, 99)))
         strain_max.append(float(strain.max()))
-        gap_max.append(float(petiole_gap(sim, frame.leaf_positions).max()))
+        if source is None:
+            gap_max.append(float(petiole_gap(sim, frame.leaf_positions).max()))
         ring_max.append(float(np.linalg.norm(frame.branch_positions[ring] - branch_rest[ring], axis=1).max())
                         if len(ring) else 0.0)
     seconds = time.perf_counter() - started
@@ -237,7 +254,7 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
                             "share_1_6_hz": round(float(power[band].sum() / max(power[1:].sum(), 1e-30)), 3),
                             "leaves": int(len(sample))},
            "strain_p99_max_over_frames": round(max(strain_p99), 4), "strain_max": round(max(strain_max), 4),
-           "petiole_gap_max_mm": round(1000 * max(gap_max), 3), "trunk_ring_max_mm": round(1000 * max(ring_max), 3)}
+           "petiole_gap_max_mm": round(1000 * max(gap_max), 3) if gap_max else None, "trunk_ring_max_mm": round(1000 * max(ring_max), 3)}
     out["fronts"] = front_speed(push, arc, road, fps) if distance is not None else None
     out["_series"] = {"push": push, "arc": arc, "road": road, "distance": distance, "freq": freq, "power": power}
     return out
@@ -288,10 +305,12 @@ def main():
     parser.add_argument("--device", default=None)
     parser.add_argument("--plot", default=None)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--from-cache", default=None, metavar="DIR",
+                        help="measure the frames a run wrote in DIR instead of simulating (no petiole gap)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=JSON",
                         help="change a key before the run, e.g. --set wind.speed=8 (every wind's)")
     a = parser.parse_args()
-    result = measure(a.scene, a.frames, a.cache, tuple(int(v) for v in a.resolution.split("x")), a.device, a.set)
+    result = measure(a.scene, a.frames, a.cache, tuple(int(v) for v in a.resolution.split("x")), a.device, a.set, a.from_cache)
     series = result.pop("_series")
     text = json.dumps(result, indent=1)
     if a.json:
