@@ -364,3 +364,17 @@ def test_host_headers_name_this_server_only():
     wildcard = host_headers("0.0.0.0", 8765)
     assert f"{socket.gethostname()}:8765" in wildcard and not any(h.startswith("0.0.0.0") for h in wildcard)
 
+
+def test_the_real_preview_simulates_the_reached_trees_and_can_be_cancelled():
+    from clsway.editor.preview import Preview, run_preview
+    scene = clsway.load_scene(ROOT / "scenes" / "wind_corridor.toml")
+    done = []
+    result = run_preview(scene, [0, 4], frames=3, progress=lambda d, t: done.append((d, t)))
+    assert [t["index"] for t in result["trees"]] == [0, 4] and done[-1] == (3, 3)
+    assert all(t["lean_cm"] >= 0 and t["sway_cm"] >= 0 for t in result["trees"])
+    preview = Preview()
+    preview.start(scene, [0])
+    preview.cancel()
+    preview._thread.join(timeout=300)
+    assert preview.status()["state"] in ("cancelled", "done")
+

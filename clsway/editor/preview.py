@@ -23,7 +23,9 @@ class Cancelled(Exception):
 def preview_scene(scene):
     """The scene as the preview simulates it: coarse and short (see the module's docstring)."""
     s = copy.deepcopy(scene)
-    s.lod.enabled, s.lod.max_level, s.lod.pixels = True, 2, 1e9  # every tree at the coarsest level
+    # every tree at the coarsest level: a tree stays finer only where a coarse voxel would span
+    # over lod.pixels (its largest allowed value) on screen
+    s.lod.enabled, s.lod.max_level, s.lod.pixels = True, 2, 1000.0
     s.time.preroll, s.time.settle, s.time.wind_in = 0.5, 0.0, 0.5
     s.contacts.enabled = False
     return s.validate()
