@@ -1,6 +1,6 @@
 """The editor's real preview: the wind stages and a short, coarse simulation of the trees the
 wind reaches, in a background thread, with progress and a cancel; per tree its lean and its
-crown's sway (the RMS of its leaves' mean offset about its mean), which the page colours crowns by.
+sway (the RMS of its branches' mean offset about its mean), which the page colours crowns by.
 
 Coarse: every previewed tree at the coarsest level of detail (a voxel edge of 4 h, its leaves
 carried on their twigs), the start cut to half a second, 2 s of frames: the motion is the
@@ -40,15 +40,17 @@ def run_preview(scene, trees: list[int], frames: int = PREVIEW_FRAMES, progress=
     sim = Simulation(preview_scene(scene), trees=np.asarray(trees, np.int32))
     topo = sim.topology
     T = topo.tree_count
-    tree = topo.leaf_vertex_tree
-    rest = topo.leaf_rest_positions.astype(np.float64)
+    # the branches, not the leaves: a tree at the coarsest level carries its leaves on its twigs
+    # only when it is drawn, so its simulated leaves stay at rest
+    tree = topo.branch_vertex_tree
+    rest = topo.branch_rest_positions.astype(np.float64)
     count = np.maximum(np.bincount(tree, minlength=T), 1)
     mine = {int(g): k for k, g in enumerate(topo.tree_index)}
     centroid = []
     for k, frame in enumerate(sim.run(range(1, frames + 1))):
         if cancelled():
             raise Cancelled()
-        offset = frame.leaf_positions - rest
+        offset = frame.branch_positions - rest
         centroid.append(np.stack([np.bincount(tree, offset[:, a], T) for a in range(3)], 1) / count[:, None])
         if progress:
             progress(k + 1, frames)
