@@ -372,7 +372,7 @@ def test_the_real_preview_simulates_the_reached_trees_and_can_be_cancelled():
     result = run_preview(scene, [0, 4], frames=3, progress=lambda d, t: done.append((d, t)))
     assert [t["index"] for t in result["trees"]] == [0, 4] and done[-1] == (3, 3)
     lean = {t["index"]: t["lean_cm"] for t in result["trees"]}
-    assert lean[0] > 1.0 > lean[4]  # the road's tree bends into the wind, the one beside it hardly
+    assert lean[0] > 1.0 > lean[4] > 0.0  # the road's tree bends into the wind, the other barely but moves
     preview = Preview()
     preview.start(scene, [0])
     preview.cancel()
