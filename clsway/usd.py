@@ -50,6 +50,22 @@ PATH_SAMPLE_SPACING = 0.25
 BYTES_PER_VERTEX = 16
 
 
+
+def _define_wind_path(stage, prim_path: str, spec) -> None:
+    """A wind's spline as a linear BasisCurves, sampled every PATH_SAMPLE_SPACING m, as wide as
+    its particles."""
+    from pxr import UsdGeom, Vt
+    wind = WindPath(np.asarray(spec.points, np.float64), spec.kind)
+    n = max(int(math.ceil(wind.length / PATH_SAMPLE_SPACING)), 1)
+    points = wind.position(np.linspace(0.0, wind.length, n + 1)).astype(np.float32)
+    curve = UsdGeom.BasisCurves.Define(stage, prim_path)
+    curve.CreateTypeAttr(UsdGeom.Tokens.linear)
+    curve.CreateCurveVertexCountsAttr(Vt.IntArray([len(points)]))
+    curve.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
+    curve.CreateWidthsAttr(Vt.FloatArray([2.0 * spec.radius]))
+    curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+    curve.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(points)))
+
 def tree_name(tree: int) -> str:
     """The prim name of a tree (and, in the EXRs, its object name)."""
     return f"tree_{tree:04d}"
@@ -271,16 +287,7 @@ def _write_topology(scene: Scene, cache: Cache, forest: _Forest, path: Path) -> 
         transform.Set(_camera_matrix(pose), when)
         focal.Set(0.5 * aperture / math.tan(math.radians(pose.fov) / 2), when)
     for w, spec in enumerate(scene.wind):
-        wind = WindPath(np.asarray(spec.points, np.float64), spec.kind)
-        n = max(int(math.ceil(wind.length / PATH_SAMPLE_SPACING)), 1)
-        points = wind.position(np.linspace(0.0, wind.length, n + 1)).astype(np.float32)
-        curve = UsdGeom.BasisCurves.Define(stage, f"/forest/wind_{w}")
-        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreateCurveVertexCountsAttr(Vt.IntArray([len(points)]))
-        curve.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
-        curve.CreateWidthsAttr(Vt.FloatArray([2.0 * spec.radius]))
-        curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
-        curve.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(points)))
+        _define_wind_path(stage, f"/forest/wind_{w}", spec)
     _stage_metadata(stage.GetRootLayer(), scene)
     return _write_layer(stage.GetRootLayer(), path)
 
@@ -492,16 +499,7 @@ def export_layout(scene: Scene | str | Path, output) -> dict:
         camera.CreateClippingRangeAttr(Gf.Vec2f(0.1, 10000.0))
         camera.AddTransformOp().Set(_camera_matrix(pose))
     for k, spec in enumerate(scene.wind):
-        wind = WindPath(np.asarray(spec.points, np.float64), spec.kind)
-        n = max(int(math.ceil(wind.length / PATH_SAMPLE_SPACING)), 1)
-        points = wind.position(np.linspace(0.0, wind.length, n + 1)).astype(np.float32)
-        curve = UsdGeom.BasisCurves.Define(stage, f"/layout/wind_{k}")
-        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreateCurveVertexCountsAttr(Vt.IntArray([len(points)]))
-        curve.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
-        curve.CreateWidthsAttr(Vt.FloatArray([2.0 * spec.radius]))
-        curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
-        curve.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(points)))
+        _define_wind_path(stage, f"/layout/wind_{k}", spec)
     root.GetPrim().CreateAttribute("clsway:scene", Sdf.ValueTypeNames.String, custom=True).Set(scene.scene.name)
     text = stage.GetRootLayer().ExportToString()
     with atomic_output(output, suffix=output.suffix) as tmp:
