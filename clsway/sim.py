@@ -57,6 +57,7 @@ class Simulation:
         self.step_count = 0
         self.frame_time = 0  # the frame number the state is at
         self._started = False
+        self._startup_done = 0  # start-up steps run (the progress of Simulation.preroll)
         self.stage_seconds: dict[str, float] | None = None  # set to {} to time each stage (clsway bench)
         self.stage_bytes: dict[str, int] = {}  # floor of the bytes each stage's launches bound, summed over steps
 
@@ -163,7 +164,7 @@ class Simulation:
     def _startup_step(self, on_step) -> None:
         self.step()
         if on_step is not None:
-            self._startup_done = getattr(self, "_startup_done", 0) + 1
+            self._startup_done += 1
             if self._startup_done % self.STARTUP_REPORT_STEPS == 0:
                 self.backend.finish()  # the steps are queued, not done, until the device says so
                 on_step(self.STARTUP_REPORT_STEPS)
@@ -279,7 +280,7 @@ class Simulation:
                 self._startup_step(on_step)
             if on_step is not None:
                 self.backend.finish()
-                on_step(self._startup_done % self.STARTUP_REPORT_STEPS if hasattr(self, "_startup_done") else 0)
+                on_step(self._startup_done % self.STARTUP_REPORT_STEPS)
 
     # Frames and checks --------------------------------------------------------------------
     def _contacts(self, stats: dict) -> tuple[np.ndarray, np.ndarray]:
