@@ -29,6 +29,13 @@ class Topology:
     def tree_count(self) -> int:
         return len(self.tree_template)
 
+    def local_tree(self, forest_tree: np.ndarray) -> np.ndarray:
+        """Each forest tree index (a ``*_tree`` value) as its position in this topology's trees:
+        the same for a whole forest, a tile's or a subset's own order otherwise."""
+        lookup = np.full(int(self.tree_index.max(initial=-1)) + 1, -1, np.int64)
+        lookup[self.tree_index] = np.arange(self.tree_count)
+        return lookup[forest_tree]
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 

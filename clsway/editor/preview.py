@@ -42,9 +42,7 @@ def run_preview(scene, trees: list[int], frames: int = PREVIEW_FRAMES, progress=
     T = topo.tree_count
     # the branches, not the leaves: a tree at the coarsest level carries its leaves on its twigs
     # only when it is drawn, so its simulated leaves stay at rest
-    tree = topo.branch_vertex_tree.astype(np.int64)
-    if T and tree.size and tree.max() >= T:  # a subset's vertices name their trees by forest index
-        tree = np.searchsorted(np.asarray(topo.tree_index), tree)
+    tree = topo.local_tree(topo.branch_vertex_tree)  # the vertices name their trees by forest index
     rest = topo.branch_rest_positions.astype(np.float64)
     count = np.maximum(np.bincount(tree, minlength=T), 1)
     mine = {int(g): k for k, g in enumerate(topo.tree_index)}
