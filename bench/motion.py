@@ -134,8 +134,9 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
         frame_list = [f for f in frame_list if f in set(source.frames)]
         topo = source.topology
         sim = SimpleNamespace(topology=topo)
-        particle_tree = np.repeat(np.arange(topo.tree_count), source.tile_manifests[0]["tree_particles"]) \
-            if len(source.tile_manifests) == 1 else None
+        if len(source.tile_manifests) != 1:
+            raise SystemExit(f"--from-cache {from_cache}: a cache of {len(source.tile_manifests)} tiles; this reads one-tile caches")
+        particle_tree = np.repeat(np.arange(topo.tree_count), source.tile_manifests[0]["tree_particles"])
     else:
         sim = clsway.Simulation(scene, device=device)
         topo = sim.topology
@@ -205,8 +206,7 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
             pairs += 1
         previous, previous_rel = x, rel
         force = frame.particle_wind_force
-        push.append(np.bincount(particle_tree, force, T) if force is not None and particle_tree is not None
-                    else np.zeros(T))
+        push.append(np.bincount(particle_tree, force, T) if force is not None else np.zeros(T))
         strain = edge_strain(topo, x, edges)
         strain_p99.append(float(np.percentile(strain, 99)))
         strain_max.append(float(strain.max()))
