@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 # PoCL's compiled-kernel cache, inside the checkout so that CI's runs reuse it.
 export POCL_CACHE_DIR ?= $(CURDIR)/.cache/pocl
 
-.PHONY: demo test setup llvm oclgrind chromium keys golden clean
+.PHONY: demo test setup llvm pocl oclgrind chromium keys golden clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,15 @@ llvm:
 	     && { apt-get install -y -q libllvm19 >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libllvm19 >/dev/null 2>&1; }; } \
 	     || echo "note: libLLVM >= 16 not installed (apt-get install libllvm19): rendering uses Mitsuba's slower scalar variant"; }
 
+# PyPI's PoCL 3.0 (LLVM 14) cannot build kernels for a CPU its LLVM does not know (AMD Zen 5:
+# "unknown target CPU 'generic'"); Debian's PoCL 3.1 picks its kernel library by the CPU's features.
+# Installed only where no device builds (clsway.runtime.build_failure), so a machine keeps one PoCL.
+pocl: $(BIN)/.installed
+	@$(BIN)/python -c "from clsway.runtime import select_device; select_device()" 2>/dev/null \
+	|| { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	     && { apt-get install -y -q pocl-opencl-icd >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q pocl-opencl-icd >/dev/null 2>&1; }; } \
+	     || echo "note: no OpenCL device here builds kernels; install Debian's pocl-opencl-icd (see clsway devices)"; }
+
 # Oclgrind checks every kernel's memory accesses in the test suite (tests/test_oclgrind.py).
 oclgrind:
 	@command -v oclgrind >/dev/null \
@@ -37,7 +46,7 @@ chromium:
 	     && { apt-get install -y -q chromium >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; }; } \
 	     || echo "note: chromium not installed (apt-get install chromium): the editor's browser tests will be skipped"; }
 
-setup: $(BIN)/.installed llvm oclgrind
+setup: $(BIN)/.installed llvm pocl oclgrind
 
 # Simulate the default scene, render its first second to EXR frames in out/ and tone-map them into
 # out/forest.mp4: under 10 minutes from a fresh clone on 2 cores (docs/benchmarks.md, "The demo").

@@ -10,6 +10,10 @@ Device choice, first match wins:
   3. a GPU, if any platform has one;
   4. PoCL's CPU device;
   5. any other device.
+Rules 3-5 pass over a device that cannot build a one-line kernel (:func:`build_failure`): PyPI's
+PoCL 3.0 (LLVM 14) names a CPU it does not know "generic", which its compiler then refuses
+("unknown target CPU 'generic'", seen on AMD Zen 5), where Debian's PoCL 3.1 picks a kernel
+library by the CPU's features.
 ``platform`` and ``device`` are either an index (``'0:1'``) or a case-insensitive substring of
 the name (``'nvidia'``, ``'portable:pthread'``).
 """
@@ -100,6 +104,32 @@ def _match(items, key: str, describe) -> int:
     return hits[0]
 
 
+PROBE_SOURCE = "__kernel void probe(__global float *out) { out[get_global_id(0)] = sqrt(2.0f); }"
+_build_failures: dict[int, str | None] = {}
+
+
+def build_failure(device: cl.Device) -> str | None:
+    """None when ``device`` builds a one-line kernel with clsway's options, else the compiler's
+    complaint (once per device and process; PoCL's cache makes the probe about 0.05 s)."""
+    key = device.int_ptr
+    if key not in _build_failures:
+        try:
+            cl.Program(cl.Context([device]), PROBE_SOURCE).build(options=list(BUILD_OPTIONS))
+            _build_failures[key] = None
+        except cl.Error as exc:
+            lines = [line.strip() for line in str(exc).splitlines() if "error" in line.lower() and line.strip()]
+            _build_failures[key] = (lines[-1] if lines else str(exc).strip().splitlines()[0])[:300]
+    return _build_failures[key]
+
+
+def _unusable(failures) -> DeviceError:
+    listed = "; ".join(f"{p.name.strip()} / {d.name.strip()}: {why}" for p, d, why in failures)
+    return DeviceError(
+        f"no OpenCL device here can build clsway's kernels ({listed}). PyPI's PoCL 3.0 does not know "
+        "CPUs newer than its LLVM 14 (e.g. AMD Zen 5: \"unknown target CPU 'generic'\"): install Debian's "
+        "`apt-get install pocl-opencl-icd` (`make setup` does, as root), or a GPU driver's OpenCL ICD.")
+
+
 def select_device(device=None) -> cl.Device:
     """Resolve the device rules of this module's docstring to one ``pyopencl.Device``."""
     if isinstance(device, cl.Device):
@@ -115,9 +145,12 @@ def select_device(device=None) -> cl.Device:
             return devices[_match(devices, device_key or "0", lambda d: d.name)]
         except DeviceError as exc:
             raise DeviceError(f"{source}{spec!r}: {exc}") from None
-    candidates = [(p, d) for p in platforms for d in _safe_devices(p)]
-    if not candidates:
+    present = [(p, d) for p in platforms for d in _safe_devices(p)]
+    if not present:
         raise DeviceError("OpenCL platforms exist but none has a device")
+    candidates = [(p, d) for p, d in present if build_failure(d) is None]
+    if not candidates:
+        raise _unusable([(p, d, build_failure(d)) for p, d in present])
     for _, d in candidates:
         if d.type & cl.device_type.GPU:
             return d
@@ -282,11 +315,17 @@ def describe_devices() -> list[str]:
     lines = []
     for d in infos:
         mark = "*" if d.name == chosen.name.strip() and d.platform == chosen.platform.name.strip() else " "
-        lines.append(f"{mark} {d.spec:5s} {d.platform} | {d.name} | {d.kind} | {d.compute_units} CU | {d.global_mem_mb} MiB")
+        why = build_failure(cl.get_platforms()[d.platform_index].get_devices()[d.device_index])
+        lines.append(f"{mark} {d.spec:5s} {d.platform} | {d.name} | {d.kind} | {d.compute_units} CU | {d.global_mem_mb} MiB"
+                     + (f" | cannot build kernels: {why}" if why else ""))
     lines.append("(* = default; choose with --device or CLSWAY_DEVICE='platform[:device]'; --device numpy: the NumPy reference)")
     return lines
 
 
 def all_runtimes() -> list[Runtime]:
-    """A Runtime for every device present (tests run on each)."""
-    return [get_runtime(d) for p in _platforms() for d in _safe_devices(p)]
+    """A Runtime for every device present that builds kernels (tests run on each)."""
+    present = [(p, d) for p in _platforms() for d in _safe_devices(p)]
+    usable = [get_runtime(d) for _, d in present if build_failure(d) is None]
+    if present and not usable:
+        raise _unusable([(p, d, build_failure(d)) for p, d in present])
+    return usable

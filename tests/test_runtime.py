@@ -128,3 +128,17 @@ def test_every_program_keeps_its_kernels_when_loaded_from_the_cache(tmp_path):
     for run in runs:
         assert run.returncode == 0, run.stderr[-2000:]
         assert run.stdout.strip() == "", f"programs without kernels: {run.stdout.strip()}"
+
+
+def test_the_chosen_device_builds_kernels(rt):
+    assert runtime.build_failure(rt.device) is None
+
+
+def test_a_device_that_cannot_build_is_passed_over_with_the_fix(monkeypatch):
+    """PyPI's PoCL 3.0 on a CPU its LLVM does not know: every device refuses the probe."""
+    monkeypatch.setattr(runtime, "build_failure", lambda device: "error: unknown target CPU 'generic'")
+    for call in (runtime.select_device, runtime.all_runtimes):
+        with pytest.raises(runtime.DeviceError) as info:
+            call()
+        message = str(info.value)
+        assert "unknown target CPU 'generic'" in message and "pocl-opencl-icd" in message
