@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import queue
+import threading
 import time
 import zipfile
 from pathlib import Path
@@ -90,6 +92,57 @@ def checkpoint_due(frames_since: int, seconds_since: float, last_write_seconds: 
     return bool(minutes) and seconds_since >= max(60.0 * minutes, CHECKPOINT_COST_RATIO * last_write_seconds)
 
 
+class FrameWriter:
+    """Writes a CacheWriter's frames on a thread of its own, one behind the simulation: the device
+    steps the next frame while the last one is encoded and written (at the paper's 200 trees
+    0.6 s a frame, a tenth of it). At most one frame waits, so memory holds two frames at most;
+    frames are written in the order given. A write's error is raised by the next :meth:`put` or
+    by :meth:`drain`, which waits for every frame given to be written (call it before a
+    checkpoint, and before leaving the run whatever happened, so that no simulated frame is
+    lost)."""
+
+    def __init__(self, writer: CacheWriter):
+        self.writer = writer
+        self._queue: queue.Queue = queue.Queue(maxsize=1)
+        self._error: BaseException | None = None
+        self._failed = False  # after a failed write nothing more is written (the cache ends at the last good frame)
+        self._thread = threading.Thread(target=self._work, name="clsway-frame-writer", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            frame = self._queue.get()
+            try:
+                if frame is not None and not self._failed:
+                    self.writer.write_frame(frame)
+            except BaseException as exc:  # handed to the simulating thread
+                self._error, self._failed = exc, True
+            finally:
+                self._queue.task_done()
+            if frame is None:
+                return
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def put(self, frame) -> None:
+        self._raise()
+        self._queue.put(frame)
+
+    def drain(self) -> None:
+        self._queue.join()
+        self._raise()
+
+    def close(self) -> None:
+        """Write what is queued, end the thread, raise a pending error."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._raise()
+
+
 def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxels: bool = False,
              progress: bool = True, checkpoint_every: int = 0, checkpoint_minutes: float = 10.0,
              tile: TileSpec | str | None = None) -> Cache:
@@ -156,9 +209,12 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
             start_bar.close()
     since, since_time, write_seconds = 0, time.monotonic(), 0.0
 
+    frames_out = FrameWriter(writer)
+
     def save() -> None:
         nonlocal since, since_time, write_seconds
         started = time.monotonic()
+        frames_out.drain()  # a checkpoint never runs ahead of the frames written
         _write_checkpoint(out_dir, sim, scene_hash)
         since, since_time = 0, time.monotonic()
         write_seconds = since_time - started
@@ -172,12 +228,20 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
     bar = Progress(len(todo), enabled=progress)
     try:
         for frame in sim.run(todo, voxels=voxels):
-            writer.write_frame(frame)
+            frames_out.put(frame)
             bar.update()
             since += 1
             if frame.index != todo[-1] and checkpoint_due(since, time.monotonic() - since_time, write_seconds,
                                                           checkpoint_every, checkpoint_minutes):
                 save()
+    except BaseException:
+        try:  # the frames simulated before the failure are kept
+            frames_out.close()
+        finally:
+            bar.close()
+        raise
+    try:
+        frames_out.close()
     finally:
         bar.close()
     return open_cache(out_dir)

@@ -172,6 +172,8 @@ class State(Arrays):
     particle_vel = Field(("particles", 3), f32, "m/s", "voxel particle velocities", "lattice", double=True)
     particle_accel = Field(("particles", 3), f32, "m/s^2", "a_vp = dv/dt of the last step", "lattice")
     particle_force_big = Field(("particles", 3), f32, "m/s^2", "F_big: the wind's force per unit mass", "lattice")
+    particle_force_norm = Field(("particles",), f32, "m/s^2", "|F_big|, for the frame (collide_force_norm)", "wind",
+                                scratch=True)
     tree_push = Field(("trees",), i32, "m/s^2 / TREE_PUSH_QUANTUM", "sum of |F_big| over the tree's voxel particles, this step",
                       "wind", scratch=True)
     noise_state = Field(("particles", 3, "noise_taps"), f32, "", "filter state per particle and axis", "noise")

@@ -339,8 +339,8 @@ class Simulation:
         if self.wind_plan is not None:
             snap = wind.snapshot(s, self.wind_plan)
             frame.wind_positions, frame.wind_stage, frame.wind_speed = snap["positions"], snap["stage"], snap["speed"]
-            frame.particle_wind_force = self._own(np.linalg.norm(s.host("particle_force_big"), axis=1).astype(np.float32),
-                                                  "particle")
+            collide.force_norm(m, s)
+            frame.particle_wind_force = self._own(s.host("particle_force_norm"), "particle")
             stats.update(wind_particles=int(len(snap["positions"])), wind_dropped=snap["dropped"],
                          wind_orphaned=snap["orphaned"],
                          wind_force_max=float(frame.particle_wind_force.max(initial=0.0)),

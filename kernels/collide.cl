@@ -50,6 +50,7 @@
  *   particle_pos      (P,3)   float32  voxel particle positions (m)
  *   particle_vel      (P,3)   float32  voxel particle velocities (m/s)
  *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
+ *   particle_force_norm (P,)  float32  out of force_norm, once a frame: |F_big| (m/s^2)
  *   tree_push         (T,)    int32    in/out (zeroed before the gather): each tree's sum of |F_big| over its particles,
  *                                      in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (per block, rounded, by integer atomics:
  *                                      the same whatever the order)
@@ -343,4 +344,16 @@ __kernel void collide_gather(const int count,
         total += norm3(force);
     }
     if (total > 0.0f) atomic_add(&tree_push[tree], convert_int_rte(total * TREE_PUSH_QUANTUM));
+}
+
+/* count = P, once a frame: |F_big| of every voxel particle, for the frame's sparse wind-force
+ * output; on the host, NumPy's row norms of the 287 MB download took 1.2 s a frame at the paper's
+ * 200 trees (a third of the frame's own steps), here a pass of 16 bytes a particle. */
+__kernel void collide_force_norm(const int count,
+                                 __global const float *particle_force_big,
+                                 __global float *particle_force_norm)
+{
+    const int i = get_global_id(0);
+    if (i >= count) return;
+    particle_force_norm[i] = norm3(load3(i, particle_force_big));
 }

@@ -108,3 +108,31 @@ def test_the_watchdog_keeps_every_good_frame(scene_file, tmp_path):
     assert cache.frames == [1, 2]
     for f in (1, 2):  # the good frames are whole: what an unpoisoned run writes
         assert np.array_equal(cache.frame(f).leaf_positions, clean.frame(f).leaf_positions)
+
+
+def test_the_frame_writer_writes_in_order_and_hands_on_its_error():
+    """Frames are written one behind the simulation, in order; a write's error reaches the
+    simulating thread at its next put (or drain), and nothing after it is written."""
+    from clsway.errors import CacheError
+    from clsway.jobs import FrameWriter
+
+    class Writer:
+        written = []
+
+        def write_frame(self, frame):
+            if frame == 3:
+                raise CacheError("frame.0003.npz: cannot write: No space left on device")
+            self.written.append(frame)
+
+    out = FrameWriter(Writer())
+    for f in (1, 2):
+        out.put(f)
+    out.drain()
+    assert Writer.written == [1, 2]
+    out.put(3)
+    with pytest.raises(CacheError, match="frame.0003"):
+        for f in range(4, 100):  # the error arrives within one frame of the failed write
+            out.put(f)
+            out.drain()
+    out.close()
+    assert Writer.written == [1, 2]

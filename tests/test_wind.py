@@ -105,6 +105,13 @@ def test_collide_matches_reference_on_random_particles(rt):
     near = rig.state.host("cell_near")
     assert 0 < near.sum() < len(near)
     assert np.count_nonzero(rig.state.host("particle_force_big").any(axis=1)) > 500
+    # |F_big| for the frame, on the device: the twin's bits, zero exactly where F_big is
+    for r in (rig, reference):
+        collide.force_norm(r.model, r.state)
+    assert_fields_close(rig.state, reference.state, {"particle_force_norm": 0})
+    force, norm = rig.state.host("particle_force_big"), rig.state.host("particle_force_norm")
+    np.testing.assert_allclose(norm, np.linalg.norm(force.astype(np.float64), axis=1), rtol=2e-7, atol=0)
+    assert np.array_equal(norm == 0, ~force.any(axis=1))
 
 
 def test_scan_matches_reference_on_random_counts(rt):

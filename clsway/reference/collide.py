@@ -196,3 +196,9 @@ def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, 
     if not dv_parts:
         return np.zeros((count, 3), f32)
     return _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts).astype(np.int64), count)
+
+
+def collide_force_norm(count, particle_force_big, particle_force_norm):
+    """|F_big| per particle, as the kernel sums it: (x x + y y) + z z, unfused, then the square root."""
+    f = np.asarray(particle_force_big, f32).reshape(-1, 3)[:count]
+    particle_force_norm[:count] = np.sqrt((f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1]) + f[:, 2] * f[:, 2])

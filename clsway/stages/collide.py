@@ -40,3 +40,8 @@ def gather(model, params, state) -> None:
     state.zero("tree_push")
     model.backend.launch("collide", "collide_gather", model.dims["particles"], params, model, state, items=blocks,
                          lattice_blocks=blocks)
+
+
+def force_norm(model, state) -> None:
+    """|F_big| of every voxel particle into particle_force_norm (for the frame, not the step)."""
+    model.backend.launch("collide", "collide_force_norm", model.dims["particles"], model, state)
