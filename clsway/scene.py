@@ -105,7 +105,7 @@ class SceneInfo:
 @dataclass
 class TimeSpec:
     fps: float = key(24.0, "1/s", "Frames per second of the output.", positive_up_to(1000.0))
-    substeps: int = key(4, "", "Simulation steps per frame.", at_least_up_to(1, 1000))
+    substeps: int = key(3, "", "Simulation steps per frame (3 at 24 fps: 72 Hz, where the voxel lattice's fastest mode runs at omega dt = 1.15 of the explicit limit 2; docs/method.md, \"Time step\").", at_least_up_to(1, 1000))
     frames: str = key("1-48", "frame range", "Default frames to simulate (`A`, `A-B`, `A-BxS`, comma lists).", frame_range)
     preroll: float = key(1.0, "s", "Simulated before the first frame (from frame 0), so that frame 1 is already swaying.", non_negative_up_to(3600.0))
     wind_in: float = key(2.0, "s", "Improved fidelity, scenes with a wind: simulated first, unseen, with the voxel particles' and bone tips' damping raised 4x (about critical for the tree's sway), so that the crowns a wind crosses reach their bent mean without swinging; then the `settle` and the preroll. From rest, the crossed trees' leaves moved 3.6x their steady speed at frame 1 of the wind corridor. 0: none.", non_negative_up_to(60.0))
@@ -190,8 +190,8 @@ class NoiseSpec:
     gust_amplitude: float = key(0.0, "m/s^2", "Standard deviation of a second, spatially correlated noise force: 1/f^β signals on a coarse grid per tree, interpolated to the particles, so that whole branches sway together (0: none, the paper's independent noise only). Improved fidelity only.", non_negative)
     gust_size: float = key(2.0, "m", "Spacing of the gust grid: the distance over which gust noise is correlated.", positive)
     f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
-    f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the noise's sample rate, `noise.rate`: 9.6 Hz at the defaults, 19.2 Hz in paper fidelity; at most its Nyquist frequency).", positive)
-    rate: float | None = key(None, "Hz", "Improved fidelity: how often the noise is sampled; the voxel particles interpolate linearly between the last two samples, so the filters run once every step rate / rate steps. Must divide the step rate (time.fps x time.substeps). Default: 2 x time.fps (48 Hz at 24 fps) where that divides the step rate, else the step rate. Paper fidelity: always the step rate (the paper's noise every step).", positive)
+    f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the noise's sample rate, `noise.rate`: 4.8 Hz at the defaults, 14.4 Hz in paper fidelity; at most its Nyquist frequency).", positive)
+    rate: float | None = key(None, "Hz", "Improved fidelity: how often the noise is sampled; the voxel particles interpolate linearly between the last two samples, so the filters run once every step rate / rate steps. Must divide the step rate (time.fps x time.substeps). Default: 2 x time.fps (48 Hz at 24 fps) where that divides the step rate, else time.fps (24 Hz: at the default 3 substeps) where that does, else the step rate. Paper fidelity: always the step rate (the paper's noise every step).", positive)
 
 
 def _angle(v):
@@ -465,13 +465,16 @@ class Scene:
     @property
     def noise_rate(self) -> float:
         """How often the noise is sampled (Hz): the step rate in paper fidelity; else noise.rate,
-        defaulting to 2 x fps where that divides the step rate."""
+        defaulting to 2 x fps, else fps, whichever first divides the step rate (else the step rate)."""
         step_rate = 1.0 / self.dt
         if self.scene.fidelity == "paper":
             return step_rate
         if self.noise.rate is not None:
             return float(self.noise.rate)
-        return 2.0 * self.time.fps if self.time.substeps % 2 == 0 else step_rate
+        for per_frame in (2, 1):
+            if self.time.substeps % per_frame == 0:
+                return per_frame * self.time.fps
+        return step_rate
 
     @property
     def noise_stride(self) -> int:

@@ -27,8 +27,8 @@ def test_simulate_writes_a_cache_with_plain_progress(tmp_path):
     r = clsway("simulate", scene, "-o", tmp_path / "out")
     assert r.returncode == 0, r.stderr
     assert "Progress: 50%" in r.stderr and "Progress: 100%" in r.stderr
-    # the start (preroll, 1 s: 96 steps) shows its own progress first, not as the frames' (farms parse those)
-    assert "Start-up: 100% (96/96 steps" in r.stderr
+    # the start (preroll, 1 s: 72 steps at 3 substeps) shows its own progress first, not as the frames' (farms parse those)
+    assert "Start-up: 100% (72/72 steps" in r.stderr
     assert r.stderr.index("Start-up: 100%") < r.stderr.index("Progress: 50%")
     assert (tmp_path / "out" / "tiles" / "1-of-1" / "frames" / "frame.0002.npz").is_file()
 

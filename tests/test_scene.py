@@ -85,7 +85,7 @@ def test_docs_keys_documents_every_key():
 
 def test_noise_band_must_fit_the_noise_rate(tmp_path):
     """Improved fidelity samples the noise at 2 x fps (12 Hz at 6 fps: Nyquist 6 Hz, f_max 2.4 Hz
-    by default); paper fidelity at the step rate (24 Hz: f_max 4.8 Hz); noise.rate must divide
+    by default), else fps where 2 x fps does not divide the step rate; paper fidelity at the step rate (24 Hz: f_max 4.8 Hz); noise.rate must divide
     the step rate."""
     base = "[time]\nfps = 6\nsubsteps = 4\n[lattice]\nk_link = 50\n"
     with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be <= the noise's Nyquist frequency 6 Hz"):
@@ -98,7 +98,9 @@ def test_noise_band_must_fit_the_noise_rate(tmp_path):
     with pytest.raises(clsway.SceneError, match=r"noise.rate: must divide the step rate 24 Hz .* got 10"):
         clsway.load_scene(write(tmp_path, base + "[noise]\nrate = 10\n"))
     odd = clsway.load_scene(write(tmp_path, "[time]\nsubsteps = 3\n"))
-    assert odd.noise_rate == 72.0 and odd.noise_stride == 1  # 2 x fps does not divide 72 Hz
+    assert odd.noise_rate == 24.0 and odd.noise_stride == 3  # 2 x fps does not divide 72 Hz; fps does
+    assert clsway.Scene().validate().noise_rate == 24.0  # the default 3 substeps
+    assert clsway.load_scene(write(tmp_path, "[time]\nsubsteps = 4\n")).noise_rate == 48.0
     with pytest.raises(clsway.SceneError, match=r"noise.f_max: must be > noise.f_min"):
         clsway.load_scene(write(tmp_path, "[noise]\nf_min = 5\nf_max = 1\n"))
 

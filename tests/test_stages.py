@@ -235,7 +235,9 @@ def test_a_whole_step_matches(sim):
     # every particle whose wind force agreed in both steps to 1e-4 m; a flipped one is F_big dt^2 off
     pos, ref_pos = sim.state.host("particle_pos"), reference.state.host("particle_pos")
     np.testing.assert_allclose(pos[~flipped], ref_pos[~flipped], rtol=0, atol=1e-4)
-    assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 2e-2)
+    # at dt = 1/72 s (3 substeps) a limiter projection that flips moves its leaf up to 2 cm in the
+    # two steps (0.14% of the vertices over 1 mm; at 1/96 s under 0.1% and 2 cm)
+    assert_mostly_close(sim.state.host("leaf_vertex_pos"), reference.state.host("leaf_vertex_pos"), 1e-3, 3e-2, share=3e-3)
 
 
 def test_leaves_limit_matches(sim):

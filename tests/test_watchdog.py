@@ -32,7 +32,7 @@ def scene():
 
 
 def test_nan_names_frame_stage_and_tree_and_keeps_earlier_frames(monkeypatch, scene, tmp_path):
-    poison_after(monkeypatch, 10, "leaf_vertex_pos", np.nan, element=-1)  # frame 3 (4 steps a frame), last tree
+    poison_after(monkeypatch, 8, "leaf_vertex_pos", np.nan, element=-1)  # frame 3 (3 steps a frame), last tree
     with pytest.raises(clsway.SimulationError, match=r"frame 3: stage 'leaves' produced NaN/inf in tree 1"):
         clsway.simulate(scene, tmp_path / "c", frames="1-5", progress=False)
     cache = clsway.open_cache(tmp_path / "c")
@@ -41,7 +41,7 @@ def test_nan_names_frame_stage_and_tree_and_keeps_earlier_frames(monkeypatch, sc
 
 
 def test_runaway_speed_is_stopped(monkeypatch, scene, tmp_path):
-    poison_after(monkeypatch, 4, "particle_vel", 1e4, element=3)
+    poison_after(monkeypatch, 3, "particle_vel", 1e4, element=3)  # frame 1's last step
     with pytest.raises(clsway.SimulationError, match=r"frame 1: stage 'lattice' reached 1.73e\+04 m/s in tree 0"):
         list(Simulation(scene).run([1, 2]))
 
