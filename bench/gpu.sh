@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # GPU readiness: on a machine with an NVIDIA GPU and no network, find the GPU's OpenCL
-# platform, run the test suite and the benchmark on it, and print one summary table.
+# platform; print the compiler's register and spill report for the hot programs; time the
+# lattice lanes (CLSWAY_LATTICE_LANES 1, the GPU's default, against 8, the CPU's) at 10 trees;
+# run the benchmark up to the paper's 200 trees and then the test suite on it; one summary.
 #
 #     bash bench/gpu.sh [--trees 1,10,50,200]
 #
@@ -9,7 +11,7 @@
 # this script writes one into a temporary folder pointing at libnvidia-opencl.so.1.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-TREES="1,10,50"
+TREES="1,10,50,200"
 [ "${1:-}" = "--trees" ] && TREES="$2"
 PY="${PYTHON:-.venv/bin/python}"
 [ -x "$PY" ] || PY=python3
@@ -37,11 +39,31 @@ if ! grep -qi nvidia "$OUT/devices.txt"; then
 fi
 export CLSWAY_DEVICE=nvidia
 
+# Registers and spills a work-item (NVIDIA's -cl-nv-verbose: ptxas' lines in the build log).
+"$PY" - > "$OUT/registers.txt" 2>&1 <<'PYEOF'
+import pyopencl as cl
+from clsway.constants import kernel_defines
+from clsway.kernel_source import kernel_dir, program_source
+from clsway.runtime import build_options, lattice_lanes, select_device
+device = select_device()
+ctx = cl.Context([device])
+for stage in ("lattice", "collide", "leaves", "noise", "branches"):
+    options = [*build_options(device), "-cl-nv-verbose", "-I", str(kernel_dir()),
+               *(f"-D{d}" for d in kernel_defines(LATTICE_LANES=lattice_lanes()))]
+    program = cl.Program(ctx, program_source(stage)).build(options=options)
+    log = program.get_build_info(device, cl.program_build_info.LOG)
+    print(f"== {stage} ({' '.join(build_options(device))}, LATTICE_LANES={lattice_lanes()})")
+    print("\n".join(line for line in log.splitlines() if "registers" in line or "spill" in line or "Compiling" in line))
+PYEOF
+grep -c registers "$OUT/registers.txt" | sed 's/^/gpu.sh: register lines: /'
+for lanes in 1 8; do
+  CLSWAY_LATTICE_LANES=$lanes "$PY" -m clsway bench --trees 10 --steps 8 --no-numpy --json > "$OUT/bench_lanes$lanes.json" 2>> "$OUT/bench.err"
+done
+"$PY" -m clsway bench --trees "$TREES" --steps 8 --json > "$OUT/bench.json" 2>> "$OUT/bench.err"; bench_rc=$?
 start=$(date +%s)
 "$PY" -m pytest -q -p no:cacheprovider -x > "$OUT/tests.txt" 2>&1; tests_rc=$?
 tests_s=$(( $(date +%s) - start ))
 tail -3 "$OUT/tests.txt"
-"$PY" -m clsway bench --trees "$TREES" --steps 8 --json > "$OUT/bench.json" 2> "$OUT/bench.err"; bench_rc=$?
 
 "$PY" - "$OUT" "$tests_rc" "$tests_s" "$bench_rc" <<'PYEOF'
 import json, sys
@@ -54,4 +76,8 @@ if bench_rc != 0:
     sys.exit(1)
 from clsway.bench import format_table
 print(format_table(json.loads((out / "bench.json").read_text())))
+for lanes in (1, 8):
+    f = out / f"bench_lanes{lanes}.json"
+    if f.exists():
+        print(f"\nLATTICE_LANES={lanes}, 10 trees:\n" + format_table(json.loads(f.read_text())))
 PYEOF

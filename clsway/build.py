@@ -11,8 +11,8 @@ import numpy as np
 from . import lod
 from .errors import SceneError
 from .forest import Forest, build_forest
-from .constants import LATTICE_LANES
 from .lattice import Lattice, LatticeError, block_table, build_lattice, gust_grid
+from .runtime import lattice_lanes
 from .scene import Scene
 from .stages import contacts as contact_stage
 from .stages.branches import root_anchor
@@ -126,7 +126,7 @@ class Build:
         # where each tree's elements start in the whole forest's arrays: the frames' global numbering
         self.whole_tree_start = {k: start_offsets([v[i] for i in whole_variant]) for k, v in sizes.items()}
         self.particles = _entity(tv, sizes["particle"])
-        self.template_lattice_blocks = [-(-la.particle_count // LATTICE_LANES) for la in lat]
+        self.template_lattice_blocks = [-(-la.particle_count // lattice_lanes()) for la in lat]
         self.lattice_blocks = _entity(tv, self.template_lattice_blocks)
         self.bones = _entity(tv, sizes["bone"])
         self.branch_vertices = _entity(tv, sizes["branch_vertex"])
@@ -282,7 +282,7 @@ class Build:
             d[f"{entity}_tree"], d[f"tree_{entity}_start"] = e.element_tree, e.tree_start
             d[f"tree_template_{entity}_start"] = e.tree_template_start
         d["template_particle_neighbors"] = _cat([la.particle_neighbors for la in lat], np.int32)
-        blocks = [block_table(la.particle_neighbors, LATTICE_LANES) for la in lat]
+        blocks = [block_table(la.particle_neighbors, lattice_lanes()) for la in lat]
         d["template_lattice_block_first"] = _cat([b[0] for b in blocks], np.int32)
         d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint8)
         d["lattice_block_tree"] = self.lattice_blocks.element_tree

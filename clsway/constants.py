@@ -11,10 +11,13 @@ STATE_RANK = 4
 # Lattice neighbours per particle (6 face, 12 edge, 8 body diagonal); gust grid corners per
 # particle (trilinear); bones per skinned branch vertex.
 NEIGHBOR_COUNT = 26
-# The lattice steps blocks of this many consecutive particles of a tree per work-item, as the lanes of
-# float8 vectors; a block's neighbour slot whose indices do not run on with the lanes is marked
-# LATTICE_BLOCK_GATHER (a neighbour that runs on is never below 0).
+# The lattice (and the wind gather) steps blocks of this many consecutive particles of a tree per
+# work-item, as the lanes of float8 vectors, on a CPU; 1 (a particle a work-item) on a GPU: the
+# device's choice, clsway.runtime.lattice_lanes (LATTICE_LANE_CHOICES). A block's neighbour slot
+# whose indices do not run on with the lanes is marked LATTICE_BLOCK_GATHER (a neighbour that runs
+# on is never below 0).
 LATTICE_LANES = 8
+LATTICE_LANE_CHOICES = (1, 8)
 LATTICE_BLOCK_GATHER = -1
 # noise_advance steps this many consecutive elements of a bank per work-item (float8 lanes).
 NOISE_LANES = 8
@@ -66,6 +69,7 @@ def _literal(value, ctype: str) -> str:
     return str(int(value))
 
 
-def kernel_defines() -> tuple[str, ...]:
-    """``NAME=value`` for every constant above, in one fixed order (part of the program cache key)."""
-    return tuple(f"{name}={_literal(globals()[name], ctype)}" for name, ctype in _KERNEL_TYPES.items())
+def kernel_defines(**overrides) -> tuple[str, ...]:
+    """``NAME=value`` for every constant above (or its value in ``overrides``: LATTICE_LANES is the
+    device's choice, clsway.runtime.lattice_lanes), in one fixed order (part of the program cache key)."""
+    return tuple(f"{name}={_literal(overrides.get(name, globals()[name]), ctype)}" for name, ctype in _KERNEL_TYPES.items())

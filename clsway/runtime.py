@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,11 +35,24 @@ import numpy as np  # noqa: E402
 import pyopencl as cl  # noqa: E402
 
 from .backend import Backend, NumpyBackend  # noqa: E402
-from .constants import kernel_defines  # noqa: E402
+from .constants import LATTICE_LANE_CHOICES, LATTICE_LANES, kernel_defines  # noqa: E402
 from .errors import DeviceError  # noqa: E402
 from .kernel_source import kernel_dir, program_source  # noqa: E402
 
 BUILD_OPTIONS = ("-cl-std=CL1.2",)
+# A GPU's single-precision divide and sqrt are not correctly rounded unless asked (OpenCL 1.2 allows
+# 2.5 and 3 ulp); the kernels rely on IEEE results for the same bits as PoCL and the NumPy reference.
+ROUNDED_OPTION = "-cl-fp32-correctly-rounded-divide-sqrt"
+
+
+def build_options(device) -> list[str]:
+    """clsway's build options for ``device``: -cl-std=CL1.2, and on a non-CPU device that offers
+    them, correctly rounded divide and sqrt (PoCL's CPU device rounds them correctly anyway)."""
+    options = list(BUILD_OPTIONS)
+    rounded = cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT
+    if not device.type & cl.device_type.CPU and device.single_fp_config & rounded:
+        options.append(ROUNDED_OPTION)
+    return options
 
 
 @dataclass(frozen=True)
@@ -102,6 +116,48 @@ def _match(items, key: str, describe) -> int:
     if not hits:
         raise DeviceError(f"nothing matches {key!r}; available: " + "; ".join(map(describe, items)))
     return hits[0]
+
+
+LANES_VARIABLE = "CLSWAY_LATTICE_LANES"
+_lattice_lanes: int | None = None
+
+
+def lattice_lanes() -> int:
+    """Voxel particles one work-item of the lattice and the wind gather steps (the -D
+    LATTICE_LANES of their programs, and the lattice blocks of every build): ``CLSWAY_LATTICE_LANES``
+    (1 or 8) where set; else 1 where the default device is a GPU (8-wide vectors there would cut
+    the work-items 8x, spill registers and stride memory), else 8 (PoCL's CPU device, whose
+    work-items are loops: the lanes are what its vector units see). Decided once a process, so that
+    every simulation, the NumPy reference's included, has the same blocks; both choices give the
+    same voxel particles to the bit (tests/test_lattice.py)."""
+    global _lattice_lanes
+    if _lattice_lanes is None:
+        given = os.environ.get(LANES_VARIABLE, "").strip()
+        if given:
+            if given not in tuple(map(str, LATTICE_LANE_CHOICES)):
+                raise DeviceError(f"{LANES_VARIABLE}={given!r}: must be one of {', '.join(map(str, LATTICE_LANE_CHOICES))}")
+            _lattice_lanes = int(given)
+        else:
+            try:
+                _lattice_lanes = 1 if select_device().type & cl.device_type.GPU else LATTICE_LANES
+            except DeviceError:  # no usable device: the NumPy reference alone
+                _lattice_lanes = LATTICE_LANES
+    return _lattice_lanes
+
+
+@contextmanager
+def use_lattice_lanes(lanes: int):
+    """Build and run with ``lanes`` lattice lanes inside the block (tests and benchmarks compare the
+    choices in one process); simulations built inside must be stepped inside."""
+    global _lattice_lanes
+    if lanes not in LATTICE_LANE_CHOICES:
+        raise ValueError(f"lattice lanes must be one of {LATTICE_LANE_CHOICES}, got {lanes}")
+    before = _lattice_lanes
+    _lattice_lanes = lanes
+    try:
+        yield
+    finally:
+        _lattice_lanes = before
 
 
 PROBE_SOURCE = "__kernel void probe(__global float *out) { out[get_global_id(0)] = sqrt(2.0f); }"
@@ -201,20 +257,22 @@ class Runtime(Backend):
         return f"{self.device.platform.name.strip()} / {self.device.name.strip()}"
 
     def program(self, stage: str) -> cl.Program:
+        key = (stage, lattice_lanes())
         with self._lock:
-            if stage not in self._programs:
+            if key not in self._programs:
                 folder = kernel_dir()
                 path = folder / f"{stage}.cl"
                 source = program_source(stage)
-                options = [*BUILD_OPTIONS, "-I", str(folder), *(f"-D{d}" for d in kernel_defines())]
+                defines = kernel_defines(LATTICE_LANES=key[1])
+                options = [*build_options(self.device), "-I", str(folder), *(f"-D{d}" for d in defines)]
                 try:
-                    self._programs[stage] = cl.Program(self.context, source).build(options=options)
+                    self._programs[key] = cl.Program(self.context, source).build(options=options)
                 except cl.RuntimeError as exc:
                     raise DeviceError(f"building {path} for {self.description} failed:\n{exc}") from exc
-            return self._programs[stage]
+            return self._programs[key]
 
     def kernel(self, stage: str, name: str) -> cl.Kernel:
-        key = (stage, name)
+        key = (stage, name, lattice_lanes())
         if key not in self._kernels:
             program = self.program(stage)
             with self._lock:

@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .runtime import get_backend
+from .runtime import get_backend, lattice_lanes
 from .build import Build, largest_buffer, memory_estimate
 from .errors import DeviceError, SimulationError
 from .model import Model, Params, State
@@ -38,6 +38,7 @@ class Simulation:
         self.scene = scene.validate()
         self.tile = TileSpec.parse(tile) if isinstance(tile, str) else (tile or WHOLE)
         self.backend = get_backend(device)
+        self.lattice_lanes = lattice_lanes()  # the blocks the build cuts and the kernels step (clsway.runtime)
         self.build = Build(self.scene, self.tile, trees)
         t1 = time.perf_counter()
         self.dims = self.build.dims()
@@ -215,6 +216,9 @@ class Simulation:
         """One simulation step (docs/method.md, "One step")."""
         if not self._started:
             self.start()
+        if lattice_lanes() != self.lattice_lanes:
+            raise SimulationError(f"this simulation was built for {self.lattice_lanes} lattice lanes, and the kernels "
+                                  f"would now step {lattice_lanes()} (clsway.runtime.use_lattice_lanes)")
         m, p, s, plan = self.model, self.params, self.state, self.wind_plan
         if self.stage_seconds is not None:
             self.backend.finish()

@@ -203,22 +203,51 @@ __kernel void collide_near(const int count,
     }
 }
 
-inline long quantize(float x)
+/* A block's lanes, tested together against each wind particle: float8 where LATTICE_LANES is 8,
+ * a float where it is 1 (on a GPU a work-item is a particle). */
+#if LATTICE_LANES == 8
+typedef float8 lane_float;
+typedef int8 lane_int;
+#define LANE_BITS ((int8)(1, 2, 4, 8, 16, 32, 64, 128))
+#define lane_load_private(p) load8_private(p)
+#define lane_any(m) ((m).s0 | (m).s1 | (m).s2 | (m).s3 | (m).s4 | (m).s5 | (m).s6 | (m).s7)
+typedef long8 lane_long;
+#define lane_quantize(x) convert_long8_rte((x) * FORCE_QUANTUM)
+#define lane_hits_only(q, hit) ((convert_long8(hit) != 0) ? (q) : (lane_long)(0))
+inline void lane_store_long(const long8 x, const long8 y, const long8 z, long *f)
 {
-    return convert_long_rte(x * FORCE_QUANTUM);
+    f[0] = x.s0; f[1] = y.s0; f[2] = z.s0; f[3] = x.s1; f[4] = y.s1; f[5] = z.s1; f[6] = x.s2; f[7] = y.s2;
+    f[8] = z.s2; f[9] = x.s3; f[10] = y.s3; f[11] = z.s3; f[12] = x.s4; f[13] = y.s4; f[14] = z.s4;
+    f[15] = x.s5; f[16] = y.s5; f[17] = z.s5; f[18] = x.s6; f[19] = y.s6; f[20] = z.s6; f[21] = x.s7;
+    f[22] = y.s7; f[23] = z.s7;
 }
+#elif LATTICE_LANES == 1
+typedef float lane_float;
+typedef int lane_int;
+#define LANE_BITS 1
+#define lane_load_private(p) ((p)[0])
+#define lane_any(m) (m)
+typedef long lane_long;
+#define lane_quantize(x) convert_long_rte((x) * FORCE_QUANTUM)
+#define lane_hits_only(q, hit) ((hit) ? (q) : 0)
+inline void lane_store_long(const long x, const long y, const long z, long *f) { f[0] = x; f[1] = y; f[2] = z; }
+#else
+#error "LATTICE_LANES must be 1 or 8"
+#endif
 
 /* The hits of the binned wind particles in cells lo..hi (inclusive) of wind w's space on the lanes
- * in `lanes` (bit e: particle e, at x, y, z lane e, velocity v[e]), added to f in fixed point.
- * Each candidate is tested against all 8 lanes at once; a hit's test and its dv are the very
+ * in `lanes` (bit e: particle e, at x, y, z lane e, velocity vx, vy, vz lane e), added to fx, fy,
+ * fz in fixed point. Each candidate is tested against all the lanes at once, and its dv is
+ * quantized on all of them and kept where it hits: a hit's test and its dv are the very
  * operations the one-particle sum would do, and fixed point makes the order of the sum free. */
-inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int w, const float8 x, const float8 y,
-                       const float8 z, const float3 *v, const float reach2, const float coupling,
+inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int w, const lane_float x,
+                       const lane_float y, const lane_float z, const lane_float vx, const lane_float vy,
+                       const lane_float vz, const float reach2, const float coupling,
                        __global const int *space_dims, __global const int *space_cell_start,
-                       __global const int *cell_start, __global const float *cell_wind, long *f)
+                       __global const int *cell_start, __global const float *cell_wind, lane_long *fx,
+                       lane_long *fy, lane_long *fz)
 {
-    const int8 lane_bit = (int8)(1, 2, 4, 8, 16, 32, 64, 128);
-    const int8 wanted = ((int8)(lanes) & lane_bit) != 0;
+    const lane_int wanted = ((lane_int)(lanes) & LANE_BITS) != 0;
     /* the cells of one row along x are consecutive, and so are their entries: one run a row */
     for (int cz = lo.z; cz <= hi.z; ++cz)
         for (int cy = lo.y; cy <= hi.y; ++cy) {
@@ -226,19 +255,15 @@ inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int 
             const int end = cell_start[row + hi.x + 1];
             for (int e = cell_start[row + lo.x]; e < end; ++e) {
                 const float4 p = load4(2 * (size_t)e, cell_wind);
-                const float8 rx = p.x - x, ry = p.y - y, rz = p.z - z;
-                const int8 hit = (rx * rx + ry * ry + rz * rz < reach2) & wanted & lane_bit;
-                const int mask = hit.s0 | hit.s1 | hit.s2 | hit.s3 | hit.s4 | hit.s5 | hit.s6 | hit.s7;
+                const lane_float rx = p.x - x, ry = p.y - y, rz = p.z - z;
+                const lane_int hit = (rx * rx + ry * ry + rz * rz < reach2) & wanted & LANE_BITS;
+                const int mask = lane_any(hit);
                 if (mask == 0) continue;
                 const float4 u = load4(2 * (size_t)e + 1, cell_wind);
                 const float push = coupling * u.w;
-                for (int k = 0; k < LATTICE_LANES; ++k) {
-                    if (!(mask >> k & 1)) continue;
-                    const float3 dv = push * (u.xyz - v[k]);
-                    f[3 * k] += quantize(dv.x);
-                    f[3 * k + 1] += quantize(dv.y);
-                    f[3 * k + 2] += quantize(dv.z);
-                }
+                *fx += lane_hits_only(lane_quantize(push * (u.x - vx)), hit);
+                *fy += lane_hits_only(lane_quantize(push * (u.y - vy)), hit);
+                *fz += lane_hits_only(lane_quantize(push * (u.z - vz)), hit);
             }
         }
 }
@@ -298,13 +323,14 @@ __kernel void collide_gather(const int count,
         for (int k = 0; k < lanes; ++k) store3((float3)(0.0f), i0 + k, particle_force_big);
         return;
     }
-    float3 v[LATTICE_LANES];
-    long f[3 * LATTICE_LANES];
+    float qx[LATTICE_LANES], qy[LATTICE_LANES], qz[LATTICE_LANES];
     for (int k = 0; k < LATTICE_LANES; ++k) {
-        v[k] = k < lanes ? load3(i0 + k, particle_vel) : (float3)(0.0f);
-        f[3 * k] = f[3 * k + 1] = f[3 * k + 2] = 0;
+        const float3 v = k < lanes ? load3(i0 + k, particle_vel) : (float3)(0.0f);
+        qx[k] = v.x; qy[k] = v.y; qz[k] = v.z;
     }
-    const float8 x = load8_private(px), y = load8_private(py), z = load8_private(pz);
+    const lane_float vx = lane_load_private(qx), vy = lane_load_private(qy), vz = lane_load_private(qz);
+    lane_long fx = 0, fy = 0, fz = 0;
+    const lane_float x = lane_load_private(px), y = lane_load_private(py), z = lane_load_private(pz);
     for (int w = 0; w < path_count; ++w) {
         const int3 n = load3_int(w, space_dims);
         int3 near_lo[LATTICE_LANES], near_hi[LATTICE_LANES];  /* each lane's 3x3x3 cells, clipped to the space */
@@ -327,15 +353,17 @@ __kernel void collide_gather(const int count,
         const float coupling = path_coupling[w];
         const int3 span = hi - lo + 1;
         if (span.x * span.y * span.z <= 27 * actives) {
-            gather_box(lo, hi, active, w, x, y, z, v, reach2, coupling, space_dims, space_cell_start, cell_start,
-                       cell_wind, f);
+            gather_box(lo, hi, active, w, x, y, z, vx, vy, vz, reach2, coupling, space_dims, space_cell_start,
+                       cell_start, cell_wind, &fx, &fy, &fz);
             continue;
         }
         for (int k = 0; k < lanes; ++k)
             if (active >> k & 1)
-                gather_box(near_lo[k], near_hi[k], 1 << k, w, x, y, z, v, reach2, coupling, space_dims, space_cell_start,
-                           cell_start, cell_wind, f);
+                gather_box(near_lo[k], near_hi[k], 1 << k, w, x, y, z, vx, vy, vz, reach2, coupling, space_dims,
+                           space_cell_start, cell_start, cell_wind, &fx, &fy, &fz);
     }
+    long f[3 * LATTICE_LANES];
+    lane_store_long(fx, fy, fz, f);
     float total = 0.0f;
     for (int k = 0; k < lanes; ++k) {
         const float3 force = (float3)(convert_float(f[3 * k]), convert_float(f[3 * k + 1]), convert_float(f[3 * k + 2]))

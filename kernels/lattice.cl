@@ -13,7 +13,8 @@
  * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link.
  *
  * One work-item steps a block of LATTICE_LANES consecutive particles of one tree, one per lane of
- * float8 vectors (blocks never straddle trees: a tree steps the same wherever it lies in the
+ * float8 vectors where LATTICE_LANES is 8 (a CPU's choice), or one particle where it is 1 (a GPU's:
+ * clsway.runtime.lattice_lanes; the particle-by-particle path below, the same bits) (blocks never straddle trees: a tree steps the same wherever it lies in the
  * forest). The particles of a lattice are numbered in C order of their corners (z fastest), so
  * along most of a column a neighbour slot's indices run on with the lanes' (72% of the slot loads
  * of the paper's trees): such a slot is one contiguous load of 8 packed triples, split into x, y, z
@@ -58,8 +59,8 @@
  */
 #include "common.h"
 
-#if LATTICE_LANES != 8
-#error "the lattice kernels are written for blocks of 8 lanes (float8)"
+#if LATTICE_LANES != 1 && LATTICE_LANES != 8
+#error "the lattice kernels step blocks of 8 lanes (float8, for a CPU) or of 1 (a particle a work-item, for a GPU)"
 #endif
 
 /* Nominal rest length of neighbour slot k in voxel edges (NEIGHBOR_OFFSETS' classes). */
@@ -93,6 +94,7 @@ inline float3 link_force(const int i, const int base, const int t, const float3 
     return f;
 }
 
+#if LATTICE_LANES == 8
 /* The link sums of the LATTICE_LANES particles i0.. of one block (template block tb, template
  * entries t0.., the tree's first particle base), own positions x, y, z. */
 inline void link_force_lanes(const int i0, const int base, const int tb, const int t0, const float8 x, const float8 y,
@@ -135,6 +137,7 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
     }
     *fx = sx; *fy = sy; *fz = sz;
 }
+#endif
 
 /* Where block b lies: its tree, the tree's first particle, the block's first particle i0, its
  * template block tb and template entry t0; returns how many of its lanes hold particles. */
@@ -170,6 +173,7 @@ __kernel void lattice_rest_link(const int count,
     int tree, base, i0, tb, t0;
     const int lanes = block_place(b, lattice_block_tree, tree_lattice_block_start, tree_template_lattice_block_start,
                                   tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
+#if LATTICE_LANES == 8
     if (lanes == LATTICE_LANES) {
         float8 x, y, z, fx, fy, fz;
         load_lanes(particle_rest, i0, &x, &y, &z);
@@ -178,6 +182,7 @@ __kernel void lattice_rest_link(const int count,
         store_lanes(particle_rest_link, i0, fx, fy, fz);
         return;
     }
+#endif
     for (int e = 0; e < lanes; ++e)
         store3(link_force(i0 + e, base, t0 + e, load3(i0 + e, particle_rest), tree_h[tree], template_particle_neighbors,
                            particle_rest), i0 + e, particle_rest_link);
@@ -242,6 +247,7 @@ __kernel void lattice_integrate(const int count,
                                   tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
     const float keep = 1.0f - noise_blend;
     const float k_link = lattice_k_link * tree_link_scale[tree], amplitude = noise_amplitude * tree_noise_scale[tree];
+#if LATTICE_LANES == 8
     if (lanes == LATTICE_LANES) {
         float8 x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz, kx, ky, kz;
         load_lanes(particle_pos, i0, &x, &y, &z);
@@ -288,6 +294,7 @@ __kernel void lattice_integrate(const int count,
         store_lanes(particle_accel, i0, pick8(zero, fx, free), pick8(zero, fy, free), pick8(zero, fz, free));
         return;
     }
+#endif
     for (int e = 0; e < lanes; ++e) {
         const int i = i0 + e, t = t0 + e;
         const float3 x = load3(i, particle_pos);

@@ -142,3 +142,30 @@ def test_a_device_that_cannot_build_is_passed_over_with_the_fix(monkeypatch):
             call()
         message = str(info.value)
         assert "unknown target CPU 'generic'" in message and "pocl-opencl-icd" in message
+
+
+def test_lattice_lanes_follow_the_environment_then_the_device(monkeypatch):
+    monkeypatch.setattr(runtime, "_lattice_lanes", None)
+    monkeypatch.setenv("CLSWAY_LATTICE_LANES", "1")
+    assert runtime.lattice_lanes() == 1
+    monkeypatch.setattr(runtime, "_lattice_lanes", None)
+    monkeypatch.setenv("CLSWAY_LATTICE_LANES", "16")
+    with pytest.raises(runtime.DeviceError, match="CLSWAY_LATTICE_LANES='16': must be one of 1, 8"):
+        runtime.lattice_lanes()
+    monkeypatch.setattr(runtime, "_lattice_lanes", None)
+    monkeypatch.delenv("CLSWAY_LATTICE_LANES")
+    gpu = runtime.select_device().type & cl.device_type.GPU
+    assert runtime.lattice_lanes() == (1 if gpu else 8)
+    with runtime.use_lattice_lanes(1):
+        assert runtime.lattice_lanes() == 1
+    assert runtime.lattice_lanes() == (1 if gpu else 8)
+
+
+def test_a_gpu_is_asked_for_correctly_rounded_divide_and_sqrt():
+    class Device:
+        def __init__(self, kind, config):
+            self.type, self.single_fp_config = kind, config
+    rounded = cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT
+    assert runtime.ROUNDED_OPTION in runtime.build_options(Device(cl.device_type.GPU, rounded))
+    assert runtime.ROUNDED_OPTION not in runtime.build_options(Device(cl.device_type.GPU, 0))  # not offered: not asked
+    assert runtime.build_options(Device(cl.device_type.CPU, rounded)) == list(runtime.BUILD_OPTIONS)

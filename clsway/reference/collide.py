@@ -162,8 +162,8 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
         if dv_parts:
             out[lo:hi] = _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts), hi - lo)
     particle_force_big.reshape(-1, 3)[:count] = out
-    from ..constants import LATTICE_LANES
-    tree_push[:] = np.asarray(tree_push) + tree_push_sum(out, tree_particle_start, LATTICE_LANES)
+    from ..runtime import lattice_lanes
+    tree_push[:] = np.asarray(tree_push) + tree_push_sum(out, tree_particle_start, lattice_lanes())
 
 
 def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,
