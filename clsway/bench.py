@@ -95,8 +95,18 @@ def reference_comparison(sim: Simulation, steps: int = 3) -> tuple[dict[str, flo
     return seconds, agreement
 
 
+def run_steps(scene: Scene) -> int:
+    """Steps of a default run of ``scene`` (its time.frames), its start-up's included: the wind-in
+    and the settle before step 0 (improved fidelity), the preroll, then substeps a frame."""
+    improved = scene.scene.fidelity != "paper"
+    wind_in = round(scene.time.wind_in / scene.dt) if improved and scene.wind else 0
+    settle = max(0, round((scene.time.settle - scene.time.preroll) / scene.dt)) if improved else 0
+    return wind_in + settle + round(scene.time.preroll / scene.dt) + len(scene.frame_list) * scene.time.substeps
+
+
 def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True, device=None, log=None) -> dict:
-    """The benchmark as one dict: device, bandwidth, then per tree count the stage table."""
+    """The benchmark as one dict: device, bandwidth, then per tree count the stage table, and the
+    floors' sum over a default run of the scene (run_steps) at that count."""
     results = {"bandwidth_gb_s": None, "cache_bandwidth_gb_s": None, "fma_peak_gflop_s": None, "counts": []}
     for i, count in enumerate(tree_counts):
         s = scene_with_trees(scene, count)
@@ -133,8 +143,11 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
                 row["numpy_ms_per_step"] = round(1000 * ref[stage], 3)
                 row["speedup_vs_numpy"] = round(ref[stage] / seconds, 1) if seconds > 0 else None
             rows.append(row)
+        floor_step = sum(r["floor_ms"] for r in rows) / 1000
         entry.update({"ms_per_step": round(1000 * total, 2), "s_per_frame": round(total * s.time.substeps, 3),
-                      "stages": rows, "device_memory_estimate_gb": round(sim.memory_estimate["total"] / 1e9, 3)})
+                      "stages": rows, "device_memory_estimate_gb": round(sim.memory_estimate["total"] / 1e9, 3),
+                      "run_steps": run_steps(scene), "run_floor_s": round(floor_step * run_steps(scene), 1),
+                      "run_steps_s": round(total * run_steps(scene), 1)})
         results["counts"].append(entry)
         if log:
             log(entry)
@@ -151,6 +164,10 @@ def format_table(results: dict) -> str:
         lines.append(f"{entry['trees']} trees: {entry['particles']:,} voxel particles, {entry['leaf_vertices']:,} leaf "
                      f"vertices; {entry['ms_per_step']} ms a step, {entry['s_per_frame']} s a frame; built in "
                      f"{entry['build_s']} s")
+        if "run_floor_s" in entry:
+            lines.append(f"a default run of the scene ({entry['run_steps']:,} steps, its start-up's included): the floors "
+                         f"add up to {entry['run_floor_s']} s; its steps at these times {entry['run_steps_s']} s (the "
+                         "start's relax, the frames' contacts and cache writes not counted)")
         if "numpy_agreement" in entry:
             lines.append("NumPy and device, one step from the same state, largest difference: " + ", ".join(
                 f"{k} {v:.2g} {COMPARED[k]}" for k, v in entry["numpy_agreement"].items()))

@@ -1,13 +1,17 @@
 """`clsway bench` runs every stage on the device and on the NumPy backend, from the same state,
 and reports figures that are consistent with each other and with the device."""
 import json
+from pathlib import Path
 
 import numpy as np
 from click.testing import CliRunner
 
+import clsway
 from clsway.backend import NumpyBackend
 from clsway.cli import main
 from clsway.stages.bench import copy, fma, fma_peak
+
+ROOT = Path(__file__).resolve().parent.parent
 
 SCENE = """
 [time]
@@ -94,6 +98,20 @@ def test_bench_reports_every_stage_side_by_side(tmp_path):
     agree = entry["numpy_agreement"]
     assert agree["particle_pos"] < 1e-5 and agree["leaf_vertex_pos"] < 1e-4 and agree["tip_pos"] < 1e-3
     assert agree["particle_force_big"] < 1e-3
+    # the floors over a default run of the scene as written (its start-up, then its frames)
+    from clsway.bench import run_steps
+    scene = clsway.load_scene(path)
+    assert entry["run_steps"] == run_steps(scene) >= len(scene.frame_list) * scene.time.substeps
+    assert abs(entry["run_floor_s"] - entry["run_steps"] * sum(r["floor_ms"] for r in stages.values()) / 1000) < 0.1
+
+
+def test_a_default_run_counts_its_start_up():
+    """paper_forest: wind-in 2 s, preroll 1 s (the settle within it), 300 frames, at 72 steps a second."""
+    from clsway.bench import run_steps
+    scene = clsway.load_scene(ROOT / "scenes" / "paper_forest.toml")
+    assert run_steps(scene) == 144 + 72 + 300 * 3
+    scene.scene.fidelity = "paper"  # the paper's start: the preroll only
+    assert run_steps(scene.validate()) == 72 + 900
 
 
 def test_bench_rejects_bad_counts(tmp_path):
