@@ -39,6 +39,9 @@ from .plan import forest_plan, wind_plan
 from .preview import Preview
 
 MAX_BODY = 1 << 20  # bytes: a scene's winds are a few kB
+# An oversized body up to this is read away before the refusal, so that a client still sending it
+# reads the 400 rather than a broken pipe; a larger one is refused unread, and the connection closed.
+DRAIN_LIMIT = 4 * MAX_BODY
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/editor.js": ("editor.js", "text/javascript; charset=utf-8"),
           "/editor.css": ("editor.css", "text/css; charset=utf-8")}
 
@@ -151,6 +154,13 @@ def make_handler(editor: Editor, token: str, hosts: set[str]):
             if length is None or not re.fullmatch(r"[0-9]{1,12}", length):
                 raise BadRequest("a request body needs a Content-Length")
             if int(length) > MAX_BODY:
+                self.close_connection = True
+                left = int(length) if int(length) <= DRAIN_LIMIT else 0
+                while left > 0:
+                    chunk = self.rfile.read(min(left, 1 << 16))
+                    if not chunk:
+                        break
+                    left -= len(chunk)
                 raise BadRequest(f"request body of {int(length):,} bytes: at most {MAX_BODY:,}")
             raw = self.rfile.read(int(length))
             try:
