@@ -98,10 +98,7 @@ def reference_comparison(sim: Simulation, steps: int = 3) -> tuple[dict[str, flo
 def run_steps(scene: Scene) -> int:
     """Steps of a default run of ``scene`` (its time.frames), its start-up's included: the wind-in
     and the settle before step 0 (improved fidelity), the preroll, then substeps a frame."""
-    improved = scene.scene.fidelity != "paper"
-    wind_in = round(scene.time.wind_in / scene.dt) if improved and scene.wind else 0
-    settle = max(0, round((scene.time.settle - scene.time.preroll) / scene.dt)) if improved else 0
-    return wind_in + settle + round(scene.time.preroll / scene.dt) + len(scene.frame_list) * scene.time.substeps
+    return scene.startup_steps + len(scene.frame_list) * scene.time.substeps
 
 
 def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True, device=None, log=None) -> dict:
@@ -143,11 +140,11 @@ def run(scene: Scene, tree_counts: list[int], steps: int = 8, numpy: bool = True
                 row["numpy_ms_per_step"] = round(1000 * ref[stage], 3)
                 row["speedup_vs_numpy"] = round(ref[stage] / seconds, 1) if seconds > 0 else None
             rows.append(row)
-        floor_step = sum(r["floor_ms"] for r in rows) / 1000
+        floor_step, default_run = sum(r["floor_ms"] for r in rows) / 1000, run_steps(scene)
         entry.update({"ms_per_step": round(1000 * total, 2), "s_per_frame": round(total * s.time.substeps, 3),
                       "stages": rows, "device_memory_estimate_gb": round(sim.memory_estimate["total"] / 1e9, 3),
-                      "run_steps": run_steps(scene), "run_floor_s": round(floor_step * run_steps(scene), 1),
-                      "run_steps_s": round(total * run_steps(scene), 1)})
+                      "run_steps": default_run, "run_floor_s": round(floor_step * default_run, 1),
+                      "run_steps_s": round(total * default_run, 1)})
         results["counts"].append(entry)
         if log:
             log(entry)

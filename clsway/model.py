@@ -306,5 +306,4 @@ class Params:
                    leaf_flutter_gain=improved(s.leaves.flutter) if s.wind else 0.0, leaf_flutter_max=s.leaves.flutter_max,
                    leaf_flutter_crown=s.leaves.flutter_crown,
                    settle_iterations=0 if paper else s.lattice.settle_iterations,
-                   settle_steps=0 if paper else max(0, round((s.time.settle - s.time.preroll) / s.dt)),
-                   wind_in_steps=0 if paper or not s.wind else round(s.time.wind_in / s.dt), **derived)
+                   settle_steps=s.settle_steps, wind_in_steps=s.wind_in_steps, **derived)

@@ -191,7 +191,7 @@ class NoiseSpec:
     gust_size: float = key(2.0, "m", "Spacing of the gust grid: the distance over which gust noise is correlated.", positive)
     f_min: float = key(0.02, "Hz", "Lower edge of the 1/f^β band; the spectrum flattens below it (signals stay bounded).", positive)
     f_max: float | None = key(None, "Hz", "Upper edge of the 1/f^β band (default: 0.2 x the noise's sample rate, `noise.rate`: 4.8 Hz at the defaults, 14.4 Hz in paper fidelity; at most its Nyquist frequency).", positive)
-    rate: float | None = key(None, "Hz", "Improved fidelity: how often the noise is sampled; the voxel particles interpolate linearly between the last two samples, so the filters run once every step rate / rate steps. Must divide the step rate (time.fps x time.substeps). Default: 2 x time.fps (48 Hz at 24 fps) where that divides the step rate, else time.fps (24 Hz: at the default 3 substeps) where that does, else the step rate. Paper fidelity: always the step rate (the paper's noise every step).", positive)
+    rate: float | None = key(None, "Hz", "Improved fidelity: how often the noise is sampled; the voxel particles interpolate linearly between the last two samples, so the filters run once every step rate / rate steps. Must divide the step rate (time.fps x time.substeps). Default: 2 x time.fps (48 Hz at 24 fps) where that divides the step rate (an even number of substeps), else time.fps (24 Hz at the default 3 substeps). Paper fidelity: always the step rate (the paper's noise every step).", positive)
 
 
 def _angle(v):
@@ -465,16 +465,27 @@ class Scene:
     @property
     def noise_rate(self) -> float:
         """How often the noise is sampled (Hz): the step rate in paper fidelity; else noise.rate,
-        defaulting to 2 x fps, else fps, whichever first divides the step rate (else the step rate)."""
-        step_rate = 1.0 / self.dt
+        defaulting to 2 x fps where that divides the step rate (an even number of substeps), else fps."""
         if self.scene.fidelity == "paper":
-            return step_rate
+            return 1.0 / self.dt
         if self.noise.rate is not None:
             return float(self.noise.rate)
-        for per_frame in (2, 1):
-            if self.time.substeps % per_frame == 0:
-                return per_frame * self.time.fps
-        return step_rate
+        return (2 if self.time.substeps % 2 == 0 else 1) * self.time.fps
+
+    @property
+    def wind_in_steps(self) -> int:
+        """Damped steps walking the trees into the wind before the settle's (improved fidelity, with a wind)."""
+        return 0 if self.scene.fidelity == "paper" or not self.wind else round(self.time.wind_in / self.dt)
+
+    @property
+    def settle_steps(self) -> int:
+        """Steps of the settle simulated before step 0, where the preroll is shorter (improved fidelity)."""
+        return 0 if self.scene.fidelity == "paper" else max(0, round((self.time.settle - self.time.preroll) / self.dt))
+
+    @property
+    def startup_steps(self) -> int:
+        """Steps before frame 0: the wind-in, the settle before step 0 and the preroll."""
+        return self.wind_in_steps + self.settle_steps + round(self.time.preroll / self.dt)
 
     @property
     def noise_stride(self) -> int:

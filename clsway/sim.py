@@ -159,8 +159,7 @@ class Simulation:
         """Steps before frame 0 still to run: the wind-in, the settle and the preroll."""
         if self.step_count != 0 or self._started:
             return 0
-        p = self.params
-        return p.wind_in_steps + p.settle_steps + round(self.scene.time.preroll / self.scene.dt)
+        return self.scene.startup_steps
 
     def _startup_step(self, on_step) -> None:
         self.step()
