@@ -234,16 +234,11 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
             if frame.index != todo[-1] and checkpoint_due(since, time.monotonic() - since_time, write_seconds,
                                                           checkpoint_every, checkpoint_minutes):
                 save()
-    except BaseException:
-        try:  # the frames simulated before the failure are kept
+    finally:
+        try:  # every frame simulated is written, a failure or not
             frames_out.close()
         finally:
             bar.close()
-        raise
-    try:
-        frames_out.close()
-    finally:
-        bar.close()
     return open_cache(out_dir)
 
 
