@@ -42,14 +42,12 @@ export CLSWAY_DEVICE=nvidia
 # Registers and spills a work-item (NVIDIA's -cl-nv-verbose: ptxas' lines in the build log).
 "$PY" - > "$OUT/registers.txt" 2>&1 <<'PYEOF'
 import pyopencl as cl
-from clsway.constants import kernel_defines
-from clsway.kernel_source import kernel_dir, program_source
-from clsway.runtime import build_options, lattice_lanes, select_device
+from clsway.kernel_source import program_source
+from clsway.runtime import build_options, lattice_lanes, program_options, select_device
 device = select_device()
 ctx = cl.Context([device])
 for stage in ("lattice", "collide", "leaves", "noise", "branches"):
-    options = [*build_options(device), "-cl-nv-verbose", "-I", str(kernel_dir()),
-               *(f"-D{d}" for d in kernel_defines(LATTICE_LANES=lattice_lanes()))]
+    options = [*program_options(device), "-cl-nv-verbose"]
     program = cl.Program(ctx, program_source(stage)).build(options=options)
     log = program.get_build_info(device, cl.program_build_info.LOG)
     print(f"== {stage} ({' '.join(build_options(device))}, LATTICE_LANES={lattice_lanes()})")

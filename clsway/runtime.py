@@ -45,6 +45,13 @@ BUILD_OPTIONS = ("-cl-std=CL1.2",)
 ROUNDED_OPTION = "-cl-fp32-correctly-rounded-divide-sqrt"
 
 
+def program_options(device) -> list[str]:
+    """Everything a clsway program is built with on ``device``: build_options, the kernels' folder
+    and the shared constants as -D defines (LATTICE_LANES the process's choice)."""
+    return [*build_options(device), "-I", str(kernel_dir()),
+            *(f"-D{d}" for d in kernel_defines(LATTICE_LANES=lattice_lanes()))]
+
+
 def build_options(device) -> list[str]:
     """clsway's build options for ``device``: -cl-std=CL1.2, and on a non-CPU device that offers
     them, correctly rounded divide and sqrt (PoCL's CPU device rounds them correctly anyway)."""
@@ -178,6 +185,16 @@ def build_failure(device: cl.Device) -> str | None:
     return _build_failures[key]
 
 
+def _usable(platforms) -> list:
+    """The (platform, device) pairs that build kernels; DeviceError naming each device's complaint
+    where devices exist but none builds."""
+    present = [(p, d) for p in platforms for d in _safe_devices(p)]
+    usable = [(p, d) for p, d in present if build_failure(d) is None]
+    if present and not usable:
+        raise _unusable([(p, d, build_failure(d)) for p, d in present])
+    return usable
+
+
 def _unusable(failures) -> DeviceError:
     listed = "; ".join(f"{p.name.strip()} / {d.name.strip()}: {why}" for p, d, why in failures)
     return DeviceError(
@@ -201,12 +218,9 @@ def select_device(device=None) -> cl.Device:
             return devices[_match(devices, device_key or "0", lambda d: d.name)]
         except DeviceError as exc:
             raise DeviceError(f"{source}{spec!r}: {exc}") from None
-    present = [(p, d) for p in platforms for d in _safe_devices(p)]
-    if not present:
-        raise DeviceError("OpenCL platforms exist but none has a device")
-    candidates = [(p, d) for p, d in present if build_failure(d) is None]
+    candidates = _usable(platforms)
     if not candidates:
-        raise _unusable([(p, d, build_failure(d)) for p, d in present])
+        raise DeviceError("OpenCL platforms exist but none has a device")
     for _, d in candidates:
         if d.type & cl.device_type.GPU:
             return d
@@ -260,11 +274,9 @@ class Runtime(Backend):
         key = (stage, lattice_lanes())
         with self._lock:
             if key not in self._programs:
-                folder = kernel_dir()
-                path = folder / f"{stage}.cl"
+                path = kernel_dir() / f"{stage}.cl"
                 source = program_source(stage)
-                defines = kernel_defines(LATTICE_LANES=key[1])
-                options = [*build_options(self.device), "-I", str(folder), *(f"-D{d}" for d in defines)]
+                options = program_options(self.device)
                 try:
                     self._programs[key] = cl.Program(self.context, source).build(options=options)
                 except cl.RuntimeError as exc:
@@ -370,10 +382,11 @@ def get_backend(device=None) -> Backend:
 def describe_devices() -> list[str]:
     """One line per device, ``*`` marking the one clsway would pick (``clsway devices``)."""
     infos, chosen = list_devices(), select_device()
+    devices = [_safe_devices(p) for p in _platforms()]
     lines = []
     for d in infos:
         mark = "*" if d.name == chosen.name.strip() and d.platform == chosen.platform.name.strip() else " "
-        why = build_failure(cl.get_platforms()[d.platform_index].get_devices()[d.device_index])
+        why = build_failure(devices[d.platform_index][d.device_index])
         lines.append(f"{mark} {d.spec:5s} {d.platform} | {d.name} | {d.kind} | {d.compute_units} CU | {d.global_mem_mb} MiB"
                      + (f" | cannot build kernels: {why}" if why else ""))
     lines.append("(* = default; choose with --device or CLSWAY_DEVICE='platform[:device]'; --device numpy: the NumPy reference)")
@@ -382,8 +395,4 @@ def describe_devices() -> list[str]:
 
 def all_runtimes() -> list[Runtime]:
     """A Runtime for every device present that builds kernels (tests run on each)."""
-    present = [(p, d) for p in _platforms() for d in _safe_devices(p)]
-    usable = [get_runtime(d) for _, d in present if build_failure(d) is None]
-    if present and not usable:
-        raise _unusable([(p, d, build_failure(d)) for p, d in present])
-    return usable
+    return [get_runtime(d) for _, d in _usable(_platforms())]
