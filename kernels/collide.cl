@@ -309,26 +309,11 @@ __kernel void collide_gather(const int count,
         px[k] = q.x; py[k] = q.y; pz[k] = q.z;
     }
     /* Most of a forest's blocks have no wind around any of their particles (41 of the paper
-     * forest's 200 trees are hit in a step): they leave after their positions and the cells'
-     * flags, before any of the work and private state a hit needs (the gather took 225 ms a
-     * step at 200 trees with every block paying for that state; the result is the same). */
+     * forest's 200 trees are hit in a step): their velocities are never read, and they leave
+     * with F_big 0 before the sums (the gather took 225 ms a step at 200 trees with every block
+     * loading them; the result is the same). */
     int windy = 0;
-    for (int w = 0; w < path_count && !windy; ++w)
-        for (int k = 0; k < lanes && !windy; ++k) {
-            int3 c;
-            windy = cell_of((float3)(px[k], py[k], pz[k]), w, space_lo, space_inv_edge, space_dims, &c)
-                    && cell_near[cell_index(c, w, space_dims, space_cell_start)];
-        }
-    if (!windy) {
-        for (int k = 0; k < lanes; ++k) store3((float3)(0.0f), i0 + k, particle_force_big);
-        return;
-    }
-    float qx[LATTICE_LANES], qy[LATTICE_LANES], qz[LATTICE_LANES];
-    for (int k = 0; k < LATTICE_LANES; ++k) {
-        const float3 v = k < lanes ? load3(i0 + k, particle_vel) : (float3)(0.0f);
-        qx[k] = v.x; qy[k] = v.y; qz[k] = v.z;
-    }
-    const lane_float vx = lane_load_private(qx), vy = lane_load_private(qy), vz = lane_load_private(qz);
+    lane_float vx = 0.0f, vy = 0.0f, vz = 0.0f;
     lane_long fx = 0, fy = 0, fz = 0;
     const lane_float x = lane_load_private(px), y = lane_load_private(py), z = lane_load_private(pz);
     for (int w = 0; w < path_count; ++w) {
@@ -348,6 +333,15 @@ __kernel void collide_gather(const int count,
             hi = most3(hi, near_hi[k]);
         }
         if (active == 0) continue;
+        if (!windy) {  /* the block's first wind: its velocities, once */
+            float qx[LATTICE_LANES], qy[LATTICE_LANES], qz[LATTICE_LANES];
+            for (int k = 0; k < LATTICE_LANES; ++k) {
+                const float3 v = k < lanes ? load3(i0 + k, particle_vel) : (float3)(0.0f);
+                qx[k] = v.x; qy[k] = v.y; qz[k] = v.z;
+            }
+            vx = lane_load_private(qx); vy = lane_load_private(qy); vz = lane_load_private(qz);
+            windy = 1;
+        }
         const float reach = path_radius[w] + r_particle;
         const float reach2 = reach * reach;
         const float coupling = path_coupling[w];
@@ -361,6 +355,10 @@ __kernel void collide_gather(const int count,
             if (active >> k & 1)
                 gather_box(near_lo[k], near_hi[k], 1 << k, w, x, y, z, vx, vy, vz, reach2, coupling, space_dims,
                            space_cell_start, cell_start, cell_wind, &fx, &fy, &fz);
+    }
+    if (!windy) {
+        for (int k = 0; k < lanes; ++k) store3((float3)(0.0f), i0 + k, particle_force_big);
+        return;
     }
     long f[3 * LATTICE_LANES];
     lane_store_long(fx, fy, fz, f);
