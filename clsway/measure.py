@@ -3,6 +3,8 @@ between petiole and twig, and flutter (bend and twist about the petiole). The be
 tests read the same definitions."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .indexing import start_offsets
@@ -136,3 +138,29 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
         depth, _, _ = ref.leaf_vertex_deepest(positions[part], rest[part], tree[part], own[part], inv, *rules)
         inside += int(np.count_nonzero(depth > 0))
     return {"leaf_vertices_in_capsules": inside, "capsule_pairs": int(pairs.sum())}
+
+
+def start_stability(scene, frames: int = 96, trees=None, device=None) -> dict:
+    """Simulate ``frames`` frames of ``scene`` (only ``trees``, forest indices, where given) from
+    its start, as ``clsway simulate`` would, and report what a start that runs away trips: the
+    watchdog's error (``tripped``: its message, else None), the largest leaf edge strain p99 over the
+    frames and the frame it came at, the fastest voxel particle and leaf vertex, and the seconds."""
+    from .errors import SimulationError
+    from .sim import Simulation
+    started = time.perf_counter()
+    sim = Simulation(scene, device=device, trees=None if trees is None else np.asarray(trees, np.int32))
+    edges = triangle_edges(sim.topology)
+    out = {"trees": int(sim.topology.tree_count), "frames": 0, "tripped": None, "strain_p99": 0.0, "strain_frame": None,
+           "max_speed_lattice": 0.0, "max_speed_leaves": 0.0}
+    try:
+        for frame in sim.run(range(1, frames + 1)):
+            p99 = float(np.percentile(edge_strain(sim.topology, frame.leaf_positions, edges), 99))
+            if p99 > out["strain_p99"]:
+                out["strain_p99"], out["strain_frame"] = p99, frame.index
+            for stage in ("lattice", "leaves"):
+                out[f"max_speed_{stage}"] = max(out[f"max_speed_{stage}"], float(frame.stats[f"max_speed_{stage}"]))
+            out["frames"] += 1
+    except SimulationError as exc:
+        out["tripped"] = str(exc)
+    out["seconds"] = round(time.perf_counter() - started, 1)
+    return out

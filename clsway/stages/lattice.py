@@ -51,22 +51,39 @@ def noise_blend(step: int, stride: int) -> float:
     return ((step % stride) + 1) / stride
 
 
+# The relax's step puts the lattice's fastest mode at omega dt = RELAX_OMEGA_DT of the explicit limit
+# 2 at the links' small-strain stiffness (the loader's bound for the real step, Scene.validate):
+# a link compressed to d of its rest length is k_link / d^2 stiff, so the step stays stable down to
+# d = 0.75 everywhere at once, and much further where only a few links compress (one particle's
+# links are a fraction of the checkerboard mode's 17.3 k_link). Polyak's optimal heavy-ball step, the
+# relax before 2026-12-25, put that mode at 1.93: the forcing's equilibrium compresses some links by
+# half, and the relax ran away there (docs/method.md, "The start").
+RELAX_OMEGA_DT = 1.5
+
+
+def relax_schedule(params) -> tuple[float, float]:
+    """(step, damping) of :func:`relax`: the step from the fastest mode's bound (above), the damping
+    critical for the slowest, the tether's (2 sqrt(k_tether)): every mode then decays at least as
+    exp(-sqrt(k_tether) t) (the underdamped ones at half the damping, the tether's critically)."""
+    fastest = math.sqrt(params.lattice_k_tether + 17.3 * params.lattice_k_link)
+    return RELAX_OMEGA_DT / fastest, 2.0 * math.sqrt(params.lattice_k_tether)
+
+
 def relax(model, params, state, iterations: int) -> None:
     """Bring the voxel particles to equilibrium with the forcing they feel now (noise, gusts and
-    F_big as they stand, held fixed): heavy-ball iterations (Polyak) of the lattice step itself,
-    with the step and damping chosen from the stiffness's bounds [k_tether, k_tether + 17.3
-    k_link] (the tether makes the lowest positive), so that the error falls by (sqrt(kappa) - 1)
-    / (sqrt(kappa) + 1) an iteration. Needs a tether; velocities are left at zero."""
-    low, high = params.lattice_k_tether, params.lattice_k_tether + 17.3 * params.lattice_k_link
-    if iterations <= 0 or low <= 0:
+    F_big as they stand, held fixed): the lattice's own motion under that forcing, damped, at the
+    step and damping of :func:`relax_schedule`. A damped motion loses energy (dE/dt = -c |v|^2, E
+    the kinetic plus the links', the tether's and the held forcing's potential) at any strain, and
+    the explicit step conserves a nearby energy while the fastest mode stays under omega dt = 2, so
+    it settles into a minimum whatever the forcing; the error falls by exp(-sqrt(k_tether) step)
+    an iteration (0.945 at the defaults: 60 iterations, 1/30). Needs a tether (without one the slow
+    modes' rate is not bounded: no relax, the start is at rest); velocities are left at zero."""
+    if iterations <= 0 or params.lattice_k_tether <= 0:
         return
-    alpha = 4.0 / (math.sqrt(high) + math.sqrt(low)) ** 2
-    ratio = math.sqrt(high / low)
-    beta = ((ratio - 1) / (ratio + 1)) ** 2
-    step = math.sqrt(alpha)
-    heavy_ball = replace(params, dt=step, lattice_damping=(1 - beta) / step)
+    step, damping = relax_schedule(params)
+    settle = replace(params, dt=step, lattice_damping=damping)
     state.zero("particle_vel")
     for _ in range(iterations):
-        integrate(model, heavy_ball, state)
+        integrate(model, settle, state)
     state.zero("particle_vel")
     state.zero("particle_accel")
