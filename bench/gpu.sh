@@ -43,14 +43,15 @@ export CLSWAY_DEVICE=nvidia
 "$PY" - > "$OUT/registers.txt" 2>&1 <<'PYEOF'
 import pyopencl as cl
 from clsway.kernel_source import program_source
-from clsway.runtime import build_options, lattice_lanes, program_options, select_device
+from clsway.runtime import build_options, default_lattice_lanes, program_options, select_device
 device = select_device()
+lanes = default_lattice_lanes(device)
 ctx = cl.Context([device])
 for stage in ("lattice", "collide", "leaves", "noise", "branches"):
-    options = [*program_options(device), "-cl-nv-verbose"]
+    options = [*program_options(device, lanes), "-cl-nv-verbose"]
     program = cl.Program(ctx, program_source(stage)).build(options=options)
     log = program.get_build_info(device, cl.program_build_info.LOG)
-    print(f"== {stage} ({' '.join(build_options(device))}, LATTICE_LANES={lattice_lanes()})")
+    print(f"== {stage} ({' '.join(build_options(device))}, LATTICE_LANES={lanes})")
     print("\n".join(line for line in log.splitlines() if "registers" in line or "spill" in line or "Compiling" in line))
 PYEOF
 grep -c registers "$OUT/registers.txt" | sed 's/^/gpu.sh: register lines: /'

@@ -12,11 +12,14 @@ serves two noise banks). Scalars are converted to the types the signature declar
 """
 from __future__ import annotations
 
+import functools
 import importlib
+import inspect
 import os
 
 import numpy as np
 
+from .constants import LATTICE_LANE_CHOICES, LATTICE_LANES
 from .kernel_source import signature
 
 
@@ -24,11 +27,22 @@ class BindError(TypeError):
     """A launch could not bind a kernel parameter (a bug in the caller: no field of that name or dtype)."""
 
 
+def check_lattice_lanes(lanes, where: str = "lattice lanes") -> int:
+    if lanes not in LATTICE_LANE_CHOICES:
+        raise ValueError(f"{where}: must be one of {', '.join(map(str, LATTICE_LANE_CHOICES))}, got {lanes!r}")
+    return int(lanes)
+
+
 class Backend:
+    """``lattice_lanes``: the voxel particles one work-item of the lattice and the wind gather
+    steps (the -D LATTICE_LANES of its programs, and so the lattice blocks every build on it cuts),
+    fixed when the backend is made: a simulation reads it from its backend, so no thread can change
+    it under another."""
     name = "backend"
 
-    def __init__(self):
+    def __init__(self, lattice_lanes: int = LATTICE_LANES):
         self.bytes_moved = 0  # floor of the bytes every launch so far read or wrote (see launch)
+        self.lattice_lanes = check_lattice_lanes(lattice_lanes)
 
     # buffers: implemented by each backend ------------------------------------------------------
     def zeros(self, shape, dtype):
@@ -140,6 +154,11 @@ def _plan(sig, sources, args) -> list[tuple]:
     return plan
 
 
+@functools.cache
+def _takes_lattice_lanes(twin) -> bool:
+    return "lattice_lanes" in inspect.signature(twin).parameters
+
+
 class NumpyBackend(Backend):
     """The reference backend: buffers are NumPy arrays in their declared shapes, and a launch calls
     ``clsway.reference.<stage>.<kernel>(count, **arguments)``, which writes its outputs in place."""
@@ -169,8 +188,11 @@ class NumpyBackend(Backend):
         buffer[...] = 0
 
     def run(self, sig, count, values, local_size, items=None):
-        module = importlib.import_module(f"clsway.reference.{sig.stage}")
-        getattr(module, sig.name)(count, **values)
+        twin = getattr(importlib.import_module(f"clsway.reference.{sig.stage}"), sig.name)
+        # the build's choices a kernel gets as -D defines, a twin as keywords where it takes them
+        if _takes_lattice_lanes(twin):
+            values = {**values, "lattice_lanes": self.lattice_lanes}
+        twin(count, **values)
 
     def memory_limits(self) -> tuple[int, int]:
         return 1 << 62, 1 << 62

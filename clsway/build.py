@@ -12,7 +12,7 @@ from . import lod
 from .errors import SceneError
 from .forest import Forest, build_forest
 from .lattice import Lattice, LatticeError, block_table, build_lattice, gust_grid
-from .runtime import lattice_lanes
+from .constants import LATTICE_LANES
 from .scene import Scene
 from .stages import contacts as contact_stage
 from .stages.branches import root_anchor
@@ -63,7 +63,7 @@ class Build:
     resolution, so that without level of detail variants and templates are the same; the coarser
     variants the forest uses follow. What the frames show (topology, species) stays per template."""
 
-    def __init__(self, scene: Scene, tile: TileSpec | None = None, trees=None):
+    def __init__(self, scene: Scene, tile: TileSpec | None = None, trees=None, lattice_lanes: int = LATTICE_LANES):
         """``tile``: build only that tile's trees (plus, with contacts on, their halo; see
         clsway.tiles), with every forest-wide choice made as for the whole forest: the wind plan,
         the levels of detail, the variants and the leaf substeps, and the trees' noise keyed by
@@ -126,7 +126,8 @@ class Build:
         # where each tree's elements start in the whole forest's arrays: the frames' global numbering
         self.whole_tree_start = {k: start_offsets([v[i] for i in whole_variant]) for k, v in sizes.items()}
         self.particles = _entity(tv, sizes["particle"])
-        self.template_lattice_blocks = [-(-la.particle_count // lattice_lanes()) for la in lat]
+        self.lattice_lanes = lattice_lanes  # the lattice blocks cut for the backend that will step them
+        self.template_lattice_blocks = [-(-la.particle_count // lattice_lanes) for la in lat]
         self.lattice_blocks = _entity(tv, self.template_lattice_blocks)
         self.bones = _entity(tv, sizes["bone"])
         self.branch_vertices = _entity(tv, sizes["branch_vertex"])
@@ -282,7 +283,7 @@ class Build:
             d[f"{entity}_tree"], d[f"tree_{entity}_start"] = e.element_tree, e.tree_start
             d[f"tree_template_{entity}_start"] = e.tree_template_start
         d["template_particle_neighbors"] = _cat([la.particle_neighbors for la in lat], np.int32)
-        blocks = [block_table(la.particle_neighbors, lattice_lanes()) for la in lat]
+        blocks = [block_table(la.particle_neighbors, self.lattice_lanes) for la in lat]
         d["template_lattice_block_first"] = _cat([b[0] for b in blocks], np.int32)
         d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint8)
         d["lattice_block_tree"] = self.lattice_blocks.element_tree

@@ -13,7 +13,7 @@ STATE_RANK = 4
 NEIGHBOR_COUNT = 26
 # The lattice (and the wind gather) steps blocks of this many consecutive particles of a tree per
 # work-item, as the lanes of float8 vectors, on a CPU; 1 (a particle a work-item) on a GPU: the
-# device's choice, clsway.runtime.lattice_lanes (LATTICE_LANE_CHOICES). A block's neighbour slot
+# backend's choice, made when it is created (Backend.lattice_lanes: LATTICE_LANE_CHOICES). A block's neighbour slot
 # whose indices do not run on with the lanes is marked LATTICE_BLOCK_GATHER (a neighbour that runs
 # on is never below 0).
 LATTICE_LANES = 8
@@ -71,5 +71,5 @@ def _literal(value, ctype: str) -> str:
 
 def kernel_defines(**overrides) -> tuple[str, ...]:
     """``NAME=value`` for every constant above (or its value in ``overrides``: LATTICE_LANES is the
-    device's choice, clsway.runtime.lattice_lanes), in one fixed order (part of the program cache key)."""
+    backend's choice, Backend.lattice_lanes), in one fixed order (part of the program cache key)."""
     return tuple(f"{name}={_literal(overrides.get(name, globals()[name]), ctype)}" for name, ctype in _KERNEL_TYPES.items())

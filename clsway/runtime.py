@@ -34,8 +34,8 @@ os.environ.setdefault(
 import numpy as np  # noqa: E402
 import pyopencl as cl  # noqa: E402
 
-from .backend import Backend, NumpyBackend  # noqa: E402
-from .constants import LATTICE_LANE_CHOICES, LATTICE_LANES, kernel_defines  # noqa: E402
+from .backend import Backend, NumpyBackend, check_lattice_lanes  # noqa: E402
+from .constants import LATTICE_LANES, kernel_defines  # noqa: E402
 from .errors import DeviceError  # noqa: E402
 from .kernel_source import kernel_dir, program_source  # noqa: E402
 
@@ -45,11 +45,11 @@ BUILD_OPTIONS = ("-cl-std=CL1.2",)
 ROUNDED_OPTION = "-cl-fp32-correctly-rounded-divide-sqrt"
 
 
-def program_options(device) -> list[str]:
+def program_options(device, lattice_lanes: int) -> list[str]:
     """Everything a clsway program is built with on ``device``: build_options, the kernels' folder
-    and the shared constants as -D defines (LATTICE_LANES the process's choice)."""
+    and the shared constants as -D defines (LATTICE_LANES the backend's choice)."""
     return [*build_options(device), "-I", str(kernel_dir()),
-            *(f"-D{d}" for d in kernel_defines(LATTICE_LANES=lattice_lanes()))]
+            *(f"-D{d}" for d in kernel_defines(LATTICE_LANES=lattice_lanes))]
 
 
 def build_options(device) -> list[str]:
@@ -126,45 +126,26 @@ def _match(items, key: str, describe) -> int:
 
 
 LANES_VARIABLE = "CLSWAY_LATTICE_LANES"
-_lattice_lanes: int | None = None
 
 
-def lattice_lanes() -> int:
-    """Voxel particles one work-item of the lattice and the wind gather steps (the -D
-    LATTICE_LANES of their programs, and the lattice blocks of every build): ``CLSWAY_LATTICE_LANES``
-    (1 or 8) where set; else 1 where the default device is a GPU (8-wide vectors there would cut
+def default_lattice_lanes(device: cl.Device) -> int:
+    """The lattice lanes a Runtime on ``device`` takes unless told (Backend.lattice_lanes):
+    ``CLSWAY_LATTICE_LANES`` (1 or 8) where set; else 1 on a GPU (8-wide vectors there would cut
     the work-items 8x, spill registers and stride memory), else 8 (PoCL's CPU device, whose
-    work-items are loops: the lanes are what its vector units see). Decided once a process, so that
-    every simulation, the NumPy reference's included, has the same blocks; both choices give the
-    same voxel particles to the bit (tests/test_lattice.py)."""
-    global _lattice_lanes
-    if _lattice_lanes is None:
-        given = os.environ.get(LANES_VARIABLE, "").strip()
-        if given:
-            if given not in tuple(map(str, LATTICE_LANE_CHOICES)):
-                raise DeviceError(f"{LANES_VARIABLE}={given!r}: must be one of {', '.join(map(str, LATTICE_LANE_CHOICES))}")
-            _lattice_lanes = int(given)
-        else:
-            try:
-                _lattice_lanes = 1 if select_device().type & cl.device_type.GPU else LATTICE_LANES
-            except DeviceError:  # no usable device: the NumPy reference alone
-                _lattice_lanes = LATTICE_LANES
-    return _lattice_lanes
+    work-items are loops: the lanes are what its vector units see). Both give the same voxel
+    particles to the bit (tests/test_lattice.py)."""
+    given = _environment_lanes()
+    return given if given is not None else 1 if device.type & cl.device_type.GPU else LATTICE_LANES
 
 
-@contextmanager
-def use_lattice_lanes(lanes: int):
-    """Build and run with ``lanes`` lattice lanes inside the block (tests and benchmarks compare the
-    choices in one process); simulations built inside must be stepped inside."""
-    global _lattice_lanes
-    if lanes not in LATTICE_LANE_CHOICES:
-        raise ValueError(f"lattice lanes must be one of {LATTICE_LANE_CHOICES}, got {lanes}")
-    before = _lattice_lanes
-    _lattice_lanes = lanes
+def _environment_lanes() -> int | None:
+    given = os.environ.get(LANES_VARIABLE, "").strip()
+    if not given:
+        return None
     try:
-        yield
-    finally:
-        _lattice_lanes = before
+        return check_lattice_lanes(int(given) if given.isdigit() else given)
+    except ValueError:
+        raise DeviceError(f"{LANES_VARIABLE}={given!r}: must be one of 1, 8") from None
 
 
 PROBE_SOURCE = "__kernel void probe(__global float *out) { out[get_global_id(0)] = sqrt(2.0f); }"
@@ -253,8 +234,8 @@ class Runtime(Backend):
 
     name = "opencl"
 
-    def __init__(self, device: cl.Device):
-        super().__init__()
+    def __init__(self, device: cl.Device, lattice_lanes: int | None = None):
+        super().__init__(default_lattice_lanes(device) if lattice_lanes is None else lattice_lanes)
         self.device = device
         self.context = cl.Context([device])
         self.queue = cl.CommandQueue(self.context)
@@ -271,12 +252,12 @@ class Runtime(Backend):
         return f"{self.device.platform.name.strip()} / {self.device.name.strip()}"
 
     def program(self, stage: str) -> cl.Program:
-        key = (stage, lattice_lanes())
+        key = stage
         with self._lock:
             if key not in self._programs:
                 path = kernel_dir() / f"{stage}.cl"
                 source = program_source(stage)
-                options = program_options(self.device)
+                options = program_options(self.device, self.lattice_lanes)
                 try:
                     self._programs[key] = cl.Program(self.context, source).build(options=options)
                 except cl.RuntimeError as exc:
@@ -284,7 +265,7 @@ class Runtime(Backend):
             return self._programs[key]
 
     def kernel(self, stage: str, name: str) -> cl.Kernel:
-        key = (stage, name, lattice_lanes())
+        key = (stage, name)
         if key not in self._kernels:
             program = self.program(stage)
             with self._lock:
@@ -353,30 +334,35 @@ class Runtime(Backend):
         kernel(self.queue, (global_size,), (local_size,), np.int32(count), *args)
 
 
-_runtimes: dict[int, Runtime] = {}
+_runtimes: dict[tuple[int, int], Runtime] = {}
 _runtimes_lock = threading.Lock()
 
 
-def get_runtime(device=None) -> Runtime:
-    """The one Runtime (context, queue, program cache) for the chosen device."""
-    if isinstance(device, Runtime):
+def get_runtime(device=None, lattice_lanes: int | None = None) -> Runtime:
+    """The one Runtime (context, queue, program cache) for the chosen device and lattice lanes
+    (default: :func:`default_lattice_lanes`)."""
+    if isinstance(device, Runtime) and lattice_lanes in (None, device.lattice_lanes):
         return device
-    chosen = select_device(device)
-    key = chosen.int_ptr
+    chosen = select_device(device.device if isinstance(device, Runtime) else device)
+    lanes = default_lattice_lanes(chosen) if lattice_lanes is None else check_lattice_lanes(lattice_lanes)
+    key = (chosen.int_ptr, lanes)
     with _runtimes_lock:
         if key not in _runtimes:
-            _runtimes[key] = Runtime(chosen)
+            _runtimes[key] = Runtime(chosen, lanes)
         return _runtimes[key]
 
 
-def get_backend(device=None) -> Backend:
+def get_backend(device=None, lattice_lanes: int | None = None) -> Backend:
     """A backend for ``device``: a Backend is used as it is, ``"numpy"`` gives the NumPy
-    reference, anything else an OpenCL device (:func:`get_runtime`)."""
-    if isinstance(device, Backend):
+    reference, anything else an OpenCL device (:func:`get_runtime`); ``lattice_lanes`` as the
+    device's default unless given (the NumPy reference: as ``CLSWAY_LATTICE_LANES``, else 8)."""
+    if isinstance(device, Backend) and lattice_lanes in (None, device.lattice_lanes):
         return device
-    if isinstance(device, str) and device.strip().lower() == "numpy":
-        return NumpyBackend()
-    return get_runtime(device)
+    if isinstance(device, NumpyBackend) or isinstance(device, str) and device.strip().lower() == "numpy":
+        if lattice_lanes is None:
+            lattice_lanes = _environment_lanes() or LATTICE_LANES
+        return NumpyBackend(lattice_lanes)
+    return get_runtime(device, lattice_lanes)
 
 
 def describe_devices() -> list[str]:

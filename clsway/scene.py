@@ -147,7 +147,7 @@ class LatticeSpec:
     k_link: float = key(400.0, "1/s^2", "Stiffness of the inter-particle force Pf_m (per unit mass, small strain); bounded by the time step.", positive)
     k_tether: float = key(10.0, "1/s^2", "Pull of every particle towards its rest position; sets the sway period (about 2 s at 10). Improved fidelity only (`paper`: 0).", non_negative)
     damping: float = key(1.5, "1/s", "Velocity damping of the voxel particles.", non_negative)
-    settle_iterations: int = key(60, "", "Improved fidelity: iterations that bring the voxel particles to equilibrium with the forcing of the moment before the first step (heavy-ball relaxation; each costs about one lattice step). 0: start at rest.", at_least_up_to(0, 10000))
+    settle_iterations: int = key(60, "", "Improved fidelity: iterations that bring the voxel particles to equilibrium with the forcing of the moment before the first step (the lattice's own motion under that forcing, held, damped critically for its slowest mode, at a step within the links' stiffness: it settles whatever the forcing; each costs about one lattice step; 60 leave a median particle 1/9 of its displacement from the equilibrium, 120 1/130). 0: start at rest.", at_least_up_to(0, 10000))
 
 
 @dataclass
@@ -383,6 +383,13 @@ class Scene:
             limit = (1.5 / self.dt) ** 2 / 17.3
             raise SceneError(f"{origin}: lattice.k_link: {self.lattice.k_link:g} is unstable at the time step {self.dt:.4g} s "
                              f"(needs <= {limit:.0f}); lower lattice.k_link or raise time.substeps")
+        # Explicit damping: a step takes c dt of the velocity away; past 1 it reverses the motion,
+        # past 2 the motion grows. Held to 1 (the start's wind-in raises it, capped at 1 too).
+        for name, damping in (("lattice.damping", self.lattice.damping), ("bones.damping", self.bones.damping)):
+            if damping * self.dt > 1.0:
+                raise SceneError(f"{origin}: {name}: {damping:g} 1/s takes more than the whole velocity away in one "
+                                 f"step of {self.dt:.4g} s (time.fps x time.substeps; needs <= {1.0 / self.dt:.0f}): "
+                                 f"lower {name} or raise time.substeps")
         for i, wind in enumerate(self.wind):
             where = f"{origin}: wind[{i}]"
             for k in range(1, len(wind.stages)):

@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .runtime import get_backend, lattice_lanes
+from .runtime import get_backend
 from .build import Build, largest_buffer, memory_estimate
 from .errors import DeviceError, SimulationError
 from .model import Model, Params, State
@@ -38,8 +38,7 @@ class Simulation:
         self.scene = scene.validate()
         self.tile = TileSpec.parse(tile) if isinstance(tile, str) else (tile or WHOLE)
         self.backend = get_backend(device)
-        self.lattice_lanes = lattice_lanes()  # the blocks the build cuts and the kernels step (clsway.runtime)
-        self.build = Build(self.scene, self.tile, trees)
+        self.build = Build(self.scene, self.tile, trees, self.backend.lattice_lanes)
         t1 = time.perf_counter()
         self.dims = self.build.dims()
         self.memory_estimate = self._check_memory()
@@ -188,8 +187,9 @@ class Simulation:
             # (particles that come and go) made them ring 14x harder than from rest: so the
             # trees are walked into the wind instead, damped about critically for their sway.
             normal = self.params
-            self.params = replace(normal, lattice_damping=normal.lattice_damping * self.WIND_IN_DAMPING,
-                                  bone_damping=normal.bone_damping * self.WIND_IN_DAMPING)
+            most = 1.0 / normal.dt  # a step takes at most the whole velocity away (Scene.validate)
+            self.params = replace(normal, lattice_damping=min(normal.lattice_damping * self.WIND_IN_DAMPING, most),
+                                  bone_damping=min(normal.bone_damping * self.WIND_IN_DAMPING, most))
             try:
                 for _ in range(p.wind_in_steps):
                     self._startup_step(on_step)
@@ -215,9 +215,6 @@ class Simulation:
         """One simulation step (docs/method.md, "One step")."""
         if not self._started:
             self.start()
-        if lattice_lanes() != self.lattice_lanes:
-            raise SimulationError(f"this simulation was built for {self.lattice_lanes} lattice lanes, and the kernels "
-                                  f"would now step {lattice_lanes()} (clsway.runtime.use_lattice_lanes)")
         m, p, s, plan = self.model, self.params, self.state, self.wind_plan
         if self.stage_seconds is not None:
             self.backend.finish()

@@ -34,7 +34,7 @@ def perturb(state, fields: dict, seed: int) -> None:
 def on_both(sim, stage, *args):
     """Run ``stage(model, params, state, *args)`` on the simulation's backend and, from a copy of
     the same model and state, on the NumPy reference backend; returns (device state, NumPy state)."""
-    reference = NumpyBackend()
+    reference = NumpyBackend(sim.backend.lattice_lanes)  # the blocks the simulation was cut in
     model, state = sim.model.clone(reference), sim.state.clone(reference)
     stage(model, sim.params, state, *args)
     stage(sim.model, sim.params, sim.state, *args)

@@ -115,17 +115,15 @@ def test_one_lane_and_eight_give_the_same_voxel_particles(rt):
     leaves' flutter, which grows with it, differs by its relative part (under 1e-3): leaves within
     0.1 mm after the 6 steps (measured 45 um; their flutter moves them by centimetres)."""
     import clsway
-    from clsway.errors import SimulationError
-    from clsway.runtime import use_lattice_lanes
+    from clsway.runtime import get_runtime
     from sim_helpers import small_scene
     scene = small_scene(wind=True, gust=1.5)
     runs = {}
     for lanes in (8, 1):
-        with use_lattice_lanes(lanes):
-            sim = clsway.Simulation(scene, device=rt)
-            assert sim.dims["lattice_blocks"] == -(-sim.dims["particles"] // lanes)
-            for _ in range(6):
-                sim.step()
+        sim = clsway.Simulation(scene, device=get_runtime(rt, lattice_lanes=lanes))
+        assert sim.dims["lattice_blocks"] == -(-sim.dims["particles"] // lanes)
+        for _ in range(6):
+            sim.step()
         runs[lanes] = sim
     eight, one = runs[8].state, runs[1].state
     for name in ("particle_pos", "particle_vel", "particle_accel", "particle_force_big", "noise_value"):
@@ -134,5 +132,3 @@ def test_one_lane_and_eight_give_the_same_voxel_particles(rt):
     push8, push1 = eight.host("tree_push"), one.host("tree_push")
     assert abs(int(push8[0]) - int(push1[0])) <= 0.001 * push8[0]
     np.testing.assert_allclose(one.host("leaf_vertex_pos"), eight.host("leaf_vertex_pos"), rtol=0, atol=1e-4)
-    with use_lattice_lanes(1), pytest.raises(SimulationError, match="built for 8 lattice lanes"):
-        runs[8].step()

@@ -4,7 +4,6 @@ exact equilibrium; the base stays pinned. (Kernel against reference: tests/test_
 import numpy as np
 import pytest
 
-from clsway.constants import LATTICE_LANES
 from clsway.lattice import block_table, box_lattice
 from clsway.model import Model, Params, State, dims
 from clsway.reference import lattice as ref
@@ -19,7 +18,7 @@ class OneTree:
     def __init__(self, backend, lattice, k_link=400.0, k_tether=0.0, damping=1.0, amplitude=0.0):
         self.lat = lattice
         P = lattice.particle_count
-        first, present = block_table(lattice.particle_neighbors, LATTICE_LANES)
+        first, present = block_table(lattice.particle_neighbors, backend.lattice_lanes)  # as the kernels will step them
         B = len(first)
         self.dims = dims(trees=1, particles=P, template_particles=P, lattice_blocks=B, template_lattice_blocks=B,
                          noise_taps=1, noise_rank=1)
@@ -59,7 +58,7 @@ class OneTree:
 
 @pytest.mark.parametrize("box", [(3, 4, 3), (3, 4, 4)], ids=["whole-blocks", "a-partial-block"])
 def test_rest_is_an_equilibrium(rt, box):
-    """Whole blocks of LATTICE_LANES particles step as vector lanes, a tree's last partial block
+    """Whole blocks of the backend's lattice lanes step as vector lanes, a tree's last partial block
     particle by particle: both round as the rest link does (100 particles: a block of 4 at the end)."""
     sim = OneTree(rt, box_lattice(*box, 0.12), k_tether=4)
     for _ in range(20):

@@ -145,20 +145,22 @@ def test_a_device_that_cannot_build_is_passed_over_with_the_fix(monkeypatch):
 
 
 def test_lattice_lanes_follow_the_environment_then_the_device(monkeypatch):
-    monkeypatch.setattr(runtime, "_lattice_lanes", None)
+    """A backend's lanes: CLSWAY_LATTICE_LANES where set, else the device's (1 on a GPU, 8 on a
+    CPU), or what its maker asks; fixed for the backend's life, each choice its own Runtime."""
+    device = runtime.select_device()
     monkeypatch.setenv("CLSWAY_LATTICE_LANES", "1")
-    assert runtime.lattice_lanes() == 1
-    monkeypatch.setattr(runtime, "_lattice_lanes", None)
+    assert runtime.default_lattice_lanes(device) == 1 and runtime.get_backend("numpy").lattice_lanes == 1
     monkeypatch.setenv("CLSWAY_LATTICE_LANES", "16")
     with pytest.raises(runtime.DeviceError, match="CLSWAY_LATTICE_LANES='16': must be one of 1, 8"):
-        runtime.lattice_lanes()
-    monkeypatch.setattr(runtime, "_lattice_lanes", None)
+        runtime.default_lattice_lanes(device)
     monkeypatch.delenv("CLSWAY_LATTICE_LANES")
-    gpu = runtime.select_device().type & cl.device_type.GPU
-    assert runtime.lattice_lanes() == (1 if gpu else 8)
-    with runtime.use_lattice_lanes(1):
-        assert runtime.lattice_lanes() == 1
-    assert runtime.lattice_lanes() == (1 if gpu else 8)
+    gpu = device.type & cl.device_type.GPU
+    assert runtime.default_lattice_lanes(device) == (1 if gpu else 8)
+    one, eight = runtime.get_runtime(device, lattice_lanes=1), runtime.get_runtime(device, lattice_lanes=8)
+    assert (one.lattice_lanes, eight.lattice_lanes) == (1, 8) and one is not eight
+    assert runtime.get_runtime(one) is one and runtime.get_backend(one, lattice_lanes=8) is eight
+    with pytest.raises(ValueError, match="must be one of 1, 8"):
+        runtime.get_runtime(device, lattice_lanes=4)
 
 
 def test_a_gpu_is_asked_for_correctly_rounded_divide_and_sqrt():

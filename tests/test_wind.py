@@ -62,7 +62,7 @@ def test_emit_and_advance_match_the_reference(rt, paper):
     for step in range(-rig.plan.warmup_steps, 40):
         wind_step = step + rig.plan.warmup_steps
         born |= {rig.plan.segments[b["emit_segment"]].stage for b in wind.emit_batches(rig.plan, wind_step)}
-        state = rig.state.clone(NumpyBackend())
+        state = rig.state.clone(NumpyBackend(rig.model.backend.lattice_lanes))
         model = rig.model.clone(state.backend)
         wind.emit(model, rig.params, state, rig.plan, wind_step)
         wind.advance(model, rig.params, state, wind_step)
@@ -94,7 +94,7 @@ def collide_rig(rt, n_wind=3000, n_particles=4000, seed=2):
 def test_collide_matches_reference_on_random_particles(rt):
     rig = collide_rig(rt)
     reference = Rig.__new__(Rig)
-    reference.__dict__.update(rig.__dict__, model=rig.model.clone(NumpyBackend()), state=rig.state.clone(NumpyBackend()))
+    reference.__dict__.update(rig.__dict__, model=rig.model.clone(NumpyBackend(rig.model.backend.lattice_lanes)), state=rig.state.clone(NumpyBackend(rig.model.backend.lattice_lanes)))
     rig.collide()
     reference.collide()
     assert_fields_close(rig.state, reference.state, {"wind_cell": 0, "cell_near": 0, "cell_start": 0, "cell_count": 0,

@@ -125,7 +125,7 @@ def tree_push_sum(force: np.ndarray, tree_particle_start, lattice_lanes: int) ->
 def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, space_dims, space_cell_start,
                    path_radius, path_coupling, cell_start, cell_near, cell_wind, tree_particle_start,
                    lattice_block_tree, tree_lattice_block_start, tree_particle_radius, particle_pos, particle_vel, particle_force_big,
-                   tree_push, chunk: int = 200_000):
+                   tree_push, chunk: int = 200_000, lattice_lanes: int = 8):
     """A cell with no wind particle around it holds no hit, so skipping it (as the kernel does)
     changes nothing: this walks the 3x3x3 cells of every particle inside a space, one particle at
     a time (the kernel's blocks of particles meet the same wind particles; fixed point makes the
@@ -162,8 +162,7 @@ def collide_gather(count, lattice_blocks, path_count, space_lo, space_inv_edge, 
         if dv_parts:
             out[lo:hi] = _quantized_sum(np.concatenate(dv_parts), np.concatenate(owner_parts), hi - lo)
     particle_force_big.reshape(-1, 3)[:count] = out
-    from ..runtime import lattice_lanes
-    tree_push[:] = np.asarray(tree_push) + tree_push_sum(out, tree_particle_start, lattice_lanes())
+    tree_push[:] = np.asarray(tree_push) + tree_push_sum(out, tree_particle_start, lattice_lanes)
 
 
 def gather_brute_force(count, path_count, space_lo, space_inv_edge, space_dims, path_radius, path_coupling, wind_path,

@@ -66,7 +66,9 @@ def relax_schedule(params) -> tuple[float, float]:
     critical for the slowest, the tether's (2 sqrt(k_tether)): every mode then decays at least as
     exp(-sqrt(k_tether) t) (the underdamped ones at half the damping, the tether's critically)."""
     fastest = math.sqrt(params.lattice_k_tether + 17.3 * params.lattice_k_link)
-    return RELAX_OMEGA_DT / fastest, 2.0 * math.sqrt(params.lattice_k_tether)
+    step = RELAX_OMEGA_DT / fastest
+    # a tether far stiffer than the links would ask for more than the whole velocity a step
+    return step, min(2.0 * math.sqrt(params.lattice_k_tether), 1.0 / step)
 
 
 def relax(model, params, state, iterations: int) -> None:

@@ -343,7 +343,6 @@ def standalone(backend, plan: WindPlan, particles=None, tree_h=None):
     ``(pos (P,3), vel (P,3), tree (P,))`` of trees with voxel edges ``tree_h``, each tree's
     particles consecutive (``tree`` ascending), in lattice blocks as a forest's: for tools and
     tests that study the wind without trees."""
-    from ..runtime import lattice_lanes
     from ..model import Model, Params, State, dims
     pos, vel, tree = particles if particles is not None else (np.zeros((0, 3), np.float32),) * 2 + (np.zeros(0, np.int32),)
     tree = np.asarray(tree, np.int32)
@@ -351,7 +350,7 @@ def standalone(backend, plan: WindPlan, particles=None, tree_h=None):
         raise ValueError("standalone: each tree's particles must be consecutive (tree ascending)")
     tree_h = np.zeros(0, np.float32) if tree_h is None else np.asarray(tree_h, np.float32)
     per_tree = np.bincount(tree, minlength=len(tree_h)).astype(np.int64)
-    blocks = -(-per_tree // lattice_lanes())
+    blocks = -(-per_tree // backend.lattice_lanes)
     d = dims(trees=len(tree_h), particles=len(pos), lattice_blocks=int(blocks.sum()), **plan.dims())
     host = plan.model_arrays()
     host.update(tree_h=tree_h, tree_particle_radius=0.5 * tree_h, particle_tree=tree,
