@@ -87,8 +87,8 @@ def main():
     results = [measure(f, args.frames, gust=args.gust) for f in ("improved", "paper")]
     slopes = {}
     for beta in (0.0, 1.0, 2.0, 2.5, 3.0):
-        s = noise_series(beta, 2 ** 14, 24, seed=1)
-        slopes[beta] = spectrum_slope(s, 1 / 96, 0.05, 5.0)[0]
+        s = noise_series(beta, 2 ** 14, 24, seed=1)  # the default scene's noise: 24 Hz, band to 4.8 Hz
+        slopes[beta] = spectrum_slope(s, 1 / 24, 0.048, 4.8)[0]
     if args.json:
         print(json.dumps({"modes": [{k: v for k, v in r.items() if k not in ("traces", "rest_tips")} for r in results],
                           "noise_slopes": slopes}))

@@ -2,7 +2,7 @@
 the keys a user may turn at the start, simulated for 96 frames from its start as `clsway simulate`
 would; a row per run with the watchdog's verdict and the leaf strain.
 
-    python bench/stability.py [SCENE ...] [--frames 96] [--trees 3] [--json out/stability.json]
+    python bench/stability.py [SCENE ...] [--frames 96] [--trees 3] [--corners] [--json out/stability.json]
 
 The cross: ``time.wind_in`` 0 and the scene's own, ``lattice.settle_iterations`` 0 and the
 scene's own, and where the scene has a wind, every wind's ``gust`` 0 / 0.25 / 0.9 (its bound) and
@@ -33,10 +33,13 @@ GUSTS = (0.0, 0.25, 0.9)
 SPEEDS = (2.0, 6.0, 12.0)
 
 
-def variants(scene):
-    """(label, scene) for every combination of the cross (see the module's docstring)."""
+def variants(scene, corners: bool = False):
+    """(label, scene) for every combination of the cross (see the module's docstring); with
+    ``corners``, the wind's only at its weakest and strongest, with no wind-in."""
     winds = [(gust, speed) for gust in GUSTS for speed in SPEEDS] if scene.wind else [(None, None)]
     wind_ins = sorted({0.0, scene.time.wind_in}) if scene.wind else [scene.time.wind_in]
+    if corners and scene.wind:
+        winds, wind_ins = [(GUSTS[0], SPEEDS[0]), (GUSTS[-1], SPEEDS[-1])], [0.0]
     settles = sorted({0, scene.lattice.settle_iterations})
     for wind_in, settle, (gust, speed) in itertools.product(wind_ins, settles, winds):
         s = copy.deepcopy(scene)
@@ -66,6 +69,7 @@ def main():
     parser.add_argument("scenes", nargs="*", default=sorted(str(p) for p in (ROOT / "scenes").glob("*.toml")))
     parser.add_argument("--frames", type=int, default=96)
     parser.add_argument("--trees", type=int, default=3, help="trees simulated of a larger scene (0: all)")
+    parser.add_argument("--corners", action="store_true", help="no wind-in, the wind at its weakest and strongest only")
     parser.add_argument("--json", help="write the rows here too")
     args = parser.parse_args()
     rows = []
@@ -74,7 +78,7 @@ def main():
     for path in args.scenes:
         base = load_scene(path)
         trees = sample_trees(base, args.trees)
-        for label, scene in variants(base):
+        for label, scene in variants(base, args.corners):
             r = start_stability(scene, args.frames, trees)
             ok = r["tripped"] is None and r["strain_p99"] <= STRAIN_P99_LIMIT and r["frames"] == args.frames
             rows.append({"scene": Path(path).stem, "tree_indices": trees, **label, **r, "ok": ok})

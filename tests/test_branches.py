@@ -130,9 +130,10 @@ def test_bones_bend_with_a_bent_box_and_come_back_with_it(device):
     _, tail0 = rest(sim)
     top = tail0[:, 1] > 0.8 * tail0[:, 1].max()
     lean = []
-    for step in range(4 * 96):  # 4 s
+    eighth = round(0.125 / sim.scene.dt)  # steps
+    for step in range(32 * eighth):  # 4 s
         sim.step()
-        if step % 12 == 11:
+        if step % eighth == eighth - 1:
             lean.append(np.median(sim.state.host("tip_pos")[top, 0] - tail0[top, 0]))
     lean = np.abs(np.array(lean))
     assert lean.max() > 0.07            # the crown followed the box (its top moved by 20 cm)

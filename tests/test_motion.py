@@ -39,13 +39,14 @@ def test_a_tree_swings_back_when_the_wind_stops():
     swing smaller; after 4 s less than half of the first swing is left. (Measured: swings of 6.6,
     5.6 and 2.5 cm on the leaf-sized box.)"""
     sim = _windy_conifer("improved", 2.0, voxel_size=0.3)  # a coarse box (10x fewer particles): quicker
-    off = 2 * 96
-    after = _lean(sim, off, off + 4 * 96)[off:]
+    second = round(1 / sim.scene.dt)  # steps
+    off = 2 * second
+    after = _lean(sim, off, off + 4 * second)[off:]
     crossings = np.flatnonzero(np.diff(np.sign(after)) != 0)
     assert len(crossings) >= 3, f"no swing-back oscillation ({len(crossings)} crossings)"
     peaks = [np.abs(after[a:b]).max() for a, b in zip(crossings[:-1], crossings[1:])]
     assert peaks[0] > 0.02 and all(p1 < p0 for p0, p1 in zip(peaks, peaks[1:])), peaks
-    assert np.abs(after[-96:]).max() < 0.5 * peaks[0]
+    assert np.abs(after[-second:]).max() < 0.5 * peaks[0]  # the last second
 
 
 def test_paper_mode_has_no_tether_and_its_crown_drifts():
@@ -55,6 +56,7 @@ def test_paper_mode_has_no_tether_and_its_crown_drifts():
     The swing-back the paper shows needs its stiff dense box: tests/test_lattice_physics.py shows
     it on a dense column under Pf_m alone (and a coarse box, 0.3 m voxels, does not drift)."""
     sim = _windy_conifer("paper", 0.5)
-    off = 2 * 96
-    after = _lean(sim, off, off + 6 * 96)[off:]
-    assert abs(after[-1]) > 0.1 and abs(after[-1]) > abs(after[-48])  # far from rest, and still going
+    second = round(1 / sim.scene.dt)  # steps
+    off = 2 * second
+    after = _lean(sim, off, off + 6 * second)[off:]
+    assert abs(after[-1]) > 0.1 and abs(after[-1]) > abs(after[-second // 2])  # far from rest, and still going

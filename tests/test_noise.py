@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+import clsway
+
 from clsway.backend import NumpyBackend
 from clsway.reference import noise as ref_noise
 from clsway.stages import noise
@@ -130,17 +132,47 @@ def test_design_rejects_bad_parameters():
         noise.design(1.0, DT, f_min=2.0, f_max=1.0)
 
 
-@pytest.mark.parametrize("beta", [1.0, 2.5])
-def test_the_interpolated_noise_the_lattice_sees_keeps_its_slope(beta):
-    """Improved fidelity samples the noise at 48 Hz (f_max 9.6 Hz) and each 1/96 s step blends the
-    last two samples (lattice.noise_blend): over the two decades below f_max the spectrum still
-    falls as f^-beta (measured at beta 2.5: -2.466; the 96 Hz noise of paper mode: -2.445)."""
+def _seen_by_the_lattice(scene, beta, intervals, count=24):
+    """The noise as the lattice of ``scene`` sees it, every step: the samples at noise.rate, each
+    step blending the last two (lattice.noise_blend), as Simulation.step draws and blends them."""
     from clsway.stages.lattice import noise_blend
-    samples = noise.noise_series(beta, 2 ** 14 + 1, 24, seed=1, dt=1 / 48, f_max=9.6)
-    steps = np.arange(2 ** 15)
-    interval = steps // 2
-    w = np.array([noise_blend(int(n), 2) for n in steps], np.float32)
-    seen = (1 - w) * samples[:, np.maximum(interval - 1, 0)] + w * samples[:, interval]
-    slope, freq, _ = noise.spectrum_slope(seen, 1 / 96, 0.096, 9.6)
+    stride = scene.noise_stride
+    samples = noise.noise_series(beta, intervals + 1, count, seed=1, dt=1 / scene.noise_rate, f_max=scene.noise_f_max)
+    steps = np.arange(intervals * stride)
+    interval = steps // stride
+    w = np.array([noise_blend(int(n), stride) for n in steps], np.float32)
+    return (1 - w) * samples[:, np.maximum(interval - 1, 0)] + w * samples[:, interval], samples
+
+
+NOISE_SCENES = {"default": clsway.Scene(), "even-substeps": clsway.Scene(time=clsway.TimeSpec(substeps=4))}
+
+
+@pytest.mark.parametrize("beta", [1.0, 2.5])
+@pytest.mark.parametrize("name", NOISE_SCENES)
+def test_the_interpolated_noise_the_lattice_sees_keeps_its_slope(beta, name):
+    """The default scene samples the noise at 24 Hz (fps: 3 substeps, so 2 x fps does not divide the
+    72 Hz step rate; f_max 4.8 Hz) and each step blends the last two samples; an even number of
+    substeps samples at 2 x fps (48 Hz at 4 substeps, f_max 9.6 Hz). Over the two decades below
+    f_max the spectrum the lattice sees still falls as f^-beta."""
+    scene = NOISE_SCENES[name].validate()
+    assert (scene.noise_rate, scene.noise_stride) == ((24.0, 3) if name == "default" else (48.0, 2))
+    seen, _ = _seen_by_the_lattice(scene, beta, 2 ** 14)
+    f_max = scene.noise_f_max
+    slope, freq, _ = noise.spectrum_slope(seen, scene.dt, f_max / 100, f_max)
     assert freq[-1] / freq[0] > 75  # the two decades' log-bin centres
     assert slope == pytest.approx(-beta, abs=0.1)
+
+
+def test_the_default_noise_moves_in_even_steps_between_its_samples():
+    """Within a noise interval the default scene's lattice sees the noise move linearly: every step
+    of an interval the same increment, a third of the samples' difference, so the forcing has no
+    jump a step (the step rate's 72 Hz ring would ride on one), and it passes every sample."""
+    scene = clsway.Scene().validate()
+    stride = scene.noise_stride
+    seen, samples = _seen_by_the_lattice(scene, 2.5, 64, count=6)
+    steps = np.diff(seen, axis=1)[:, stride - 1:]  # from the first sample reached on: sample k to k + 1 in each group
+    per_interval = steps[:, : (steps.shape[1] // stride) * stride].reshape(len(seen), -1, stride)
+    np.testing.assert_allclose(per_interval, per_interval[:, :, :1].repeat(stride, 2), rtol=0, atol=2e-6)
+    np.testing.assert_allclose(per_interval[:, :, 0] * stride, np.diff(samples, axis=1)[:, :per_interval.shape[1]],
+                               rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(seen[:, stride - 1::stride][:, :20], samples[:, :20])

@@ -72,9 +72,11 @@ def _corners(scene):
                 yield f"wind_in={wind_in:g},settle={settle},gust={gust},speed={speed}", s.validate()
 
 
-CASES = [(name, label, s) for name, trees in (("single_tree", None), ("touching_crowns", [0]))
+# touching_crowns: its hardest corner alone (no wind-in, the relax, the strongest wind: 60-80 s on
+# two cores); the whole cross of every shipped scene is bench/stability.py's
+CASES = [(name, label, s) for name in ("single_tree", "touching_crowns")
          for label, s in _corners(clsway.load_scene(ROOT / "scenes" / f"{name}.toml"))
-         if not (name == "touching_crowns" and "wind_in=0," not in label and "settle=0," in label)]
+         if name == "single_tree" or label.startswith("wind_in=0,settle=60,")]
 
 
 @pytest.mark.parametrize("name,label,scene", CASES, ids=[f"{n}:{lab}" for n, lab, _ in CASES])

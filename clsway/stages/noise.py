@@ -181,12 +181,19 @@ def bank_arrays(backend, keys, trees, beta: float, dt: float, seed: int, f_min: 
     return arrays, params
 
 
-def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None, dt: float = 1 / 96,
-                 f_min: float = 0.02, f_max: float = 20.0) -> np.ndarray:
+def noise_series(beta: float, steps: int, count: int, seed: int = 0, device=None, dt: float | None = None,
+                 f_min: float | None = None, f_max: float | None = None) -> np.ndarray:
     """(count, steps) float32: ``count`` independent 1/f^β signals of unit variance, sampled
     every ``dt`` seconds, from the same kernel the simulation uses (signal j is particle j//3,
-    axis j%3). ``device``: as for :class:`clsway.Simulation` (``"numpy"`` for the reference)."""
+    axis j%3). ``dt``, ``f_min``, ``f_max``: the default scene's noise unless given (sampled at
+    ``noise.rate``, 24 Hz at 24 fps and 3 substeps; its band). ``device``: as for
+    :class:`clsway.Simulation` (``"numpy"`` for the reference)."""
     from ..runtime import get_backend
+    from ..scene import Scene
+    default = Scene()
+    dt = 1.0 / default.noise_rate if dt is None else dt
+    f_min = default.noise.f_min if f_min is None else f_min
+    f_max = default.noise_f_max if f_max is None else f_max
     backend = get_backend(device)
     particles = (int(count) + 2) // 3
     arrays, params = bank_arrays(backend, np.arange(particles), np.zeros(particles), beta, dt, seed, f_min, f_max)
