@@ -75,7 +75,7 @@ LANE_TESTS = tests/test_lattice_physics.py tests/test_stages.py tests/test_latti
 	tests/test_wind_sim.py tests/test_sim_cache.py tests/test_tiles.py tests/test_gusts.py tests/test_watchdog.py
 test: setup chromium
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
-	CLSWAY_LATTICE_LANES=$$($(BIN)/python -c "from clsway.runtime import get_backend; print(9 - get_backend().lattice_lanes)") \
+	CLSWAY_LATTICE_LANES=$$($(BIN)/python -c "from clsway.runtime import get_backend; print({1: 8, 8: 1}[get_backend().lattice_lanes])") \
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(LANE_TESTS)
 
 # docs/keys.md is generated from the key declarations (tests/test_scene.py fails when it is stale).

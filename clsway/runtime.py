@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import os
 import threading
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,7 +34,7 @@ import numpy as np  # noqa: E402
 import pyopencl as cl  # noqa: E402
 
 from .backend import Backend, NumpyBackend, check_lattice_lanes  # noqa: E402
-from .constants import LATTICE_LANES, kernel_defines  # noqa: E402
+from .constants import LATTICE_LANE_CHOICES, LATTICE_LANES, kernel_defines  # noqa: E402
 from .errors import DeviceError  # noqa: E402
 from .kernel_source import kernel_dir, program_source  # noqa: E402
 
@@ -142,10 +141,9 @@ def _environment_lanes() -> int | None:
     given = os.environ.get(LANES_VARIABLE, "").strip()
     if not given:
         return None
-    try:
-        return check_lattice_lanes(int(given) if given.isdigit() else given)
-    except ValueError:
-        raise DeviceError(f"{LANES_VARIABLE}={given!r}: must be one of 1, 8") from None
+    if given not in tuple(map(str, LATTICE_LANE_CHOICES)):
+        raise DeviceError(f"{LANES_VARIABLE}={given!r}: must be one of {', '.join(map(str, LATTICE_LANE_CHOICES))}")
+    return int(given)
 
 
 PROBE_SOURCE = "__kernel void probe(__global float *out) { out[get_global_id(0)] = sqrt(2.0f); }"
@@ -252,17 +250,16 @@ class Runtime(Backend):
         return f"{self.device.platform.name.strip()} / {self.device.name.strip()}"
 
     def program(self, stage: str) -> cl.Program:
-        key = stage
         with self._lock:
-            if key not in self._programs:
+            if stage not in self._programs:
                 path = kernel_dir() / f"{stage}.cl"
                 source = program_source(stage)
                 options = program_options(self.device, self.lattice_lanes)
                 try:
-                    self._programs[key] = cl.Program(self.context, source).build(options=options)
+                    self._programs[stage] = cl.Program(self.context, source).build(options=options)
                 except cl.RuntimeError as exc:
                     raise DeviceError(f"building {path} for {self.description} failed:\n{exc}") from exc
-            return self._programs[key]
+            return self._programs[stage]
 
     def kernel(self, stage: str, name: str) -> cl.Kernel:
         key = (stage, name)
@@ -358,7 +355,7 @@ def get_backend(device=None, lattice_lanes: int | None = None) -> Backend:
     device's default unless given (the NumPy reference: as ``CLSWAY_LATTICE_LANES``, else 8)."""
     if isinstance(device, Backend) and lattice_lanes in (None, device.lattice_lanes):
         return device
-    if isinstance(device, NumpyBackend) or isinstance(device, str) and device.strip().lower() == "numpy":
+    if isinstance(device, NumpyBackend) or (isinstance(device, str) and device.strip().lower() == "numpy"):
         if lattice_lanes is None:
             lattice_lanes = _environment_lanes() or LATTICE_LANES
         return NumpyBackend(lattice_lanes)
