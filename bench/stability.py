@@ -15,8 +15,6 @@ A run passes with no watchdog trip and a leaf strain p99 of at most 5% in every 
 from __future__ import annotations
 
 import argparse
-import copy
-import itertools
 import json
 import sys
 from pathlib import Path
@@ -25,29 +23,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from clsway.measure import start_stability  # noqa: E402
+from clsway.measure import start_stability, start_variants  # noqa: E402
 from clsway.scene import load_scene  # noqa: E402
 
 STRAIN_P99_LIMIT = 0.05
-GUSTS = (0.0, 0.25, 0.9)
-SPEEDS = (2.0, 6.0, 12.0)
-
-
-def variants(scene, corners: bool = False):
-    """(label, scene) for every combination of the cross (see the module's docstring); with
-    ``corners``, the wind's only at its weakest and strongest, with no wind-in."""
-    winds = [(gust, speed) for gust in GUSTS for speed in SPEEDS] if scene.wind else [(None, None)]
-    wind_ins = sorted({0.0, scene.time.wind_in}) if scene.wind else [scene.time.wind_in]
-    if corners and scene.wind:
-        winds, wind_ins = [(GUSTS[0], SPEEDS[0]), (GUSTS[-1], SPEEDS[-1])], [0.0]
-    settles = sorted({0, scene.lattice.settle_iterations})
-    for wind_in, settle, (gust, speed) in itertools.product(wind_ins, settles, winds):
-        s = copy.deepcopy(scene)
-        s.time.wind_in, s.lattice.settle_iterations = wind_in, settle
-        for w in s.wind:
-            w.gust, w.speed = gust, speed
-        label = {"wind_in": wind_in, "settle_iterations": settle, "gust": gust, "speed": speed}
-        yield label, s.validate()
 
 
 def sample_trees(scene, count: int):
@@ -78,7 +57,7 @@ def main():
     for path in args.scenes:
         base = load_scene(path)
         trees = sample_trees(base, args.trees)
-        for label, scene in variants(base, args.corners):
+        for label, scene in start_variants(base, args.corners):
             r = start_stability(scene, args.frames, trees)
             ok = r["tripped"] is None and r["strain_p99"] <= STRAIN_P99_LIMIT and r["frames"] == args.frames
             rows.append({"scene": Path(path).stem, "tree_indices": trees, **label, **r, "ok": ok})

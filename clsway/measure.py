@@ -3,6 +3,8 @@ between petiole and twig, and flutter (bend and twist about the petiole). The be
 tests read the same definitions."""
 from __future__ import annotations
 
+import copy
+import itertools
 import time
 
 import numpy as np
@@ -138,6 +140,27 @@ def contacts(sim, leaf_positions, chunk: int = 500_000, pushed: bool = True) -> 
         depth, _, _ = ref.leaf_vertex_deepest(positions[part], rest[part], tree[part], own[part], inv, *rules)
         inside += int(np.count_nonzero(depth > 0))
     return {"leaf_vertices_in_capsules": inside, "capsule_pairs": int(pairs.sum())}
+
+
+START_GUSTS = (0.0, 0.25, 0.9)    # wind.gust: none, the default, its bound
+START_SPEEDS = (2.0, 6.0, 12.0)   # wind.speed, m/s
+
+
+def start_variants(scene, corners: bool = False):
+    """``(label, scene)`` for the start's keys crossed (bench/stability.py, tests/test_start.py):
+    ``time.wind_in`` 0 and the scene's own, ``lattice.settle_iterations`` 0 and the scene's own, and
+    where the scene has a wind every wind's ``gust`` x ``speed`` of START_GUSTS x START_SPEEDS; with
+    ``corners``, no wind-in and the wind at its weakest and strongest only."""
+    winds = [(gust, speed) for gust in START_GUSTS for speed in START_SPEEDS] if scene.wind else [(None, None)]
+    wind_ins = sorted({0.0, scene.time.wind_in}) if scene.wind else [scene.time.wind_in]
+    if corners and scene.wind:
+        winds, wind_ins = [(START_GUSTS[0], START_SPEEDS[0]), (START_GUSTS[-1], START_SPEEDS[-1])], [0.0]
+    for wind_in, settle, (gust, speed) in itertools.product(wind_ins, sorted({0, scene.lattice.settle_iterations}), winds):
+        s = copy.deepcopy(scene)
+        s.time.wind_in, s.lattice.settle_iterations = wind_in, settle
+        for w in s.wind:
+            w.gust, w.speed = gust, speed
+        yield {"wind_in": wind_in, "settle_iterations": settle, "gust": gust, "speed": speed}, s.validate()
 
 
 def start_stability(scene, frames: int = 96, trees=None, device=None) -> dict:

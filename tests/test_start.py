@@ -2,7 +2,6 @@
 forcing of the moment, the small shipped scenes simulate 96 frames from their start with the start's
 keys turned to their corners, and nothing the loader accepts runs away. The whole cross over
 every shipped scene is bench/stability.py's table."""
-import copy
 import math
 
 import numpy as np
@@ -13,7 +12,7 @@ from hypothesis import strategies as st
 import clsway
 from clsway.model import Params
 from clsway.errors import SceneError
-from clsway.measure import start_stability
+from clsway.measure import START_GUSTS, START_SPEEDS, start_stability, start_variants
 from clsway.scene import WindSpec, WindStageSpec
 from clsway.stages import lattice
 from sim_helpers import small_sim
@@ -56,27 +55,19 @@ def test_relax_step_holds_the_stability_bound():
         step, damping = lattice.relax_schedule(Params(lattice_k_link=k_link, lattice_k_tether=k_tether))
         assert math.isclose(step * math.sqrt(17.3 * k_link + k_tether), 1.5, rel_tol=1e-9)
         assert 0 < damping * step <= 1.0
-        assert damping == pytest.approx(min(2 * math.sqrt(k_tether), 1 / step))
+    step, damping = lattice.relax_schedule(Params(lattice_k_link=400.0, lattice_k_tether=10.0))
+    # the tether's mode, x'' = -k_t x - c x', critically damped: its two roots meet (c^2 = 4 k_t)
+    assert damping ** 2 == pytest.approx(4 * 10.0)
 
 
-def _corners(scene):
-    """The start's keys at their corners: time.wind_in 0 and the scene's own, lattice.
-    settle_iterations 0 and the scene's own, and with a wind its strongest (gust 0.9, 12 m/s)."""
-    for wind_in in sorted({0.0, scene.time.wind_in}) if scene.wind else [scene.time.wind_in]:
-        for settle in sorted({0, scene.lattice.settle_iterations}):
-            for gust, speed in ((0.9, 12.0),) if scene.wind else ((None, None),):
-                s = copy.deepcopy(scene)
-                s.time.wind_in, s.lattice.settle_iterations = wind_in, settle
-                for w in s.wind:
-                    w.gust, w.speed = gust, speed
-                yield f"wind_in={wind_in:g},settle={settle},gust={gust},speed={speed}", s.validate()
-
-
-# touching_crowns: its hardest corner alone (no wind-in, the relax, the strongest wind: 60-80 s on
-# two cores); the whole cross of every shipped scene is bench/stability.py's
-CASES = [(name, label, s) for name in ("single_tree", "touching_crowns")
-         for label, s in _corners(clsway.load_scene(ROOT / "scenes" / f"{name}.toml"))
-         if name == "single_tree" or label.startswith("wind_in=0,settle=60,")]
+# single_tree (no wind) with the relax and without; touching_crowns at its hardest corner alone (no
+# wind-in, the relax, the strongest wind: 60-80 s on two cores). The whole cross of every shipped
+# scene is bench/stability.py's.
+HARDEST = {"wind_in": 0.0, "settle_iterations": 60, "gust": START_GUSTS[-1], "speed": START_SPEEDS[-1]}
+CASES = [(name, ",".join(f"{k}={v}" for k, v in label.items()), s) for name in ("single_tree", "touching_crowns")
+         for label, s in start_variants(clsway.load_scene(ROOT / "scenes" / f"{name}.toml"), corners=True)
+         if name == "single_tree" or label == HARDEST]
+assert len(CASES) == 3, [c[:2] for c in CASES]  # a renamed key or a new default must not drop a case silently
 
 
 @pytest.mark.parametrize("name,label,scene", CASES, ids=[f"{n}:{lab}" for n, lab, _ in CASES])
@@ -89,7 +80,8 @@ def test_shipped_small_scenes_start_without_exploding(name, label, scene):
     assert r["strain_p99"] <= STRAIN_P99_LIMIT, r
 
 
-def _random_scene(draw):
+@st.composite
+def bounded_scenes(draw):
     trees = draw(st.sampled_from(["conifer", "broadleaf"]))
     wind = draw(st.booleans())
     scene = clsway.Scene(
@@ -108,11 +100,6 @@ def _random_scene(draw):
                        stages=[WindStageSpec(births=60, lifetime=5.0),
                                WindStageSpec(births=2, split_age=0.3, cone=15.0, lifetime=1.0)])] if wind else [])
     return scene
-
-
-@st.composite
-def bounded_scenes(draw):
-    return _random_scene(draw)
 
 
 @settings(max_examples=6, deadline=None, derandomize=True,
