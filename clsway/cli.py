@@ -90,6 +90,15 @@ FRAMES = click.option("--frames", default=None, callback=_frames,
                       help="Frames: A, A-B, A-BxS or comma lists (default: the scene's time.frames / the cache's).")
 
 
+def checkpoint_options(command):
+    """--checkpoint-every and --checkpoint-minutes: simulate's, and run's for its simulation."""
+    command = click.option("--checkpoint-minutes", type=click.FloatRange(0), default=10.0, show_default=True,
+                           help="Save the whole state every M minutes of wall time, so that a rerun after a kill "
+                                "resumes; never more than 5% of the run (0, with --checkpoint-every 0: never).")(command)
+    return click.option("--checkpoint-every", type=click.IntRange(0), default=0, show_default=True,
+                        help="Also save the whole state every N frames (0: by time only).")(command)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="clsway")
 def main():
@@ -111,11 +120,7 @@ def devices():
 @FRAMES
 @DEVICE
 @click.option("--voxels", is_flag=True, help="Also write voxel particle positions in every frame.")
-@click.option("--checkpoint-every", type=click.IntRange(0), default=0, show_default=True,
-              help="Also save the whole state every N frames (0: by time only).")
-@click.option("--checkpoint-minutes", type=click.FloatRange(0), default=10.0, show_default=True,
-              help="Save the whole state every M minutes of wall time, so that a rerun after a kill resumes; "
-                   "never more than 5% of the run (0, with --checkpoint-every 0: never).")
+@checkpoint_options
 @click.option("--tile", default=None, callback=_tile,
               help="K/N: simulate tile K of N of the forest only, into the cache's tile K (a farm task each; "
                    "all N tiles together give the whole forest's frames, bit for bit).")
@@ -255,11 +260,7 @@ def render(scene, cache_dir, dask_address, chunk, **options):
 @SCENE
 @click.option("--cache", "cache_dir", default=None, type=click.Path(file_okay=False), help="Cache folder (default: out/<scene name>_cache).")
 @DEVICE
-@click.option("--checkpoint-every", type=click.IntRange(0), default=0, show_default=True,
-              help="Also save the whole state every N frames (0: by time only).")
-@click.option("--checkpoint-minutes", type=click.FloatRange(0), default=10.0, show_default=True,
-              help="Save the whole state every M minutes of wall time, so that a rerun after a kill resumes; "
-                   "never more than 5% of the run (0, with --checkpoint-every 0: never).")
+@checkpoint_options
 @render_options
 @DASK
 @TILES
