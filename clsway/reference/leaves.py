@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import LIMIT_TOLERANCE
-from .branches import drive_gain
 from ..indexing import start_offsets
+from .branches import drive_gain
 
 
 def _vertex_bone(tree, t, tree_template_leaf_start, template_leaf_vertex_leaf, tree_bone_start, template_leaf_bone):
@@ -37,14 +37,12 @@ def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, leaf_f
                  tree_particle_start, tree_scale, tree_h, tree_leaves_carried, tree_key, tree_transform,
                  template_leaf_normal, flutter_table, particle_accel, particle_force_big, tree_push, leaf_driver, leaf_drive,
                  leaf_flutter, leaf_flutter_twist):
-    tree = np.asarray(leaf_tree)[:count]
-    tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
-    start = np.asarray(template_leaf_vertex_start)
-    a, b = start[tl], start[tl + 1]
-    sizes = b - a
-    leaf = np.repeat(np.arange(count), sizes)                       # one row per (leaf, vertex)
-    v = np.repeat(a, sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
-    tr = tree[leaf]
+    tree, tl = _template_leaves(count, leaf_tree, tree_leaf_start, tree_template_leaf_start)
+    leaf, tr, v, vertex = _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start,
+                                         template_leaf_vertex_start, tree_leaf_vertex_start,
+                                         tree_template_leaf_vertex_start)
+    a = np.asarray(template_leaf_vertex_start)[tl]
+    sizes = np.bincount(leaf, minlength=count)
     gain = drive_gain(np.asarray(template_leaf_vertex_R)[v] * np.asarray(tree_scale)[tr],
                       np.asarray(tree_h, np.float64)[tr], float(drive_r_min))
     p = np.asarray(tree_particle_start)[tr] + np.asarray(template_leaf_vertex_particle)[v]
@@ -60,8 +58,7 @@ def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, leaf_f
     best[has] = first
     ok = has.copy()
     ok[has] = n[first] > 0
-    local = v[best[ok]] - np.asarray(tree_template_leaf_vertex_start)[tree[ok]]
-    driver[ok] = np.asarray(tree_leaf_vertex_start)[tree[ok]] + local
+    driver[ok] = vertex[best[ok]]
     drive[ok] = f[best[ok]]
     carried = np.asarray(tree_leaves_carried)[tree] == 1  # leaves on their twigs: no driver
     driver[carried], drive[carried] = -1, 0.0
@@ -95,17 +92,26 @@ def leaves_drive(count, drive_r_min, leaf_flutter_gain, leaf_flutter_max, leaf_f
     leaf_flutter_twist[:count] = twist
 
 
+def _runs(first, sizes):
+    """The entries of runs (n,) that start at ``first`` and hold ``sizes`` entries, run after run:
+    each entry's run and its index."""
+    owner = np.repeat(np.arange(len(sizes)), sizes)
+    return owner, np.repeat(first, sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+
+
+def _template_leaves(count, leaf_tree, tree_leaf_start, tree_template_leaf_start):
+    """The tree and the template leaf of each of the first ``count`` leaves."""
+    tree = np.asarray(leaf_tree)[:count]
+    return tree, np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
+
+
 def _leaf_vertices(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, template_leaf_vertex_start,
                    tree_leaf_vertex_start, tree_template_leaf_vertex_start):
     """Every vertex of the first ``count`` leaves, in the leaves' order: its leaf, its tree, its
     template index and its forest index."""
-    tree = np.asarray(leaf_tree)[:count]
-    tl = np.asarray(tree_template_leaf_start)[tree] + np.arange(count) - np.asarray(tree_leaf_start)[tree]
+    tree, tl = _template_leaves(count, leaf_tree, tree_leaf_start, tree_template_leaf_start)
     start = np.asarray(template_leaf_vertex_start)
-    a, b = start[tl], start[tl + 1]
-    sizes = b - a
-    leaf = np.repeat(np.arange(count), sizes)
-    t = np.repeat(a, sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+    leaf, t = _runs(start[tl], start[tl + 1] - start[tl])
     vtree = tree[leaf]
     vertex = np.asarray(tree_leaf_vertex_start)[vtree] + t - np.asarray(tree_template_leaf_vertex_start)[vtree]
     return leaf, vtree, t, vertex
@@ -130,9 +136,7 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     x = np.asarray(leaf_vertex_pos, f64)[vertex]
     v = np.asarray(leaf_vertex_vel, f64)[vertex]
     start = np.asarray(template_spring_start)
-    sizes = start[t + 1] - start[t]
-    owner = np.repeat(np.arange(len(t)), sizes)
-    e = np.repeat(start[t], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+    owner, e = _runs(start[t], start[t + 1] - start[t])
     j = vstart[owner] + np.asarray(template_spring_other)[e]
     w = np.asarray(template_spring_weight, f64)[e]
     k = k0 * (float(leaf_k_tip) + (float(leaf_k_petiole) - float(leaf_k_tip)) * w)
@@ -148,7 +152,7 @@ def leaves_integrate(count, leaf_dt, leaf_alpha, dt, leaf_k0, leaf_k_petiole, le
     np.add.at(f, owner, spring)
     drives = np.asarray(leaf_driver)[leaf] == vertex
     f[drives] += np.asarray(leaf_drive, f64)[leaf[drives]]
-    tl = np.asarray(tree_template_leaf_start)[tree] + leaf - np.asarray(tree_leaf_start)[tree]
+    tl = _template_leaves(count, leaf_tree, tree_leaf_start, tree_template_leaf_start)[1][leaf]
     bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
     rest_v = np.asarray(leaf_vertex_rest, f64)[vertex]
     blade = np.flatnonzero(np.asarray(template_leaf_vertex_petiole)[t] == 0)
@@ -189,9 +193,7 @@ def _limit_order(count, leaf_tree, tree_leaf_start, tree_template_leaf_start, te
     tbase = np.asarray(tree_template_leaf_vertex_start)[vtree]
     vbase = np.asarray(tree_leaf_vertex_start)[vtree]
     s_start = np.asarray(template_spring_start)
-    n = s_start[t + 1] - s_start[t]
-    owner = np.repeat(np.arange(len(t)), n)
-    e = np.repeat(s_start[t], n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+    owner, e = _runs(s_start[t], s_start[t + 1] - s_start[t])
     lj = np.asarray(template_spring_other)[e]
     li = (t - tbase)[owner]
     keep = (np.asarray(template_spring_limited)[e] == 1) & (lj > li)
@@ -236,7 +238,7 @@ def leaves_limit(count, leaf_dt, leaf_alpha, leaf_strain_limit, leaf_petiole_sla
         pet = petiole[t] == 1
         i = vertex[pet]
         tree = np.asarray(leaf_tree)[leaf[pet]]
-        tl = np.asarray(tree_template_leaf_start)[tree] + leaf[pet] - np.asarray(tree_leaf_start)[tree]
+        tl = _template_leaves(count, leaf_tree, tree_leaf_start, tree_template_leaf_start)[1][leaf[pet]]
         bone = np.asarray(tree_bone_start)[tree] + np.asarray(template_leaf_bone)[tl]
         before, after = _carried(bone_matrix_prev, bone, rest[i]), _carried(bone_matrix, bone, rest[i])
         target = before + float(leaf_alpha) * (after - before)
