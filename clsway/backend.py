@@ -12,10 +12,12 @@ serves two noise banks). Scalars are converted to the types the signature declar
 """
 from __future__ import annotations
 
+import collections
 import functools
 import importlib
 import inspect
 import os
+import threading
 
 import numpy as np
 
@@ -87,10 +89,7 @@ class Backend:
         arrays: a leaf steps all its vertices)."""
         key = (stage, kernel, os.environ.get("CLSWAY_KERNEL_DIR"), *map(type, sources),
                *((k, v) if v.__class__ is str else k for k, v in args.items()))
-        plan = _plans.get(key)
-        if plan is None:
-            plan = _plans[key] = (signature(stage, kernel), _plan(signature(stage, kernel), sources, args))
-        sig, steps = plan
+        sig, steps = _plans.get(key, lambda: (signature(stage, kernel), _plan(signature(stage, kernel), sources, args)))
         values, moved, swaps = {}, 0, False
         for name, where, field, back, swap, scalar_type in steps:
             if where < 0:
@@ -113,7 +112,34 @@ class Backend:
                     sources[where].swap(field)
 
 
-_plans: dict = {}
+class _PlanCache:
+    """The launch plans of the kernels launched lately, shared by every backend and thread: the
+    least recently used goes past ``limit`` (a key holds the kernel folder of its time and the
+    source types, so a process that keeps changing either would otherwise keep every plan)."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self._plans: collections.OrderedDict = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key, make):
+        with self._lock:
+            plan = self._plans.get(key)
+            if plan is not None:
+                self._plans.move_to_end(key)
+                return plan
+        plan = make()  # outside the lock: reading a .cl file need not stall other threads' launches
+        with self._lock:
+            self._plans[key] = plan
+            while len(self._plans) > self.limit:
+                self._plans.popitem(last=False)
+        return plan
+
+    def __len__(self) -> int:
+        return len(self._plans)
+
+
+_plans = _PlanCache(limit=512)  # a simulation launches about 40 kernels with their own plans
 
 
 def _plan(sig, sources, args) -> list[tuple]:

@@ -5,7 +5,9 @@ position on the ground. Trees never tilt, so each tree's box stays upright (Y is
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,12 +36,25 @@ def _seed(*parts: int) -> int:
     return int(np.random.SeedSequence([p & 0xFFFFFFFF for p in parts]).generate_state(1)[0])
 
 
+def _template(preset, seed, height, leaf_length, leaf_grid, name, obj, leaf_names) -> TreeTemplate:
+    """The template of one species variant, from a cache that every build in this process shares.
+    An OBJ's entry is keyed by its bytes, so an OBJ edited under a long ``clsway edit`` is read
+    again. Each caller gets its own TreeTemplate over the shared arrays, which are read-only: one
+    build cannot change another's trees in place."""
+    content = hashlib.blake2b(Path(obj).read_bytes(), digest_size=16).digest() if obj else b""
+    return dataclasses.replace(_template_cached(preset, seed, height, leaf_length, leaf_grid, name, obj, content, leaf_names))
+
+
 @functools.lru_cache(maxsize=32)
-def _template_cached(preset, seed, height, leaf_length, leaf_grid, name, obj, leaf_names) -> TreeTemplate:
+def _template_cached(preset, seed, height, leaf_length, leaf_grid, name, obj, content, leaf_names) -> TreeTemplate:
     if obj:
         from .trees.obj import load_obj
-        return load_obj(Path(obj), leaf_names=leaf_names, name=name)
-    return generate(preset, seed, height=height, leaf_length=leaf_length, leaf_grid=leaf_grid, name=name)
+        template = load_obj(Path(obj), leaf_names=leaf_names, name=name)
+    else:
+        template = generate(preset, seed, height=height, leaf_length=leaf_length, leaf_grid=leaf_grid, name=name)
+    for array in template.arrays().values():
+        array.flags.writeable = False
+    return template
 
 
 def clear_template_cache() -> None:
@@ -53,9 +68,8 @@ def build_templates(scene: Scene) -> tuple[list[TreeTemplate], list[int]]:
         for v in range(_templates_of(spec)):
             name = spec.name or (Path(spec.obj).stem if spec.obj else spec.preset)
             obj = str(scene.resolve(spec.obj)) if spec.obj else ""
-            templates.append(_template_cached(spec.preset, _seed(scene.scene.seed, spec.seed + v, s), spec.height,
-                                              spec.leaf_length, tuple(spec.leaf_grid), f"{name}.{v}", obj,
-                                              tuple(spec.leaf_names)))
+            templates.append(_template(spec.preset, _seed(scene.scene.seed, spec.seed + v, s), spec.height,
+                                       spec.leaf_length, tuple(spec.leaf_grid), f"{name}.{v}", obj, tuple(spec.leaf_names)))
             species.append(s)
     return templates, species
 
@@ -88,7 +102,7 @@ def poisson_disk(width: float, depth: float, radius: float, rng: np.random.Gener
     if width <= 0 or depth <= 0:
         return np.zeros((1, 2))
     cell = radius / math.sqrt(2)
-    gw, gd = int(math.ceil(width / cell)), int(math.ceil(depth / cell))
+    gw, gd = math.ceil(width / cell), math.ceil(depth / cell)
     grid = -np.ones((gw, gd), np.int64)
     points = [rng.uniform((0, 0), (width, depth))]
     grid[int(points[0][0] / cell), int(points[0][1] / cell)] = 0

@@ -16,27 +16,25 @@ PoCL 3.0 (LLVM 14) names a CPU it does not know "generic", which its compiler th
 library by the CPU's features.
 ``platform`` and ``device`` are either an index (``'0:1'``) or a case-insensitive substring of
 the name (``'nvidia'``, ``'portable:pthread'``).
+
+Compiled programs are cached by PoCL itself, where ``POCL_CACHE_DIR`` says (the Makefile and the
+tests point it into the checkout) or else in ``~/.cache/pocl/kcache`` (a rebuild 0.03 s instead
+of ~1 s). clsway leaves that variable, like the rest of the environment, as it finds it: a
+program that imports clsway, and the processes it starts, see the environment their user set.
 """
 from __future__ import annotations
 
 import os
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 
-# PoCL reads its kernel cache location once, when it is first loaded: set it before any
-# platform query so that rebuilt programs come from the cache (0.03 s instead of ~1 s).
-os.environ.setdefault(
-    "POCL_CACHE_DIR", str(Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "clsway" / "pocl")
-)
+import numpy as np
+import pyopencl as cl
 
-import numpy as np  # noqa: E402
-import pyopencl as cl  # noqa: E402
-
-from .backend import Backend, NumpyBackend, check_lattice_lanes  # noqa: E402
-from .constants import LATTICE_LANE_CHOICES, LATTICE_LANES, kernel_defines  # noqa: E402
-from .errors import DeviceError  # noqa: E402
-from .kernel_source import kernel_dir, program_source  # noqa: E402
+from .backend import Backend, NumpyBackend, check_lattice_lanes
+from .constants import LATTICE_LANE_CHOICES, LATTICE_LANES, kernel_defines
+from .errors import DeviceError
+from .kernel_source import kernel_dir, program_source
 
 BUILD_OPTIONS = ("-cl-std=CL1.2",)
 # A GPU's single-precision divide and sqrt are not correctly rounded unless asked (OpenCL 1.2 allows

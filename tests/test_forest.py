@@ -38,3 +38,33 @@ def test_too_many_trees_is_a_scene_error():
         build_forest(scene)
     with pytest.raises(clsway.SceneError, match="forest.area"):
         build_forest(clsway.Scene(forest=clsway.ForestSpec(count=3)).validate())
+
+
+TWIG_OBJ = "v 0 0 0\nv 0.1 0 0\nv 0 1 0\nv 0 1 0.1\nv {x} 1 0\nv 0 1.2 0\nusemtl bark\nf 1 2 3\nusemtl leaf\nf 4 5 6\n"
+
+
+def test_an_edited_obj_is_read_again_and_templates_are_not_shared_mutably(tmp_path):
+    """A long `clsway edit` rebuilds after the artist saves the OBJ: the edit is seen even when it
+    keeps the file's size and modification time (a copy with `cp -p`, a coarse file system
+    clock), and no build can change the trees another build was handed."""
+    import os
+
+    from clsway.forest import build_templates
+    obj = tmp_path / "twig.obj"
+    obj.write_text(TWIG_OBJ.format(x="0.2"))
+    (tmp_path / "s.toml").write_text('[trees]\nobj = "twig.obj"\n')
+    stamp = obj.stat()
+    first = build_templates(clsway.load_scene(tmp_path / "s.toml"))[0][0]
+    obj.write_text(TWIG_OBJ.format(x="0.3"))
+    os.utime(obj, ns=(stamp.st_atime_ns, stamp.st_mtime_ns))
+    second = build_templates(clsway.load_scene(tmp_path / "s.toml"))[0][0]
+    assert first.leaf_vertex_rest[:, 0].max() == pytest.approx(0.2)
+    assert second.leaf_vertex_rest[:, 0].max() == pytest.approx(0.3)
+
+    again = build_templates(clsway.load_scene(tmp_path / "s.toml"))[0][0]
+    assert again.leaf_vertex_rest is second.leaf_vertex_rest  # unchanged, so cached
+    for array in again.arrays().values():
+        with pytest.raises(ValueError, match="read-only"):
+            array[...] = 0
+    again.name = "renamed"
+    assert build_templates(clsway.load_scene(tmp_path / "s.toml"))[0][0].name == "twig.0"

@@ -171,3 +171,67 @@ def test_a_gpu_is_asked_for_correctly_rounded_divide_and_sqrt():
     assert runtime.ROUNDED_OPTION in runtime.build_options(Device(cl.device_type.GPU, rounded))
     assert runtime.ROUNDED_OPTION not in runtime.build_options(Device(cl.device_type.GPU, 0))  # not offered: not asked
     assert runtime.build_options(Device(cl.device_type.CPU, rounded)) == list(runtime.BUILD_OPTIONS)
+
+
+def test_clsway_leaves_the_environment_as_it_finds_it_and_pocl_still_caches(tmp_path):
+    """Importing clsway and opening a device sets no POCL_CACHE_DIR (a library's user, and the
+    processes it starts, keep the environment they set), and PoCL still caches the programs
+    built, in its own default folder."""
+    import os
+    import subprocess
+    import sys
+    script = ("import os, clsway, clsway.runtime as r\n"
+              "assert 'POCL_CACHE_DIR' not in os.environ, 'set on import'\n"
+              "r.get_runtime().kernel('forest', 'forest_place')\n"
+              "assert 'POCL_CACHE_DIR' not in os.environ, 'set by the runtime'\n")
+    env = {k: v for k, v in os.environ.items() if k != "POCL_CACHE_DIR"} | {"XDG_CACHE_HOME": str(tmp_path)}
+    run = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert any((tmp_path / "pocl" / "kcache").rglob("program.bc")), "PoCL cached nothing"
+
+
+def test_launch_plans_are_bounded_and_safe_to_share_between_threads():
+    """The plans every backend shares keep the most recently used, at most ``limit`` of them,
+    and threads launching at once (the editor's preview beside a render) never see a plan go
+    between finding it and marking it used."""
+    import collections
+    import threading
+    import time
+
+    from clsway.backend import _PlanCache
+    plans, made = _PlanCache(limit=3), []
+
+    def plan(key):
+        made.append(key)
+        return ("plan", key)
+
+    for key in (1, 2, 3, 1, 4, 1, 2):  # 4 pushes out 2 (1 was used since); 2 then pushes out 3
+        assert plans.get(key, lambda key=key: plan(key)) == ("plan", key)
+    assert made == [1, 2, 3, 4, 2] and len(plans) == 3
+
+    class Slow(collections.OrderedDict):
+        """Lingers after each lookup, letting another thread run there: CPython seldom switches
+        threads between these C calls on its own, which would hide the race."""
+        def get(self, key, default=None):
+            found = super().get(key, default)
+            time.sleep(1e-4)
+            return found
+
+    plans._plans = Slow(plans._plans)
+    failures = []
+
+    def hammer(seed):
+        try:
+            for i in range(200):
+                key = (seed * 7 + i) % 11
+                assert plans.get(key, lambda key=key: ("plan", key)) == ("plan", key)
+        except Exception as exc:  # noqa: BLE001 -- any failure in a thread is the test's
+            failures.append(exc)
+
+    threads = [threading.Thread(target=hammer, args=(s,)) for s in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not failures, failures[:3]
+    assert len(plans) == 3
