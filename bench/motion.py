@@ -65,7 +65,7 @@ def tree_distances(scene, topology):
 
 
 def pixels_per_metre(scene, topology, frame: int, resolution) -> np.ndarray:
-    from clsway.render.camera import framing_points, pose_at
+    from clsway.camera import framing_points, pose_at
     width, height = resolution
     pose = pose_at(scene.camera, frame, framing_points(topology), width / height)
     focal = width / (2 * np.tan(np.radians(pose.fov) / 2))
@@ -166,7 +166,8 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
     base_y = topo.tree_transform.reshape(-1, 3, 4)[:, 1, 3][topo.branch_vertex_tree]
     ring = np.flatnonzero(branch_rest[:, 1] - base_y < ROOTED_HEIGHT)
     # screen motion of a sample of each band's leaf vertices, frame to frame, at the camera
-    from clsway.render.camera import framing_points, pose_at, project
+    from clsway.camera import framing_points, pose_at
+    from clsway.render.camera import project
     width, height = resolution
     vertex_band = np.full(len(rest), -1)
     if distance is not None:

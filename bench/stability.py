@@ -31,7 +31,7 @@ STRAIN_P99_LIMIT = 0.05
 
 def sample_trees(scene, count: int):
     """Forest indices of ``count`` trees: the first wind's reached trees first, one unreached; None: all."""
-    from clsway.editor.plan import forest_plan, wind_plan
+    from clsway.plan import forest_plan, wind_plan
     plan = forest_plan(scene)
     total = len(plan["trees"])
     if count <= 0 or total <= count:

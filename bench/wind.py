@@ -124,7 +124,7 @@ SWAY_BANDS = [(0.0, 4.0), (4.0, 8.0), (8.0, 20.0), (20.0, np.inf)]  # m from the
 
 def sway(scene_path: str, cache_dir: str, resolution: tuple[int, int]):
     from clsway.path import WindPath
-    from clsway.render.camera import framing_points, pose_at
+    from clsway.camera import framing_points, pose_at
     scene, cache = clsway.load_scene(scene_path), clsway.open_cache(cache_dir)
     topology, fps = cache.topology, scene.time.fps
     tree, rest = topology.leaf_vertex_tree, topology.leaf_rest_positions.astype(np.float64)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import lod
+from .camera import framing_sample
 from .errors import SceneError
 from .forest import Forest, build_forest
 from .lattice import Lattice, LatticeError, block_table, build_lattice, gust_grid
@@ -195,9 +196,8 @@ class Build:
         return template, level, tree_variant
 
     def _framing_points(self) -> np.ndarray:
-        """The points the automatic camera frames (render/camera.framing_points), computed here on
+        """The points the automatic camera frames (clsway.camera.framing_points), computed here on
         the host from the templates' rest poses: for level of detail without camera keys."""
-        from .render.camera import framing_sample
         f = self.forest_whole
         parts = []
         for key in ("leaf_vertex_rest", "branch_vertex_rest"):

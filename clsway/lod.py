@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .render.camera import pose_at
+from .camera import pose_at
 
 NEAR = 0.1  # m: a box nearer than this to the camera plane is seen at full resolution
 
@@ -54,7 +54,7 @@ def tree_levels(scene, tree_lo: np.ndarray, tree_hi: np.ndarray, tree_h: np.ndar
     """(T,) int32 level of every tree for the scene's shot (all zero with ``lod.enabled`` off).
     ``tree_lo``, ``tree_hi``: (T,3) world boxes of the full-resolution lattices; ``tree_h``: (T,)
     their voxel edges (m); ``framing_points``: a callable giving the points the automatic camera
-    frames (render/camera.framing_points), called only when the scene has no camera keys."""
+    frames (clsway.camera.framing_points), called only when the scene has no camera keys."""
     spec = scene.lod
     count = len(tree_h)
     if not spec.enabled or spec.max_level == 0 or count == 0:

@@ -17,7 +17,9 @@ where no clip has a value.
 The top layer and the manifest depend only on the scene, the cache's topology and the options,
 so frame ranges exported on different machines write the same ones and stitch into one cache
 (the template clip covers the scene's whole frame range; a frame not exported yet shows the
-nearest exported one before it: USD holds a clip's last value). Every file is written whole or not at all. ``pxr`` is imported here only.
+nearest exported one before it: USD holds a clip's last value). Every file is written whole or not at all. ``pxr`` is imported inside
+the functions that use it, here and in usd_curves.py (wind paths drawn as USD curves): its only
+two users.
 
 Conventions: metersPerUnit 1, Y up (the scene's), time code = frame number, timeCodesPerSecond =
 framesPerSecond = the scene's fps; ``velocities`` in m/s at the same time samples as ``points``
@@ -37,9 +39,12 @@ import numpy as np
 from . import __version__
 from .atomic import atomic_output
 from .cache import Cache
+from .camera import CameraPose, framing_points, pose_at
 from .errors import CacheError, UsdError
 from .frames import Progress
+from .names import tree_name
 from .path import WindPath
+from .plan import forest_plan
 from .scene import Scene, load_scene
 from .topology import bark_uv, vertex_wind
 
@@ -65,11 +70,6 @@ def _define_wind_path(stage, prim_path: str, spec) -> None:
     curve.CreateWidthsAttr(Vt.FloatArray([2.0 * spec.radius]))
     curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
     curve.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(points)))
-
-def tree_name(tree: int) -> str:
-    """The prim name of a tree (and, in the EXRs, its object name)."""
-    return f"tree_{tree:04d}"
-
 
 @dataclass
 class UsdStats:
@@ -241,7 +241,6 @@ def _camera_matrix(pose):
 
 def _write_topology(scene: Scene, cache: Cache, forest: _Forest, path: Path) -> int:
     from pxr import Gf, Kind, Sdf, Usd, UsdGeom, Vt
-    from .render.camera import framing_points, pose_at
 
     frames = scene.frame_list
     stage = Usd.Stage.CreateInMemory("topology.usdc")
@@ -444,7 +443,6 @@ def export_layout(scene: Scene | str | Path, output) -> dict:
     the automatic one at frame 1) and every wind path as simulated (a linear curve every 25 cm).
     No simulation. metersPerUnit 1, Y up; written atomically. Returns what it wrote."""
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt
-    from .editor.plan import forest_plan
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     output = Path(output)
@@ -486,7 +484,6 @@ def export_layout(scene: Scene | str | Path, output) -> dict:
     ground.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
     ground.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 3, 2, 1]))  # facing up
     ground.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(corners)))
-    from .render.camera import CameraPose
     keys = sorted(scene.camera.keys, key=lambda k: k.frame)
     if keys:
         pose = CameraPose(np.array(keys[0].position, float), np.array(keys[0].target, float), keys[0].fov)

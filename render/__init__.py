@@ -7,8 +7,9 @@ The render loop lives in :mod:`.sequence`, the Mitsuba scene in :mod:`.mitsuba_a
 AOV integrator in :mod:`.mitsuba_aov` (the only modules that import Mitsuba), the EXR writer in
 :mod:`.exr`, previews in :mod:`.preview`. This module only re-exports.
 """
-from ..errors import ExrError
-from .camera import CameraPose
+from clsway.camera import CameraPose
+from clsway.errors import ExrError
+
 from .exr import frame_path, read_exr
 from .sequence import BACKGROUND_Z, WIND_MATTE_SCALE, RenderStats, frame_seed, render_sequence
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import RenderSetupError
+from clsway.errors import RenderSetupError
 
 
 def check_available() -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_output
-from ..errors import ExrError, PatternError
+from clsway.atomic import atomic_output
+from clsway.errors import ExrError, PatternError
 
 COMPRESSIONS = ("zip", "zips", "piz", "none", "dwaa", "dwab", "zstd")
 

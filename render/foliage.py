@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..cache import RECENT_FRAMES
+from clsway.cache import RECENT_FRAMES
 
 
 def _frame(a, b, c):
@@ -236,7 +236,7 @@ class Foliage:
 
 def by_preset(scene, topology, conifer, other) -> np.ndarray:
     """Per tree, ``conifer`` where its template is of the `conifer` preset, else ``other``."""
-    from ..forest import template_presets
+    from clsway.forest import template_presets
     values = np.array([conifer if p == "conifer" else other for p in template_presets(scene)], np.float64)
     return values[topology.tree_template.astype(np.int64)]
 

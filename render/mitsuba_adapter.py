@@ -27,7 +27,7 @@ import re
 
 import numpy as np
 
-from ..errors import RenderSetupError
+from clsway.errors import RenderSetupError
 
 LLVM_SEARCH = [
     "/usr/lib/x86_64-linux-gnu/libLLVM.so.{v}*", "/usr/lib/x86_64-linux-gnu/libLLVM-{v}.so*",
@@ -129,7 +129,7 @@ class MitsubaForest:
         leaf_triangles = foliage.triangles(topology.leaf_triangles)
         self.leaf_mesh = self._mesh("leaves", foliage.positions(topology.leaf_rest_positions), leaf_triangles,
                                     self._leaf_bsdf(leaf_colour is not None), leaf_tree, leaf_colour)
-        from ..topology import bark_uv
+        from clsway.topology import bark_uv
         self.bark_mesh = self._mesh("bark", topology.branch_rest_positions, topology.branch_triangles, self._bark_bsdf(bark),
                                     topology.branch_vertex_tree.astype(np.float32) + 1,
                                     texcoords=None if bark is None else bark_uv(topology.branch_rest_positions.astype(np.float64),

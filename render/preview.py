@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_output, atomic_write_bytes
-from ..errors import ExrError, InputError, OutputError
+from clsway.atomic import atomic_output, atomic_write_bytes
+from clsway.errors import ExrError, InputError, OutputError
+
 from .camera import project
 from .exr import existing_frames, frame_path, read_exr
 
@@ -157,8 +158,8 @@ def preview_sequence(scene, exr_pattern: str, cache=None, frames=None, png_patte
     that exists) to PNGs and/or an MP4, with the wind drawn from ``cache`` (a folder or Cache) on
     request. Returns the frames previewed. Raises InputError for bad input (patterns, nothing to
     write, --wind without a cache), ExrError/CacheError/OutputError for files."""
-    from ..cache import Cache, open_cache
-    from ..path import WindPath
+    from clsway.cache import Cache, open_cache
+    from clsway.path import WindPath
     frame_path(exr_pattern, 0)  # bad patterns fail before anything is read
     if png_pattern:
         frame_path(png_pattern, 0)

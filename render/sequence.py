@@ -13,13 +13,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import __version__
-from ..cache import Cache, open_cache
-from ..errors import CacheError, SceneError
-from ..frames import Progress, as_frame_list
-from ..scene import Scene, check_aovs, load_scene
-from ..topology import vertex_wind
-from .camera import CameraPose, framing_points, pose_at, project
+from clsway import __version__
+from clsway.cache import Cache, open_cache
+from clsway.camera import CameraPose, framing_points, pose_at
+from clsway.errors import CacheError, SceneError
+from clsway.frames import Progress, as_frame_list
+from clsway.scene import Scene, check_aovs, load_scene
+from clsway.topology import vertex_wind
+
+from .camera import project
 from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
 from .foliage import Foliage, by_preset, leaf_trees
 
@@ -161,8 +163,8 @@ class CryptoNames:
 
 
 def cryptomatte_names(scene: Scene, topology) -> CryptoNames:
-    from ..forest import template_species
-    from ..usd import tree_name
+    from clsway.forest import template_species
+    from clsway.names import tree_name
     per_template = template_species(scene)
     species = sorted(set(per_template))
     template_asset = np.array([species.index(n) for n in per_template], np.int64)

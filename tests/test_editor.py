@@ -153,7 +153,7 @@ def test_the_plan_draws_the_projects_own_curve(server):
 def test_the_trees_highlighted_are_the_ones_the_simulation_hits():
     """The corridor: the z = 0 row, not the z = 20 row; against the wind's push on each tree in
     a real simulation of the scene (a tree is hit where its push is over 2% of the largest)."""
-    from clsway.editor.plan import forest_plan, wind_plan
+    from clsway.plan import forest_plan, wind_plan
     scene = clsway.load_scene(ROOT / "scenes" / "wind_corridor.toml")
     trees = forest_plan(scene)["trees"]
     reached = set(wind_plan(scene, trees)[0]["reached"])

@@ -11,7 +11,7 @@ from clsway.forest import build_forest
 from clsway.lattice import build_lattice
 from clsway import lod
 from clsway.lod import frame_levels, tree_levels
-from clsway.render.camera import CameraPose
+from clsway.camera import CameraPose
 from clsway.scene import CameraKey, CameraSpec, LodSpec
 from clsway.stages import branches, lattice, leaves
 from conftest import RUNTIMES
@@ -193,7 +193,7 @@ def test_a_coarse_trees_leaves_ride_on_their_twigs(lod_sim):
 
 
 def test_the_paper_forest_with_lod_is_the_paper_forest():
-    """scenes/paper_forest_lod.toml is scenes/paper_forest.toml (the frozen benchmark) with
+    """scenes/paper_forest_lod.toml is scenes/paper_forest.toml (the benchmark) with
     lod.enabled, and nothing else changed."""
     from pathlib import Path
     root = Path(__file__).resolve().parent.parent / "scenes"

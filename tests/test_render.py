@@ -11,7 +11,8 @@ import pytest
 import clsway
 import clsway.render
 from clsway.render import frame_path, frame_seed, render_sequence
-from clsway.render.camera import CameraPose, pose_at, project
+from clsway.camera import CameraPose, pose_at
+from clsway.render.camera import project
 from clsway.render.foliage import Foliage
 from clsway.scene import CameraKey, CameraSpec, RenderSpec, WindSpec, WindStageSpec
 
@@ -223,7 +224,7 @@ def test_auto_camera_sees_the_whole_forest():
     assert (xy[:, 1] >= 0).all() and (xy[:, 1] <= 900).all()
     assert xy[:, 0].max() - xy[:, 0].min() > 0.6 * 1600  # ... and fills the frame
     # the points touch the frame's edges on one axis (to FRAME_FILL) and are centred on the other (to 1%)
-    from clsway.render.camera import FRAME_FILL
+    from clsway.camera import FRAME_FILL
     for elevation in (6.0, 25.0):
         pose = pose_at(CameraSpec(elevation=elevation), 1, pts, 16 / 9)
         xy, front = project(pts, pose.world_to_ndc(1600, 900), 1600, 900)

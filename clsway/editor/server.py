@@ -35,7 +35,7 @@ from urllib.parse import parse_qs, urlparse
 from ..errors import SceneError
 from ..scene import WindSpec, WindStageSpec, load_scene
 from .document import SceneDocument, StaleFile, field_of
-from .plan import forest_plan, wind_plan
+from ..plan import forest_plan, wind_plan
 from .preview import Preview
 
 MAX_BODY = 1 << 20  # bytes: a scene's winds are a few kB

@@ -1,15 +1,16 @@
-"""What the editor's plan view draws, computed by the project's own code: the forest as it is
-built (placement, templates), the camera, and every wind path from :class:`clsway.path.WindPath`
-(the page never evaluates a spline), with the road's width, its collision space (eq. 6) and the
-trees it reaches."""
+"""The scene in plan, computed by the project's own code: the forest as it is built (placement,
+templates), the camera, and every wind path from :class:`clsway.path.WindPath` (the page never
+evaluates a spline), with the road's width, its collision space (eq. 6) and the trees it reaches.
+The editor's plan view draws it and ``clsway layout`` writes its forest as USD proxies: it lives
+below both, so that the USD export never loads the editor."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from ..forest import build_forest, build_templates
-from ..path import WindPath, collision_space
+from .forest import build_forest, build_templates
+from .path import WindPath, collision_space
 
 CURVE_SPACING = 0.25   # m of arc between the curve samples the page draws
 OUTLINE_POINTS = 24    # vertices of a crown's outline
