@@ -71,9 +71,12 @@ MODULES = {_module(p): p for p in SOURCES}
 def _project_imports(path: Path) -> set[str]:
     """The project modules ``path`` imports, at module level or inside functions, relative imports
     resolved against its package (as installed: render/ is clsway.render)."""
-    name = _module(path)
+    return _resolved_imports(ast.parse(path.read_text()), _module(path), path.name == "__init__.py")
+
+
+def _resolved_imports(tree: ast.AST, name: str, is_package: bool) -> set[str]:
     package = [] if name == "clsway" else name.split(".")
-    if path.name != "__init__.py":
+    if not is_package:
         package = package[:-1]
     out = set()
 
@@ -82,7 +85,7 @@ def _project_imports(path: Path) -> set[str]:
         subs = {f"{base}.{n}" if base != "clsway" else n for n in names} & set(MODULES)
         out.update(subs or {base})
 
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name.split(".")[0] == "clsway":
@@ -125,10 +128,15 @@ def test_the_twins_never_import_the_device():
 
 
 def test_the_graph_reads_imports_at_any_depth():
-    """The graph the rules read sees imports inside functions, relative ones resolved."""
-    assert "camera" in _project_imports(MODULES["lod"])
-    assert {"render.sequence", "render.foliage"} <= _project_imports(MODULES["usd"])   # inside functions
-    assert {"stages.lattice", "stages.leaves"} <= _project_imports(MODULES["bench"])   # from .stages import ...
+    """The graph the rules read sees imports inside functions, with relative ones resolved."""
+    source = ("from . import lattice\n"
+              "def late():\n"
+              "    from ..render.camera import project\n"
+              "    import clsway.usd\n"
+              "    from clsway import __version__\n")
+    assert _resolved_imports(ast.parse(source), "stages.noise", False) == {"stages.lattice", "render.camera", "usd",
+                                                                           "clsway"}
+    assert _resolved_imports(ast.parse("from .sequence import render_sequence"), "render", True) == {"render.sequence"}
 
 
 def test_render_imports_the_package_absolutely():
