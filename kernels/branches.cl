@@ -221,12 +221,8 @@ __kernel void branches_skin(const int count,
     const int t = template_index(i, tree, tree_branch_vertex_start, tree_template_branch_vertex_start);
     const float3 p = load3(i, branch_vertex_rest);
     float3 out = (float3)(0.0f);
-    for (int k = 0; k < SKIN_BONES; ++k) {
-        const float w = template_branch_vertex_weights[SKIN_BONES * t + k];
-        if (w == 0.0f) continue;
-        const int b = tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k];
-        out += w * affine_apply(bone_matrix + 12 * b, p);
-    }
+    SKIN_BLEND(out, b, affine_apply(bone_matrix + 12 * b, p), tree, t, tree_bone_start, template_branch_vertex_bones,
+               template_branch_vertex_weights);
     const float anchor = template_branch_vertex_anchor[t];
     if (anchor > 0.0f) out += anchor * (p - out);
     store3(out, i, branch_vertex_pos);

@@ -142,6 +142,21 @@ inline int template_index(int i, int tree, __global const int *tree_start, __glo
     return tree_template_start[tree] + (i - tree_start[tree]);
 }
 
+/* Linear blend skinning over a branch vertex's skin (row t of the template skin arrays, in tree
+ * `tree`): sum += w * (value) for each of its SKIN_BONES slots of nonzero weight w, in slot order,
+ * with `bone` naming the slot's forest bone inside `value`; a slot of weight 0 is unused and its
+ * bone is never read. A macro because what is blended is an expression of the bone, and OpenCL C
+ * passes no functions: the bone's transform of the rest position (branches_skin) or its contact
+ * push (contacts_skin). */
+#define SKIN_BLEND(sum, bone, value, tree, t, tree_bone_start, template_branch_vertex_bones,                 \
+                   template_branch_vertex_weights)                                                          \
+    for (int skin_slot = 0; skin_slot < SKIN_BONES; ++skin_slot) {                                          \
+        const float skin_weight = (template_branch_vertex_weights)[SKIN_BONES * (t) + skin_slot];           \
+        if (skin_weight == 0.0f) continue;                                                                  \
+        const int bone = (tree_bone_start)[tree] + (template_branch_vertex_bones)[SKIN_BONES * (t) + skin_slot]; \
+        (sum) += skin_weight * (value);                                                                     \
+    }
+
 /* Gain h/R of F = a_vp / R with R in voxel edges; the improved fidelity
  * clamps R below at r_min. */
 inline float drive_gain(float R, float h, float r_min)

@@ -532,10 +532,7 @@ __kernel void contacts_skin(const int count,
     const int tree = branch_vertex_tree[i];
     const int t = template_index(i, tree, tree_branch_vertex_start, tree_template_branch_vertex_start);
     float3 push = (float3)(0.0f);
-    for (int k = 0; k < SKIN_BONES; ++k) {
-        const float w = template_branch_vertex_weights[SKIN_BONES * t + k];
-        if (w == 0.0f) continue;
-        push += w * load3(tree_bone_start[tree] + template_branch_vertex_bones[SKIN_BONES * t + k], bone_contact_push);
-    }
+    SKIN_BLEND(push, b, load3(b, bone_contact_push), tree, t, tree_bone_start, template_branch_vertex_bones,
+               template_branch_vertex_weights);
     store3(load3(i, branch_vertex_pos) + push, i, branch_vertex_contact_pos);
 }
