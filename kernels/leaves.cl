@@ -224,6 +224,48 @@ inline void matrix_lanes(__global const float *bone_matrix, const int8 bone, flo
                         bone_matrix[12 * bone.s6 + c], bone_matrix[12 * bone.s7 + c]);
 }
 
+/* A leaf spring's stiffness k (1/s^2) and damping (1/s) from its weight w (1 at the petiole, 0 at the tip). */
+inline void spring_strength(const float w, const float leaf_k0, const float leaf_k_petiole, const float leaf_k_tip,
+                            const float leaf_d0, const float leaf_d_petiole, const float leaf_d_tip, float *k,
+                            float *damp)
+{
+    *k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
+    *damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
+}
+
+/* The integrator's forces, written once over the type they work on: float3 for one leaf's vertex
+ * (integrate_leaf; L, a length, is float), float8 for one axis of 8 leaves' vertices as lanes
+ * (integrate_lanes; L is float8). Every operation is per component, so a lane does to its axis
+ * exactly what the scalar path does to that component: each leaf gets the same bits either way.
+ * Forces per unit mass (m/s^2); the hold and the tie are pulls, subtracted from a vertex's sum. */
+#define LEAF_FORCES(V, L)                                                                                   \
+    /* A spring's force on its lower end i (its upper end j takes the negative): damping of the ends' */   \
+    /* relative velocity dv and, where they are apart, the spring along r = x_i - x_j of length d. */      \
+    inline V spring_force_##V(const float k, const float damp, const V r, const L d, const L rest, const V dv) \
+    {                                                                                                       \
+        const V damping = -damp * dv;                                                                       \
+        return d > 0.0f ? damping - k * (1.0f - rest / d) * r : damping;                                    \
+    }                                                                                                       \
+    /* Where the twig carries a rest point leaf_alpha of the way through the step. */                       \
+    inline V carried_##V(const V before, const V after, const float leaf_alpha)                            \
+    {                                                                                                       \
+        return before + leaf_alpha * (after - before);                                                      \
+    }                                                                                                       \
+    inline V flutter_force_##V(const V flap, const V twist, const L across) { return flap + across * twist; } \
+    /* The hold's pull off the petiole row towards where the twig carries the rest position. */            \
+    inline V hold_force_##V(const float leaf_hold, const V x, const V before, const V after, const float leaf_alpha) \
+    {                                                                                                       \
+        return leaf_hold * (x - carried_##V(before, after, leaf_alpha));                                    \
+    }                                                                                                       \
+    /* The petiole row's tie to the same target, damped against the twig's velocity. */                    \
+    inline V tie_force_##V(const float tie, const float tie_damp, const V x, const V v, const V before,    \
+                           const V after, const float leaf_alpha, const float dt)                           \
+    {                                                                                                       \
+        return tie * (x - carried_##V(before, after, leaf_alpha)) + tie_damp * (v - (after - before) / dt); \
+    }
+LEAF_FORCES(float3, float)
+LEAF_FORCES(float8, float8)
+
 /* One leaf (its vertices are its own): each spring is evaluated once, from its lower end, and
  * given to both ends with opposite signs (exactly: the same r, length and coefficient), which
  * halves the square roots and divisions of a per-vertex gather. The forces are summed in the
@@ -257,7 +299,7 @@ inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_al
             const int i = vbase + (t - tbase);
             float3 before, after;
             twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
-            store3(before + leaf_alpha * (after - before), i, leaf_vertex_pos_next);
+            store3(carried_float3(before, after, leaf_alpha), i, leaf_vertex_pos_next);
             store3((after - before) / dt, i, leaf_vertex_vel_next);
         }
         return;
@@ -272,14 +314,12 @@ inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_al
             const int lj = template_spring_other[e];
             if (lj <= li) continue;
             const int j = vbase + lj;
-            const float w = template_spring_weight[e];
-            const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
-            const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
+            float k, damp;
+            spring_strength(template_spring_weight[e], leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
+                            leaf_d_tip, &k, &damp);
             const float3 r = x - load3(j, leaf_vertex_pos);
-            const float d = norm3(r);
-            const float rest = norm3(rest_i - load3(j, leaf_vertex_rest));
-            float3 spring = -damp * (v - load3(j, leaf_vertex_vel));
-            if (d > 0.0f) spring -= k * (1.0f - rest / d) * r;
+            const float3 spring = spring_force_float3(k, damp, r, norm3(r), norm3(rest_i - load3(j, leaf_vertex_rest)),
+                                                      v - load3(j, leaf_vertex_vel));
             f += spring;
             store3(load3(j, leaf_vertex_vel_next) - spring, j, leaf_vertex_vel_next);
         }
@@ -288,24 +328,24 @@ inline void integrate_leaf(const int l, const float leaf_dt, const float leaf_al
     const int driver = leaf_driver[l];
     const float3 flap = leaf_flutter_gain > 0.0f ? load3(l, leaf_flutter) : (float3)(0.0f);
     const float3 twist = leaf_flutter_gain > 0.0f ? load3(l, leaf_flutter_twist) : (float3)(0.0f);
+    const float tie = leaf_tie * leaf_k0 * leaf_k_petiole, tie_damp = leaf_d0 * leaf_d_petiole;
     for (int t = a; t < b; ++t) {
         const int i = vbase + (t - tbase);
         const float3 x = load3(i, leaf_vertex_pos), v = load3(i, leaf_vertex_vel);
         float3 f = load3(i, leaf_vertex_vel_next);
         if (driver == i) f += load3(l, leaf_drive);
         if (!template_leaf_vertex_petiole[t]) {
-            if (leaf_flutter_gain > 0.0f) f += flap + template_leaf_vertex_across[t] * twist;
+            if (leaf_flutter_gain > 0.0f) f += flutter_force_float3(flap, twist, template_leaf_vertex_across[t]);
             if (leaf_hold > 0.0f) {
                 float3 before, after;
                 twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
-                f -= leaf_hold * (x - (before + leaf_alpha * (after - before)));
+                f -= hold_force_float3(leaf_hold, x, before, after, leaf_alpha);
             }
         }
         if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
             float3 before, after;
             twig_carry(bone, load3(i, leaf_vertex_rest), bone_matrix_prev, bone_matrix, &before, &after);
-            const float3 target = before + leaf_alpha * (after - before);
-            f -= leaf_tie * leaf_k0 * leaf_k_petiole * (x - target) + leaf_d0 * leaf_d_petiole * (v - (after - before) / dt);
+            f -= tie_force_float3(tie, tie_damp, x, v, before, after, leaf_alpha, dt);
         }
         const float3 v_new = v + leaf_dt * f;
         store3(x + leaf_dt * v_new, i, leaf_vertex_pos_next);
@@ -376,21 +416,16 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
             const int lj = template_spring_other[e];
             if (lj <= li) continue;
             const int mj = lj - lbase;
-            const float w = template_spring_weight[e];
-            const float k = leaf_k0 * (leaf_k_tip + (leaf_k_petiole - leaf_k_tip) * w);
-            const float damp = leaf_d0 * (leaf_d_tip + (leaf_d_petiole - leaf_d_tip) * w);
+            float k, damp;
+            spring_strength(template_spring_weight[e], leaf_k0, leaf_k_petiole, leaf_k_tip, leaf_d0, leaf_d_petiole,
+                            leaf_d_tip, &k, &damp);
             const float8 rx = px[mi] - px[mj], ry = py[mi] - py[mj], rz = pz[mi] - pz[mj];
             const float8 d = root8(rx * rx + ry * ry + rz * rz);
             const float8 ex = qx[mi] - qx[mj], ey = qy[mi] - qy[mj], ez = qz[mi] - qz[mj];
             const float8 rest = root8(ex * ex + ey * ey + ez * ez);
-            float8 sx = -damp * (ux[mi] - ux[mj]);
-            float8 sy = -damp * (uy[mi] - uy[mj]);
-            float8 sz = -damp * (uz[mi] - uz[mj]);
-            const float8 coefficient = k * (1.0f - rest / d);
-            const int8 apart = d > 0.0f;
-            sx = pick8(sx, sx - coefficient * rx, apart);
-            sy = pick8(sy, sy - coefficient * ry, apart);
-            sz = pick8(sz, sz - coefficient * rz, apart);
+            const float8 sx = spring_force_float8(k, damp, rx, d, rest, ux[mi] - ux[mj]);
+            const float8 sy = spring_force_float8(k, damp, ry, d, rest, uy[mi] - uy[mj]);
+            const float8 sz = spring_force_float8(k, damp, rz, d, rest, uz[mi] - uz[mj]);
             fx[mi] += sx; fy[mi] += sy; fz[mi] += sz;
             fx[mj] -= sx; fy[mj] -= sy; fz[mj] -= sz;
         }
@@ -419,24 +454,26 @@ inline void integrate_lanes(const int l0, const int tree, const float leaf_dt, c
         if (!template_leaf_vertex_petiole[t]) {
             if (leaf_flutter_gain > 0.0f) {
                 const float8 c = load8_strided(template_leaf_vertex_across + t, (size_t)n);  /* lane e: leaf tl + e */
-                gx += ex + c * tx; gy += ey + c * ty; gz += ez + c * tz;
+                gx += flutter_force_float8(ex, tx, c);
+                gy += flutter_force_float8(ey, ty, c);
+                gz += flutter_force_float8(ez, tz, c);
             }
             if (leaf_hold > 0.0f) {
                 float8 bx, by, bz, ax, ay, az;
                 affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
                 affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
-                gx -= leaf_hold * (px[m] - (bx + leaf_alpha * (ax - bx)));
-                gy -= leaf_hold * (py[m] - (by + leaf_alpha * (ay - by)));
-                gz -= leaf_hold * (pz[m] - (bz + leaf_alpha * (az - bz)));
+                gx -= hold_force_float8(leaf_hold, px[m], bx, ax, leaf_alpha);
+                gy -= hold_force_float8(leaf_hold, py[m], by, ay, leaf_alpha);
+                gz -= hold_force_float8(leaf_hold, pz[m], bz, az, leaf_alpha);
             }
         }
         if (leaf_tie > 0.0f && template_leaf_vertex_petiole[t]) {
             float8 bx, by, bz, ax, ay, az;
             affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
             affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
-            gx -= tie * (px[m] - (bx + leaf_alpha * (ax - bx))) + tie_damp * (ux[m] - (ax - bx) / dt);
-            gy -= tie * (py[m] - (by + leaf_alpha * (ay - by))) + tie_damp * (uy[m] - (ay - by) / dt);
-            gz -= tie * (pz[m] - (bz + leaf_alpha * (az - bz))) + tie_damp * (uz[m] - (az - bz) / dt);
+            gx -= tie_force_float8(tie, tie_damp, px[m], ux[m], bx, ax, leaf_alpha, dt);
+            gy -= tie_force_float8(tie, tie_damp, py[m], uy[m], by, ay, leaf_alpha, dt);
+            gz -= tie_force_float8(tie, tie_damp, pz[m], uz[m], bz, az, leaf_alpha, dt);
         }
         const float8 wx = ux[m] + leaf_dt * gx, wy = uy[m] + leaf_dt * gy, wz = uz[m] + leaf_dt * gz;
         __global float *p = leaf_vertex_pos_next + 3 * (size_t)(vbase + li);
@@ -541,7 +578,7 @@ inline void limit_leaf(const int l, const float leaf_dt, const float leaf_alpha,
             const float3 rest = load3(i, leaf_vertex_rest);
             float3 before, after;
             twig_carry(bone, rest, bone_matrix_prev, bone_matrix, &before, &after);
-            const float3 target = before + leaf_alpha * (after - before);
+            const float3 target = carried_float3(before, after, leaf_alpha);
             const float3 x = load3(i, leaf_vertex_pos);
             const float3 d = x - target;
             const float dl = norm3(d);
@@ -639,8 +676,8 @@ inline void limit_lanes(const int l0, const int tree, const float leaf_dt, const
             float8 bx, by, bz, ax, ay, az;
             affine_lanes(before_m, qx[m], qy[m], qz[m], &bx, &by, &bz);
             affine_lanes(after_m, qx[m], qy[m], qz[m], &ax, &ay, &az);
-            const float8 tx = bx + leaf_alpha * (ax - bx), ty = by + leaf_alpha * (ay - by);
-            const float8 tz = bz + leaf_alpha * (az - bz);
+            const float8 tx = carried_float8(bx, ax, leaf_alpha), ty = carried_float8(by, ay, leaf_alpha);
+            const float8 tz = carried_float8(bz, az, leaf_alpha);
             const float8 dx = px[m] - tx, dy = py[m] - ty, dz = pz[m] - tz;
             const float8 dl = root8(dx * dx + dy * dy + dz * dz);
             const int8 far = dl > leaf_petiole_slack;
