@@ -17,13 +17,13 @@
  *   bone_rest_head/tail        (B,3)    float32  world rest pose (m)
  *   particle_accel             (P,3)    float32  a_vp this step (m/s^2)
  *   particle_pos, particle_rest (P,3)   float32  voxel particles now and at rest (m)
- *   tip_home                   (B,3)    float32  out (drive) / in (solve): rest tip moved by its particle's displacement
+ *   tip_home                   (B,3)    float32  out (drive) / in (solve): rest tip moved by its particle's displacement (m)
  *   tip_pos, tip_vel           (B,3)    float32  in/out: effector state (m, m/s)
- *   tip_target                 (B,3)    float32  out (drive) / in-out (solve): predicted tip, then IK tail target
- *   bone_sum                   (B,4)    float32  scratch: sum and count of children's heads
+ *   tip_target                 (B,3)    float32  out (drive) / in-out (solve): predicted tip, then IK tail target (m)
+ *   bone_sum                   (B,4)    float32  scratch: sum (m) and count of children's heads
  *   bone_head                  (B,3)    float32  in/out: solved heads (m)
- *   bone_matrix_next           (B,12)   float32  out of solve: row-major 3x4 SSD transform, rest world -> now
- *   bone_matrix                (B,12)   float32  in to skin: this step's transforms
+ *   bone_matrix_next           (B,12)   float32  out of solve: row-major 3x4 SSD transform, rest world -> now (m)
+ *   bone_matrix                (B,12)   float32  in to skin: this step's transforms (m)
  *   branch_vertex_tree         (Nb,)    int32    tree of each branch vertex
  *   tree_branch_vertex_start   (T+1,)   int32    first branch vertex of each tree
  *   tree_template_branch_vertex_start (T,) int32 first template branch vertex of the tree's template

@@ -26,21 +26,21 @@
  *   wind_path         (N,)    int32    wind of each slot
  *   space_lo          (W,3)   float32  collision space corner (m)
  *   space_inv_edge    (W,)    float32  1 / cell edge (1/m)
- *   space_dims        (W,3)   int32    cells along x, y, z
+ *   space_dims        (W,3)   int32    cells along x, y, z (cells)
  *   space_cell_start  (W+1,)  int32    first cell of each wind's space
  *   path_radius       (W,)    float32  wind particle radius (m)
  *   path_coupling     (W,)    float32  c (1/s)
  *   path_drag         (W,)    float32  a hit's weight is (g_p |v_p|)^2 x this (s^2/m^2; 0: weight 1, the paper's)
  *   wind_gust         (N,)    float32  gust factor g_p of each slot
- *   wind_birth        (N,)    int32    birth step, -1 when dead
+ *   wind_birth        (N,)    int32    birth step (steps), -1 when dead
  *   wind_pos          (N,3)   float32  positions (m)
  *   wind_vel          (N,3)   float32  velocities (m/s)
  *   wind_cell         (N,)    int32    out of count: cell of each slot, -1 if not binned
  *   cell_count        (C,)    int32    count: in/out (+1 per particle); scatter: in/out (back to 0)
  *   scan_block_sum    (Sb,)   int32    particles in each scan block of scan_block_size cells
  *   cell_start        (C+1,)  int32    first entry of each cell; [C] = entries in all
- *   cell_wind         (N,8)   float32  binned wind particles grouped by cell: position (m), 0,
- *                                      velocity (m/s), weight (32 bytes: one aligned half cache line)
+ *   cell_wind         (N,8)   float32  binned wind particles grouped by cell (m, m/s): position, 0,
+ *                                      velocity, weight (32 bytes: one aligned half cache line)
  *   cell_near         (C,)    uint8    out of near: 1 where the 3x3x3 cells around a cell (in its space) hold a wind particle
  *   tree_particle_start (T+1,) int32   first voxel particle of each tree
  *   lattice_block_tree (B,)   int32    tree of each lattice block (LATTICE_LANES consecutive particles)
@@ -52,7 +52,7 @@
  *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
  *   particle_force_norm (P,)  float32  out of force_norm, once a frame: |F_big| (m/s^2)
  *   tree_push         (T,)    int32    in/out (zeroed before the gather): each tree's sum of |F_big| over its particles,
- *                                      in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (per block, rounded, by integer atomics:
+ *                                      in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (m/s^2 / TREE_PUSH_QUANTUM; per block, rounded, by integer atomics:
  *                                      the same whatever the order)
  * Scalars: cell_total (C), scan_block_size, path_count (W), lattice_blocks (B: the gather's work-items).
  */

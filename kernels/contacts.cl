@@ -44,11 +44,11 @@
  *   template_bone_radius       (Bt,)    float32  capsule radius (m, template frame)
  *   tree_scale                 (T,)     float32  uniform scale of each tree
  *   bone_rest_head/tail        (B,3)    float32  world rest pose (m)
- *   bone_matrix                (B,12)   float32  row-major 3x4 SSD transform, rest world -> now
+ *   bone_matrix                (B,12)   float32  row-major 3x4 SSD transform, rest world -> now (m)
  *   bone_capsule               (B,8)    float32  out of capsules: head xyz, radius, tail xyz, 0 (m);
  *                                                moved by the pushes in contacts_shift
  *   contact_grid_lo            (3,)     float32  grid corner, a multiple of the cell edge (m)
- *   contact_grid_dims          (3,)     int32    cells along x, y, z
+ *   contact_grid_dims          (3,)     int32    cells along x, y, z (cells)
  *   contact_cell_count         (C,)     int32    count: in/out (+1 per capsule); scatter: in/out (back to 0)
  *   contact_cell_start         (C+1,)   int32    first entry of each cell; [C] = entries in all
  *   contact_cell_entry         (E,)     int32    bones, grouped by cell

@@ -48,7 +48,7 @@
  *   gust_prev, gust_value         (G,3)    float32  unit-variance 1/f^beta noise of every gust node: likewise
  *   particle_force_big            (P,3)    float32  wind force per unit mass (m/s^2)
  *   particle_pos, particle_vel    (P,3)    float32  state at the start of the step (m, m/s)
- *   particle_pos_next, particle_vel_next (P,3) float32  out: state at its end
+ *   particle_pos_next, particle_vel_next (P,3) float32  out: state at its end (m, m/s)
  *   particle_accel                (P,3)    float32  out: a_vp = dv/dt this step (m/s^2)
  * lattice_rest_link writes particle_rest_link (its only output) once, after the build.
  * Scalars: count (P, for the byte floor), lattice_blocks (B: the work-items), dt (s),

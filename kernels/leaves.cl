@@ -16,7 +16,8 @@
  * where its twig carries its rest position (leaves.hold: the petiole's stiffness against bending
  * and twisting, which the springs, keeping only the leaf's shape, do not have).
  *
- * Buffers (L leaves and N leaf vertices over the forest; Lt, Nt, Et over all templates; T trees):
+ * Buffers (L leaves and N leaf vertices over the forest; Lt, Nt, Et over all templates; T trees,
+ * P voxel particles, B bones, F flutter samples):
  *   leaf_tree                        (L,)     int32    tree of each leaf
  *   tree_leaf_start                  (T+1,)   int32    first leaf of each tree
  *   tree_template_leaf_start         (T,)     int32    first template leaf of the tree's template
@@ -36,24 +37,26 @@
  *   template_leaf_normal             (Lt,3)   float32  unit rest normal of each template leaf (template frame)
  *   template_leaf_vertex_across      (Nt,)    float32  place of each vertex across its leaf: -1 .. 1 (0 on the midrib)
  *   tree_key                         (T,)     uint32   each tree's index in the whole forest
- *   tree_transform                   (T,12)   float32  row-major 3x4 template frame -> world
+ *   tree_transform                   (T,12)   float32  row-major 3x4 template frame -> world (m)
  *   flutter_table                    (F,)     float32  the flutter signal, unit RMS, one sample a step, periodic
  *   particle_force_big               (P,3)    float32  F_big this step (m/s^2)
- *   tree_push                        (T,)     int32    each tree's sum of |F_big| (steps of 1 / TREE_PUSH_QUANTUM m/s^2)
+ *   tree_push                        (T,)     int32    each tree's sum of |F_big| (m/s^2 / TREE_PUSH_QUANTUM)
  *   leaf_flutter, leaf_flutter_twist (L,3)    float32  out (drive) / in (integrate): flap and twist (m/s^2)
- *   tree_particle_start, tree_bone_start (T+1,) int32;  tree_scale, tree_h (T,) float32
+ *   tree_particle_start, tree_bone_start (T+1,) int32  first voxel particle and bone of each tree
+ *   tree_scale                       (T,)     float32  uniform scale of each tree
+ *   tree_h                           (T,)     float32  voxel edge of each tree (m)
  *   tree_leaves_carried              (T,)     uint8    1: a coarser level of detail; the tree's leaves ride
  *                                                      rigidly on their twigs' bones (no driver, springs or limiter)
  *   tree_leaf_lanes                  (T,)     uint8    1: all the tree's leaves have one topology (8 step as lanes)
  *   particle_accel                   (P,3)    float32  a_vp this step (m/s^2)
- *   bone_matrix_prev, bone_matrix    (B,12)   float32  SSD transforms at the start and end of the step
+ *   bone_matrix_prev, bone_matrix    (B,12)   float32  SSD transforms at the start and end of the step (m)
  *   leaf_vertex_rest                 (N,3)    float32  world rest positions (m); a spring's rest length is the
  *                                                      distance of its ends here, in the same float32 arithmetic
  *                                                      as the current length, so that rest is an exact equilibrium
  *   leaf_driver                      (L,)     int32    out (drive) / in (integrate): forest index of the driver vertex, -1 none
  *   leaf_drive                       (L,3)    float32  out / in: the driver's force per unit mass (m/s^2)
  *   leaf_vertex_pos, leaf_vertex_vel (N,3)    float32  state before the substep (m, m/s)
- *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (leaves_limit: in/out, in place;
+ *   leaf_vertex_pos_next, leaf_vertex_vel_next (N,3) float32  out: after it (m, m/s; leaves_limit: in/out, in place;
  *                                                      leaves_integrate, leaf by leaf, sums the forces (m/s^2) in
  *                                                      vel_next first)
  * Scalars: drive_r_min (units of h; <= 0: the paper's F = 0 at R = 0); leaf_flutter_gain (0: no

@@ -6,8 +6,8 @@
  *
  * Buffers (n = watch_rows rows, B = ceil(n / WATCH_BLOCK) blocks, the launch's count):
  *   watch_value        (n,3)  float32  the array checked (m/s for velocities, m for positions)
- *   watch_block_norm2  (B,)   float32  out: largest |row|^2 of the block's finite rows (0 if none)
- *   watch_block_bad    (B,2)  int32    out: rows of the block holding NaN/inf; the first of them (-1: none)
+ *   watch_block_norm2  (B,)   float32  out: largest |row|^2 of the block's finite rows (m^2/s^2 or m^2; 0 if none)
+ *   watch_block_bad    (B,2)  int32    out: rows of the block holding NaN/inf; the first of them (rows; -1: none)
  * Scalars: watch_rows n.
  */
 #include "common.h"

@@ -25,7 +25,7 @@
  *   path_spacing        (W,)    float32  arc length between table entries (m)
  *   path_pos            (M,3)   float32  path positions every path_spacing (m)
  *   path_tangent        (M,3)   float32  unit tangents there
- *   wind_birth          (N,)    int32    in/out: birth step, -1 for a dead or unborn slot
+ *   wind_birth          (N,)    int32    in/out: birth step (steps), -1 for a dead or unborn slot
  *   wind_pos            (N,3)   float32  in/out: position (m)
  *   wind_dir            (N,3)   float32  in/out: unit direction (path frame at wind_arc, or world)
  *   wind_speed0         (N,)    float32  in/out: speed at birth (m/s)
@@ -33,7 +33,7 @@
  *   wind_gust           (N,)    float32  in/out: the gust factor at birth (1: the steady wind; children inherit it):
  *                                        multiplies the particle's push, not its speed (collide.cl)
  *   wind_vel            (N,3)   float32  out: velocity this step (m/s), 0 when dead
- *   segment_unborn      (S,2)   int32    in/out: per segment, births dropped because the slot was
+ *   segment_unborn      (S,2)   int32    in/out: per segment (particles), births dropped because the slot was
  *                                        alive [s,0], and splits whose parent was gone [s,1]
  * Scalars: seed; wind_step (the wind's own step count, which starts before the simulation's by
  *          the warm-up); dt (s); emit_*: one batch of births (see wind_emit).
