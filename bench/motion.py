@@ -39,29 +39,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import clsway  # noqa: E402
-from clsway.cache import CacheWriter  # noqa: E402
-from clsway.frames import as_frame_list  # noqa: E402
-from clsway.measure import edge_strain, leaf_frames, petiole_gap, triangle_edges  # noqa: E402
+import clsway
+from bench.road import OFF_M, ROAD_M, first_path, tree_distances
+from clsway.cache import CacheWriter
+from clsway.frames import as_frame_list
+from clsway.measure import edge_strain, leaf_frames, petiole_gap, triangle_edges
 
-BANDS = [(0.0, 4.0), (4.0, 8.0), (8.0, 20.0), (20.0, np.inf)]  # m from the path, across it
+BANDS = [(0.0, ROAD_M), (ROAD_M, 8.0), (8.0, OFF_M), (OFF_M, np.inf)]  # m from the path, across it
 ROOTED_HEIGHT = 0.10   # m: branch vertices this close to the ground are the trunk's ring
 FLUTTER_SAMPLE = 4000  # road leaves whose flutter spectrum is kept
-
-
-def tree_distances(scene, topology):
-    """(T,) m from each trunk to the first wind path (across it, on the ground), (T,) arc length
-    (m) of the nearest path point; None without a wind."""
-    if not scene.wind:
-        return None, None
-    from clsway.path import WindPath
-    path = WindPath(np.asarray(scene.wind[0].points, np.float64), scene.wind[0].kind)
-    base = topology.tree_transform.reshape(-1, 3, 4)[:, :, 3].astype(np.float64)
-    level = np.column_stack([base[:, 0], np.full(len(base), path.points[0, 1]), base[:, 2]])
-    arc = path.closest(level)
-    nearest = path.position(arc)
-    flat = lambda x: x * [1.0, 0.0, 1.0]
-    return np.linalg.norm(flat(base) - flat(nearest), axis=1), arc
 
 
 def pixels_per_metre(scene, topology, frame: int, resolution) -> np.ndarray:
@@ -148,13 +134,14 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
                              info={"fps": fps, "substeps": scene.time.substeps, "trees": scene.forest.count})
         writer.write_topology(topo, {"device": sim.backend.description, "halo_trees": 0,
                                      "tree_particles": np.diff(sim.build.particles.tree_start).tolist(),
-                                     "leaf_vertices": int(len(topo.leaf_rest_positions)),
-                                     "branch_vertices": int(len(topo.branch_rest_positions))})
+                                     "leaf_vertices": len(topo.leaf_rest_positions),
+                                     "branch_vertices": len(topo.branch_rest_positions)})
     T = topo.tree_count
     tree, rest = topo.leaf_vertex_tree, topo.leaf_rest_positions.astype(np.float64)
     leaves_per_tree = np.bincount(tree, minlength=T)
-    distance, arc = tree_distances(scene, topo)
-    road = distance < BANDS[0][1] if distance is not None else np.zeros(T, bool)
+    path = first_path(scene)
+    distance, arc = tree_distances(path, topo) if path is not None else (None, None)
+    road = distance < ROAD_M if distance is not None else np.zeros(T, bool)
     petiole, _, tip = leaf_frames(sim)
     leaf_tree = tree[petiole[:, 0]]
     road_leaves = np.flatnonzero(road[leaf_tree])
@@ -166,8 +153,9 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
     base_y = topo.tree_transform.reshape(-1, 3, 4)[:, 1, 3][topo.branch_vertex_tree]
     ring = np.flatnonzero(branch_rest[:, 1] - base_y < ROOTED_HEIGHT)
     # screen motion of a sample of each band's leaf vertices, frame to frame, at the camera
-    from clsway.camera import framing_points, pose_at
     from clsway.render.camera import project
+
+    from clsway.camera import framing_points, pose_at
     width, height = resolution
     vertex_band = np.full(len(rest), -1)
     if distance is not None:
@@ -253,7 +241,7 @@ def measure(scene_path: str, frames, cache_dir: str | None, resolution, device=N
            "resolution": f"{resolution[0]}x{resolution[1]}", "bands": bands,
            "road_flutter": {"median_hz": round(median_hz, 2),
                             "share_1_6_hz": round(float(power[band].sum() / max(power[1:].sum(), 1e-30)), 3),
-                            "leaves": int(len(sample))},
+                            "leaves": len(sample)},
            "strain_p99_max_over_frames": round(max(strain_p99), 4), "strain_max": round(max(strain_max), 4),
            "petiole_gap_max_mm": round(1000 * max(gap_max), 3) if gap_max else None, "trunk_ring_max_mm": round(1000 * max(ring_max), 3)}
     out["fronts"] = front_speed(push, arc, road, fps) if distance is not None else None

@@ -30,21 +30,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import clsway  # noqa: E402
-from clsway.path import WindPath  # noqa: E402
-from clsway.render.exr import existing_frames, frame_path, read_exr  # noqa: E402
+from clsway.render.exr import existing_frames, frame_path, read_exr
+
+import clsway
+from bench.road import OFF_M, ROAD_M, first_path, tree_distances
+from clsway.path import WindPath
 
 TILE = 16
-ROAD_M, OFF_M = 4.0, 20.0
 SHIFT_M = 30.0
-
-
-def tree_distances(path: WindPath, topology) -> np.ndarray:
-    base = topology.tree_transform.reshape(-1, 3, 4)[:, :, 3].astype(np.float64)
-    level = np.column_stack([base[:, 0], np.full(len(base), path.points[0, 1]), base[:, 2]])
-    nearest = path.position(path.closest(level))
-    flat = lambda x: x * [1.0, 0.0, 1.0]
-    return np.linalg.norm(flat(base) - flat(nearest), axis=1)
 
 
 def shifted(path: WindPath, metres: float) -> WindPath:
@@ -105,23 +98,25 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float | None:
 
 def summary(road: np.ndarray, off: np.ndarray) -> dict:
     if len(road) == 0 or len(off) == 0:
-        return {"road_tiles": int(len(road)), "off_tiles": int(len(off))}
+        return {"road_tiles": len(road), "off_tiles": len(off)}
     med_road, med_off = float(np.median(road)), float(np.median(off))
     a = auc(road, off)
     return {"road_median": round(med_road, 4), "road_p90": round(float(np.percentile(road, 90)), 4),
             "off_median": round(med_off, 4), "ratio": round(med_road / med_off, 2) if med_off > 0 else None,
-            "auc": None if a is None else round(a, 3), "road_tiles": int(len(road)), "off_tiles": int(len(off))}
+            "auc": None if a is None else round(a, 3), "road_tiles": len(road), "off_tiles": len(off)}
 
 
 def measure(scene_path: str, cache_dir: str, pattern: str, noise_exr: str | None = None, frames=None,
             map_path: str | None = None, shift: float = SHIFT_M, off_m: float = OFF_M) -> dict:
     scene = clsway.load_scene(scene_path)
     topology = clsway.open_cache(cache_dir).topology
-    path = WindPath(np.asarray(scene.wind[0].points, np.float64), scene.wind[0].kind)
+    path = first_path(scene)
+    if path is None:
+        raise SystemExit(f"{scene_path}: no wind path, so no road to see")
     bands = {}
     for name, p in (("wind road", path), (f"control: band moved {shift:g} m sideways", shifted(path, shift)),
                     (f"control: band moved {-shift:g} m sideways", shifted(path, -shift))):
-        d = tree_distances(p, topology)
+        d, _ = tree_distances(p, topology)
         bands[name] = (d < ROAD_M, d > off_m)
     available = existing_frames(pattern)
     wanted = set(available) if frames is None else set(frames)
