@@ -15,7 +15,29 @@ class InputError(ClswayError):
 
 
 class SceneError(InputError, ValueError):
-    """A scene that cannot be used; the message names the file, the key and the problem."""
+    """A scene that cannot be used; the message names the file, the key and the problem. ``key``
+    is the path of the key refused, e.g. ``("wind", 0, "stages", 1, "cone")`` (empty where no one
+    key is: an unreadable file, a bad OBJ), so that a program can point at the key without parsing
+    the message."""
+
+    def __init__(self, message: str, key: tuple[str | int, ...] = ()):
+        super().__init__(message)
+        self.key = tuple(key)
+
+    @classmethod
+    def at(cls, origin: str, key: tuple[str | int, ...], problem: str) -> SceneError:
+        """``origin: key: problem``, the key written as the message shows it and carried as ``key``."""
+        return cls(f"{origin}: {key_text(key)}: {problem}", key)
+
+    @property
+    def field(self) -> str | None:
+        """The key as the message writes it (``wind[0].stages[1].cone``), None where no key is."""
+        return key_text(self.key) if self.key else None
+
+
+def key_text(key: tuple[str | int, ...]) -> str:
+    """A key path as messages write it: ``("wind", 0, "speed")`` -> ``wind[0].speed``."""
+    return "".join(f"[{k}]" if isinstance(k, int) else f".{k}" if i else k for i, k in enumerate(key))
 
 
 class FrameRangeError(InputError, ValueError):

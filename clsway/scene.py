@@ -3,7 +3,8 @@
 Every key is declared once, here, with its type, default, unit and meaning; the loader, the
 validator and the README's key reference (``reference_markdown``) all read that declaration.
 Errors name the file, the key path and the problem, e.g.
-``scenes/a.toml: trees.height: must be > 0, got -1``.
+``scenes/a.toml: trees.height: must be > 0, got -1``, and carry the key path (``SceneError.key``,
+``("trees", "height")``) for a program to point at.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import frames as _frames
-from .errors import SceneError
+from .errors import SceneError, key_text
 from .path import WindPath
 
 
@@ -356,64 +357,63 @@ class Scene:
     def validate(self) -> "Scene":
         origin = str(self.source) if self.source else "<python scene>"
         if not self.trees:
-            raise SceneError(f"{origin}: trees: needs at least one species, got none")
+            raise SceneError.at(origin, ("trees",), "needs at least one species, got none")
         for name, cls in SECTIONS.items():
             value = getattr(self, name)
             items = value if name in LIST_SECTIONS else [value]
             for i, item in enumerate(items):
-                path = f"{name}[{i}]" if name in LIST_SECTIONS and (len(items) > 1 or name == "wind") else name
+                path = (name, i) if name in LIST_SECTIONS and (len(items) > 1 or name == "wind") else (name,)
                 if not isinstance(item, cls):
-                    raise SceneError(f"{origin}: {path}: must be a {cls.__name__}, got {type(item).__name__}")
+                    raise SceneError.at(origin, path, f"must be a {cls.__name__}, got {type(item).__name__}")
                 _validate_section(item, origin, path)
         if self.noise.rate is not None:
             stride = (1.0 / self.dt) / self.noise.rate
             if stride < 1 - 1e-9 or abs(stride - round(stride)) > 1e-9:
-                raise SceneError(f"{origin}: noise.rate: must divide the step rate {1.0 / self.dt:g} Hz (time.fps x "
-                                 f"time.substeps), e.g. {1.0 / self.dt / 2:g} or {1.0 / self.dt:g}, got {self.noise.rate:g}")
+                raise SceneError.at(origin, ("noise", "rate"), f"must divide the step rate {1.0 / self.dt:g} Hz (time.fps x "
+                                    f"time.substeps), e.g. {1.0 / self.dt / 2:g} or {1.0 / self.dt:g}, got {self.noise.rate:g}")
         if self.noise_f_max <= self.noise.f_min:
-            raise SceneError(f"{origin}: noise.f_max: must be > noise.f_min ({self.noise.f_min}), got {self.noise_f_max}")
+            raise SceneError.at(origin, ("noise", "f_max"), f"must be > noise.f_min ({self.noise.f_min}), got {self.noise_f_max}")
         nyquist = 0.5 * self.noise_rate
         if self.noise_f_max > nyquist:
-            raise SceneError(f"{origin}: noise.f_max: must be <= the noise's Nyquist frequency {nyquist:g} Hz "
-                             f"(noise.rate / 2; noise.rate is {self.noise_rate:g} Hz), got {self.noise.f_max}")
+            raise SceneError.at(origin, ("noise", "f_max"), f"must be <= the noise's Nyquist frequency {nyquist:g} Hz "
+                                f"(noise.rate / 2; noise.rate is {self.noise_rate:g} Hz), got {self.noise.f_max}")
         # Explicit integration: the lattice's fastest mode (checkerboard, ~17.3 k_link) must stay
         # within omega*dt <= 1.5 (stable up to 2).
         omega = math.sqrt(17.3 * self.lattice.k_link + self.lattice.k_tether)
         if omega * self.dt > 1.5:
             limit = (1.5 / self.dt) ** 2 / 17.3
-            raise SceneError(f"{origin}: lattice.k_link: {self.lattice.k_link:g} is unstable at the time step {self.dt:.4g} s "
-                             f"(needs <= {limit:.0f}); lower lattice.k_link or raise time.substeps")
+            raise SceneError.at(origin, ("lattice", "k_link"), f"{self.lattice.k_link:g} is unstable at the time step {self.dt:.4g} s "
+                                f"(needs <= {limit:.0f}); lower lattice.k_link or raise time.substeps")
         # Explicit damping: a step takes c dt of the velocity away; past 1 it reverses the motion,
         # past 2 the motion grows. Held to 1 (the start's wind-in raises it, capped at 1 too).
-        for name, damping in (("lattice.damping", self.lattice.damping), ("bones.damping", self.bones.damping)):
+        for key, damping in ((("lattice", "damping"), self.lattice.damping), (("bones", "damping"), self.bones.damping)):
             if damping * self.dt > 1.0:
-                raise SceneError(f"{origin}: {name}: {damping:g} 1/s takes more than the whole velocity away in one "
-                                 f"step of {self.dt:.4g} s (time.fps x time.substeps; needs <= {1.0 / self.dt:.0f}): "
-                                 f"lower {name} or raise time.substeps")
+                raise SceneError.at(origin, key, f"{damping:g} 1/s takes more than the whole velocity away in one "
+                                    f"step of {self.dt:.4g} s (time.fps x time.substeps; needs <= {1.0 / self.dt:.0f}): "
+                                    f"lower {key_text(key)} or raise time.substeps")
         for i, wind in enumerate(self.wind):
-            where = f"{origin}: wind[{i}]"
             for k in range(1, len(wind.stages)):
                 parent, stage = wind.stages[k - 1], wind.stages[k]
                 if stage.split_age >= parent.lifetime:
-                    raise SceneError(f"{where}.stages[{k}].split_age: must be below the lifetime of stage {k} "
-                                     f"({parent.lifetime:g} s), got {stage.split_age:g}: its parents would be dead")
+                    raise SceneError.at(origin, ("wind", i, "stages", k, "split_age"), f"must be below the lifetime of stage {k} "
+                                        f"({parent.lifetime:g} s), got {stage.split_age:g}: its parents would be dead")
             if wind.curve:
-                self._import_curve(i, wind, where)
+                self._import_curve(wind, origin, ("wind", i))
             elif wind.prim:
-                raise SceneError(f"{where}.prim: names a prim of a curve file, but wind.curve is not set")
+                raise SceneError.at(origin, ("wind", i, "prim"), "names a prim of a curve file, but wind.curve is not set")
             try:
                 WindPath(wind.points, wind.kind)
             except ValueError as exc:
-                raise SceneError(f"{where}.points: {exc}") from None
+                raise SceneError.at(origin, ("wind", i, "points"), str(exc)) from None
         for i, tree in enumerate(self.trees):
             if tree.obj:
                 path = self.resolve(tree.obj)
                 if not path.is_file():
-                    where = f"trees[{i}]" if len(self.trees) > 1 else "trees"
-                    raise SceneError(f"{origin}: {where}.obj: file not found: {path}")
+                    species = ("trees", i) if len(self.trees) > 1 else ("trees",)
+                    raise SceneError.at(origin, (*species, "obj"), f"file not found: {path}")
         return self
 
-    def _import_curve(self, index: int, wind, where: str) -> None:
+    def _import_curve(self, wind, origin: str, key: tuple) -> None:
         """wind.points (and kind) from its curve file, once per file version (clsway.usd_curves)."""
         from .usd_curves import read_curve
         path = self.resolve(wind.curve)
@@ -422,8 +422,12 @@ class Scene:
         if imported is not None and imported[0] == stamp:
             return
         if wind.points:
-            raise SceneError(f"{where}: points and curve: give one of them (points, or a curve file to read them from)")
-        curve = read_curve(path, wind.prim, where + ".curve")
+            raise SceneError.at(origin, key, "points and curve: give one of them (points, or a curve file to read them from)")
+        try:
+            curve = read_curve(path, wind.prim, f"{origin}: {key_text((*key, 'curve'))}")
+        except SceneError as exc:  # the curve file's own problems are the curve key's
+            exc.key = exc.key or (*key, "curve")
+            raise
         # millimetres, as the editor writes them when baked, so that a baked path hashes the same (+ 0.0: no -0.0)
         wind.points = tuple(tuple(round(float(x), 3) + 0.0 for x in p) for p in curve.points)
         wind.kind = curve.kind
@@ -535,82 +539,84 @@ def _hints(cls) -> dict:
     return typing.get_type_hints(cls)
 
 
-def _coerce(value, hint, where: str):
+def _coerce(value, hint, origin: str, key: tuple):
     """Check one TOML value against a field's type; return it normalised (tuples for arrays)."""
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
+    kind = typing.get_origin(hint)
+    if kind in (typing.Union, types.UnionType):
         inner = [a for a in typing.get_args(hint) if a is not type(None)]
-        return _coerce(value, inner[0], where)
-    if origin is tuple:
+        return _coerce(value, inner[0], origin, key)
+    if kind is tuple:
         args = typing.get_args(hint)
         if not isinstance(value, (list, tuple)):
-            raise SceneError(f"{where}: must be an array, got {_type_name(value)}")
+            raise SceneError.at(origin, key, f"must be an array, got {_type_name(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+            return tuple(_coerce(v, args[0], origin, (*key, i)) for i, v in enumerate(value))
         if len(value) != len(args):
-            raise SceneError(f"{where}: must be an array of {len(args)} values, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+            raise SceneError.at(origin, key, f"must be an array of {len(args)} values, got {len(value)}")
+        return tuple(_coerce(v, a, origin, (*key, i)) for i, (v, a) in enumerate(zip(value, args)))
     if hint is bool:
         if isinstance(value, bool):
             return value
-        raise SceneError(f"{where}: must be true or false, got {_type_name(value)} {value!r}")
+        raise SceneError.at(origin, key, f"must be true or false, got {_type_name(value)} {value!r}")
     if hint is int:
         if isinstance(value, int) and not isinstance(value, bool):
             return value
         if isinstance(value, float) and value.is_integer() and math.isfinite(value):
             return int(value)
-        raise SceneError(f"{where}: must be an integer, got {_type_name(value)} {value!r}")
+        raise SceneError.at(origin, key, f"must be an integer, got {_type_name(value)} {value!r}")
     if hint is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             if not math.isfinite(value):
-                raise SceneError(f"{where}: must be a finite number, got {value!r}")
+                raise SceneError.at(origin, key, f"must be a finite number, got {value!r}")
             return float(value)
-        raise SceneError(f"{where}: must be a number, got {_type_name(value)} {value!r}")
+        raise SceneError.at(origin, key, f"must be a number, got {_type_name(value)} {value!r}")
     if hint is str:
         if isinstance(value, str):
             return value
-        raise SceneError(f"{where}: must be a string, got {_type_name(value)} {value!r}")
-    raise TypeError(f"unsupported scene type {hint!r} at {where}")
+        raise SceneError.at(origin, key, f"must be a string, got {_type_name(value)} {value!r}")
+    raise TypeError(f"unsupported scene type {hint!r} at {origin}: {key_text(key)}")
+
+
+TYPE_NAMES = {bool: "boolean", int: "integer", float: "number", str: "string", list: "array", dict: "table"}
 
 
 def _type_name(value) -> str:
-    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
+    return TYPE_NAMES.get(type(value), type(value).__name__)
 
 
-def _validate_section(obj, origin: str, path: str) -> None:
+def _validate_section(obj, origin: str, path: tuple) -> None:
     hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        where = f"{origin}: {path}.{f.name}"
+        key = (*path, f.name)
         nested = _nested_section(hints[f.name])
         if nested is not None:
             if not isinstance(value, (list, tuple)):
-                raise SceneError(f"{where}: must be an array of tables, got {_type_name(value)}")
+                raise SceneError.at(origin, key, f"must be an array of tables, got {_type_name(value)}")
             items = []
             for i, item in enumerate(value):
                 if isinstance(item, nested):
-                    _validate_section(item, origin, f"{path}.{f.name}[{i}]")
+                    _validate_section(item, origin, (*key, i))
                     items.append(item)
                 else:
-                    items.append(_section_from_dict(nested, item, origin, f"{path}.{f.name}[{i}]"))
+                    items.append(_section_from_dict(nested, item, origin, (*key, i)))
             setattr(obj, f.name, items)
             check = f.metadata.get("check")
             if check and (problem := check(items)):
-                raise SceneError(f"{where}: {problem}")
+                raise SceneError.at(origin, key, problem)
             continue
         if value is None:
             if type(None) in typing.get_args(hints[f.name]):
                 continue
-            raise SceneError(f"{where}: must be set")
-        value = _coerce(list(value) if isinstance(value, tuple) else value, hints[f.name], where)
+            raise SceneError.at(origin, key, "must be set")
+        value = _coerce(list(value) if isinstance(value, tuple) else value, hints[f.name], origin, key)
         setattr(obj, f.name, value)
         choices = f.metadata.get("choices")
         if choices and value not in choices:
-            raise SceneError(f"{where}: must be one of {', '.join(map(repr, choices))}, got {value!r}{_did_you_mean(value, choices)}")
+            raise SceneError.at(origin, key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}{_did_you_mean(value, choices)}")
         check = f.metadata.get("check")
         if check and (problem := check(value)):
-            raise SceneError(f"{where}: {problem}")
+            raise SceneError.at(origin, key, problem)
 
 
 def _did_you_mean(word, options) -> str:
@@ -624,15 +630,16 @@ REPLACED_KEYS = {
 }
 
 
-def _section_from_dict(cls, data, origin: str, path: str):
+def _section_from_dict(cls, data, origin: str, path: tuple):
     if not isinstance(data, dict):
-        raise SceneError(f"{origin}: {path}: must be a table, got {_type_name(data)}")
+        raise SceneError.at(origin, path, f"must be a table, got {_type_name(data)}")
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
-        if f"{path}.{k}" in REPLACED_KEYS:
-            raise SceneError(f"{origin}: {path}.{k}: {REPLACED_KEYS[f'{path}.{k}']}")
+        key = (*path, str(k))
+        if key_text(key) in REPLACED_KEYS:
+            raise SceneError.at(origin, key, REPLACED_KEYS[key_text(key)])
         if k not in names:
-            raise SceneError(f"{origin}: {path}.{k}: unknown key{_did_you_mean(k, names)}")
+            raise SceneError.at(origin, key, f"unknown key{_did_you_mean(k, names)}")
     obj = cls(**data)
     _validate_section(obj, origin, path)
     return obj
@@ -644,21 +651,21 @@ def scene_from_dict(data: dict, source: Path | None = None) -> Scene:
         raise SceneError(f"{origin}: must be a table of sections")
     for k in data:
         if k not in SECTIONS:
-            raise SceneError(f"{origin}: {k}: unknown section{_did_you_mean(k, SECTIONS)}")
+            raise SceneError.at(origin, (str(k),), f"unknown section{_did_you_mean(k, SECTIONS)}")
     parts = {}
     for name, cls in SECTIONS.items():
         raw = data.get(name, [] if name == "wind" else [{}] if name in LIST_SECTIONS else {})
         if name in LIST_SECTIONS:
             if isinstance(raw, dict):
-                parts[name] = [_section_from_dict(cls, raw, origin, name)]
+                parts[name] = [_section_from_dict(cls, raw, origin, (name,))]
             elif isinstance(raw, list):
                 if not raw and name == "trees":
-                    raise SceneError(f"{origin}: {name}: needs at least one species, got none")
-                parts[name] = [_section_from_dict(cls, item, origin, f"{name}[{i}]") for i, item in enumerate(raw)]
+                    raise SceneError.at(origin, (name,), "needs at least one species, got none")
+                parts[name] = [_section_from_dict(cls, item, origin, (name, i)) for i, item in enumerate(raw)]
             else:
-                raise SceneError(f"{origin}: {name}: must be a table or an array of tables, got {_type_name(raw)}")
+                raise SceneError.at(origin, (name,), f"must be a table or an array of tables, got {_type_name(raw)}")
         else:
-            parts[name] = _section_from_dict(cls, raw, origin, name)
+            parts[name] = _section_from_dict(cls, raw, origin, (name,))
     return Scene(**parts, source=source).validate()
 
 
@@ -678,13 +685,38 @@ def load_scene(path) -> Scene:
     return scene_from_dict(data, source=path)
 
 
+def key_default(f: dataclasses.Field):
+    """A declared key's default (a fresh copy where it is a list)."""
+    return f.default if f.default is not dataclasses.MISSING else f.default_factory()
+
+
+def _key_type(hint) -> str:
+    """A key's type in the words of the loader's messages; ``tables`` for an array of tables."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    if _nested_section(hint) is not None:
+        return "tables"
+    return "array" if typing.get_origin(hint) is tuple else TYPE_NAMES[hint]
+
+
+def section_reference(cls) -> dict:
+    """Every key of a section, in the order declared, as a program builds a form from it: unit,
+    meaning, choices, default (plain JSON; an array of tables as a list of tables), type, and
+    whether it may be left unset (``optional``: its default is computed)."""
+    hints = _hints(cls)
+    return {f.name: {"unit": f.metadata["unit"], "doc": f.metadata["doc"], "choices": f.metadata.get("choices"),
+                     "default": _plain(key_default(f)), "type": _key_type(hints[f.name]),
+                     "optional": type(None) in typing.get_args(hints[f.name])}
+            for f in dataclasses.fields(cls)}
+
+
 def reference_markdown() -> str:
     """The README's table of every scene key (generated, so that it cannot drift)."""
     lines = ["| key | unit | default | meaning |", "| --- | --- | --- | --- |"]
     def rows(prefix, cls):
         hints = _hints(cls)
         for f in dataclasses.fields(cls):
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            default = key_default(f)
             nested = _nested_section(hints[f.name])
             if nested is not None:
                 shown = f"({len(default)} tables)"

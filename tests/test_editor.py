@@ -2,9 +2,12 @@
 refused), the server's guards (token, Host, Origin, bad and oversized bodies), the loader's own
 errors, the trees the wind reaches against a simulation; and, where Debian's Chromium and
 Playwright are installed, the page driven with pointer events."""
+import contextlib
+import dataclasses
 import difflib
 import json
 import shutil
+import threading
 import tomllib
 import urllib.error
 import urllib.request
@@ -18,6 +21,7 @@ from clsway.editor.document import SceneDocument, StaleFile
 from clsway.editor.server import MAX_BODY, host_headers, start
 from clsway.errors import SceneError
 from clsway.path import WindPath
+from clsway.scene import WindSpec, WindStageSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = sorted((ROOT / "scenes").glob("*.toml"))
@@ -139,6 +143,21 @@ def test_a_value_the_loader_refuses_comes_back_with_its_message_and_nothing_is_w
     assert scene.read_bytes() == before
 
 
+@pytest.mark.parametrize("change, field", [
+    (lambda w: w[0]["stages"][1].update(cone=95.0), "wind[0].stages[1].cone"),
+    (lambda w: w[0].update(capacity=-1), "wind[0].capacity"),
+    (lambda w: w[0].update(points=[[0.0, 6.0, 0.0]]), "wind[0].points"),
+    (lambda w: w[0].update(source=5), "wind"),  # the editor's own refusal, which names no file
+], ids=["stage key", "key the old form lacked", "key edited in the plan", "the winds"])
+def test_the_page_is_told_the_key_refused(server, change, field):
+    running, _ = server
+    _, data = request(running, "/api/scene")
+    winds = data["winds"]
+    change(winds)
+    status, body = request(running, "/api/evaluate", {"winds": winds})
+    assert status == 200 and not body["ok"] and body["field"] == field, body
+
+
 def test_the_plan_draws_the_projects_own_curve(server):
     running, _ = server
     _, data = request(running, "/api/scene")
@@ -183,22 +202,38 @@ CHROMIUM, NO_BROWSER = _browser()
 needs_browser = pytest.mark.skipif(CHROMIUM is None, reason=f"browser tests skipped: {NO_BROWSER}")
 
 
+@contextlib.contextmanager
+def editor_page(running):
+    """The editor's page in Chromium, loaded; yields it and the script errors it raised."""
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM)
+        # the page's own CSP forbids eval, which Playwright's waits use: bypassed for the test only
+        page = browser.new_page(viewport={"width": 1400, "height": 820}, bypass_csp=True)
+        errors = []
+        page.on("pageerror", lambda e: errors.append(f"{e}: {e.stack}"))
+        page.goto(running.url)
+        page.wait_for_function("window.editor && window.editor.ready", timeout=120_000)
+        try:
+            yield page, errors
+        finally:
+            browser.close()
+
+
+def settled(page):
+    """Wait until the server has judged the page's latest edit."""
+    page.wait_for_function("window.editor.evaluated !== undefined && !document.hidden", timeout=30_000)
+    page.wait_for_timeout(400)
+
+
 @needs_browser
 def test_the_page_draws_edits_refuses_and_saves(tmp_path):
-    from playwright.sync_api import sync_playwright
     scene = tmp_path / "wind_corridor.toml"
     shutil.copy(ROOT / "scenes" / "wind_corridor.toml", scene)
     original = scene.read_text()
     running = start(scene, 0)
     try:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM)
-            # the page's own CSP forbids eval, which Playwright's waits use: bypassed for the test only
-            page = browser.new_page(viewport={"width": 1400, "height": 820}, bypass_csp=True)
-            errors = []
-            page.on("pageerror", lambda e: errors.append(f"{e}: {e.stack}"))
-            page.goto(running.url)
-            page.wait_for_function("window.editor && window.editor.ready", timeout=120_000)
+        with editor_page(running) as (page, errors):
             assert page.evaluate("window.editor.scene.forest.trees.length") == 12
             canvas = page.locator("#plan").bounding_box()
 
@@ -206,15 +241,11 @@ def test_the_page_draws_edits_refuses_and_saves(tmp_path):
                 sx, sz = page.evaluate(f"window.editor.toScreen({x}, {z})")
                 return canvas["x"] + sx, canvas["y"] + sz
 
-            def settle():  # the server has judged the latest edit
-                page.wait_for_function("window.editor.evaluated !== undefined && !document.hidden", timeout=30_000)
-                page.wait_for_timeout(400)
-
             # draw a new path of three points with the pointer
             page.click("#add-path")
             for x, z in ((-20.0, 14.0), (0.0, 13.0), (20.0, 14.0)):
                 page.mouse.click(*at(x, z))
-            settle()
+            settled(page)
             assert page.evaluate("window.editor.winds.length") == 2
             assert page.evaluate("window.editor.winds[1].points.length") == 3
             # drag the middle point 4 m down-plan (+z)
@@ -223,21 +254,21 @@ def test_the_page_draws_edits_refuses_and_saves(tmp_path):
             page.mouse.move(*at(0.0, 15.0), steps=4)
             page.mouse.move(*at(0.0, 16.0), steps=4)
             page.mouse.up()
-            settle()
+            settled(page)
             assert page.evaluate("window.editor.winds[1].points[1]")[2] == pytest.approx(16.0, abs=0.3)
             # insert a point on the curve between the first two, then delete it, then undo the delete
             curve = page.evaluate("window.editor.plan[1].curve")
             q = curve[len(curve) // 4]
             page.mouse.click(*at(q[0], q[2]))
-            settle()
+            settled(page)
             assert page.evaluate("window.editor.winds[1].points.length") == 4
             inserted = page.evaluate("window.editor.winds[1].points[1]")
             assert inserted[0] == pytest.approx(q[0], abs=0.01)
             page.keyboard.press("Delete")
-            settle()
+            settled(page)
             assert page.evaluate("window.editor.winds[1].points.length") == 3
             page.keyboard.press("Control+z")
-            settle()
+            settled(page)
             assert page.evaluate("window.editor.winds[1].points.length") == 4
             drawn = page.evaluate("window.editor.winds[1].points")
             # a bad speed: the loader's message beside the field, the file untouched
@@ -251,11 +282,10 @@ def test_the_page_draws_edits_refuses_and_saves(tmp_path):
             assert scene.read_text() == original
             page.fill("#wind-speed", "5.5")
             page.press("#wind-speed", "Enter")
-            settle()
+            settled(page)
             page.click("#save")
             page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')", timeout=30_000)
             page.screenshot(path=str(tmp_path / "editor.png"))
-            browser.close()
         assert not errors, errors
         data = tomllib.loads(scene.read_text())
         assert len(data["wind"]) == 2 and data["wind"][1]["speed"] == 5.5
@@ -263,6 +293,62 @@ def test_the_page_draws_edits_refuses_and_saves(tmp_path):
         after = scene.read_text().splitlines()
         assert all(line in after for line in original.splitlines() if line.lstrip().startswith("#"))
         assert after[: len(original.splitlines())] == original.splitlines()  # the original's lines untouched
+    finally:
+        running.stop()
+
+
+OWN_WIDGETS = {"points", "curve", "prim", "stages"}  # the plan view, the curve file's banner, the stages' table
+
+
+@needs_browser
+def test_the_form_a_new_stage_and_a_new_path_come_from_the_loaders_keys(tmp_path):
+    """The page names no key of its own: every key clsway.scene declares for a wind (but those with
+    their own widget) and for a stage is in the form, and new stages and paths take the declared
+    defaults, so that a key added to the loader shows up without touching editor.js."""
+    scene = tmp_path / "wind_corridor.toml"
+    shutil.copy(ROOT / "scenes" / "wind_corridor.toml", scene)
+    running = start(scene, 0)
+    wind_keys = [f.name for f in dataclasses.fields(WindSpec) if f.name not in OWN_WIDGETS]
+    stage_keys = [f.name for f in dataclasses.fields(WindStageSpec)]
+    paper = [dataclasses.asdict(s) for s in WindSpec().stages]
+    assert {"start_frame", "capacity"} <= set(wind_keys) and len(paper) == 3
+    try:
+        with editor_page(running) as (page, errors):
+            names = page.eval_on_selector_all("#fields [name]", "inputs => inputs.map(i => i.name)")
+            assert names == wind_keys
+            shown = dict(zip(names, page.eval_on_selector_all("#fields [name]", "inputs => inputs.map(i => i.value)")))
+            wind = running.editor.document.winds()[0]
+            for name in wind_keys:
+                want, got = wind[name], shown[name]
+                if want is None or isinstance(want, str):
+                    assert got == (want or ""), name
+                else:
+                    assert float(got) == want, name
+            row = page.eval_on_selector_all("#stages [name^='stage-0-']", "inputs => inputs.map(i => i.name)")
+            assert row == [f"stage-0-{name}" for name in stage_keys]
+            # a key the page once lacked: the loader's refusal beside its field
+            page.fill("#wind-capacity", "-1")
+            page.press("#wind-capacity", "Enter")
+            page.locator("#fields .problem").wait_for(timeout=30_000)
+            assert page.get_attribute("#fields .problem", "data-field") == "wind[0].capacity"
+            assert "must be >= 0" in page.inner_text("#fields .problem")
+            page.fill("#wind-capacity", "0")
+            page.press("#wind-capacity", "Enter")
+            settled(page)
+            # down to one stage, then three new ones: the default stages of their numbers, the last past them
+            page.click("#remove-stage")
+            page.click("#remove-stage")
+            for _ in range(3):
+                page.click("#add-stage")
+            settled(page)
+            assert page.evaluate("window.editor.winds[0].stages") == [paper[0] | {"lifetime": 10.0}, paper[1], paper[2], paper[2]]
+            # no path left: a new one is the declared default wind
+            page.click("#remove-path")
+            page.click("#add-path")
+            settled(page)
+            from clsway.editor.document import wind_dict
+            assert page.evaluate("window.editor.winds") == [wind_dict(WindSpec())]
+        assert not errors, errors
     finally:
         running.stop()
 
@@ -365,17 +451,41 @@ def test_host_headers_name_this_server_only():
     assert f"{socket.gethostname()}:8765" in wildcard and not any(h.startswith("0.0.0.0") for h in wildcard)
 
 
-def test_the_real_preview_simulates_the_reached_trees_and_can_be_cancelled():
-    from clsway.editor.preview import Preview, run_preview
+def test_the_real_preview_simulates_the_reached_trees():
+    from clsway.editor.preview import run_preview
     scene = clsway.load_scene(ROOT / "scenes" / "wind_corridor.toml")
     done = []
     result = run_preview(scene, [0, 4], frames=3, progress=lambda d, t: done.append((d, t)))
     assert [t["index"] for t in result["trees"]] == [0, 4] and done[-1] == (3, 3)
     lean = {t["index"]: t["lean_cm"] for t in result["trees"]}
     assert lean[0] > 1.0 > lean[4] > 0.0  # the road's tree bends into the wind, the other barely but moves
-    preview = Preview()
-    preview.start(scene, [0])
-    preview.cancel()
+
+
+def test_a_cancelled_preview_stops_at_the_frame_it_was_on(monkeypatch):
+    """The test holds the real preview at its first frame and cancels it there, so that it cannot
+    finish before the cancel lands: it must say so and simulate no frame after it."""
+    from clsway.editor import preview as previews
+    held, release = threading.Event(), threading.Event()
+    simulate = previews.run_preview
+
+    def held_at_the_first_frame(scene, trees, progress, cancelled):
+        def progress_then_hold(done, total):
+            progress(done, total)
+            if done == 1:
+                held.set()
+                release.wait(timeout=300)
+        return simulate(scene, trees, progress=progress_then_hold, cancelled=cancelled)
+
+    monkeypatch.setattr(previews, "run_preview", held_at_the_first_frame)
+    preview = previews.Preview()
+    preview.start(clsway.load_scene(ROOT / "scenes" / "wind_corridor.toml"), [0])
+    try:
+        assert held.wait(timeout=300), preview.status()
+        assert preview.status()["state"] == "running"
+        preview.cancel()
+    finally:
+        release.set()
     preview._thread.join(timeout=300)
-    assert preview.status()["state"] in ("cancelled", "done")
+    status = preview.status()
+    assert status["state"] == "cancelled" and status["done"] == 1 < status["total"], status
 

@@ -57,6 +57,37 @@ def test_validation_names_file_key_and_problem(tmp_path, text, message):
         clsway.load_scene(p)
     assert message in str(info.value)
     assert str(info.value).startswith(str(p))
+    # the key it carries is the one its message names, and only a file that is not TOML has none
+    assert str(info.value).startswith(f"{p}: {info.value.field}: ") if info.value.key else "invalid TOML" in message
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[forest]\ncount = 3\nspacing = 2\n", ("forest", "spacing")),
+    ("[forest]\nrandom_yaw = 1\n", ("forest", "random_yaw")),
+    ("[forest]\ncount = 0\n", ("forest", "count")),
+    ("[[trees]]\n[[trees]]\nheight = -1\n", ("trees", 1, "height")),
+    ("[noize]\n", ("noize",)),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, nan]]\n", ("wind", 0, "points", 1, 2)),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\nlifetme = 3\n", ("wind", 0, "stages", 0, "lifetme")),
+    ("[[wind]]\npoints = [[0, 1, 2], [5, 1, 2]]\n[[wind.stages]]\nlifetime = 1\n[[wind.stages]]\nsplit_age = 2\n",
+     ("wind", 0, "stages", 1, "split_age")),
+    ("[[wind]]\npoints = [[0, 1, 2]]\n", ("wind", 0, "points")),
+    ("[time]\nsubsteps = 1\n[noise]\nrate = 10\n", ("noise", "rate")),
+    ("[render]\nsun_intensity = 2\n", ("render", "sun_intensity")),
+    ("[[wind]]\ncurve = 'missing.usda'\n", ("wind", 0, "curve")),  # clsway.usd_curves' own message
+], ids=["unknown key", "bad type", "out of range", "second species", "unknown section", "array element",
+        "stage's unknown key", "stage against its parent", "wind path", "across sections", "replaced key",
+        "curve file"])
+def test_a_refusal_carries_the_key_it_refuses(tmp_path, text, key):
+    with pytest.raises(clsway.SceneError) as info:
+        clsway.load_scene(write(tmp_path, text))
+    assert info.value.key == key, str(info.value)
+
+
+def test_a_refusal_of_a_whole_file_carries_no_key(tmp_path):
+    with pytest.raises(clsway.SceneError) as info:
+        clsway.load_scene(write(tmp_path, "[forest\n"))
+    assert info.value.key == () and info.value.field is None
 
 
 def test_missing_file_and_python_errors(tmp_path):

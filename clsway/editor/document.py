@@ -7,7 +7,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import re
 from pathlib import Path
 
 import tomlkit
@@ -15,11 +14,10 @@ from tomlkit.items import AoT, Table
 
 from ..atomic import atomic_write_bytes
 from ..errors import SceneError
-from ..scene import WindSpec, WindStageSpec, scene_from_dict
+from ..scene import WindSpec, WindStageSpec, scene_from_dict, section_reference
 
 WIND_KEYS = tuple(f.name for f in dataclasses.fields(WindSpec) if f.name != "stages")
 STAGE_KEYS = tuple(f.name for f in dataclasses.fields(WindStageSpec))
-_FIELD = re.compile(r":\s*(wind\[\d+\](?:\.stages\[\d+\])?\.\w+|wind\[\d+\](?:\.stages\[\d+\])?|wind)\s*:")
 
 
 class StaleFile(Exception):
@@ -28,12 +26,6 @@ class StaleFile(Exception):
 
 def digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
-
-
-def field_of(message: str) -> str | None:
-    """The key path a loader message names (``wind[1].speed``), if it names one of the winds'."""
-    m = _FIELD.search(message)
-    return m.group(1) if m else None
 
 
 def _plain(value):
@@ -81,7 +73,7 @@ class SceneDocument:
         except SceneError:
             raise
         except (TypeError, ValueError, AttributeError) as exc:  # a value of the wrong shape from the page
-            raise SceneError(f"{self.path}: wind: {exc}") from None
+            raise SceneError.at(str(self.path), ("wind",), str(exc)) from None
 
     def _edited(self, winds: list[dict]):
         doc = copy.deepcopy(self.doc)
@@ -129,13 +121,13 @@ def check_curves(winds: list[dict], written: list[dict], path: Path) -> None:
     named = {(w.get("curve"), w.get("prim", "")) for w in written if w.get("curve")}
     for i, w in enumerate(winds):
         if not isinstance(w, dict):
-            raise SceneError(f"{path}: wind[{i}]: must be a table")
+            raise SceneError.at(str(path), ("wind", i), "must be a table")
         curve, prim = w.get("curve") or "", w.get("prim") or ""
         if curve and (curve, prim) not in named:
-            raise SceneError(f"{path}: wind[{i}].curve: {curve!r} (prim {prim!r}) is not a curve this scene names; "
-                             "the editor keeps or bakes the scene's own curve files, it opens no other")
+            raise SceneError.at(str(path), ("wind", i, "curve"), f"{curve!r} (prim {prim!r}) is not a curve this scene names; "
+                                "the editor keeps or bakes the scene's own curve files, it opens no other")
         if prim and not curve:
-            raise SceneError(f"{path}: wind[{i}].prim: a prim without a curve file")
+            raise SceneError.at(str(path), ("wind", i, "prim"), "a prim without a curve file")
 
 
 def wind_dict(spec: WindSpec) -> dict:
@@ -155,8 +147,7 @@ def _plain_table(table) -> dict:
 
 
 def _defaults(cls) -> dict:
-    return {f.name: _plain(f.default if f.default is not dataclasses.MISSING else f.default_factory())
-            for f in dataclasses.fields(cls) if f.name != "stages"}
+    return {k: ref["default"] for k, ref in section_reference(cls).items() if ref["type"] != "tables"}
 
 
 def _set_keys(table: Table, new: dict, written: dict, defaults: dict, keys) -> None:
@@ -192,7 +183,7 @@ def _sources(winds: list[dict], tables: int) -> set[int]:
     if any(not isinstance(s, int) or isinstance(s, bool) or not 0 <= s < tables for s in given) \
             or given != sorted(set(given)) or sources[:len(given)] != given:
         raise SceneError(f"wind: sources {sources}: each must be one of the file's {tables} winds, in order, "
-                         "new paths after them")
+                         "new paths after them", ("wind",))
     return set(given)
 
 

@@ -33,9 +33,9 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
 from ..errors import SceneError
-from ..scene import WindSpec, WindStageSpec, load_scene
-from .document import SceneDocument, StaleFile, field_of
 from ..plan import forest_plan, wind_plan
+from ..scene import WindSpec, WindStageSpec, load_scene, section_reference
+from .document import SceneDocument, StaleFile
 from .preview import Preview
 
 MAX_BODY = 1 << 20  # bytes: a scene's winds are a few kB
@@ -51,11 +51,14 @@ class BadRequest(Exception):
 
 
 def key_reference() -> dict:
-    """Unit and meaning of every key the page shows, from the declarations (docs/keys.md's text)."""
-    def table(cls):
-        return {f.name: {"unit": f.metadata["unit"], "doc": f.metadata["doc"], "choices": f.metadata.get("choices")}
-                for f in dataclasses.fields(cls)}
-    return {"wind": table(WindSpec), "stage": table(WindStageSpec)}
+    """Every key of a wind and of its stages, from the loader's declarations (docs/keys.md's text):
+    the page builds its form, a new path and a new stage from it."""
+    return {"wind": section_reference(WindSpec), "stage": section_reference(WindStageSpec)}
+
+
+def refusal(exc: SceneError) -> dict:
+    """The loader's verdict as the page shows it: its message, beside the key it refuses."""
+    return {"ok": False, "error": str(exc), "field": exc.field}
 
 
 class Editor:
@@ -84,7 +87,7 @@ class Editor:
         try:
             scene = self.document.scene_with(winds)
         except SceneError as exc:
-            return {"ok": False, "error": str(exc), "field": field_of(str(exc))}
+            return refusal(exc)
         return {"ok": True, "plan": wind_plan(scene, self.forest["trees"])}
 
     def save(self, winds, loaded_digest) -> tuple[int, dict]:
@@ -94,7 +97,7 @@ class Editor:
             except StaleFile as exc:
                 return HTTPStatus.CONFLICT, {"ok": False, "error": str(exc), "stale": True}
             except SceneError as exc:
-                return HTTPStatus.OK, {"ok": False, "error": str(exc), "field": field_of(str(exc))}
+                return HTTPStatus.OK, refusal(exc)
             self.scene = load_scene(self.path)
             return HTTPStatus.OK, {"ok": True, "digest": new}
 
@@ -102,7 +105,7 @@ class Editor:
         try:
             scene = self.document.scene_with(winds)
         except SceneError as exc:
-            return {"ok": False, "error": str(exc), "field": field_of(str(exc))}
+            return refusal(exc)
         reached = sorted({t for w in wind_plan(scene, self.forest["trees"]) for t in w["reached"]})
         self.preview.start(scene, reached)
         return {"ok": True, "trees": reached}

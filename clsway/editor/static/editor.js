@@ -3,8 +3,9 @@
 "use strict";
 
 const TOKEN = new URLSearchParams(location.search).get("token") || "";
-const WIND_FIELDS = ["kind", "speed", "speed_jitter", "coupling", "gust", "gust_period", "width", "radius", "a", "b"];
-const STAGE_FIELDS = ["births", "split_age", "cone", "decay", "lifetime"];
+// The form shows every key of the server's reference (the loader's own declarations) but these,
+// which the page edits with their own widgets: the plan view, the curve file's banner, the table.
+const OWN_WIDGETS = new Set(["points", "curve", "prim", "stages"]);
 const PICK_PX = 9;        // how near (px) a click must be to a point or the curve
 const NEW_POINT_Y = 6.0;  // m: a new path's height (the shipped scenes' wind roads)
 
@@ -389,9 +390,13 @@ function deletePoint() {
   draw();
 }
 
+function defaults(reference) {
+  return Object.fromEntries(Object.entries(reference).map(([name, ref]) => [name, clone(ref.default)]));
+}
+
 function addPath(first) {
   edit(winds => {
-    const template = clone(winds[state.selected] || state.defaultWind);
+    const template = clone(winds[state.selected] || defaults(state.scene.keys.wind));
     template.points = first ? [first] : [];
     template.curve = ""; template.prim = ""; delete template.source;  // a new table, not a copy of that one
     winds.push(template);
@@ -402,11 +407,26 @@ function addPath(first) {
 }
 
 // ---- the forms -------------------------------------------------------------------------------
-function fieldValue(input, kind) {
-  if (kind === "select") return input.value;
+function fieldValue(input, ref) {
+  if (ref.type === "boolean") return input.checked;
+  if (ref.choices || ref.type === "string") return input.value;
   const text = input.value.trim();
+  if (text === "" && ref.optional) return null;  // unset: the key leaves the file, its default applies
+  if (ref.type === "array") { try { return JSON.parse(text); } catch { return text; } }
   const number = Number(text);
   return text !== "" && Number.isFinite(number) ? number : text;  // not a number: the loader says so
+}
+
+function showValue(input, value, ref) {
+  if (ref.type === "boolean") input.checked = value;
+  else input.value = value === null ? "" : ref.type === "array" ? JSON.stringify(value) : value;
+}
+
+function fieldInput(ref) {
+  const input = document.createElement(ref.choices ? "select" : "input");
+  if (ref.type === "boolean") input.type = "checkbox";
+  if (ref.choices) for (const c of ref.choices) { const o = document.createElement("option"); o.value = c; o.textContent = c; input.appendChild(o); }
+  return input;
 }
 
 function renderForm() {
@@ -425,21 +445,25 @@ function renderForm() {
     bake.addEventListener("click", () => edit(winds => { winds[state.selected].curve = ""; winds[state.selected].prim = ""; }));
     locked.appendChild(bake);
   }
-  const form = $("fields"), stages = $("stages");
-  form.innerHTML = ""; stages.innerHTML = "";
-  const err = state.error;
-  $("error").textContent = err && !(err.field && err.field.startsWith(`wind[${state.selected}]`)) ? err.message : "";
-  if (!wind) return;
-  const keys = state.scene.keys;
-  for (const name of WIND_FIELDS) {
-    const ref = keys.wind[name], div = document.createElement("div");
+  $("fields").innerHTML = ""; $("stages").innerHTML = "";
+  const err = state.error, besideItsField = wind ? renderFields(wind, err) : false;
+  // a problem of another path, of a key without a form field, or of the whole scene: above the form
+  $("error").textContent = err && !besideItsField ? err.message : "";
+}
+
+// the form's fields and the stages' table; true where the error was shown beside its field
+function renderFields(wind, err) {
+  const form = $("fields"), stages = $("stages"), keys = state.scene.keys;
+  let beside = false;
+  for (const [name, ref] of Object.entries(keys.wind)) {
+    if (OWN_WIDGETS.has(name)) continue;
+    const div = document.createElement("div");
     div.className = "field";
     const id = `wind-${name}`;
-    const input = document.createElement(ref.choices ? "select" : "input");
+    const input = fieldInput(ref);
     input.id = id; input.name = name;
-    if (ref.choices) for (const c of ref.choices) { const o = document.createElement("option"); o.value = c; o.textContent = c; input.appendChild(o); }
-    input.value = wind[name];
-    input.addEventListener("change", () => edit(winds => { winds[state.selected][name] = fieldValue(input, ref.choices ? "select" : "number"); }));
+    showValue(input, wind[name], ref);
+    input.addEventListener("change", () => edit(winds => { winds[state.selected][name] = fieldValue(input, ref); }));
     const label = document.createElement("label"); label.htmlFor = id; label.textContent = name;
     const unit = document.createElement("span"); unit.className = "unit"; unit.textContent = ref.unit;
     const doc = document.createElement("span"); doc.className = "doc";
@@ -451,26 +475,33 @@ function renderForm() {
       const problem = document.createElement("span"); problem.className = "problem"; problem.textContent = err.message;
       problem.setAttribute("data-field", err.field);
       div.append(document.createElement("br"), problem);
+      beside = true;
     }
     div.append(doc);
     form.appendChild(div);
   }
   const head = document.createElement("tr");
-  head.innerHTML = "<th>stage</th>" + STAGE_FIELDS.map(f => `<th title="${keys.stage[f].doc.replace(/"/g, "&quot;")}">${f} (${keys.stage[f].unit})</th>`).join("");
+  head.innerHTML = "<th>stage</th>";
+  for (const [name, ref] of Object.entries(keys.stage)) {
+    const th = document.createElement("th");
+    th.textContent = ref.unit ? `${name} (${ref.unit})` : name; th.title = ref.doc;
+    head.appendChild(th);
+  }
   stages.appendChild(head);
   wind.stages.forEach((stage, k) => {
     const row = document.createElement("tr");
     row.innerHTML = `<td>${k + 1}</td>`;
-    for (const f of STAGE_FIELDS) {
-      const cell = document.createElement("td"), input = document.createElement("input");
-      input.value = stage[f]; input.name = `stage-${k}-${f}`;
-      if (err && err.field === `wind[${state.selected}].stages[${k}].${f}`) { input.style.borderColor = "#b00020"; input.title = err.message; }
-      input.addEventListener("change", () => edit(winds => { winds[state.selected].stages[k][f] = fieldValue(input, "number"); }));
+    for (const [name, ref] of Object.entries(keys.stage)) {
+      const cell = document.createElement("td"), input = fieldInput(ref);
+      showValue(input, stage[name], ref); input.name = `stage-${k}-${name}`;
+      // a table's cell has no room for the message: it stays above the form, the cell marked
+      if (err && err.field === `wind[${state.selected}].stages[${k}].${name}`) { input.style.borderColor = "#b00020"; input.title = err.message; }
+      input.addEventListener("change", () => edit(winds => { winds[state.selected].stages[k][name] = fieldValue(input, ref); }));
       cell.appendChild(input); row.appendChild(cell);
     }
     stages.appendChild(row);
   });
-  if (err && err.field && err.field.startsWith(`wind[${state.selected}].stages`)) $("error").textContent = err.message;
+  return beside;
 }
 
 $("path-select").addEventListener("change", ev => { state.selected = Number(ev.target.value); state.point = -1; renderForm(); draw(); });
@@ -481,9 +512,10 @@ $("remove-path").addEventListener("click", () => {
   state.selected = Math.max(0, state.selected - 1);
   changed();
 });
+// a new stage: the default wind's stage of that number (the paper's), its last past them
 $("add-stage").addEventListener("click", () => edit(winds => {
-  const s = winds[state.selected].stages;
-  s.push({ births: 1, split_age: 0.5, cone: 20.0, decay: 0.0, lifetime: 2.0 });
+  const s = winds[state.selected].stages, paper = state.scene.keys.wind.stages.default;
+  s.push(clone(paper[Math.min(s.length, paper.length - 1)]));
 }));
 $("remove-stage").addEventListener("click", () => edit(winds => { const s = winds[state.selected].stages; if (s.length > 1) s.pop(); }));
 $("undo").addEventListener("click", undo);
@@ -526,8 +558,6 @@ async function start() {
   state.winds = scene.winds;
   state.plan = scene.plan;
   state.digest = scene.digest;
-  state.defaultWind = scene.winds[0] ? clone(scene.winds[0]) : { points: [], kind: "catmull-rom", speed: 6, speed_jitter: 1, coupling: 0.05,
-    gust: 0.25, gust_period: 10, width: 1, radius: 0.4, a: 2, b: 1, stages: [{ births: 200, split_age: 0.5, cone: 3, decay: 0, lifetime: 10 }] };
   $("file").textContent = `${scene.file} (${scene.forest.trees.length} trees, ${scene.fidelity} fidelity)`;
   fit();
   changed();
