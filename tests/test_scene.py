@@ -1,6 +1,7 @@
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import clsway
@@ -15,10 +16,18 @@ def write(tmp_path, text, name="s.toml"):
     return p
 
 
-@pytest.mark.parametrize("name", ["single_tree.toml", "forest.toml"])
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "scenes").glob("*.toml")))
 def test_shipped_scenes_load(name):
+    """Every scene shipped loads, names itself after its file (the cache and render names follow
+    it), has frames to make, and places all the trees it asks for (forest_2000's sampling of
+    its large area takes 40 s, so it stops at loading)."""
     scene = clsway.load_scene(ROOT / "scenes" / name)
-    assert scene.trees and scene.forest.count >= 1
+    assert scene.scene.name == Path(name).stem and scene.frame_list and scene.trees
+    if scene.forest.count <= 200:
+        from clsway.forest import build_forest
+        forest = build_forest(scene)
+        assert forest.tree_count == scene.forest.count and len(forest.templates) >= len(scene.trees)
+        assert np.isfinite(forest.tree_transform).all()
 
 
 def test_defaults_and_python_api_build_the_same_scene(tmp_path):

@@ -42,18 +42,19 @@ def test_leaves_stay_on_their_twigs_and_keep_their_shape(run):
 
 
 def test_inner_crown_is_calmer_than_outer(run):
-    """Paper §3.2: Pf_m keeps inner particles, and so inner leaves, near rest."""
+    """Paper §3.2: Pf_m keeps inner particles near rest, in both fidelities (the lattice is the
+    paper's), and so inner leaves where they stay on their twigs (improved: paper leaves drift
+    off, so their calm says nothing of the lattice's)."""
     fidelity, sim, frames, _ = run
-    if fidelity == "paper":
-        pytest.skip("paper leaves drift off their twigs: no calm to measure")
-    t = sim.build.forest.templates[sim.build.forest.tree_template[0]]
-    rest = sim.topology.leaf_rest_positions.astype(np.float64)
-    leaf = sim.topology.leaf_vertex_leaf
-    centroid = np.array([rest[leaf == i].mean(0) for i in range(t.leaf_count)])
-    radial = np.linalg.norm(centroid - centroid.mean(0), axis=1)
-    inner = (radial <= np.median(radial))[leaf]
-    sq = sum(np.sum((f.leaf_positions - rest) ** 2, axis=1) for f in frames[8:])
-    assert np.sqrt(sq[inner].mean()) < 0.97 * np.sqrt(sq[~inner].mean())
+    if fidelity == "improved":
+        t = sim.build.forest.templates[sim.build.forest.tree_template[0]]
+        rest = sim.topology.leaf_rest_positions.astype(np.float64)
+        leaf = sim.topology.leaf_vertex_leaf
+        centroid = np.array([rest[leaf == i].mean(0) for i in range(t.leaf_count)])
+        radial = np.linalg.norm(centroid - centroid.mean(0), axis=1)
+        inner = (radial <= np.median(radial))[leaf]
+        sq = sum(np.sum((f.leaf_positions - rest) ** 2, axis=1) for f in frames[8:])
+        assert np.sqrt(sq[inner].mean()) < 0.97 * np.sqrt(sq[~inner].mean())
     # The lattice itself: particles with all 26 neighbours move less than those on its surface.
     prest = sim.model.host("particle_rest")
     lat = sim.build.lattices[sim.build.forest.tree_template[0]]
