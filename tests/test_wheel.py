@@ -1,28 +1,14 @@
 """The wheel, installed into a fresh virtual environment away from the checkout, simulates and
-renders a scene copied out of scenes/: what a user of the released package runs."""
+renders a scene copied out of scenes/: what a user of the released package runs, its kernels and
+clsway.render (render/ on disk) found inside the installed package."""
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _setuptools_too_old() -> str | None:
-    """Why no wheel can be built here, where that is this machine's doing rather than the
-    package's: the build runs without isolation (no index to fetch its setuptools from), so it
-    needs the setuptools pyproject.toml asks for already installed."""
-    from importlib.metadata import version
-
-    from packaging.requirements import Requirement
-    for spec in tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]["requires"]:
-        requirement = Requirement(spec)
-        if requirement.name == "setuptools" and version("setuptools") not in requirement.specifier:
-            return f"setuptools {version('setuptools')} installed, the build needs {requirement}"
-    return None
 
 
 def _source_copy(folder: Path) -> Path:
@@ -45,12 +31,14 @@ def _run(args, cwd, timeout=300):
 
 
 def test_an_installed_wheel_simulates_and_renders_a_shipped_scene(tmp_path):
-    why = _setuptools_too_old()
-    if why:
-        pytest.skip(f"the wheel cannot be built here: {why}")
     wheels = tmp_path / "wheels"
     source = _source_copy(tmp_path / "source")
-    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", wheels, source], tmp_path)
+    # in isolation, as a user's pip builds it: the setuptools pyproject.toml asks for comes from the index
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(source)],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
+    if build.returncode and "satisfies the requirement setuptools" in build.stderr:
+        pytest.skip(f"the wheel cannot be built here: no index offers the build's setuptools ({build.stderr.strip()[-300:]})")
+    assert build.returncode == 0, build.stderr[-3000:]
     (wheel,) = wheels.glob("clsway-*.whl")
     # the dependencies come from the environment running the tests (no index here), clsway itself only from the wheel
     venv = tmp_path / "venv"
