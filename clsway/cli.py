@@ -227,12 +227,12 @@ def render_options(f):
 
 
 def _render(scene, cache_dir, output, frames, spp, resolution, full_float, aovs, compression, skip_existing, variant,
-            quiet):
+            quiet, timings=False):
     from .render import render_sequence
     output = output or f"out/{scene.scene.name}.####.exr"
     stats = render_sequence(scene, cache_dir, output, frames=frames, spp=spp, resolution=resolution, aovs=aovs,
                             half=not full_float, compression=compression, skip_existing=skip_existing,
-                            progress=not quiet, variant=variant)
+                            progress=not quiet, variant=variant, timings=timings)
     if not quiet:
         click.echo(f"rendered {len(stats.frames)} frames to {output}")
 
@@ -241,19 +241,23 @@ def _render(scene, cache_dir, output, frames, spp, resolution, full_float, aovs,
 @SCENE
 @click.option("--cache", "cache_dir", required=True, type=click.Path(file_okay=False), help="Frame cache written by `clsway simulate`.")
 @render_options
+@click.option("--timings", is_flag=True, help="Log each frame's seconds by part: placement, hand-over, BVH, beauty, "
+              "AOV, ID and Cryptomatte passes, vectors, write (not with --dask: its task results carry them).")
 @DASK
 @CHUNK
 @_exits
-def render(scene, cache_dir, dask_address, chunk, **options):
+def render(scene, cache_dir, dask_address, chunk, timings, **options):
     """Path-trace the frames of a cache to an EXR sequence (Mitsuba 3)."""
     from .scene import load_scene
     _check_dask_options(dask_address, chunk=chunk)
+    if dask_address and timings:
+        raise click.UsageError("--timings: a render on --dask returns each frame's timings in its task results")
     if dask_address:
         from .cluster import connect
         with connect(dask_address, quiet=options["quiet"]) as client:
             _render_on_dask(client, load_scene(scene), cache_dir, chunk=chunk, **options)
         return
-    _render(load_scene(scene), cache_dir, **options)
+    _render(load_scene(scene), cache_dir, timings=timings, **options)
 
 
 @main.command()

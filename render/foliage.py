@@ -169,9 +169,10 @@ class Foliage:
         return np.concatenate([per_vertex] * self.copies)
 
     def placed(self, index: int, leaf_positions: np.ndarray, lod: LeafLod | None = None) -> np.ndarray:
-        """``positions`` of cached frame ``index``, kept for the last RECENT_FRAMES calls: with
-        motion vectors each frame is drawn beside both neighbours, and placing the paper forest's
-        31 M rendered vertices takes about 11 s, so each frame is placed once, not three times."""
+        """``positions`` of cached frame ``index`` at its own camera's ``lod``, kept for the last
+        RECENT_FRAMES placements: with motion vectors each frame is drawn beside both neighbours,
+        so a frame placed once serves as its own positions and as its neighbours' next and
+        previous. Treat it as read-only: the renderer hands it to Mitsuba without a copy."""
         key = (int(index), None if lod is None else (tuple(np.asarray(lod.position, float)), float(lod.focal_px), float(lod.pixels)))
         if key not in self._recent:
             self._recent[key] = self.positions(leaf_positions, lod)

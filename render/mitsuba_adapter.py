@@ -24,6 +24,8 @@ import importlib
 import math
 import os
 import re
+import sys
+import time
 
 import numpy as np
 
@@ -102,7 +104,7 @@ def leaf_bsdf(spec, coloured: bool) -> dict:
 
 class MitsubaForest:
     """``MitsubaForest(topology, render_spec, width, height, variant)``; per frame
-    ``set_frame(index, leaf_positions, branch_positions, leaf_wind, branch_wind, pose)``, then
+    ``set_frame(leaves, branch, leaf_wind, branch_wind, pose, near)``, then
     ``beauty(spp, seed)`` and ``aovs(spp, seed)``."""
 
     def __init__(self, topology, spec, width: int, height: int, variant: str, foliage, leaf_colour=None, ground=None,
@@ -115,6 +117,7 @@ class MitsubaForest:
         import mitsuba as mi
         mi.set_variant(variant)
         self.mi, self.dr, self.variant = mi, dr, variant
+        self._embree = embree_log(mi)
         self.width, self.height, self.spec = int(width), int(height), spec
         self.foliage = foliage
         self.scalar = variant.startswith("scalar")
@@ -144,14 +147,18 @@ class MitsubaForest:
         self.ids = mi.load_dict({"type": "clsway_ids"})
         self._id_sensors = {}
         self.triangles = len(topology.branch_triangles) + len(leaf_triangles)
+        self.build_bvh_seconds = self._embree.take()
 
     # construction -------------------------------------------------------------------------
     def _array(self, values, kind):
+        """A Mitsuba buffer of ``values``: the JIT variants map a C-contiguous float32 or uint32
+        array without copying it (Mitsuba 3.9.1 with drjit 1.5), so only another dtype or layout
+        is converted (on the paper forest the copies cost 7.9 s over the build and a frame)."""
         mi, dr = self.mi, self.dr
-        values = np.ascontiguousarray(values).ravel()
+        values = np.ascontiguousarray(values, np.float32 if kind == "f" else np.uint32).ravel()
         if self.scalar:
-            return dr.scalar.ArrayXf(values.astype(np.float32)) if kind == "f" else dr.scalar.ArrayXu(values.astype(np.uint32))
-        return mi.Float(values.astype(np.float32)) if kind == "f" else mi.UInt32(values.astype(np.uint32))
+            return dr.scalar.ArrayXf(values) if kind == "f" else dr.scalar.ArrayXu(values)
+        return mi.Float(values) if kind == "f" else mi.UInt32(values)
 
     def _mesh(self, name, positions, triangles, bsdf, tree, colour=None, texcoords=None):
         """A mesh built at one triangle and grown to its size through its parameters: Mitsuba
@@ -271,31 +278,35 @@ class MitsubaForest:
         }
 
     # per frame -----------------------------------------------------------------------------
-    def set_frame(self, index, leaf_positions, branch_positions, leaf_wind, branch_wind, pose, near=None) -> None:
-        """Cached frame ``index``; ``near``: {"next": (index, leaf, branch positions), "prev": ...}
-        for motion vectors, either missing (None or absent: that pass stands still)."""
+    def set_frame(self, leaves, branch, leaf_wind, branch_wind, pose, near=None) -> dict:
+        """One frame's geometry: ``leaves`` (rendered leaf vertices, 3) float32 from
+        Foliage.placed and ``branch`` (bark vertices, 3); ``near``: {"next": (leaves, branch),
+        "prev": ...} for motion vectors, either missing (that pass stands still). The LLVM and
+        CUDA variants read float32 arrays in place: leave them unchanged while this frame renders.
+        Returns its seconds: ``handover`` (the buffers to Mitsuba) and ``bvh`` (the update that
+        follows: Embree's whole rebuild, with the meshes' bounding boxes; Mitsuba 3.9.1 logs its
+        "Embree ready" time for the first build only)."""
         p, mi = self.params, self.mi
-        lod = None
-        if self.spec.leaf_lod_pixels > 0:
-            from .foliage import LeafLod
-            lod = LeafLod(np.asarray(pose.position, np.float64), self.width / (2 * math.tan(math.radians(pose.fov) / 2)),
-                          float(self.spec.leaf_lod_pixels))
-        leaves = self._array(self.foliage.placed(index, leaf_positions, lod), "f")
-        bark = self._array(branch_positions, "f")
-        p["leaves.vertex_positions"] = leaves
-        p["bark.vertex_positions"] = bark
-        for when in ("next", "prev"):  # the same camera's level of detail: the same copies, the same sizes
+        started = time.perf_counter()
+        leaves_f, bark_f = self._array(leaves, "f"), self._array(branch, "f")
+        p["leaves.vertex_positions"] = leaves_f
+        p["bark.vertex_positions"] = bark_f
+        for when in ("next", "prev"):
             other = (near or {}).get(when)
-            p[f"leaves.vertex_{when}"] = leaves if other is None else self._array(self.foliage.placed(other[0], other[1], lod), "f")
-            p[f"bark.vertex_{when}"] = bark if other is None else self._array(other[2], "f")
+            p[f"leaves.vertex_{when}"] = leaves_f if other is None else self._array(other[0], "f")
+            p[f"bark.vertex_{when}"] = bark_f if other is None else self._array(other[1], "f")
         p["leaves.vertex_wind"] = self._array(self.foliage.replicate(leaf_wind), "f")
         p["bark.vertex_wind"] = self._array(branch_wind, "f")
         p["sensor.to_world"] = mi.ScalarTransform4f().look_at(origin=[float(x) for x in pose.position],
                                                               target=[float(x) for x in pose.target], up=[0, 1, 0])
         p["sensor.x_fov"] = float(pose.fov)
+        self.dr.eval()
+        self.dr.sync_thread()
+        handed = time.perf_counter()
         p.update()
         self.dr.eval()
         self.dr.sync_thread()
+        return {"handover": handed - started, "bvh": time.perf_counter() - handed}
 
     def beauty(self, spp: int, seed: int, light: str = "all") -> np.ndarray:
         """(H, W, 4) float32 linear RGBA (alpha: 0 where only sky is seen), lit by ``light``:
@@ -340,6 +351,45 @@ class MitsubaForest:
         img = img.reshape(self.height, self.width, -1)
         first = img.shape[2] - len(self.aov_channels)
         return {name: img[..., first + k] for k, name in enumerate(self.aov_channels)}
+
+
+EMBREE_READY = re.compile(r"Embree ready\.\s*\(took ([0-9.]+)\s*(ns|us|ms|s|m|h|d)\)")
+TIME_UNITS = {"ns": 1e-9, "us": 1e-6, "ms": 1e-3, "s": 1.0, "m": 60.0, "h": 3600.0, "d": 86400.0}
+_embree_log = None
+
+
+def embree_log(mi):
+    """The process's one log reader, installed on first use: Mitsuba states its first BVH build's
+    time ("Embree ready. (took 3.86s)") at its Info level only, so the logger is raised to Info
+    and this appender takes the place of Mitsuba's console appender, summing those figures
+    (``take()``: the seconds since the last call) and passing warnings and errors on to stderr."""
+    global _embree_log
+    if _embree_log is None:
+        class EmbreeLog(mi.Appender):
+            def __init__(self):
+                super().__init__()
+                self.seconds = 0.0
+
+            def append(self, level, text):
+                m = EMBREE_READY.search(text)
+                if m:
+                    self.seconds += float(m.group(1)) * TIME_UNITS[m.group(2)]
+                elif level >= mi.LogLevel.Warn:
+                    print(text, file=sys.stderr, flush=True)
+
+            def log_progress(self, *args):
+                pass
+
+            def take(self) -> float:
+                seconds, self.seconds = self.seconds, 0.0
+                return seconds
+
+        logger = mi.logger()
+        logger.clear_appenders()
+        _embree_log = EmbreeLog()
+        logger.add_appender(_embree_log)
+        logger.set_log_level(mi.LogLevel.Info)
+    return _embree_log
 
 
 def versions() -> str:

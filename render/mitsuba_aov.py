@@ -71,6 +71,10 @@ class ClswayAov(mi.SamplingIntegrator):
         moving = _has(si, "vertex_next", hit)
         nxt = _attribute(si, "vertex_next", 3, moving, p)
         prev = _attribute(si, "vertex_prev", 3, moving, p)
+        # each frame is placed at its own level of detail: a copy that a neighbour shrank away is
+        # NaN there (out of its BVH), and stands still for the vectors
+        nxt = dr.select(dr.isfinite(nxt.x), nxt, p)
+        prev = dr.select(dr.isfinite(prev.x), prev, p)
         sky = self._sky(scene, ray, active)
         ground = (bool(hit) and not forest) if SCALAR else hit & ~forest  # the only other shape is the ground
         blocked = False if SCALAR and not ground else scene.ray_test(si.spawn_ray(mi.Vector3f(self.sun)), ground)

@@ -23,7 +23,7 @@ from clsway.topology import vertex_wind
 
 from .camera import project
 from .exr import COMPRESSIONS, frame_path, is_complete, write_exr
-from .foliage import Foliage, by_preset, leaf_trees
+from .foliage import Foliage, LeafLod, by_preset, leaf_trees
 
 WIND_MATTE_SCALE = 5.0  # m/s^2: the wind matte is 1 - exp(-|F_big| / this)
 BACKGROUND_Z = 1.0e10   # Z where no geometry is seen (as Blender writes it)
@@ -60,7 +60,8 @@ class RenderStats:
     variant_reason: str = ""
     triangles: int = 0
     build_seconds: float = 0.0
-    frames: list[dict] = field(default_factory=list)  # per frame: index, update, beauty, aov, write seconds, rss
+    build_bvh_seconds: float = 0.0  # of build_seconds: Embree's first build
+    frames: list[dict] = field(default_factory=list)  # per frame: its index, FRAME_PARTS and total (s), rss_mb
 
 
 def _rss_mb() -> float:
@@ -223,24 +224,53 @@ class _Job:
     crypto_names: "CryptoNames | None" = None
 
 
-def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software: str, variant: str) -> dict:
+FRAME_PARTS = ("place", "handover", "bvh", "beauty", "aov", "ids", "crypto", "vectors", "write")
+"""A frame's timed parts, in RenderStats.frames and the render's log: placing the rendered leaves
+(only the frames not placed already: a frame's placement is its neighbours' next and previous),
+handing the buffers to Mitsuba (its update, less the BVH), the BVH build (Embree's own figure),
+the beauty, the AOV integrator's pass, the one-sample ID pass (tree matte, vectors), the
+Cryptomatte ID pass, the motion vectors, and composing and writing the EXR."""
+
+
+def leaf_lod(spec, pose: CameraPose, width: int):
+    """A frame's level of detail for the rendered leaves (None where render.leaf_lod_pixels is 0)."""
+    if spec.leaf_lod_pixels <= 0:
+        return None
+    return LeafLod(np.asarray(pose.position, np.float64), width / (2 * math.tan(math.radians(pose.fov) / 2)),
+                   float(spec.leaf_lod_pixels))
+
+
+def _render_frame(job: _Job, forest, foliage: Foliage, cache: Cache, index: int, points, software: str,
+                  variant: str) -> dict:
+    """Render and write one frame; returns its timings (FRAME_PARTS, seconds)."""
     from .mitsuba_adapter import REC709_CHROMATICITIES
-    """Render and write one frame; returns its timings."""
     scene, spec = job.scene, job.scene.render
-    t0 = time.perf_counter()
+    took = dict.fromkeys(FRAME_PARTS, 0.0)
+    clock = [time.perf_counter()]
+
+    def lap(part):
+        now = time.perf_counter()
+        took[part] += now - clock[0]
+        clock[0] = now
+
     frame = cache.frame(index)
     aspect = job.width / job.height
     pose = pose_at(scene.camera, index, points, aspect)
     leaf_wind, branch_wind = vertex_wind(frame.particle_wind_force, cache.topology)
+    # each frame is placed as its own camera sees it (its level of detail), so that the placement
+    # a frame renders is the one its neighbours' vectors read: placed once, kept for both
+    leaves = foliage.placed(index, frame.leaf_positions, leaf_lod(spec, pose, job.width))
     near = {}
     if "vectors" in job.aovs:
         cached = set(cache.frames)
         for when, other in (("next", index + 1), ("prev", index - 1)):
             if other in cached:
                 f = cache.frame(other)
-                near[when] = (other, f.leaf_positions, f.branch_positions)
-    forest.set_frame(index, frame.leaf_positions, frame.branch_positions, leaf_wind, branch_wind, pose, near)
-    t1 = time.perf_counter()
+                lod = leaf_lod(spec, pose_at(scene.camera, other, points, aspect), job.width)
+                near[when] = (foliage.placed(other, f.leaf_positions, lod), f.branch_positions)
+    lap("place")
+    took.update(forest.set_frame(leaves, frame.branch_positions, leaf_wind, branch_wind, pose, near))
+    clock[0] = time.perf_counter()
     seed = frame_seed(scene.scene.seed + spec.seed, seed_frame(scene.camera, spec.seed_mode, index, points, aspect))
     groups = {}
     if spec.light_groups:
@@ -250,11 +280,12 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         beauty[..., :3] += groups["skylight"][..., :3]
     else:
         beauty = forest.beauty(job.spp, seed)
-    t2 = time.perf_counter()
+    lap("beauty")
     aov = forest.aovs(spec.aov_spp, seed + 1) if job.aovs else None
+    lap("aov")
     first = forest.aovs(1, seed + 2) if {"tree", "vectors"} & set(job.aovs) else None
     tree = first["tree"] if "tree" in job.aovs else None
-    t3 = time.perf_counter()
+    lap("ids")
     channels = compose_channels(beauty, aov, tree, pose, job.aovs, job.half) if aov is not None else \
         compose_channels(beauty, {"coverage": beauty[..., 3]}, None, pose, [], job.half)
     for name, rgba in groups.items():
@@ -274,13 +305,13 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         "worldToCamera": pose.world_to_camera().astype(np.float32),
         "worldToNDC": pose.world_to_ndc(job.width, job.height).astype(np.float32),
     }
+    lap("write")
     if "crypto" in job.aovs:
-        t_crypto = time.perf_counter()
         side = max(CRYPTO_SIDE, math.ceil(math.sqrt(spec.aov_spp)))
         crypto_channels, crypto_header = cryptomatte_layers(forest, job.crypto_names, side, seed + 3)
         channels.update(crypto_channels)
         attributes.update(crypto_header)
-        t3 += time.perf_counter() - t_crypto
+        lap("crypto")
     if "vectors" in job.aovs:
         channels.update(motion_vectors(first, pose, pose_at(scene.camera, index + 1, points, aspect),
                                        pose_at(scene.camera, index - 1, points, aspect), job.width, job.height,
@@ -288,18 +319,26 @@ def _render_frame(job: _Job, forest, cache: Cache, index: int, points, software:
         attributes["clsway/vectors"] = "pixels; forward = at f+1 minus at f, backward = at f-1 minus at f; +u right, +v up"
         attributes["clsway/vectors_forward"] = int("next" in near)   # 0: frame f+1 not in the cache, zeros
         attributes["clsway/vectors_backward"] = int("prev" in near)
+        lap("vectors")
     write_exr(frame_path(job.output, index), channels, attributes, job.compression)
-    t4 = time.perf_counter()
-    return {"frame": index, "update": round(t1 - t0, 3), "beauty": round(t2 - t1, 3), "aov": round(t3 - t2, 3),
-            "write": round(t4 - t3, 3), "rss_mb": round(_rss_mb(), 1)}
+    lap("write")
+    return {"frame": index, **{part: round(took[part], 3) for part in FRAME_PARTS},
+            "total": round(sum(took.values()), 3), "rss_mb": round(_rss_mb(), 1)}
+
+
+def frame_timings_line(timings: dict) -> str:
+    """One frame's timings as the render's log states them."""
+    parts = " ".join(f"{part} {timings[part]:.2f}" for part in FRAME_PARTS)
+    return f"render: frame {timings['frame']}: {timings['total']:.2f} s ({parts}; rss {timings['rss_mb']:.0f} MB)"
 
 
 def render_sequence(scene, cache, output: str, frames=None, spp: int | None = None, resolution=None, aovs=None,
                     half: bool = True, compression: str = "zip", skip_existing: bool = False, progress: bool = True,
-                    variant: str | None = None, log=None) -> RenderStats:
+                    variant: str | None = None, log=None, timings: bool = True) -> RenderStats:
     """Render ``frames`` (default: every frame in the cache) of ``cache`` (folder or Cache) to
     EXRs named by ``output`` (``out/forest.####.exr``). Raises InputError (SceneError,
-    PatternError, FrameRangeError) for bad input, CacheError/ExrError/RenderSetupError otherwise."""
+    PatternError, FrameRangeError) for bad input, CacheError/ExrError/RenderSetupError otherwise.
+    Each frame's timings (FRAME_PARTS) go to RenderStats.frames and, with ``timings``, to ``log``."""
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
@@ -341,12 +380,17 @@ def render_sequence(scene, cache, output: str, frames=None, spp: int | None = No
     log(f"render: exposure {forest.exposure:+.2f} EV ({'metered: 18% grey ground at 0.18' if forest.exposure_metered else 'render.exposure'})")
     stats.triangles = forest.triangles
     stats.build_seconds = round(time.perf_counter() - started, 3)
+    stats.build_bvh_seconds = round(forest.build_bvh_seconds, 3)
+    log(f"render: scene built in {stats.build_seconds:.2f} s ({stats.triangles:,} triangles; "
+        f"BVH {stats.build_bvh_seconds:.2f} s)")
     points = framing_points(topology)
     software = f"clsway {__version__} ({adapter.versions()}, {stats.variant})"
     bar = Progress(len(todo), enabled=progress)
     try:
         for index in todo:
-            stats.frames.append(_render_frame(job, forest, cache, index, points, software, stats.variant))
+            stats.frames.append(_render_frame(job, forest, foliage, cache, index, points, software, stats.variant))
+            if timings:
+                log(frame_timings_line(stats.frames[-1]))
             bar.update()
     finally:
         bar.close()

@@ -114,6 +114,32 @@ def test_the_tree_matte_is_where_the_camera_sees_the_tree(rendered):
     assert lo[0] - 3 <= xs.min() and xs.max() <= hi[0] + 6 and lo[1] - 3 <= ys.min()
 
 
+def test_each_frame_states_its_timings_by_part(rendered):
+    from clsway.render.sequence import FRAME_PARTS
+    _, _, _, stats, lines = rendered
+    for f in stats.frames:
+        assert set(FRAME_PARTS) <= set(f) and all(f[part] >= 0 for part in FRAME_PARTS)
+        assert f["total"] >= f["beauty"] + f["bvh"] and f["crypto"] > 0 and f["vectors"] > 0
+        assert any(line.startswith(f"render: frame {f['frame']}: ") and "bvh" in line for line in lines)
+    assert 0 < stats.build_bvh_seconds <= stats.build_seconds
+
+
+def test_a_moving_camera_places_each_frame_once_at_its_own_level_of_detail(rendered, tmp_path, monkeypatch):
+    """With motion vectors a frame is drawn beside both neighbours; each is placed at its own
+    camera's level of detail, so the placement a frame renders is the one its neighbours read."""
+    import dataclasses
+    scene, _, cache, _, _ = rendered
+    moving = dataclasses.replace(scene, render=dataclasses.replace(scene.render, leaf_lod_pixels=2.0),
+                                 camera=CameraSpec(keys=[CameraKey(frame=1, position=(0, 3, 14), target=(0, 3, 0), fov=40),
+                                                         CameraKey(frame=2, position=(1, 3, 14), target=(1, 3, 0), fov=40)]))
+    placed = []
+    positions = Foliage.positions
+    monkeypatch.setattr(Foliage, "positions", lambda self, *a, **k: placed.append(1) or positions(self, *a, **k))
+    stats = render_sequence(moving, cache, str(tmp_path / "m.####.exr"), aovs=["vectors"], progress=False,
+                            log=lambda _: None, timings=False)
+    assert [f["frame"] for f in stats.frames] == [1, 2] and len(placed) == 1 + 2  # the rest pose at the build, each frame
+
+
 def test_skip_existing_resumes_and_a_split_range_gives_the_same_frame(rendered):
     scene, folder, cache, _, _ = rendered
     out = str(folder / "exr" / "tiny.####.exr")
