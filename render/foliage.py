@@ -28,16 +28,6 @@ import numpy as np
 from clsway.cache import RECENT_FRAMES
 
 
-def _frame(a, b, c):
-    """Orthonormal frames (n,3,3), columns tip t, width w, normal n, from anchor a, tip b, side c."""
-    t = b - a
-    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
-    n = np.cross(t, c - a)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    w = np.cross(n, t)
-    return np.stack([t, w, n], axis=2)
-
-
 def _rotations(axis_angle: np.ndarray) -> np.ndarray:
     """Rodrigues: (n,3) axis * angle -> (n,3,3)."""
     theta = np.linalg.norm(axis_angle, axis=1)
@@ -65,9 +55,11 @@ class LeafLod:
 class Foliage:
     """Built once from the topology; ``positions(leaf_positions)`` per frame."""
 
-    def __init__(self, topology, copies: int, spread: float, seed: int = 0, size=1.0):
-        """``size``: of the drawn leaves against the simulated ones, one value or one per leaf."""
+    def __init__(self, topology, copies: int, spread: float, seed: int = 0, size=1.0, backend=None):
+        """``size``: of the drawn leaves against the simulated ones, one value or one per leaf;
+        ``backend``: where each frame is placed (kernels/foliage.cl; default placement_backend())."""
         self.copies = int(copies)
+        self.backend = backend
         leaf = topology.leaf_vertex_leaf.astype(np.int64)
         rest = topology.leaf_rest_positions.astype(np.float64)
         self.vertex_count = len(rest)
@@ -75,8 +67,6 @@ class Foliage:
         L = int(leaf.max()) + 1 if len(leaf) else 0
         self.leaf_count = L
         self.size = np.broadcast_to(np.asarray(size, np.float64), (L,))
-        per = len(leaf) // L if L else 0
-        self._per = per if per and len(leaf) == per * L and np.array_equal(leaf, np.repeat(np.arange(L), per)) else 0
         petiole = topology.leaf_vertex_petiole.astype(bool)
         weight = np.where(petiole, 1.0, 0.0)
         count = np.maximum(np.bincount(leaf, weight, L), 1)
@@ -93,7 +83,8 @@ class Foliage:
         self._outline = self._grid_outline(leaf, petiole, L)
         self._rest = topology.leaf_rest_positions
         self._recent = {}
-        self.leaf_length = self.size * np.maximum(_max_per(leaf, d, L), 1e-6)  # anchor to tip as drawn, m
+        self._placement = None
+        self.leaf_length = self.size * np.maximum(d[self.tip], 1e-6)  # anchor to tip as drawn, m
         rng = np.random.default_rng(seed)
         K = self.copies - 1
         # copy k of a leaf: turned by up to ~70 degrees, mostly about the leaf's normal, and moved
@@ -105,11 +96,11 @@ class Foliage:
         self.scale = rng.uniform(0.8, 1.15, (K, L, 1, 1))
 
     @classmethod
-    def for_scene(cls, scene, topology) -> "Foliage":
+    def for_scene(cls, scene, topology, backend=None) -> "Foliage":
         """The rendered leaves the scene's render keys ask for (the renderer's and the USD's)."""
         spec = scene.render
         size = by_preset(scene, topology, spec.conifer_leaf_size, spec.leaf_size)[leaf_trees(topology)]
-        return cls(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed, size=size)
+        return cls(topology, spec.leaf_copies, spec.leaf_spread, seed=scene.scene.seed, size=size, backend=backend)
 
     def facing_down(self, leaf_triangles: np.ndarray) -> np.ndarray:
         """(L,) bool: the leaves whose triangles, as modelled, face the ground at rest (their
@@ -137,14 +128,6 @@ class Foliage:
         side = np.nonzero(col != GRID_ACROSS // 2)[0]
         mid = side - col[side] + GRID_ACROSS // 2
         return side, mid, OUTLINE[row[side]][:, None]
-
-    def outlined(self, leaf_positions: np.ndarray) -> np.ndarray:
-        """The simulated leaves as drawn: grid leaves narrowed at the base and pointed at the tip."""
-        v = np.array(leaf_positions, np.float64)
-        if self._outline is not None:
-            side, mid, keep = self._outline
-            v[side] = v[mid] + keep * (v[side] - v[mid])
-        return v
 
     def _anchor(self, positions):
         return np.stack([np.bincount(self.leaf, positions[:, k] * self._petiole_weight, self.leaf_count)
@@ -180,59 +163,48 @@ class Foliage:
                 del self._recent[next(iter(self._recent))]  # the oldest placed
         return self._recent[key]
 
-    def lod_factors(self, anchor: np.ndarray, lod: LeafLod | None) -> tuple[np.ndarray, np.ndarray]:
-        """(K, L) size of each copy (1 whole, 0 gone) and (L,) growth of every leaf that remains,
-        so that sum over the group of (copy scale x size x growth)^2 keeps its value without LOD."""
-        K, L = self.copies - 1, self.leaf_count
-        if lod is None or K == 0:
-            return np.ones((K, L)), np.ones(L)
-        distance = np.maximum(np.linalg.norm(anchor - np.asarray(lod.position, np.float64), axis=1), 1e-6)
-        pixels = self.leaf_length * float(lod.focal_px) / distance
-        # copy k (1..K) fades from start_k down to start_k / 2 pixels; the last copy starts at 2x
-        start = float(lod.pixels) * (1.0 + np.arange(1, K + 1) / K)[:, None]
-        t = np.clip(np.log2(pixels[None, :] / (start / 2)), 0.0, 1.0)
-        size = t * t * (3 - 2 * t)
-        scale2 = self.scale[:, :, 0, 0] ** 2
-        full = 1.0 + scale2.sum(0)
-        kept = 1.0 + (scale2 * size ** 2).sum(0)
-        return size, np.sqrt(full / kept)
+    def placement(self):
+        """The per-leaf constants on the backend (kernels/foliage.cl), uploaded on first use."""
+        if self._placement is None:
+            from clsway.stages.foliage import Placement
+            N, L, K = self.vertex_count, self.leaf_count, self.copies - 1
+            order = np.argsort(self.leaf, kind="stable")
+            mid, keep = np.arange(N), np.ones(N)
+            if self._outline is not None:
+                side, mid[side], keep[side] = self._outline[0], self._outline[1], self._outline[2][:, 0]
+            self._placement = Placement(self.backend or placement_backend(), self.copies, {
+                "foliage_leaf_start": np.searchsorted(self.leaf[order], np.arange(L + 1)),
+                "foliage_vertex_order": order, "foliage_vertex_mid": mid, "foliage_vertex_keep": keep,
+                "foliage_vertex_weight": self._petiole_weight, "foliage_leaf_tip": self.tip, "foliage_leaf_side": self.side,
+                "foliage_leaf_size": self.size, "foliage_leaf_length": self.leaf_length,
+                "foliage_copy_turn": (self.scale * self.turn).reshape(K, L, 9), "foliage_copy_offset": self.offset,
+                "foliage_copy_area": self.scale[:, :, 0, 0] ** 2})
+        return self._placement
 
     def positions(self, leaf_positions: np.ndarray, lod: LeafLod | None = None) -> np.ndarray:
         """(copies * N, 3) float32 positions of the rendered leaves for one frame; with ``lod``,
         copies shrink with distance (NaN where gone) and the rest grow to keep the leaf area."""
-        simulated = leaf_positions.astype(np.float64)
-        v = self._by_leaf(self.outlined(simulated))
-        a = self._anchor(simulated)
-        size, grow = self.lod_factors(a, lod)
-        out = np.empty((self.copies,) + v.shape, np.float32)
-        anchor = self._per_vertex(a)
-        arm = v - anchor                                              # petiole to vertex
-        out[0] = v if lod is None and np.all(self.size == 1.0) else anchor + self._per_vertex(self.size * grow)[..., None] * arm
-        if self.copies > 1:
-            F = _frame(a, simulated[self.tip], simulated[self.side])   # (L,3,3) leaf frame this frame
-            local = self._apply(F.transpose(0, 2, 1), arm)            # vertices in their leaf's frame
-        for k in range(self.copies - 1):
-            M = F @ (self.scale[k] * (self.size * size[k] * grow)[:, None, None] * self.turn[k])  # (L,3,3)
-            moved = self._apply(M, local)
-            moved += self._per_vertex(a + np.einsum("lij,lj->li", F, self.offset[k]))
-            if lod is not None:
-                moved = np.where((self._per_vertex(size[k]) == 0)[..., None], np.nan, moved)  # gone: out of the BVH
-            out[k + 1] = moved
-        return out.reshape(-1, 3)
+        from clsway.stages.foliage import foliage_place
+        out = np.empty((self.copies * self.vertex_count, 3), np.float32)
+        if lod is None:
+            foliage_place(self.placement(), leaf_positions, out)
+        else:
+            foliage_place(self.placement(), leaf_positions, out, np.asarray(lod.position, np.float64), lod.focal_px,
+                          lod.pixels)
+        return out
 
-    def _by_leaf(self, per_vertex: np.ndarray) -> np.ndarray:
-        """Vertices laid out as (L, per, 3) when every leaf has the same vertex count in order (the
-        generated grids), so per-leaf values broadcast instead of being gathered 12 times over; else (N, 3)."""
-        return per_vertex.reshape(self.leaf_count, self._per, 3) if self._per else per_vertex
 
-    def _per_vertex(self, per_leaf: np.ndarray) -> np.ndarray:
-        """A per-leaf array against ``_by_leaf``'s vertices: broadcast or gathered."""
-        return per_leaf[:, None] if self._per else per_leaf[self.leaf]
-
-    def _apply(self, M: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """Each leaf's (L,3,3) matrix times its vertices (``_by_leaf``'s layout): one batched
-        matmul over the leaves (at the paper's 577 k leaves 0.2 s, the per-vertex einsum 0.9 s)."""
-        return x @ M.transpose(0, 2, 1) if self._per else np.einsum("lij,lj->li", M[self.leaf], x)
+def placement_backend():
+    """The OpenCL device where one works, else the kernel's NumPy twin: the paper forest's 30 M
+    rendered vertices placed in 0.56 s by the kernel on 2 cores, 4.8 s by the twin (2.3 s by the
+    float64 NumPy placement this replaced)."""
+    from clsway.errors import DeviceError
+    from clsway.runtime import get_backend
+    try:
+        return get_backend()
+    except DeviceError:
+        from clsway.backend import NumpyBackend
+        return NumpyBackend()
 
 
 def by_preset(scene, topology, conifer, other) -> np.ndarray:
@@ -250,14 +222,16 @@ def leaf_trees(topology) -> np.ndarray:
     return tree
 
 
-def _max_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:
-    out = np.zeros(groups)
-    np.maximum.at(out, group, value)
-    return out
-
-
 def _argmax_per(group: np.ndarray, value: np.ndarray, groups: int) -> np.ndarray:
-    """Index of the largest value within each group."""
-    order = np.lexsort((value, group))
-    last = np.searchsorted(group[order], np.arange(groups), side="right") - 1
+    """Index of the largest value within each group (of ties, the last), every group non-empty:
+    one pass over the vertices sorted by group (the topology's are already), where a lexsort by
+    value took 7.7 s of the paper forest's 14 s foliage build."""
+    order = np.arange(len(group)) if np.all(group[1:] >= group[:-1]) else np.argsort(group, kind="stable")
+    g, v = group[order], value[order]
+    start = np.searchsorted(g, np.arange(groups))
+    if groups and (start[-1] >= len(g) or np.any(g[start] != np.arange(groups))):
+        raise ValueError("leaves without vertices: every leaf index up to the largest needs its vertices")
+    best = np.maximum.reduceat(v, start) if groups else v[:0]
+    hits = np.flatnonzero(v == best[g])
+    last = hits[np.r_[g[hits][1:] != g[hits][:-1], True]] if len(hits) else hits
     return order[last]

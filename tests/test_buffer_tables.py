@@ -4,6 +4,7 @@ the name is a declared field (or its X_next / X_prev buffer), the dtype is its d
 has its rank and sizes (a letter of the table stands for one dimension throughout its file), and
 a unit the row states, in parentheses, is the field's unit, which a row must state wherever the
 field has one."""
+import importlib
 import re
 from pathlib import Path
 
@@ -16,8 +17,10 @@ from clsway.model import Model, Params, State
 KERNELS = Path(__file__).resolve().parent.parent / "kernels"
 DTYPES = {"float32": np.float32, "int32": np.int32, "uint32": np.uint32, "uint8": np.uint8}
 # Buffers that no model field stands behind: the stage binds its own arrays to them (the noise
-# bank's per-element arrays, the health check's array, the build's placement, the bench's).
+# bank's per-element arrays, the health check's array, the build's placement, the bench's, the
+# renderer's leaves).
 UNBOUND = {"bench.cl": {"bench_src", "bench_dst", "bench_fma_out"},
+           "foliage.cl": set(importlib.import_module("clsway.stages.foliage").LAUNCH_ARGS["foliage_place"]),
            "forest.cl": {"place_tree", "tree_place_start", "tree_template_place_start", "template_place_pos", "place_pos"},
            "noise.cl": {"noise_key", "noise_tree"},
            "watchdog.cl": {"watch_value"}}

@@ -280,7 +280,6 @@ def test_leaf_copies_ride_with_their_leaf(conifer):
     N = len(rest)
     # copy 0 is the simulated leaf as drawn: its midrib where it is, each row's sides pulled
     # towards it (the tip to a point), so the outline is the grid's, narrowed
-    np.testing.assert_allclose(a[:N], fol.outlined(rest), atol=1e-6)
     from clsway.render.foliage import OUTLINE
     grid = rest.reshape(-1, 4, 3, 3)                      # leaf, row (petiole first), across, xyz
     drawn = a[:N].astype(np.float64).reshape(-1, 4, 3, 3)

@@ -35,7 +35,8 @@ def declared(stage: str, kernel: str) -> dict:
 
 
 def test_every_stage_has_a_module_and_a_reference():
-    assert {s for s, _, _ in KERNELS} == {"bench", "branches", "collide", "contacts", "forest", "lattice", "leaves", "noise", "watchdog", "wind"}
+    assert {s for s, _, _ in KERNELS} == {"bench", "branches", "collide", "contacts", "foliage", "forest", "lattice", "leaves", "noise", "watchdog",
+                                          "wind"}
     for stage, name, _ in KERNELS:
         importlib.import_module(f"clsway.stages.{stage}")
         assert callable(getattr(importlib.import_module(f"clsway.reference.{stage}"), name)), name
