@@ -84,7 +84,7 @@ class Build:
         try:
             fine = [build_lattice(t, spec.voxel_size, spec.shell, spec.fill) for t in whole.templates]
         except LatticeError as exc:
-            raise SceneError(f"{self.origin}: lattice.voxel_size: {exc}") from None
+            raise SceneError.at(self.origin, ("lattice", "voxel_size"), str(exc)) from None
         # the wind plan, contacts and wind hits see every tree at full resolution, whatever its level
         whole_h_full = np.array([fine[k].h for k in whole.tree_template], np.float32) * whole.tree_scale.astype(np.float32)
         whole_box = self._tree_boxes(whole, fine)
@@ -95,7 +95,7 @@ class Build:
                 build_lattice(whole.templates[k], fine[k].h * 2 ** level, spec.shell, -(-spec.fill // 2 ** level), level=level)
                 for k, level in zip(self.variant_template[len(fine):], self.variant_level[len(fine):])]
         except LatticeError as exc:
-            raise SceneError(f"{self.origin}: lod.max_level: {exc}") from None
+            raise SceneError.at(self.origin, ("lod", "max_level"), str(exc)) from None
         self.seconds = {"trees": round(t1 - t0, 3), "lattices": round(time.perf_counter() - t1, 3)}
         self.contacts_on = scene.contacts.enabled and not self.paper  # contacts are ours: off in paper mode
         subset = trees is not None or self.tile.count > 1
@@ -107,7 +107,7 @@ class Build:
             try:
                 own = partition(whole.tree_position[:, [0, 2]], self.tile.count)[self.tile.index - 1]
             except ValueError as exc:
-                raise SceneError(f"{self.origin}: forest.count: tile {self.tile}: {exc}") from None
+                raise SceneError.at(self.origin, ("forest", "count"), f"tile {self.tile}: {exc}") from None
         ring = halo(*whole_box, own) if self.contacts_on and subset else np.zeros(0, np.int32)
         self.tree_global = np.union1d(own, ring).astype(np.int32)  # the trees simulated, in the whole forest's order
         self.tree_output = np.isin(self.tree_global, own)          # which of them the frames show

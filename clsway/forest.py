@@ -150,19 +150,19 @@ def build_forest(scene: Scene) -> Forest:
     width, depth = spec.area
     if spec.positions:
         if len(spec.positions) != spec.count:
-            raise SceneError(f"{origin}: forest.positions: {len(spec.positions)} positions for forest.count = {spec.count}; "
+            raise SceneError.at(origin, ("forest", "positions"), f"{len(spec.positions)} positions for forest.count = {spec.count}; "
                              "give one [x, z] per tree")
         xz = np.array(spec.positions, np.float64)
     else:
         if spec.count > 1 and (width <= 0 or depth <= 0):
-            raise SceneError(f"{origin}: forest.area: {spec.count} trees need an area with both sides > 0, got {list(spec.area)}")
+            raise SceneError.at(origin, ("forest", "area"), f"{spec.count} trees need an area with both sides > 0, got {list(spec.area)}")
         candidates_expected = width * depth / spec.min_spacing ** 2
         if candidates_expected > 5e6:
-            raise SceneError(f"{origin}: forest.min_spacing: {spec.min_spacing} m in an area of {width:g} x {depth:g} m "
+            raise SceneError.at(origin, ("forest", "min_spacing"), f"{spec.min_spacing} m in an area of {width:g} x {depth:g} m "
                              f"would place about {candidates_expected:.3g} candidate trunks; raise min_spacing or shrink the area")
         candidates = poisson_disk(width, depth, spec.min_spacing, rng)
         if len(candidates) < spec.count:
-            raise SceneError(f"{origin}: forest.count: only {len(candidates)} trees fit in area {list(spec.area)} m "
+            raise SceneError.at(origin, ("forest", "count"), f"only {len(candidates)} trees fit in area {list(spec.area)} m "
                              f"at min_spacing {spec.min_spacing} m, got count {spec.count}: enlarge forest.area or lower forest.min_spacing")
         xz = candidates[rng.permutation(len(candidates))[: spec.count]]
     weights = np.array([scene.trees[s].weight for s in species], float)

@@ -164,7 +164,7 @@ def simulate(scene: Scene | str | Path, out_dir, frames=None, device=None, voxel
         scene = load_scene(scene)
     tile = TileSpec.parse(tile) if isinstance(tile, str) else (tile or WHOLE)
     if tile.count > scene.forest.count:
-        raise SceneError(f"{scene.source or '<python scene>'}: forest.count: {tile.count} tiles for {scene.forest.count} "
+        raise SceneError.at(str(scene.source or '<python scene>'), ("forest", "count"), f"{tile.count} tiles for {scene.forest.count} "
                          "trees: at most one tile per tree")
     frame_list = sorted(set(int(f) for f in as_frame_list(frames, scene.frame_list)))
     scene_hash = scene.hash()

@@ -207,3 +207,18 @@ def test_forest_positions_must_match_count(tmp_path):
     s = load_scene_text(tmp_path, "[forest]\ncount = 3\npositions = [[0, 0], [10, 0]]\n")
     with pytest.raises(SceneError, match="forest.positions: 2 positions for forest.count = 3"):
         Simulation(s)
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[forest]\ncount = 3\npositions = [[0, 0], [5, 5]]\n", ("forest", "positions")),
+    ("[forest]\ncount = 30\narea = [10, 10]\nmin_spacing = 5\n", ("forest", "count")),
+    ("[forest]\ncount = 2\narea = [1e5, 1e5]\nmin_spacing = 0.01\n", ("forest", "min_spacing")),
+], ids=["positions", "too many trees", "too many candidates"])
+def test_a_refusal_past_the_loader_carries_its_key(tmp_path, text, key):
+    """The forest's own refusals (placing the trees, after the loader has passed the file) point
+    at their key too, so the editor can show them beside it."""
+    from clsway.forest import build_forest
+    scene = clsway.load_scene(write(tmp_path, text))
+    with pytest.raises(clsway.SceneError) as info:
+        build_forest(scene)
+    assert info.value.key == key and str(info.value).startswith(f"{scene.source}: {info.value.field}: ")

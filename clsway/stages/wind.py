@@ -204,7 +204,7 @@ def _collision_grid(w: int, spec, path: WindPath, tree_lo, tree_hi, r_tree: floa
     flat = (s_hi - s_lo) < e
     s_lo = np.where(flat, 0.5 * (s_lo + s_hi) - 0.5 * e, s_lo)
     if int(np.prod(n)) > MAX_CELLS:
-        raise SceneError(f"{origin}: wind[{w}].radius: the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
+        raise SceneError.at(origin, ("wind", w, "radius"), f"the collision space ({', '.join(f'{x:.0f}' for x in s_hi - s_lo)} m) "
                          f"would need {int(np.prod(n)):,} cells of {e:.3g} m (limit {MAX_CELLS:,}); "
                          "raise the radius, raise a (a narrower space), or simulate the forest in tiles "
                          "(--tile K/N, or --dask with --tiles N: each tile's space covers its own trees)")
