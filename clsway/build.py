@@ -64,12 +64,15 @@ class Build:
     resolution, so that without level of detail variants and templates are the same; the coarser
     variants the forest uses follow. What the frames show (topology, species) stays per template."""
 
-    def __init__(self, scene: Scene, tile: TileSpec | None = None, trees=None, lattice_lanes: int = LATTICE_LANES):
+    def __init__(self, scene: Scene, tile: TileSpec | None = None, trees=None, lattice_lanes: int = LATTICE_LANES,
+                 leaves: bool = True):
         """``tile``: build only that tile's trees (plus, with contacts on, their halo; see
         clsway.tiles), with every forest-wide choice made as for the whole forest: the wind plan,
         the levels of detail, the variants and the leaf substeps, and the trees' noise keyed by
         their index in the whole forest. ``trees``: instead of a tile, these trees (whole-forest
-        indices), each as it moves in the whole forest (the editor's preview)."""
+        indices), each as it moves in the whole forest (the editor's preview). ``leaves=False``: no
+        tree carries leaves (nothing else reads them: the bones and the lattice move the same), for
+        a run that measures the branches only (the editor's preview)."""
         self.scene = scene
         self.tile = tile or WHOLE
         if trees is not None and self.tile.count > 1:
@@ -134,8 +137,9 @@ class Build:
         self.branch_vertices = _entity(tv, sizes["branch_vertex"])
         # A halo tree has no leaves: contacts move leaves out of capsules and never push anything
         # with them, so no halo leaf can reach the tile's frames (about a fifth of a tree's steps).
-        self.leaves = _entity(tv, sizes["leaf"], self.tree_output)
-        self.leaf_vertices = _entity(tv, sizes["leaf_vertex"], self.tree_output)
+        with_leaves = self.tree_output & leaves
+        self.leaves = _entity(tv, sizes["leaf"], with_leaves)
+        self.leaf_vertices = _entity(tv, sizes["leaf_vertex"], with_leaves)
         self.gust_on = scene.noise.gust_amplitude > 0 and not self.paper  # gusts are ours: off in paper mode
         # every level interpolates the same gust grid: the full-resolution lattice's
         self.gust_grids = ([gust_grid(la, scene.noise.gust_size, fine[k]) for la, k in zip(lat, self.variant_template)]
@@ -285,7 +289,7 @@ class Build:
         d["template_particle_neighbors"] = _cat([la.particle_neighbors for la in lat], np.int32)
         blocks = [block_table(la.particle_neighbors, self.lattice_lanes) for la in lat]
         d["template_lattice_block_first"] = _cat([b[0] for b in blocks], np.int32)
-        d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint8)
+        d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint16)  # a bit a lane, up to 16
         d["lattice_block_tree"] = self.lattice_blocks.element_tree
         d["tree_lattice_block_start"] = self.lattice_blocks.tree_start
         d["tree_template_lattice_block_start"] = self.lattice_blocks.tree_template_start

@@ -28,17 +28,18 @@ class Simulation:
     or ``"numpy"`` for the NumPy reference (slow: for tests and small scenes). ``tile``: a
     :class:`~clsway.tiles.TileSpec` (or ``"K/N"``): simulate that tile of the forest only; its
     frames hold its own trees, bit for bit as in the whole forest's (clsway.tiles). ``trees``:
-    instead, just these trees (whole-forest indices)."""
+    instead, just these trees (whole-forest indices). ``leaves=False``: no leaves (the bones and
+    the lattice move the same; the frames' leaf arrays are empty)."""
 
     SPEED_LIMIT = 100.0  # m/s: nothing in a swaying tree moves this fast
     WIND_IN_DAMPING = 4.0  # the wind-in's damping factor: 1.5 1/s x 4 is about critical for the sway (2 sqrt(k_tether))
 
-    def __init__(self, scene: Scene, device=None, tile: TileSpec | str | None = None, trees=None):
+    def __init__(self, scene: Scene, device=None, tile: TileSpec | str | None = None, trees=None, leaves: bool = True):
         t0 = time.perf_counter()
         self.scene = scene.validate()
         self.tile = TileSpec.parse(tile) if isinstance(tile, str) else (tile or WHOLE)
         self.backend = get_backend(device)
-        self.build = Build(self.scene, self.tile, trees, self.backend.lattice_lanes)
+        self.build = Build(self.scene, self.tile, trees, self.backend.lattice_lanes, leaves)
         t1 = time.perf_counter()
         self.dims = self.build.dims()
         self.memory_estimate = self._check_memory()

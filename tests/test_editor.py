@@ -489,3 +489,17 @@ def test_a_cancelled_preview_stops_at_the_frame_it_was_on(monkeypatch):
     status = preview.status()
     assert status["state"] == "cancelled" and status["done"] == 1 < status["total"], status
 
+
+
+def test_the_preview_simulates_no_leaves_and_its_branches_move_the_same():
+    """The preview builds its trees without leaves (nothing reads them back: the lattice drives
+    the bones and the leaves ride on both), so its branches move bit for bit as with them."""
+    from clsway.editor.preview import preview_scene
+    scene = preview_scene(clsway.load_scene(ROOT / "scenes" / "wind_corridor.toml"))
+    runs = {}
+    for leaves in (True, False):
+        sim = clsway.Simulation(scene, trees=np.array([0, 4], np.int32), leaves=leaves)
+        runs[leaves] = [(f.branch_positions.copy(), f.leaf_positions.shape[0]) for f in sim.run(range(1, 4))]
+    assert runs[True][0][1] > 0 and all(n == 0 for _, n in runs[False])
+    for (with_leaves, _), (without, _) in zip(runs[True], runs[False]):
+        np.testing.assert_array_equal(with_leaves, without)

@@ -37,11 +37,10 @@ def run_preview(scene, trees: list[int], frames: int = PREVIEW_FRAMES, progress=
     frame; raises Cancelled as soon as ``cancelled()`` says so."""
     from ..sim import Simulation
     started = time.perf_counter()
-    sim = Simulation(preview_scene(scene), trees=np.asarray(trees, np.int32))
+    # no leaves: the preview measures the branches, which move the same without them
+    sim = Simulation(preview_scene(scene), trees=np.asarray(trees, np.int32), leaves=False)
     topo = sim.topology
     T = topo.tree_count
-    # the branches, not the leaves: a tree at the coarsest level carries its leaves on its twigs
-    # only when it is drawn, so its simulated leaves stay at rest
     tree = topo.local_tree(topo.branch_vertex_tree)  # the vertices name their trees by forest index
     rest = topo.branch_rest_positions.astype(np.float64)
     count = np.maximum(np.bincount(tree, minlength=T), 1)
