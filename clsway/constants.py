@@ -12,12 +12,13 @@ STATE_RANK = 4
 # particle (trilinear); bones per skinned branch vertex.
 NEIGHBOR_COUNT = 26
 # The lattice (and the wind gather) steps blocks of this many consecutive particles of a tree per
-# work-item, as the lanes of float8 vectors, on a CPU; 1 (a particle a work-item) on a GPU: the
+# work-item, as the lanes of float8 (or float16, where the CPU's compiler has 512-bit vectors)
+# vectors, on a CPU; 1 (a particle a work-item) on a GPU: the
 # backend's choice, made when it is created (Backend.lattice_lanes: LATTICE_LANE_CHOICES). A block's neighbour slot
 # whose indices do not run on with the lanes is marked LATTICE_BLOCK_GATHER (a neighbour that runs
 # on is never below 0).
 LATTICE_LANES = 8
-LATTICE_LANE_CHOICES = (1, 8)
+LATTICE_LANE_CHOICES = (1, 8, 16)
 LATTICE_BLOCK_GATHER = -1
 # noise_advance steps this many consecutive elements of a bank per work-item (float8 lanes).
 NOISE_LANES = 8
@@ -44,6 +45,9 @@ CONTACT_TURN_SAMPLES = 16
 # Each tree's wind push (the sum of |F_big| over its voxel particles) is summed by 32-bit integer
 # atomics in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (a tree in the corridor's road: about 3.5e5).
 TREE_PUSH_QUANTUM = 16.0
+# The gather rounds a tree's push per this many consecutive particles of a lattice block (both
+# halves of a 16-lane block, so that 8 lanes and 16 push alike; a particle a work-item rounds each).
+TREE_PUSH_LANES = 8
 # The per-frame health check reads its field in blocks of WATCH_BLOCK rows (one work-item each).
 WATCH_BLOCK = 1024
 # Philox keys (second word) of the random streams: noise steps, the noise's stationary start,
@@ -56,7 +60,7 @@ WIND_KEY = 0x77696E64    # "wind"
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int",
                  "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int", "LATTICE_BLOCK_GATHER": "int", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
-                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "TREE_PUSH_QUANTUM": "float", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
+                 "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "TREE_PUSH_QUANTUM": "float", "TREE_PUSH_LANES": "int", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
                  "CONTACT_TURN_SAMPLES": "int",
                  "WATCH_BLOCK": "int"}
 

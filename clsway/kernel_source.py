@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import DeviceError
 
-C_TYPES = {"float": np.float32, "float4": np.float32, "int": np.int32, "uint": np.uint32, "uchar": np.uint8, "long": np.int64}
+C_TYPES = {"float": np.float32, "float4": np.float32, "int": np.int32, "uint": np.uint32, "uchar": np.uint8, "ushort": np.uint16, "long": np.int64}
 
 
 def kernel_dir() -> Path:

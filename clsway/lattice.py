@@ -88,9 +88,9 @@ def block_table(neighbors: np.ndarray, lanes: int) -> tuple[np.ndarray, np.ndarr
     """The neighbour table (P,26) by blocks of ``lanes`` consecutive particles (the last block
     partial): first (B,26) int32, the neighbour index of lane 0 where every present lane's is
     first + lane (LATTICE_BLOCK_GATHER where not, or where first .. first + lanes - 1 leaves the lattice),
-    and present (B,26) uint8, bit e set where lane e has that neighbour."""
-    if not 0 < lanes <= 8:
-        raise ValueError(f"lanes must be 1..8 (the lane mask is a uint8), got {lanes}")
+    and present (B,26) uint16, bit e set where lane e has that neighbour."""
+    if not 0 < lanes <= 16:
+        raise ValueError(f"lanes must be 1..16 (the lane mask is a uint16), got {lanes}")
     P = len(neighbors)
     blocks = -(-P // lanes)
     padded = -np.ones((blocks * lanes, neighbors.shape[1]), np.int64)
@@ -103,7 +103,7 @@ def block_table(neighbors: np.ndarray, lanes: int) -> tuple[np.ndarray, np.ndarr
     low = np.where(present, nb - lane, np.iinfo(np.int64).max).min(axis=1)
     runs_on = (first == low) & (first >= 0) & (first + lanes <= P)
     mask = (present.astype(np.int64) << lane).sum(axis=1)
-    return np.where(runs_on, first, LATTICE_BLOCK_GATHER).astype(np.int32), mask.astype(np.uint8)
+    return np.where(runs_on, first, LATTICE_BLOCK_GATHER).astype(np.int32), mask.astype(np.uint16)
 
 
 def _box_dilate(grid: np.ndarray, r: int) -> np.ndarray:

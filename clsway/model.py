@@ -82,7 +82,7 @@ class Model(Arrays):
     template_lattice_block_first = Field(("template_lattice_blocks", NEIGHBOR_COUNT), i32, "",
                                          "per block and slot: template-local neighbour of lane 0 where the lanes' run on, "
                                          "else LATTICE_BLOCK_GATHER", "lattice")
-    template_lattice_block_present = Field(("template_lattice_blocks", NEIGHBOR_COUNT), u8, "",
+    template_lattice_block_present = Field(("template_lattice_blocks", NEIGHBOR_COUNT), np.uint16, "",
                                            "per block and slot: bit e set where lane e has that neighbour", "lattice")
     template_particle_pinned = Field(("template_particles",), u8, "", "1 for the pinned bottom layer", "lattice")
     particle_rest = Field(("particles", 3), f32, "m", "world rest positions", "lattice")

@@ -52,8 +52,8 @@
  *   particle_force_big (P,3)  float32  out: F_big per unit mass (m/s^2)
  *   particle_force_norm (P,)  float32  out of force_norm, once a frame: |F_big| (m/s^2)
  *   tree_push         (T,)    int32    in/out (zeroed before the gather): each tree's sum of |F_big| over its particles,
- *                                      in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (m/s^2 / TREE_PUSH_QUANTUM; per block, rounded, by integer atomics:
- *                                      the same whatever the order)
+ *                                      in steps of 1 / TREE_PUSH_QUANTUM m/s^2 (m/s^2 / TREE_PUSH_QUANTUM; rounded per TREE_PUSH_LANES
+ *                                      particles of a block, by integer atomics: the same whatever the order)
  * Scalars: cell_total (C), scan_block_size, path_count (W), lattice_blocks (B: the gather's work-items).
  */
 #include "common.h"
@@ -203,51 +203,25 @@ __kernel void collide_near(const int count,
     }
 }
 
-/* A block's lanes, tested together against each wind particle: float8 where LATTICE_LANES is 8,
- * a float where it is 1 (on a GPU a work-item is a particle). */
-#if LATTICE_LANES == 8
-typedef float8 lane_float;
-typedef int8 lane_int;
-#define LANE_BITS ((int8)(1, 2, 4, 8, 16, 32, 64, 128))
-#define lane_load_private(p) load8_private(p)
-#define lane_any(m) ((m).s0 | (m).s1 | (m).s2 | (m).s3 | (m).s4 | (m).s5 | (m).s6 | (m).s7)
-typedef long8 lane_long;
-#define lane_quantize(x) convert_long8_rte((x) * FORCE_QUANTUM)
-#define lane_hits_only(q, hit) ((convert_long8(hit) != 0) ? (q) : (lane_long)(0))
-inline void lane_store_long(const long8 x, const long8 y, const long8 z, long *f)
-{
-    f[0] = x.s0; f[1] = y.s0; f[2] = z.s0; f[3] = x.s1; f[4] = y.s1; f[5] = z.s1; f[6] = x.s2; f[7] = y.s2;
-    f[8] = z.s2; f[9] = x.s3; f[10] = y.s3; f[11] = z.s3; f[12] = x.s4; f[13] = y.s4; f[14] = z.s4;
-    f[15] = x.s5; f[16] = y.s5; f[17] = z.s5; f[18] = x.s6; f[19] = y.s6; f[20] = z.s6; f[21] = x.s7;
-    f[22] = y.s7; f[23] = z.s7;
-}
-#elif LATTICE_LANES == 1
-typedef float lane_float;
-typedef int lane_int;
-#define LANE_BITS 1
-#define lane_load_private(p) ((p)[0])
-#define lane_any(m) (m)
-typedef long lane_long;
-#define lane_quantize(x) convert_long_rte((x) * FORCE_QUANTUM)
-#define lane_hits_only(q, hit) ((hit) ? (q) : 0)
-inline void lane_store_long(const long x, const long y, const long z, long *f) { f[0] = x; f[1] = y; f[2] = z; }
-#else
-#error "LATTICE_LANES must be 1 or 8"
-#endif
+/* A block's lanes (floatL: LATTICE_LANES of them, a float where it is 1: on a GPU a work-item is
+ * a particle) are tested together against each wind particle. */
+#define LANE_BITS (((intL)(1)) << LANE_INDEX)
+#define lane_quantize(x) convert_longL_rte((x) * FORCE_QUANTUM)
+#define lane_hits_only(q, hit) ((convert_longL(hit) != 0) ? (q) : (longL)(0))
 
 /* The hits of the binned wind particles in cells lo..hi (inclusive) of wind w's space on the lanes
  * in `lanes` (bit e: particle e, at x, y, z lane e, velocity vx, vy, vz lane e), added to fx, fy,
  * fz in fixed point. Each candidate is tested against all the lanes at once, and its dv is
  * quantized on all of them and kept where it hits: a hit's test and its dv are the very
  * operations the one-particle sum would do, and fixed point makes the order of the sum free. */
-inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int w, const lane_float x,
-                       const lane_float y, const lane_float z, const lane_float vx, const lane_float vy,
-                       const lane_float vz, const float reach2, const float coupling,
+inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int w, const floatL x,
+                       const floatL y, const floatL z, const floatL vx, const floatL vy,
+                       const floatL vz, const float reach2, const float coupling,
                        __global const int *space_dims, __global const int *space_cell_start,
-                       __global const int *cell_start, __global const float *cell_wind, lane_long *fx,
-                       lane_long *fy, lane_long *fz)
+                       __global const int *cell_start, __global const float *cell_wind, longL *fx,
+                       longL *fy, longL *fz)
 {
-    const lane_int wanted = ((lane_int)(lanes) & LANE_BITS) != 0;
+    const intL wanted = ((intL)(lanes) & LANE_BITS) != 0;
     /* the cells of one row along x are consecutive, and so are their entries: one run a row */
     for (int cz = lo.z; cz <= hi.z; ++cz)
         for (int cy = lo.y; cy <= hi.y; ++cy) {
@@ -255,9 +229,9 @@ inline void gather_box(const int3 lo, const int3 hi, const int lanes, const int 
             const int end = cell_start[row + hi.x + 1];
             for (int e = cell_start[row + lo.x]; e < end; ++e) {
                 const float4 p = load4(2 * (size_t)e, cell_wind);
-                const lane_float rx = p.x - x, ry = p.y - y, rz = p.z - z;
-                const lane_int hit = (rx * rx + ry * ry + rz * rz < reach2) & wanted & LANE_BITS;
-                const int mask = lane_any(hit);
+                const floatL rx = p.x - x, ry = p.y - y, rz = p.z - z;
+                const intL hit = (rx * rx + ry * ry + rz * rz < reach2) & wanted & LANE_BITS;
+                const int mask = any_laneL(hit);
                 if (mask == 0) continue;
                 const float4 u = load4(2 * (size_t)e + 1, cell_wind);
                 const float push = coupling * u.w;
@@ -313,9 +287,9 @@ __kernel void collide_gather(const int count,
      * with F_big 0 before the sums (the gather took 225 ms a step at 200 trees with every block
      * loading them; the result is the same). */
     int windy = 0;
-    lane_float vx = 0.0f, vy = 0.0f, vz = 0.0f;
-    lane_long fx = 0, fy = 0, fz = 0;
-    const lane_float x = lane_load_private(px), y = lane_load_private(py), z = lane_load_private(pz);
+    floatL vx = 0.0f, vy = 0.0f, vz = 0.0f;
+    longL fx = 0, fy = 0, fz = 0;
+    const floatL x = loadL_private(px), y = loadL_private(py), z = loadL_private(pz);
     for (int w = 0; w < path_count; ++w) {
         const int3 n = load3_int(w, space_dims);
         int3 near_lo[LATTICE_LANES], near_hi[LATTICE_LANES];  /* each lane's 3x3x3 cells, clipped to the space */
@@ -339,7 +313,7 @@ __kernel void collide_gather(const int count,
                 const float3 v = k < lanes ? load3(i0 + k, particle_vel) : (float3)(0.0f);
                 qx[k] = v.x; qy[k] = v.y; qz[k] = v.z;
             }
-            vx = lane_load_private(qx); vy = lane_load_private(qy); vz = lane_load_private(qz);
+            vx = loadL_private(qx); vy = loadL_private(qy); vz = loadL_private(qz);
             windy = 1;
         }
         const float reach = path_radius[w] + r_particle;
@@ -361,15 +335,20 @@ __kernel void collide_gather(const int count,
         return;
     }
     long f[3 * LATTICE_LANES];
-    lane_store_long(fx, fy, fz, f);
+    store_long_lanesL(fx, fy, fz, f);
     float total = 0.0f;
+    int push = 0;
     for (int k = 0; k < lanes; ++k) {
         const float3 force = (float3)(convert_float(f[3 * k]), convert_float(f[3 * k + 1]), convert_float(f[3 * k + 2]))
                              * (1.0f / FORCE_QUANTUM);
         store3(force, i0 + k, particle_force_big);
         total += norm3(force);
+        if (k % TREE_PUSH_LANES == TREE_PUSH_LANES - 1 || k == lanes - 1) {  /* 16 lanes: each half, as 2 blocks of 8 */
+            if (total > 0.0f) push += convert_int_rte(total * TREE_PUSH_QUANTUM);
+            total = 0.0f;
+        }
     }
-    if (total > 0.0f) atomic_add(&tree_push[tree], convert_int_rte(total * TREE_PUSH_QUANTUM));
+    if (push != 0) atomic_add(&tree_push[tree], push);
 }
 
 /* count = P, once a frame: |F_big| of every voxel particle, for the frame's sparse wind-force

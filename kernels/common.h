@@ -81,6 +81,27 @@ inline void store_lanes(__global float *a, const int i0, const float8 x, const f
     store8((float8)(z.s2, x.s3, y.s3, z.s3, x.s4, y.s4, z.s4, x.s5), 0, a + 3 * i0 + 8);
     store8((float8)(y.s5, z.s5, x.s6, y.s6, z.s6, x.s7, y.s7, z.s7), 0, a + 3 * i0 + 16);
 }
+/* The lattice's lanes (kernels/lattice.cl and collide.cl step LATTICE_LANES particles a
+ * work-item): one type and helper name a width, so that the kernels are written once. 16 lanes
+ * are two halves of 8 through the 8-lane helpers: the same loads, roots and conversions lane for
+ * lane, so the same bits, where the compiler packs them into 512-bit registers. */
+inline float16 load16_private(const float *p) { return (float16)(load8_private(p), load8_private(p + 8)); }
+inline uchar16 load16_uchar(size_t i, __global const uchar *p)
+{
+    return (uchar16)(load8_uchar(2 * i, p), load8_uchar(2 * i + 1, p));
+}
+inline void load_lanes16(__global const float *a, const int i0, float16 *x, float16 *y, float16 *z)
+{
+    float8 xl, yl, zl, xh, yh, zh;
+    load_lanes(a, i0, &xl, &yl, &zl);
+    load_lanes(a, i0 + 8, &xh, &yh, &zh);
+    *x = (float16)(xl, xh); *y = (float16)(yl, yh); *z = (float16)(zl, zh);
+}
+inline void store_lanes16(__global float *a, const int i0, const float16 x, const float16 y, const float16 z)
+{
+    store_lanes(a, i0, x.lo, y.lo, z.lo);
+    store_lanes(a, i0 + 8, x.hi, y.hi, z.hi);
+}
 /* 8 values `stride` floats apart, as lanes (an element's field of 8 consecutive elements stored whole). */
 inline float8 load8_strided(__global const float *p, const size_t stride)
 {
@@ -114,6 +135,78 @@ inline float8 root8(float8 x)
     return (float8)(CLSWAY_SQRT(x.s0), CLSWAY_SQRT(x.s1), CLSWAY_SQRT(x.s2), CLSWAY_SQRT(x.s3),
                     CLSWAY_SQRT(x.s4), CLSWAY_SQRT(x.s5), CLSWAY_SQRT(x.s6), CLSWAY_SQRT(x.s7));
 }
+inline float16 pick16(float16 a, float16 b, int16 c) { return c ? b : a; }
+inline float16 root16(float16 x) { return (float16)(root8(x.lo), root8(x.hi)); }
+/* The OR of a lane mask's lanes (nonzero where any lane is). */
+inline int any_lane8(int8 m)
+{
+    const int4 q = m.lo | m.hi;
+    const int2 d = q.lo | q.hi;
+    return d.x | d.y;
+}
+inline int any_lane16(int16 m) { return any_lane8(m.lo | m.hi); }
+/* Three long lanes as the packed triples of their lanes (x0, y0, z0, x1, ...) into f. */
+inline void store_long_lanes8(const long8 x, const long8 y, const long8 z, long *f)
+{
+    f[0] = x.s0; f[1] = y.s0; f[2] = z.s0; f[3] = x.s1; f[4] = y.s1; f[5] = z.s1; f[6] = x.s2; f[7] = y.s2;
+    f[8] = z.s2; f[9] = x.s3; f[10] = y.s3; f[11] = z.s3; f[12] = x.s4; f[13] = y.s4; f[14] = z.s4;
+    f[15] = x.s5; f[16] = y.s5; f[17] = z.s5; f[18] = x.s6; f[19] = y.s6; f[20] = z.s6; f[21] = x.s7;
+    f[22] = y.s7; f[23] = z.s7;
+}
+inline void store_long_lanes16(const long16 x, const long16 y, const long16 z, long *f)
+{
+    store_long_lanes8(x.lo, y.lo, z.lo, f);
+    store_long_lanes8(x.hi, y.hi, z.hi, f + 24);
+}
+inline void store_long_lanes1(const long x, const long y, const long z, long *f) { f[0] = x; f[1] = y; f[2] = z; }
+
+/* LATTICE_LANES wide: floatL, intL, longL and the helpers of that width (1: plain scalars, a
+ * particle a work-item on a GPU). */
+#if LATTICE_LANES == 16
+typedef float16 floatL;
+typedef int16 intL;
+typedef long16 longL;
+#define LANE_INDEX ((int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#define pickL pick16
+#define rootL root16
+#define loadL_private load16_private
+#define loadL_uchar load16_uchar
+#define load_lanesL load_lanes16
+#define store_lanesL store_lanes16
+#define any_laneL any_lane16
+#define store_long_lanesL store_long_lanes16
+#define convert_intL convert_int16
+#define convert_longL convert_long16
+#define convert_longL_rte convert_long16_rte
+#elif LATTICE_LANES == 8
+typedef float8 floatL;
+typedef int8 intL;
+typedef long8 longL;
+#define LANE_INDEX ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
+#define pickL pick8
+#define rootL root8
+#define loadL_private load8_private
+#define loadL_uchar load8_uchar
+#define load_lanesL load_lanes
+#define store_lanesL store_lanes
+#define any_laneL any_lane8
+#define store_long_lanesL store_long_lanes8
+#define convert_intL convert_int8
+#define convert_longL convert_long8
+#define convert_longL_rte convert_long8_rte
+#elif LATTICE_LANES == 1
+typedef float floatL;
+typedef int intL;
+typedef long longL;
+#define LANE_INDEX 0
+#define loadL_private(p) ((p)[0])
+#define any_laneL(m) (m)
+#define store_long_lanesL store_long_lanes1
+#define convert_longL convert_long
+#define convert_longL_rte convert_long_rte
+#else
+#error "LATTICE_LANES must be 1, 8 or 16"
+#endif
 inline float dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline float norm3(float3 a) { return root(dot3(a, a)); }
 /* a / |a| (a divided by its length: the NumPy references' normalisation; no rescaling for huge or tiny a). */

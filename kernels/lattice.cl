@@ -34,7 +34,7 @@
  *   tree_template_lattice_block_start (T,) int32    first template block of the tree's template
  *   template_lattice_block_first  (Bt,26)  int32    per slot: template-local neighbour of lane 0 where every
  *                                                   present lane's is it + lane, else LATTICE_BLOCK_GATHER
- *   template_lattice_block_present (Bt,26) uint8    per slot: bit e set where lane e has that neighbour
+ *   template_lattice_block_present (Bt,26) uint16   per slot: bit e set where lane e has that neighbour
  *   template_particle_pinned      (Pt,)    uint8    1 for the pinned bottom layer
  *   tree_h                        (T,)     float32  voxel edge of each tree (m)
  *   particle_rest                 (P,3)    float32  rest positions (m)
@@ -59,10 +59,6 @@
  */
 #include "common.h"
 
-#if LATTICE_LANES != 1 && LATTICE_LANES != 8
-#error "the lattice kernels step blocks of 8 lanes (float8, for a CPU) or of 1 (a particle a work-item, for a GPU)"
-#endif
-
 /* Nominal rest length of neighbour slot k in voxel edges (NEIGHBOR_OFFSETS' classes). */
 inline float slot_rest(const int k, const float h)
 {
@@ -71,7 +67,7 @@ inline float slot_rest(const int k, const float h)
 
 /* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
  * neighbour reads the particle itself). The one formula of both paths below (a macro: the
- * scalar path gives it floats, the lanes float8). */
+ * scalar path gives it floats, the lanes floatL). */
 #define LINK_COEFFICIENT(d2, rest, square_root) ((rest) * ((rest) - square_root(d2)) / (d2))
 
 inline float link_coefficient(const float d2, const float rest)
@@ -94,45 +90,45 @@ inline float3 link_force(const int i, const int base, const int t, const float3 
     return f;
 }
 
-#if LATTICE_LANES == 8
+#if LATTICE_LANES > 1
 /* The link sums of the LATTICE_LANES particles i0.. of one block (template block tb, template
  * entries t0.., the tree's first particle base), own positions x, y, z. */
-inline void link_force_lanes(const int i0, const int base, const int tb, const int t0, const float8 x, const float8 y,
-                             const float8 z, const float h, __global const int *template_particle_neighbors,
+inline void link_force_lanes(const int i0, const int base, const int tb, const int t0, const floatL x, const floatL y,
+                             const floatL z, const float h, __global const int *template_particle_neighbors,
                              __global const int *template_lattice_block_first,
-                             __global const uchar *template_lattice_block_present, __global const float *pos,
-                             float8 *fx, float8 *fy, float8 *fz)
+                             __global const ushort *template_lattice_block_present, __global const float *pos,
+                             floatL *fx, floatL *fy, floatL *fz)
 {
-    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    float8 sx = (float8)(0.0f), sy = (float8)(0.0f), sz = (float8)(0.0f);
+    floatL sx = (floatL)(0.0f), sy = (floatL)(0.0f), sz = (floatL)(0.0f);
     __global const int *first = template_lattice_block_first + tb * NEIGHBOR_COUNT;
-    __global const uchar *mask = template_lattice_block_present + tb * NEIGHBOR_COUNT;
+    __global const ushort *mask = template_lattice_block_present + tb * NEIGHBOR_COUNT;
     for (int k = 0; k < NEIGHBOR_COUNT; ++k) {
         const int m = mask[k];
         if (m == 0)
             continue;
-        const int8 present = ((((int8)(m)) >> lane) & 1) != 0;
-        float8 nx, ny, nz;
+        const intL present = ((((intL)(m)) >> LANE_INDEX) & 1) != 0;
+        floatL nx, ny, nz;
         if (first[k] != LATTICE_BLOCK_GATHER) {
-            load_lanes(pos, base + first[k], &nx, &ny, &nz);
-            nx = pick8(x, nx, present);   /* an absent neighbour is the particle itself: r = 0 */
-            ny = pick8(y, ny, present);
-            nz = pick8(z, nz, present);
+            load_lanesL(pos, base + first[k], &nx, &ny, &nz);
+            nx = pickL(x, nx, present);   /* an absent neighbour is the particle itself: r = 0 */
+            ny = pickL(y, ny, present);
+            nz = pickL(z, nz, present);
         } else {
             __global const int *nb = template_particle_neighbors + t0 * NEIGHBOR_COUNT + k;
-            float3 p[LATTICE_LANES];
+            float px[LATTICE_LANES], py[LATTICE_LANES], pz[LATTICE_LANES];
             for (int e = 0; e < LATTICE_LANES; ++e) {
                 const int j = nb[e * NEIGHBOR_COUNT];
-                p[e] = load3(j < 0 ? i0 + e : base + j, pos);
+                const float3 p = load3(j < 0 ? i0 + e : base + j, pos);
+                px[e] = p.x; py[e] = p.y; pz[e] = p.z;
             }
-            nx = (float8)(p[0].x, p[1].x, p[2].x, p[3].x, p[4].x, p[5].x, p[6].x, p[7].x);
-            ny = (float8)(p[0].y, p[1].y, p[2].y, p[3].y, p[4].y, p[5].y, p[6].y, p[7].y);
-            nz = (float8)(p[0].z, p[1].z, p[2].z, p[3].z, p[4].z, p[5].z, p[6].z, p[7].z);
+            nx = loadL_private(px);
+            ny = loadL_private(py);
+            nz = loadL_private(pz);
         }
-        const float8 rx = x - nx, ry = y - ny, rz = z - nz;
-        const float8 d2 = rx * rx + ry * ry + rz * rz;
+        const floatL rx = x - nx, ry = y - ny, rz = z - nz;
+        const floatL d2 = rx * rx + ry * ry + rz * rz;
         const float rest = slot_rest(k, h);
-        const float8 c = pick8((float8)(0.0f), LINK_COEFFICIENT(d2, rest, root8), d2 > 0.0f);
+        const floatL c = pickL((floatL)(0.0f), LINK_COEFFICIENT(d2, rest, rootL), d2 > 0.0f);
         sx += c * rx; sy += c * ry; sz += c * rz;
     }
     *fx = sx; *fy = sy; *fz = sz;
@@ -163,7 +159,7 @@ __kernel void lattice_rest_link(const int count,
                                  __global const int *tree_lattice_block_start,
                                  __global const int *tree_template_lattice_block_start,
                                  __global const int *template_lattice_block_first,
-                                 __global const uchar *template_lattice_block_present,
+                                 __global const ushort *template_lattice_block_present,
                                  __global const float *tree_h,
                                  __global const float *particle_rest,
                                  __global float *particle_rest_link)
@@ -173,13 +169,13 @@ __kernel void lattice_rest_link(const int count,
     int tree, base, i0, tb, t0;
     const int lanes = block_place(b, lattice_block_tree, tree_lattice_block_start, tree_template_lattice_block_start,
                                   tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
-#if LATTICE_LANES == 8
+#if LATTICE_LANES > 1
     if (lanes == LATTICE_LANES) {
-        float8 x, y, z, fx, fy, fz;
-        load_lanes(particle_rest, i0, &x, &y, &z);
+        floatL x, y, z, fx, fy, fz;
+        load_lanesL(particle_rest, i0, &x, &y, &z);
         link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
                          template_lattice_block_first, template_lattice_block_present, particle_rest, &fx, &fy, &fz);
-        store_lanes(particle_rest_link, i0, fx, fy, fz);
+        store_lanesL(particle_rest_link, i0, fx, fy, fz);
         return;
     }
 #endif
@@ -219,7 +215,7 @@ __kernel void lattice_integrate(const int count,
                                 __global const int *tree_lattice_block_start,
                                 __global const int *tree_template_lattice_block_start,
                                 __global const int *template_lattice_block_first,
-                                __global const uchar *template_lattice_block_present,
+                                __global const ushort *template_lattice_block_present,
                                 __global const uchar *template_particle_pinned,
                                 __global const float *tree_h,
                                 __global const float *tree_link_scale,
@@ -247,14 +243,14 @@ __kernel void lattice_integrate(const int count,
                                   tree_particle_start, tree_template_particle_start, &tree, &base, &i0, &tb, &t0);
     const float keep = 1.0f - noise_blend;
     const float k_link = lattice_k_link * tree_link_scale[tree], amplitude = noise_amplitude * tree_noise_scale[tree];
-#if LATTICE_LANES == 8
+#if LATTICE_LANES > 1
     if (lanes == LATTICE_LANES) {
-        float8 x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz, kx, ky, kz;
-        load_lanes(particle_pos, i0, &x, &y, &z);
-        load_lanes(particle_vel, i0, &vx, &vy, &vz);
-        load_lanes(noise_prev, i0, &ax, &ay, &az);
-        load_lanes(noise_value, i0, &bx, &by, &bz);
-        load_lanes(particle_force_big, i0, &fx, &fy, &fz);
+        floatL x, y, z, vx, vy, vz, rx, ry, rz, ax, ay, az, bx, by, bz, fx, fy, fz, lx, ly, lz, kx, ky, kz;
+        load_lanesL(particle_pos, i0, &x, &y, &z);
+        load_lanesL(particle_vel, i0, &vx, &vy, &vz);
+        load_lanesL(noise_prev, i0, &ax, &ay, &az);
+        load_lanesL(noise_value, i0, &bx, &by, &bz);
+        load_lanesL(particle_force_big, i0, &fx, &fy, &fz);
         fx = amplitude * (keep * ax + noise_blend * bx) + fx;
         fy = amplitude * (keep * ay + noise_blend * by) + fy;
         fz = amplitude * (keep * az + noise_blend * bz) + fz;
@@ -266,32 +262,32 @@ __kernel void lattice_integrate(const int count,
                                             gust_value);
                 gx[e] = g.x; gy[e] = g.y; gz[e] = g.z;
             }
-            fx += gust_amplitude * load8_private(gx);
-            fy += gust_amplitude * load8_private(gy);
-            fz += gust_amplitude * load8_private(gz);
+            fx += gust_amplitude * loadL_private(gx);
+            fy += gust_amplitude * loadL_private(gy);
+            fz += gust_amplitude * loadL_private(gz);
         }
         link_force_lanes(i0, base, tb, t0, x, y, z, tree_h[tree], template_particle_neighbors,
                          template_lattice_block_first, template_lattice_block_present, particle_pos, &lx, &ly, &lz);
-        load_lanes(particle_rest_link, i0, &kx, &ky, &kz);
+        load_lanesL(particle_rest_link, i0, &kx, &ky, &kz);
         fx += k_link * (lx - kx);
         fy += k_link * (ly - ky);
         fz += k_link * (lz - kz);
-        load_lanes(particle_rest, i0, &rx, &ry, &rz);
+        load_lanesL(particle_rest, i0, &rx, &ry, &rz);
         fx -= lattice_k_tether * (x - rx);
         fy -= lattice_k_tether * (y - ry);
         fz -= lattice_k_tether * (z - rz);
         fx -= lattice_damping * vx;
         fy -= lattice_damping * vy;
         fz -= lattice_damping * vz;
-        const int8 free = convert_int8(load8_uchar(0, template_particle_pinned + t0)) == 0;
-        const float8 zero = (float8)(0.0f);
-        vx = pick8(zero, vx + dt * fx, free);
-        vy = pick8(zero, vy + dt * fy, free);
-        vz = pick8(zero, vz + dt * fz, free);
-        store_lanes(particle_pos_next, i0, pick8(rx, x + dt * vx, free), pick8(ry, y + dt * vy, free),
-                    pick8(rz, z + dt * vz, free));
-        store_lanes(particle_vel_next, i0, vx, vy, vz);
-        store_lanes(particle_accel, i0, pick8(zero, fx, free), pick8(zero, fy, free), pick8(zero, fz, free));
+        const intL free = convert_intL(loadL_uchar(0, template_particle_pinned + t0)) == 0;
+        const floatL zero = (floatL)(0.0f);
+        vx = pickL(zero, vx + dt * fx, free);
+        vy = pickL(zero, vy + dt * fy, free);
+        vz = pickL(zero, vz + dt * fz, free);
+        store_lanesL(particle_pos_next, i0, pickL(rx, x + dt * vx, free), pickL(ry, y + dt * vy, free),
+                     pickL(rz, z + dt * vz, free));
+        store_lanesL(particle_vel_next, i0, vx, vy, vz);
+        store_lanesL(particle_accel, i0, pickL(zero, fx, free), pickL(zero, fy, free), pickL(zero, fz, free));
         return;
     }
 #endif

@@ -85,11 +85,13 @@ def test_a_lattice_too_large_for_the_noise_key_is_a_scene_error():
         clsway.Simulation(scene)
 
 
-def test_block_table_describes_the_neighbours_of_every_lane(lattice):
-    """Every block slot not marked for gathering loads lanes first .. first + 7 and they are the
-    present lanes' neighbours; the mask's bits are exactly the present lanes; most slots run on
-    (C order along z), which is what the kernel's vector loads rely on for their speed."""
-    from clsway.constants import LATTICE_BLOCK_GATHER, LATTICE_LANES
+@pytest.mark.parametrize("LATTICE_LANES, runs_on", [(8, 0.6), (16, 0.35)])
+def test_block_table_describes_the_neighbours_of_every_lane(lattice, LATTICE_LANES, runs_on):
+    """Every block slot not marked for gathering loads lanes first .. first + lanes - 1 and they
+    are the present lanes' neighbours; the mask's bits are exactly the present lanes; many slots
+    run on (C order along z), which is what the kernel's vector loads rely on for their speed:
+    most at 8 lanes, fewer at 16, whose blocks wrap to the next column more often."""
+    from clsway.constants import LATTICE_BLOCK_GATHER
     from clsway.lattice import block_table
     nb = lattice.particle_neighbors
     first, present = block_table(nb, LATTICE_LANES)
@@ -104,31 +106,4 @@ def test_block_table_describes_the_neighbours_of_every_lane(lattice):
     expect = first[:, None, :] + np.arange(LATTICE_LANES)[None, :, None]
     assert np.all(np.where(bits & runs[:, None, :], lanes == expect, True))
     assert np.all(first[runs] >= 0) and np.all(first[runs] + LATTICE_LANES <= P)
-    assert 0.6 < runs[present > 0].mean() < 1.0
-
-
-def test_one_lane_and_eight_give_the_same_voxel_particles(rt):
-    """LATTICE_LANES 1 (a GPU's choice: a particle a work-item) and 8 (a CPU's: blocks as float8
-    lanes) on the same device, from the same start, with a wind through the crown and gusts: the
-    lattice and the gather give the same bits (the one-lane path is the eight-lane kernel's own
-    particle-by-particle path). Each tree's push is rounded per block (the sum's order), so the
-    leaves' flutter, which grows with it, differs by its relative part (under 1e-3): leaves within
-    0.1 mm after the 6 steps (measured 45 um; their flutter moves them by centimetres)."""
-    import clsway
-    from clsway.runtime import get_runtime
-    from sim_helpers import small_scene
-    scene = small_scene(wind=True, gust=1.5)
-    runs = {}
-    for lanes in (8, 1):
-        sim = clsway.Simulation(scene, device=get_runtime(rt, lattice_lanes=lanes))
-        assert sim.dims["lattice_blocks"] == -(-sim.dims["particles"] // lanes)
-        for _ in range(6):
-            sim.step()
-        runs[lanes] = sim
-    eight, one = runs[8].state, runs[1].state
-    for name in ("particle_pos", "particle_vel", "particle_accel", "particle_force_big", "noise_value"):
-        assert np.array_equal(eight.host(name), one.host(name)), name
-    assert np.abs(eight.host("particle_force_big")).max() > 0.1  # the wind did reach the crown
-    push8, push1 = eight.host("tree_push"), one.host("tree_push")
-    assert abs(int(push8[0]) - int(push1[0])) <= 0.001 * push8[0]
-    np.testing.assert_allclose(one.host("leaf_vertex_pos"), eight.host("leaf_vertex_pos"), rtol=0, atol=1e-4)
+    assert runs_on < runs[present > 0].mean() < 1.0

@@ -151,7 +151,9 @@ def test_lattice_lanes_follow_the_environment_then_the_device(monkeypatch):
     monkeypatch.setenv("CLSWAY_LATTICE_LANES", "1")
     assert runtime.default_lattice_lanes(device) == 1 and runtime.get_backend("numpy").lattice_lanes == 1
     monkeypatch.setenv("CLSWAY_LATTICE_LANES", "16")
-    with pytest.raises(runtime.DeviceError, match="CLSWAY_LATTICE_LANES='16': must be one of 1, 8"):
+    assert runtime.default_lattice_lanes(device) == 16
+    monkeypatch.setenv("CLSWAY_LATTICE_LANES", "4")
+    with pytest.raises(runtime.DeviceError, match="CLSWAY_LATTICE_LANES='4': must be one of 1, 8, 16"):
         runtime.default_lattice_lanes(device)
     monkeypatch.delenv("CLSWAY_LATTICE_LANES")
     gpu = device.type & cl.device_type.GPU
@@ -159,7 +161,7 @@ def test_lattice_lanes_follow_the_environment_then_the_device(monkeypatch):
     one, eight = runtime.get_runtime(device, lattice_lanes=1), runtime.get_runtime(device, lattice_lanes=8)
     assert (one.lattice_lanes, eight.lattice_lanes) == (1, 8) and one is not eight
     assert runtime.get_runtime(one) is one and runtime.get_backend(one, lattice_lanes=8) is eight
-    with pytest.raises(ValueError, match="must be one of 1, 8"):
+    with pytest.raises(ValueError, match="must be one of 1, 8, 16"):
         runtime.get_runtime(device, lattice_lanes=4)
 
 

@@ -102,21 +102,23 @@ def _hits(x, wind_pos, reach):
 
 
 def tree_push_sum(force: np.ndarray, tree_particle_start, lattice_lanes: int) -> np.ndarray:
-    """(T,) int32: each tree's sum of |F_big| as collide_gather makes it: per lattice block of
-    ``lattice_lanes`` particles the lanes' float32 norms summed in order, rounded to steps of
-    1 / TREE_PUSH_QUANTUM, then summed per tree."""
-    from ..constants import TREE_PUSH_QUANTUM
+    """(T,) int32: each tree's sum of |F_big| as collide_gather makes it: per run of
+    ``lattice_lanes`` particles (at most TREE_PUSH_LANES: a 16-lane block rounds each half) the
+    lanes' float32 norms summed in order, rounded to steps of 1 / TREE_PUSH_QUANTUM, then summed
+    per tree."""
+    from ..constants import TREE_PUSH_LANES, TREE_PUSH_QUANTUM
+    run = min(lattice_lanes, TREE_PUSH_LANES)
     f = np.asarray(force, f32).reshape(-1, 3)
     norm = np.sqrt(((f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1]).astype(f32) + f[:, 2] * f[:, 2]).astype(f32)).astype(f32)
     start = np.asarray(tree_particle_start, np.int64)
     out = np.zeros(len(start) - 1, np.int64)
     for t in range(len(start) - 1):
         n = norm[start[t]:start[t + 1]]
-        pad = np.zeros(-(-len(n) // lattice_lanes) * lattice_lanes, f32)
+        pad = np.zeros(-(-len(n) // run) * run, f32)
         pad[:len(n)] = n
-        total = np.zeros(len(pad) // lattice_lanes, f32)
-        for k in range(lattice_lanes):  # the kernel's order: lane after lane, in float32
-            total = (total + pad[k::lattice_lanes]).astype(f32)
+        total = np.zeros(len(pad) // run, f32)
+        for k in range(run):  # the kernel's order: lane after lane, in float32
+            total = (total + pad[k::run]).astype(f32)
         q = np.rint((total * f32(TREE_PUSH_QUANTUM)).astype(f32)).astype(np.int64)
         out[t] = q[total > 0].sum()
     return out.astype(np.int32)
