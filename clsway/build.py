@@ -289,7 +289,7 @@ class Build:
         d["template_particle_neighbors"] = _cat([la.particle_neighbors for la in lat], np.int32)
         blocks = [block_table(la.particle_neighbors, self.lattice_lanes) for la in lat]
         d["template_lattice_block_first"] = _cat([b[0] for b in blocks], np.int32)
-        d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint8)
+        d["template_lattice_block_present"] = _cat([b[1] for b in blocks], np.uint16)  # a bit a lane, up to 16
         d["lattice_block_tree"] = self.lattice_blocks.element_tree
         d["tree_lattice_block_start"] = self.lattice_blocks.tree_start
         d["tree_template_lattice_block_start"] = self.lattice_blocks.tree_template_start
