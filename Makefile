@@ -69,13 +69,14 @@ demo: setup
 # One worker per core, a test file per worker (its module fixtures are built once): the suite is
 # mostly single-threaded Python, NumPy and Mitsuba between kernel launches.
 # Then the lattice, stage and simulation tests again with the lattice lanes the device does not
-# default to (1: a GPU's, a particle a work-item; 8: a CPU's): both configurations are proven on PoCL.
+# default to (1: a GPU's, a particle a work-item; 8: a CPU's): both configurations are proven on PoCL
+# (tests/test_lanes.py steps 1, 8 and 16 lanes side by side in the first pass).
 TEST_WORKERS ?= 2
 LANE_TESTS = tests/test_lattice_physics.py tests/test_stages.py tests/test_lattice.py tests/test_wind.py \
 	tests/test_wind_sim.py tests/test_sim_cache.py tests/test_tiles.py tests/test_gusts.py tests/test_watchdog.py
 test: setup chromium
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
-	CLSWAY_LATTICE_LANES=$$($(BIN)/python -c "from clsway.runtime import get_backend; print({1: 8, 8: 1}[get_backend().lattice_lanes])") \
+	CLSWAY_LATTICE_LANES=$$($(BIN)/python -c "from clsway.runtime import get_backend; print({1: 8, 8: 1, 16: 1}[get_backend().lattice_lanes])") \
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(LANE_TESTS)
 
 # docs/keys.md is generated from the key declarations (tests/test_scene.py fails when it is stale).

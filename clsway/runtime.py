@@ -127,10 +127,12 @@ LANES_VARIABLE = "CLSWAY_LATTICE_LANES"
 
 def default_lattice_lanes(device: cl.Device) -> int:
     """The lattice lanes a Runtime on ``device`` takes unless told (Backend.lattice_lanes):
-    ``CLSWAY_LATTICE_LANES`` (1 or 8) where set; else 1 on a GPU (8-wide vectors there would cut
-    the work-items 8x, spill registers and stride memory), else 8 (PoCL's CPU device, whose
-    work-items are loops: the lanes are what its vector units see). Both give the same voxel
-    particles to the bit (tests/test_lattice.py)."""
+    ``CLSWAY_LATTICE_LANES`` (1, 8 or 16) where set; else 1 on a GPU (8-wide vectors there would
+    cut the work-items 8x, spill registers and stride memory), else 8 (PoCL's CPU device, whose
+    work-items are loops: the lanes are what its vector units see). 16 is for a CPU with 512-bit
+    vectors, but not its default: on the AVX-512 Zen 5 here (PoCL 3.1) lattice_integrate took
+    1.3x as long at 16 lanes, its blocks wrapping to the next column twice as often (docs/method.md).
+    All give the same voxel particles to the bit (tests/test_lanes.py)."""
     given = _environment_lanes()
     return given if given is not None else 1 if device.type & cl.device_type.GPU else LATTICE_LANES
 

@@ -12,17 +12,22 @@
  * round-off; particle_rest_link (the same sum on the rest pose, by lattice_rest_link) is taken
  * off before k_link scales it, so that rest stays an exact equilibrium whatever k_link.
  *
- * One work-item steps a block of LATTICE_LANES consecutive particles of one tree, one per lane of
- * float8 vectors where LATTICE_LANES is 8 (a CPU's choice), or one particle where it is 1 (a GPU's:
- * clsway.runtime.lattice_lanes; the particle-by-particle path below, the same bits) (blocks never straddle trees: a tree steps the same wherever it lies in the
- * forest). The particles of a lattice are numbered in C order of their corners (z fastest), so
- * along most of a column a neighbour slot's indices run on with the lanes' (72% of the slot loads
- * of the paper's trees): such a slot is one contiguous load of 8 packed triples, split into x, y, z
- * by swizzles, instead of 8 gathers; the other slots gather lane by lane through the per-particle
- * table. Which slots run on is decided once per template block at the build (clsway.lattice.
- * block_table). A tree's last block, when partial, steps particle by particle through the very
- * same sequence of operations (links summed in NEIGHBOR_OFFSETS order, one link_coefficient, no
- * fused multiply-adds), so both paths round alike.
+ * One work-item steps a block of LATTICE_LANES consecutive particles of one tree (blocks never
+ * straddle trees: a tree steps the same wherever it lies in the forest), one per lane of floatL
+ * vectors (common.h): float8 where LATTICE_LANES is 8 (a CPU's default), float16 where it is 16
+ * (CLSWAY_LATTICE_LANES=16, for a CPU with 512-bit vectors: not the default, 1.3x as long as 8
+ * on the AVX-512 Zen 5 here, its blocks wrapping to the next column twice as often), or one
+ * particle where it is 1 (a GPU's, clsway.runtime.default_lattice_lanes: the particle-by-particle
+ * path below). The particles of a lattice are numbered in C order of their
+ * corners (z fastest), so along most of a column a neighbour slot's indices run on with the
+ * lanes' (72% of the slot loads of the paper's trees at 8 lanes, 42% at 16): such a slot is one
+ * contiguous load of the lanes' packed triples, split into x, y, z by swizzles, instead of a
+ * gather a lane; the other slots gather lane by lane through the per-particle table. Which slots
+ * run on is decided once per template block at the build (clsway.lattice.block_table). A tree's
+ * last block, when partial, steps particle by particle through the very same sequence of
+ * operations (links summed in NEIGHBOR_OFFSETS order, one link_coefficient, no fused
+ * multiply-adds), so every lane count rounds alike: the same bits at 1, 8 and 16
+ * (tests/test_lanes.py).
  *
  * Buffers (P particles, T trees, Pt template particles over all templates, B lattice blocks, Bt
  * template lattice blocks over all templates, G gust nodes):
