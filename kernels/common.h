@@ -102,6 +102,20 @@ inline void store_lanes16(__global float *a, const int i0, const float16 x, cons
     store_lanes(a, i0, x.lo, y.lo, z.lo);
     store_lanes(a, i0 + 8, x.hi, y.hi, z.hi);
 }
+/* 8 (16) triples as x, y, z lanes. */
+inline void split_lanes8(const float3 *p, float8 *x, float8 *y, float8 *z)
+{
+    *x = (float8)(p[0].x, p[1].x, p[2].x, p[3].x, p[4].x, p[5].x, p[6].x, p[7].x);
+    *y = (float8)(p[0].y, p[1].y, p[2].y, p[3].y, p[4].y, p[5].y, p[6].y, p[7].y);
+    *z = (float8)(p[0].z, p[1].z, p[2].z, p[3].z, p[4].z, p[5].z, p[6].z, p[7].z);
+}
+inline void split_lanes16(const float3 *p, float16 *x, float16 *y, float16 *z)
+{
+    float8 xl, yl, zl, xh, yh, zh;
+    split_lanes8(p, &xl, &yl, &zl);
+    split_lanes8(p + 8, &xh, &yh, &zh);
+    *x = (float16)(xl, xh); *y = (float16)(yl, yh); *z = (float16)(zl, zh);
+}
 /* 8 values `stride` floats apart, as lanes (an element's field of 8 consecutive elements stored whole). */
 inline float8 load8_strided(__global const float *p, const size_t stride)
 {
@@ -173,6 +187,7 @@ typedef long16 longL;
 #define loadL_uchar load16_uchar
 #define load_lanesL load_lanes16
 #define store_lanesL store_lanes16
+#define split_lanesL split_lanes16
 #define any_laneL any_lane16
 #define store_long_lanesL store_long_lanes16
 #define convert_intL convert_int16
@@ -189,6 +204,7 @@ typedef long8 longL;
 #define loadL_uchar load8_uchar
 #define load_lanesL load_lanes
 #define store_lanesL store_lanes
+#define split_lanesL split_lanes8
 #define any_laneL any_lane8
 #define store_long_lanesL store_long_lanes8
 #define convert_intL convert_int8

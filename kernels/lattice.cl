@@ -120,15 +120,12 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
             nz = pickL(z, nz, present);
         } else {
             __global const int *nb = template_particle_neighbors + t0 * NEIGHBOR_COUNT + k;
-            float px[LATTICE_LANES], py[LATTICE_LANES], pz[LATTICE_LANES];
+            float3 p[LATTICE_LANES];
             for (int e = 0; e < LATTICE_LANES; ++e) {
                 const int j = nb[e * NEIGHBOR_COUNT];
-                const float3 p = load3(j < 0 ? i0 + e : base + j, pos);
-                px[e] = p.x; py[e] = p.y; pz[e] = p.z;
+                p[e] = load3(j < 0 ? i0 + e : base + j, pos);
             }
-            nx = loadL_private(px);
-            ny = loadL_private(py);
-            nz = loadL_private(pz);
+            split_lanesL(p, &nx, &ny, &nz);
         }
         const floatL rx = x - nx, ry = y - ny, rz = z - nz;
         const floatL d2 = rx * rx + ry * ry + rz * rz;
