@@ -131,7 +131,7 @@ def default_lattice_lanes(device: cl.Device) -> int:
     cut the work-items 8x, spill registers and stride memory), else 8 (PoCL's CPU device, whose
     work-items are loops: the lanes are what its vector units see). 16 is for a CPU with 512-bit
     vectors, but not its default: on the AVX-512 Zen 5 here (PoCL 3.1) lattice_integrate took
-    1.3x as long at 16 lanes, its blocks wrapping to the next column twice as often (docs/method.md).
+    1.15-1.22x as long at 16 lanes, its blocks wrapping to the next column twice as often (docs/method.md).
     All give the same voxel particles to the bit (tests/test_lanes.py)."""
     given = _environment_lanes()
     return given if given is not None else 1 if device.type & cl.device_type.GPU else LATTICE_LANES

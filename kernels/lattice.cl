@@ -15,7 +15,7 @@
  * One work-item steps a block of LATTICE_LANES consecutive particles of one tree (blocks never
  * straddle trees: a tree steps the same wherever it lies in the forest), one per lane of floatL
  * vectors (common.h): float8 where LATTICE_LANES is 8 (a CPU's default), float16 where it is 16
- * (CLSWAY_LATTICE_LANES=16, for a CPU with 512-bit vectors: not the default, 1.3x as long as 8
+ * (CLSWAY_LATTICE_LANES=16, for a CPU with 512-bit vectors: not the default, 1.2x as long as 8
  * on the AVX-512 Zen 5 here, its blocks wrapping to the next column twice as often), or one
  * particle where it is 1 (a GPU's, clsway.runtime.default_lattice_lanes: the particle-by-particle
  * path below). The particles of a lattice are numbered in C order of their
