@@ -20,6 +20,10 @@ NEIGHBOR_COUNT = 26
 LATTICE_LANES = 8
 LATTICE_LANE_CHOICES = (1, 8, 16)
 LATTICE_BLOCK_GATHER = -1
+# Below this fraction of its rest length a lattice link stiffens no further: the paper's law
+# (1 - d) / d would reach k_link / d^2, past the explicit step's bound for d under 0.75 (a storm
+# squeezes links to 0.01-0.1); the push goes on linearly at 1 / LINK_FIRM^2 of k_link (1.56 x).
+LINK_FIRM = 0.8
 # noise_advance steps this many consecutive elements of a bank per work-item (float8 lanes).
 NOISE_LANES = 8
 # leaves_integrate steps this many consecutive leaves of one topology per work-item (float8 lanes).
@@ -58,7 +62,7 @@ WIND_KEY = 0x77696E64    # "wind"
 
 
 _KERNEL_TYPES = {"FORCE_QUANTUM": "float", "STATE_RANK": "int", "NEIGHBOR_COUNT": "int", "LATTICE_LANES": "int",
-                 "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int", "LATTICE_BLOCK_GATHER": "int", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
+                 "NOISE_LANES": "int", "LEAF_LANES": "int", "LEAF_LANE_VERTICES": "int", "LATTICE_BLOCK_GATHER": "int", "LINK_FIRM": "float", "GUST_CORNERS": "int", "SKIN_BONES": "int", "NOISE_KEY": "uint", "NOISE_INIT_KEY": "uint",
                  "WIND_KEY": "uint", "LIMIT_TOLERANCE": "float",
                  "CONTACT_MARGIN": "float", "CONTACT_QUANTUM": "float", "TREE_PUSH_QUANTUM": "float", "TREE_PUSH_LANES": "int", "CONTACT_ROUNDS": "int", "CONTACT_BISECTIONS": "int",
                  "CONTACT_TURN_SAMPLES": "int",

@@ -4,8 +4,11 @@
  *
  * Inter-particle force Pf_m on i from neighbour j, d = |x_i - x_j| / L_ij (L_ij its rest length):
  *   f = k_link * L_ij * (1 - d) / d  along (x_i - x_j)/|x_i - x_j|  =  k_link L (L - |r|) / |r|^2  r
- * zero at d = 1, repulsive below (unbounded as d -> 0), attractive above (tending to k_link*L_ij);
- * for small strain it is a spring of stiffness k_link. Potential k_link L^2 (d - 1 - ln d) >= 0.
+ * zero at d = 1, repulsive below, attractive above (tending to k_link*L_ij); for small strain it
+ * is a spring of stiffness k_link. Potential k_link L^2 (d - 1 - ln d) >= 0. Below d = LINK_FIRM
+ * (0.8) it goes on linearly at its stiffness there, k_link / LINK_FIRM^2 (at most 1.5 k_link
+ * L at d = 0): every link stays within the explicit step's bound at any squeeze
+ * (clsway.reference.lattice.link_law).
  * The lattice is regular: L_ij = h * {1, sqrt2, sqrt3} by the link's class (NEIGHBOR_OFFSETS lists
  * the 6 edges, then the 12 face and the 8 body diagonals), so no rest position is gathered and a
  * link costs one square root. Those nominal lengths differ from the float32 rest pose's by
@@ -71,13 +74,24 @@ inline float slot_rest(const int k, const float h)
 }
 
 /* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
- * neighbour reads the particle itself). The one formula of both paths below (a macro: the
- * scalar path gives it floats, the lanes floatL). */
-#define LINK_COEFFICIENT(d2, rest, square_root) ((rest) * ((rest) - square_root(d2)) / (d2))
+ * neighbour reads the particle itself); squeezed below d = LINK_FIRM, where that law's stiffness
+ * k / d^2 would pass what the explicit step holds, the push grows on linearly at the stiffness
+ * it has there, k / LINK_FIRM^2: (LINK_FIRM_REACH L - |r|) |r| / (LINK_FIRM^2 |r|^2) r. Both
+ * numerators share the one division, so that an ordinary link rounds as the paper's law alone
+ * would. The one formula of both paths below (a macro: the scalar path gives it floats and a
+ * scalar choice, the lanes floatL and pickL). */
+#define LINK_FIRM_SQUARE (LINK_FIRM * LINK_FIRM)
+#define LINK_FIRM_REACH (LINK_FIRM * (2.0f - LINK_FIRM))  /* where the linear push would reach zero, in L */
+#define LINK_COEFFICIENT(d2, rest, square_root, choose)                                              \
+    (choose((rest) * ((rest) - square_root(d2)),                                                     \
+            (LINK_FIRM_REACH * (rest) - square_root(d2)) * square_root(d2) * (1.0f / LINK_FIRM_SQUARE), \
+            (d2) < LINK_FIRM_SQUARE * (rest) * (rest)) / (d2))
+
+inline float choose_scalar(const float a, const float b, const int take_b) { return take_b ? b : a; }
 
 inline float link_coefficient(const float d2, const float rest)
 {
-    return d2 > 0.0f ? LINK_COEFFICIENT(d2, rest, root) : 0.0f;
+    return d2 > 0.0f ? LINK_COEFFICIENT(d2, rest, root, choose_scalar) : 0.0f;
 }
 
 /* Sum of Pf_m / k_link (m) over the links of one particle i (template entry t, own position x). */
@@ -130,7 +144,7 @@ inline void link_force_lanes(const int i0, const int base, const int tb, const i
         const floatL rx = x - nx, ry = y - ny, rz = z - nz;
         const floatL d2 = rx * rx + ry * ry + rz * rz;
         const float rest = slot_rest(k, h);
-        const floatL c = pickL((floatL)(0.0f), LINK_COEFFICIENT(d2, rest, rootL), d2 > 0.0f);
+        const floatL c = pickL((floatL)(0.0f), LINK_COEFFICIENT(d2, rest, rootL, pickL), d2 > 0.0f);
         sx += c * rx; sy += c * ry; sz += c * rz;
     }
     *fx = sx; *fy = sy; *fz = sz;

@@ -161,3 +161,54 @@ def test_gust_noise_is_correlated_over_its_grid_and_the_plain_noise_is_not():
     s = np.diff(np.array(series), axis=0).T  # increments: see test_noise
     assert np.corrcoef(s[0], s[1])[0, 1] > 0.9
     assert abs(np.corrcoef(s[0], s[2])[0, 1]) < 0.3
+
+
+def test_the_link_law_is_the_papers_above_its_firm_strain_and_bounded_below():
+    """The paper's push (1 - d) / d and potential d - 1 - ln d from d = LINK_FIRM up; below it the
+    push goes on with the slope it has there, so no squeeze makes a link stiffer than
+    1 / LINK_FIRM^2 of k_link (what keeps the explicit step within its bound); both continuous."""
+    from clsway.constants import LINK_FIRM
+    d = np.linspace(0.01, 2.0, 4000)
+    push, potential = ref.link_law(d)
+    above = d >= LINK_FIRM
+    np.testing.assert_allclose(push[above], (1 - d[above]) / d[above], rtol=1e-12)
+    np.testing.assert_allclose(potential[above], d[above] - 1 - np.log(d[above]), rtol=1e-12, atol=1e-15)
+    assert np.all(push[d < 1] > 0) and np.all(push[d > 1] < 0)  # repulsive squeezed, attractive stretched
+    stiffness = -np.diff(push) / np.diff(d)
+    assert stiffness.max() <= 1 / LINK_FIRM ** 2 * (1 + 1e-6) and stiffness.min() > 0
+    assert push.max() < 1.5  # bounded as d -> 0: (2 - F) / F at F = 0.8
+    np.testing.assert_allclose(-np.gradient(potential, d)[1:-1], push[1:-1], atol=1e-3)  # the potential's push
+    assert potential.min() >= 0 and abs(potential[np.argmin(np.abs(d - 1))]) < 1e-6
+
+
+def test_a_squeezed_link_keeps_its_energy_at_the_steps_bound(rt):
+    """A particle pushed to a fifth of its distance from a neighbour and released, undamped, at the
+    largest k_link the loader accepts at the step: the (shadow) energy stays within 10% and no
+    particle outruns it. With the paper's law alone (stiffness k / d^2 = 25 k there) the
+    explicit step runs away (measured: 150-200 m/s, the energy 1,934 x)."""
+    k_link = (1.5 / DT) ** 2 / 17.3  # the loader's bound: the fastest mode at omega dt = 1.5
+    lat = box_lattice(3, 4, 3, 0.12)
+    sim = OneTree(rt, lat, k_link=k_link, damping=0.0)
+    ijk = lat.particle_ijk
+    squeezed = int(np.flatnonzero((ijk == [1, 2, 1]).all(1))[0])
+    pos = lat.particle_rest.copy()
+    pos[squeezed, 0] += 0.8 * lat.h  # towards its +x neighbour: d = 0.2
+    vel = np.zeros_like(pos)
+    sim.set_state(pos, vel)
+    start = sim.energy(pos, vel)
+    h = sim.host  # the kernel's squeezed link against its twin's law (float32 against float64)
+    want = ref.link_force(lat.particle_count, k_link, h["particle_tree"], h["tree_particle_start"],
+                          h["tree_template_particle_start"], h["template_particle_neighbors"], h["tree_h"],
+                          sim.model.host("particle_rest_link"), pos)
+    sim.step()
+    free = lat.particle_pinned == 0
+    np.testing.assert_allclose(sim.accel()[free], want[free], rtol=0, atol=1e-3 * np.abs(want).max())
+    sim.set_state(pos, vel)
+    energies = []
+    for _ in range(400):
+        sim.step()
+        p, v = sim.positions()
+        energies.append(sim.energy(p, v))
+        assert np.isfinite(v).all() and np.linalg.norm(v, axis=1).max() <= 1.05 * np.sqrt(2 * start)
+    # at omega dt 1.5 the shadow energy keeps to O(dt^2) of a fast mode: 6.5% measured, the paper's law x1934
+    assert max(abs(e / start - 1) for e in energies) < 0.1

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..constants import NEIGHBOR_COUNT
+from ..constants import LINK_FIRM, NEIGHBOR_COUNT
 from ..lattice import NEIGHBOR_REST
 
 
@@ -17,6 +17,21 @@ def _nominal_rest(tree, tree_h) -> np.ndarray:
     """(n,26) float64: h {1, sqrt2, sqrt3} per link (NEIGHBOR_OFFSETS' order, the kernel's three
     classes), rounded as the kernel rounds them: float32 h times the float32 class length."""
     return (np.asarray(tree_h, np.float32)[tree][:, None] * NEIGHBOR_REST).astype(np.float64)
+
+
+def link_law(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(push, potential) of one link at d = |r| / L, per k_link L and k_link L^2: the paper's
+    (1 - d) / d and d - 1 - ln d at and above LINK_FIRM; below it the push grows on linearly at
+    its slope there (1 / LINK_FIRM^2), the potential its integral (kernels/lattice.cl)."""
+    d = np.asarray(d, np.float64)
+    F = LINK_FIRM
+    reach = F * (2.0 - F)
+    firm = d < F
+    safe = np.where(firm, F, d)
+    push = np.where(firm, (reach - d) / F ** 2, (1.0 - safe) / safe)
+    potential = np.where(firm, F - 1.0 - np.log(F) + (reach * (F - d) - 0.5 * (F * F - d * d)) / F ** 2,
+                         safe - 1.0 - np.log(safe))
+    return push, potential
 
 
 def link_sum(count, particle_tree, tree_particle_start, tree_template_particle_start, template_particle_neighbors,
@@ -35,7 +50,8 @@ def link_sum(count, particle_tree, tree_particle_start, tree_template_particle_s
         dist = np.linalg.norm(r, axis=1)
         ok = dist > 0
         L = rest[has, k][ok]
-        f[np.flatnonzero(has)[ok]] += (L * (L - dist[ok]) / dist[ok] ** 2)[:, None] * r[ok]
+        push, _ = link_law(dist[ok] / L)
+        f[np.flatnonzero(has)[ok]] += (L * push / dist[ok])[:, None] * r[ok]
     return f
 
 
@@ -102,7 +118,7 @@ def lattice_integrate(count, lattice_blocks, dt, lattice_k_link, lattice_k_tethe
 
 def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_particle_start,
            template_particle_neighbors, tree_h, particle_rest, particle_rest_link, pos, vel, dt: float = 0.0) -> float:
-    """Kinetic + link potential k L^2 (d - 1 - ln d) (each link once, nominal L) + the rest pose's
+    """Kinetic + link potential k L^2 (d - 1 - ln d) (link_law; each link once, nominal L) + the rest pose's
     round-off force's potential k f0.(x - X) + tether potential, per unit mass. With dt > 0,
     semi-implicit Euler's shadow energy H + (dt/2) v.F(x) (v: the velocity that produced x), which
     the integrator conserves to O(dt^2) where H itself oscillates."""
@@ -116,8 +132,8 @@ def energy(k_link, k_tether, particle_tree, tree_particle_start, tree_template_p
     for k in range(NEIGHBOR_COUNT):
         has = np.flatnonzero(nb[:, k] >= 0)
         j = base[has] + nb[has, k]
-        d = np.linalg.norm(x[has] - x[j], axis=1) / rest[has, k]
-        U += 0.5 * np.sum(k_link * rest[has, k] ** 2 * (d - 1 - np.log(d)))  # each link seen from both ends
+        _, potential = link_law(np.linalg.norm(x[has] - x[j], axis=1) / rest[has, k])
+        U += 0.5 * np.sum(k_link * rest[has, k] ** 2 * potential)  # each link seen from both ends
     f0 = np.asarray(particle_rest_link, np.float64).reshape(-1, 3)
     U += k_link * float(np.sum(f0 * (x - X)))
     U += 0.5 * k_tether * np.sum((x - X) ** 2)
