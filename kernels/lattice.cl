@@ -76,16 +76,16 @@ inline float slot_rest(const int k, const float h)
 /* Pf_m / k_link of one link, r = x_i - x_j: L (L - |r|) / |r|^2 r, zero for r = 0 (an absent
  * neighbour reads the particle itself); squeezed below d = LINK_FIRM, where that law's stiffness
  * k / d^2 would pass what the explicit step holds, the push grows on linearly at the stiffness
- * it has there, k / LINK_FIRM^2: (LINK_FIRM_REACH L - |r|) |r| / (LINK_FIRM^2 |r|^2) r. Both
+ * it has there, k / LINK_FIRM^2: (FIRM_LINK_REACH L - |r|) |r| / (LINK_FIRM^2 |r|^2) r. Both
  * numerators share the one division, so that an ordinary link rounds as the paper's law alone
  * would. The one formula of both paths below (a macro: the scalar path gives it floats and a
  * scalar choice, the lanes floatL and pickL). */
-#define LINK_FIRM_SQUARE (LINK_FIRM * LINK_FIRM)
-#define LINK_FIRM_REACH (LINK_FIRM * (2.0f - LINK_FIRM))  /* where the linear push would reach zero, in L */
+#define FIRM_LINK_SQUARE (LINK_FIRM * LINK_FIRM)
+#define FIRM_LINK_REACH (LINK_FIRM * (2.0f - LINK_FIRM))  /* where the linear push would reach zero, in L */
 #define LINK_COEFFICIENT(d2, rest, square_root, choose)                                              \
     (choose((rest) * ((rest) - square_root(d2)),                                                     \
-            (LINK_FIRM_REACH * (rest) - square_root(d2)) * square_root(d2) * (1.0f / LINK_FIRM_SQUARE), \
-            (d2) < LINK_FIRM_SQUARE * (rest) * (rest)) / (d2))
+            (FIRM_LINK_REACH * (rest) - square_root(d2)) * square_root(d2) * (1.0f / FIRM_LINK_SQUARE), \
+            (d2) < FIRM_LINK_SQUARE * (rest) * (rest)) / (d2))
 
 inline float choose_scalar(const float a, const float b, const int take_b) { return take_b ? b : a; }
 
