@@ -107,3 +107,23 @@ def test_block_table_describes_the_neighbours_of_every_lane(lattice, LATTICE_LAN
     assert np.all(np.where(bits & runs[:, None, :], lanes == expect, True))
     assert np.all(first[runs] >= 0) and np.all(first[runs] + LATTICE_LANES <= P)
     assert runs_on < runs[present > 0].mean() < 1.0
+
+
+def test_neighbor_table_is_the_grid_read_at_every_offset():
+    """Against the definition, neighbour by neighbour with bounds checks, on a random grid whose
+    cells touch every face of the box (where the padding stands in for the checks)."""
+    from clsway.lattice import neighbor_table
+    rng = np.random.default_rng(3)
+    index = -np.ones((5, 7, 4), np.int32)
+    occupied = rng.random(index.shape) < 0.6
+    index[occupied] = np.arange(occupied.sum())
+    ijk = np.argwhere(occupied).astype(np.int32)
+    want = np.full((len(ijk), len(NEIGHBOR_OFFSETS)), -1, np.int32)
+    for n, cell in enumerate(ijk):
+        for k, offset in enumerate(NEIGHBOR_OFFSETS):
+            c = cell + offset
+            if np.all(c >= 0) and np.all(c < index.shape):
+                want[n, k] = index[tuple(c)]
+    got = neighbor_table(ijk, index)
+    assert got.dtype == np.int32 and (ijk.min(0) == 0).all() and (ijk.max(0) == np.array(index.shape) - 1).all()
+    np.testing.assert_array_equal(got, want)
