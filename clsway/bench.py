@@ -60,11 +60,14 @@ def stage_seconds(sim: Simulation, steps: int) -> tuple[dict[str, float], dict[s
     groups = max(1, -(-steps // stride))
     sim.stage_bytes = {}
     runs: dict[str, list[float]] = {}
+    substeps = sim.scene.time.substeps
     for _ in range(groups):
         sums: dict[str, float] = {}
         for _ in range(stride):
             sim.stage_seconds = {}
             sim.step()
+            if sim.step_count % substeps == 0:
+                sim.skin()  # once a frame, as a run skins (its share of a step is a third of it at 3 a frame)
             for k, v in sim.stage_seconds.items():
                 sums[k] = sums.get(k, 0.0) + v
         for k, v in sums.items():
@@ -89,6 +92,8 @@ def reference_comparison(sim: Simulation, steps: int = 3) -> tuple[dict[str, flo
     reference.step()
     sim.restore(saved)
     sim.step()
+    reference.skin()
+    sim.skin()
     agreement = {name: float(np.abs(reference.state.host(name).astype(np.float64) - sim.state.host(name)).max(initial=0.0))
                  for name in COMPARED}
     seconds, _ = stage_seconds(reference, steps)

@@ -58,6 +58,7 @@ class Simulation:
         self.step_count = 0
         self.frame_time = 0  # the frame number the state is at
         self._started = False
+        self._skinned = True  # the branch vertices start at rest, as the bones do
         self._startup_done = 0  # start-up steps run (the progress of Simulation.preroll)
         self.stage_seconds: dict[str, float] | None = None  # set to {} to time each stage (clsway bench)
         self.stage_bytes: dict[str, int] = {}  # floor of the bytes each stage's launches bound, summed over steps
@@ -109,6 +110,7 @@ class Simulation:
     # Checkpoints -------------------------------------------------------------------------
     def checkpoint(self) -> dict[str, np.ndarray]:
         """The whole simulation state at the current frame, as host arrays (see :meth:`restore`)."""
+        self.skin()
         return {**self.state.checkpoint(), **self._checkpoint_counters()}
 
     def _checkpoint_counters(self) -> dict[str, np.ndarray]:
@@ -119,6 +121,7 @@ class Simulation:
         """The :meth:`checkpoint` as ``(key, shape, dtype, pieces)``, each ``pieces`` an iterator
         of host arrays of whole rows, downloaded as they are consumed: a checkpoint written from
         this holds at most ``chunk_bytes`` of the state in memory at a time."""
+        self.skin()
         for key, name, back in self.state.checkpoint_keys():
             f = self.state.FIELDS[name]
             yield key, f.resolve(self.dims), np.dtype(f.dtype), self.state.host_chunks(name, back, chunk_bytes)
@@ -138,6 +141,7 @@ class Simulation:
         self.state.restore(arrays)
         self.step_count, self.frame_time = (int(x) for x in arrays["counters"])
         self._started = True
+        self._skinned = True  # the checkpoint's branch vertices were skinned to its bones
 
     # Stepping ---------------------------------------------------------------------------
     def _mark(self, stage: str) -> None:
@@ -242,13 +246,26 @@ class Simulation:
         self._mark("branches_drive")
         branches.solve(m, p, s)                                     # IK over each tree's bones
         self._mark("branches_solve")
-        branches.skin(m, p, s)                                      # SSD of the branch vertices
-        self._mark("branches_skin")
         leaves.drive(m, p, s, self.step_count)                      # each leaf's driver vertex; its flutter
         self._mark("leaves_drive")
         leaves.integrate(m, p, s)                                   # mass-spring leaves, petiole tie
         self._mark("leaves_integrate")
         self.step_count += 1
+        self._skinned = False  # the branch vertices are skinned when a frame or checkpoint reads them
+
+    def skin(self) -> None:
+        """The branch vertices skinned (SSD) to the bones as they stand, if a step has moved the
+        bones since: once a frame, not every step (nothing in a step reads the skinned vertices,
+        and skinning is a pure function of the bones, so the frame's vertices are the same bits)."""
+        if self._skinned:
+            return
+        if self.stage_seconds is not None:
+            self.backend.finish()
+            self._mark_time = time.perf_counter()
+        self._mark_bytes = self.backend.bytes_moved
+        branches.skin(self.model, self.params, self.state)
+        self._mark("branches_skin")
+        self._skinned = True
 
     def run(self, frames, voxels: bool = False):
         """Yield a :class:`Frame` for each frame number in ``frames`` (ascending). Frame f is
@@ -305,6 +322,7 @@ class Simulation:
         return array if array is None or rows is None else array[rows]
 
     def _frame(self, index: int, voxels: bool, seconds: float) -> Frame:
+        self.skin()
         m, s, b = self.model, self.state, self.build
         # Checked on the device (two numbers per block of rows come back); downloaded: what the
         # frame holds. Particle positions only when asked for: an unpinned particle's position

@@ -145,3 +145,28 @@ def test_position_encoding_error_and_size():
     assert quantum.shape == (1,) and err <= float(quantum[0]) / 2 + 8e-6 and err < 5e-5  # metres: well under a tenth of a millimetre
     still = decode_positions(*encode_positions(rest, rest), rest)
     np.testing.assert_array_equal(still, rest)  # at rest: exact
+
+
+def test_the_branches_are_skinned_once_a_frame_and_read_the_same(monkeypatch):
+    """A run skins the branch vertices when a frame (or a checkpoint) reads them, not every step:
+    a frame's vertices are what skinning every step gives, to the bit, and the skinning launches
+    once a frame."""
+    from clsway.stages import branches
+    scene = clsway.Scene(forest=clsway.ForestSpec(count=1)).validate()
+    lazy, eager = clsway.Simulation(scene), clsway.Simulation(scene)
+    skin, skinned = branches.skin, []
+
+    def counted(model, params, state):
+        skinned.append(model is lazy.model)
+        skin(model, params, state)
+    monkeypatch.setattr(branches, "skin", counted)
+    eager_step = eager.step
+
+    def step_and_skin():
+        eager_step()
+        counted(eager.model, eager.params, eager.state)
+    eager.step = step_and_skin
+    for a, b in zip(lazy.run(range(1, 4)), eager.run(range(1, 4))):
+        np.testing.assert_array_equal(a.branch_positions, b.branch_positions)
+    assert skinned.count(True) <= 3 + 1 < 3 * scene.time.substeps < skinned.count(False)  # the frames' and the start's
+    np.testing.assert_array_equal(lazy.checkpoint()["branch_vertex_pos"], eager.checkpoint()["branch_vertex_pos"])

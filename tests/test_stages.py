@@ -230,6 +230,8 @@ def test_a_whole_step_matches(sim):
         differ = np.abs(got - want).max(axis=1) >= 1e-3
         assert np.mean(differ) < 0.01
         flipped |= differ
+    sim.skin()  # once a frame in a run
+    reference.skin()
     assert_fields_close(sim.state, reference.state, {"tip_pos": 1e-3, "branch_vertex_pos": 1e-3,
                                                     "wind_pos": 1e-4, "wind_birth": 0})
     # every particle whose wind force agreed in both steps to 1e-4 m; a flipped one is F_big dt^2 off
