@@ -144,6 +144,13 @@ class Simulation:
         self._skinned = True  # the checkpoint's branch vertices were skinned to its bones
 
     # Stepping ---------------------------------------------------------------------------
+    def _begin_marks(self) -> None:
+        """Start charging time (with stage timing on: from when the device is idle) and bytes to the next :meth:`_mark`."""
+        if self.stage_seconds is not None:
+            self.backend.finish()
+            self._mark_time = time.perf_counter()
+        self._mark_bytes = self.backend.bytes_moved
+
     def _mark(self, stage: str) -> None:
         """Charge the time (with stage timing on: waiting for the device) and the bytes bound
         since the last mark to ``stage``."""
@@ -221,10 +228,7 @@ class Simulation:
         if not self._started:
             self.start()
         m, p, s, plan = self.model, self.params, self.state, self.wind_plan
-        if self.stage_seconds is not None:
-            self.backend.finish()
-            self._mark_time = time.perf_counter()
-        self._mark_bytes = self.backend.bytes_moved
+        self._begin_marks()
         if self.step_count % p.noise_stride == 0:                   # a new noise sample:
             interval = self.step_count // p.noise_stride
             noise.advance(m, p, s, interval)                        # F_small's random part
@@ -259,10 +263,7 @@ class Simulation:
         and skinning is a pure function of the bones, so the frame's vertices are the same bits)."""
         if self._skinned:
             return
-        if self.stage_seconds is not None:
-            self.backend.finish()
-            self._mark_time = time.perf_counter()
-        self._mark_bytes = self.backend.bytes_moved
+        self._begin_marks()
         branches.skin(self.model, self.params, self.state)
         self._mark("branches_skin")
         self._skinned = True
